@@ -1,0 +1,23 @@
+//! The deocclude artefact contract.
+//!
+//! Every stage (`bev-render`, `segment`, `inpaint`, `remesh`, `texture-bake`) talks to the
+//! others only through files; this crate is the one place that defines those files:
+//! manifests ([`manifest`]), the patch grid and its camera ([`grid`]), the overlap sampling
+//! rule ([`mosaic`]), raster encodings ([`raster`]), meshes in and out ([`mesh`]), atomic
+//! writes and path safety ([`fsx`]). `docs/artefacts.md` is the human-readable twin of this
+//! crate; keep them in step.
+
+pub mod error;
+pub mod fsx;
+pub mod grid;
+pub mod manifest;
+pub mod mesh;
+pub mod mosaic;
+pub mod progress;
+pub mod raster;
+
+pub use error::{Error, Result};
+
+/// Version of the artefact contract written into every manifest. Readers refuse a
+/// manifest whose major version differs.
+pub const CONTRACT_VERSION: u32 = 1;

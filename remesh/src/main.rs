@@ -1,0 +1,6 @@
+fn main() {
+    if let Err(e) = remesh::run() {
+        eprintln!("remesh: error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,6 @@
+fn main() {
+    if let Err(e) = segment::run() {
+        eprintln!("segment: error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,1 @@
+//! Test support: the procedural demo port scene and helpers for end-to-end tests.
