@@ -1,0 +1,210 @@
+# deocclude — the pipeline under make.
+#
+#   make demo                      generate the demo port, run every stage, write the report
+#   make all MESH=map.glb OUT=dir  run every stage on your own mesh
+#   make test                      the test suite (installs what it needs under this folder)
+#   make bench                     benchmarks, side by side with the peers where installed
+#
+# Every stage's target is the manifest it writes, so a second `make` does nothing and
+# touching the masks re-runs only inpaint and later stages. Swap a stage for any tool that
+# honours docs/artefacts.md with a variable, e.g.
+#   make demo INPAINT='python3 examples/opencv_inpaint.py'
+
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DELETE_ON_ERROR:
+.SUFFIXES:
+MAKEFLAGS += --no-builtin-rules --warn-undefined-variables
+
+CARGO   ?= cargo
+PROFILE ?= release
+PYTHON  ?= python3
+
+ifeq ($(PROFILE),release)
+CARGO_PROFILE_FLAG := --release
+else
+CARGO_PROFILE_FLAG := --profile $(PROFILE)
+endif
+ifeq ($(PROFILE),dev)
+BIN := target/debug
+else
+BIN := target/$(PROFILE)
+endif
+
+# The command each stage rule runs: replace any of them with an external tool.
+BEV_RENDER   ?= $(BIN)/bev-render
+SEGMENT      ?= $(BIN)/segment
+INPAINT      ?= $(BIN)/inpaint
+REMESH       ?= $(BIN)/remesh
+TEXTURE_BAKE ?= $(BIN)/texture-bake
+GEN_SCENE    ?= $(BIN)/gen-scene
+
+# Stage flags. Empty means the stage's own default.
+GSD            ?=
+PATCH_SIZE     ?=
+OVERLAP        ?=
+BOUNDS         ?=
+UP             ?=
+JOBS           ?=
+BACKEND        ?=
+MODEL          ?=
+DILATE         ?=
+MIN_HEIGHT     ?=
+COLOR_METHOD   ?=
+HEIGHT_METHOD  ?=
+MERGE_DISTANCE ?=
+GUTTER         ?=
+FEATHER        ?=
+QUIET          ?=
+BEV_FLAGS      ?=
+SEGMENT_FLAGS  ?=
+INPAINT_FLAGS  ?=
+REMESH_FLAGS   ?=
+BAKE_FLAGS     ?=
+
+opt = $(if $(strip $(2)),$(1) $(strip $(2)))
+COMMON_FLAGS := $(call opt,--jobs,$(JOBS)) $(if $(QUIET),--quiet)
+BEV_ARGS     := $(call opt,--gsd,$(GSD)) $(call opt,--patch-size,$(PATCH_SIZE)) \
+                $(call opt,--overlap,$(OVERLAP)) $(call opt,--bounds,$(BOUNDS)) \
+                $(call opt,--up,$(UP)) $(COMMON_FLAGS) $(BEV_FLAGS)
+SEGMENT_ARGS := $(call opt,--backend,$(BACKEND)) $(call opt,--model,$(MODEL)) \
+                $(call opt,--dilate,$(DILATE)) $(call opt,--min-height,$(MIN_HEIGHT)) \
+                $(COMMON_FLAGS) $(SEGMENT_FLAGS)
+INPAINT_ARGS := $(call opt,--color-method,$(COLOR_METHOD)) \
+                $(call opt,--height-method,$(HEIGHT_METHOD)) $(COMMON_FLAGS) $(INPAINT_FLAGS)
+REMESH_ARGS  := $(call opt,--merge-distance,$(MERGE_DISTANCE)) $(COMMON_FLAGS) $(REMESH_FLAGS)
+BAKE_ARGS    := $(call opt,--gutter,$(GUTTER)) $(call opt,--feather,$(FEATHER)) \
+                $(COMMON_FLAGS) $(BAKE_FLAGS)
+
+# ONNX Runtime comes from PyPI's wheel (no download at build or run time beyond PyPI).
+ORT_VERSION := 1.31.1
+ORT_LIB     := $(CURDIR)/.ort/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION)
+export ORT_DYLIB_PATH ?= $(ORT_LIB)
+VENV := $(CURDIR)/.venv
+export DEOCCLUDE_PYTHON ?= $(VENV)/bin/python
+
+.PHONY: help build all demo demo-autzen report view test setup ort venv node bench \
+        bench-deps bench-pipeline lint fmt clean-demo
+
+help:
+	@sed -n '2,12p' Makefile | sed 's/^# \{0,1\}//'
+
+# Cargo decides what is stale; as an order-only prerequisite this never makes a stage
+# output out of date by itself.
+build:
+	$(CARGO) build $(CARGO_PROFILE_FLAG) --workspace --bins
+
+# ---------------------------------------------------------------------------------------
+# The pipeline on any mesh: make all MESH=map.glb OUT=dir
+OUT  ?= out/run
+MESH ?=
+
+define pipeline
+# $(1) = output folder, $(2) = input mesh
+$(1)/scene/manifest.json: $(2) | build
+	$$(BEV_RENDER) --mesh $(2) --out $(1)/scene $$(BEV_ARGS)
+
+$(1)/masks/manifest.json: $(1)/scene/manifest.json | build
+	$$(SEGMENT) --scene $(1)/scene --out $(1)/masks $$(SEGMENT_ARGS)
+
+$(1)/inpainted/manifest.json: $(1)/scene/manifest.json $(1)/masks/manifest.json \
+                              $$(wildcard $(1)/masks/*.png) | build
+	$$(INPAINT) --scene $(1)/scene --masks $(1)/masks --out $(1)/inpainted $$(INPAINT_ARGS) \
+	    $$(if $$(wildcard $(1)/truth/manifest.json),--truth $(1)/truth)
+
+$(1)/remeshed.glb: $(2) $(1)/scene/manifest.json $(1)/masks/manifest.json \
+                   $(1)/inpainted/manifest.json | build
+	$$(REMESH) --mesh $(2) --scene $(1)/scene --masks $(1)/masks \
+	    --inpainted $(1)/inpainted --out $$@ $$(REMESH_ARGS)
+
+$(1)/baked.glb: $(1)/remeshed.glb $(1)/scene/manifest.json $(1)/masks/manifest.json \
+                $(1)/inpainted/manifest.json | build
+	$$(TEXTURE_BAKE) --mesh $(1)/remeshed.glb --scene $(1)/scene --masks $(1)/masks \
+	    --inpainted $(1)/inpainted --out $$@ $$(BAKE_ARGS)
+endef
+
+ifneq ($(strip $(MESH)),)
+$(eval $(call pipeline,$(OUT),$(MESH)))
+all: $(OUT)/baked.glb
+	@echo "deocclude: results in $(OUT)/ (remeshed.glb, baked.glb, scene/, masks/, inpainted/)" >&2
+else
+all:
+	@echo "usage: make all MESH=path/to/map.glb OUT=dir" >&2; exit 2
+endif
+
+# ---------------------------------------------------------------------------------------
+# The demo: a generated port with known ground truth.
+DEMO        := out/demo
+DEMO_PRESET ?= demo
+DEMO_MESH   := $(DEMO)/input/port.glb
+DEMO_CLEAN  := $(DEMO)/input/port-clean.glb
+
+$(DEMO)/input/port.json: | build
+	$(GEN_SCENE) --out $(DEMO)/input --preset $(DEMO_PRESET)
+$(DEMO_MESH) $(DEMO_CLEAN): $(DEMO)/input/port.json ;
+
+# Truth: the clean mesh rendered with the same flags, plus the generator's occluder and
+# shadow masks on the same patches.
+$(DEMO)/truth/manifest.json: $(DEMO_CLEAN) | build
+	$(BEV_RENDER) --mesh $(DEMO_CLEAN) --out $(DEMO)/truth $(BEV_ARGS)
+$(DEMO)/truth-masks/manifest.json: $(DEMO)/input/port.json $(DEMO)/scene/manifest.json | build
+	$(GEN_SCENE) truth-masks --port $(DEMO)/input/port.json --scene $(DEMO)/scene \
+	    --out $(DEMO)/truth-masks
+
+ifeq ($(strip $(MESH)),)
+$(eval $(call pipeline,$(DEMO),$(DEMO_MESH)))
+endif
+$(DEMO)/inpainted/manifest.json: $(DEMO)/truth/manifest.json
+
+demo: $(DEMO)/baked.glb $(DEMO)/truth-masks/manifest.json
+	@echo "deocclude demo: results in $(DEMO)/" >&2
+	@echo "  cleaned mesh:  $(DEMO)/remeshed.glb (TEXCOORD_1 atlas), $(DEMO)/baked.glb (rebaked texture)" >&2
+	@echo "  intermediates: $(DEMO)/scene, $(DEMO)/masks, $(DEMO)/inpainted (metrics.json)" >&2
+
+AUTZEN := ../shared/data/autzen-lot-north/lot-north-textured.glb
+demo-autzen:
+	@test -f $(AUTZEN) || { echo "demo-autzen: $(AUTZEN) not found" >&2; exit 2; }
+	$(MAKE) all MESH=$(AUTZEN) OUT=out/autzen
+
+clean-demo:
+	rm -rf out/demo out/autzen
+
+# ---------------------------------------------------------------------------------------
+# Tests: everything they need is installed under this folder.
+setup: ort venv node
+
+ort: $(ORT_LIB)
+$(ORT_LIB):
+	$(PYTHON) -m pip install --quiet --disable-pip-version-check --no-deps \
+	    --target .ort onnxruntime==$(ORT_VERSION)
+	test -f $@
+
+venv: $(VENV)/.installed
+$(VENV)/.installed: requirements-test.txt
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements-test.txt
+	touch $@
+
+node: tools/node_modules/.package-lock.json
+tools/node_modules/.package-lock.json: tools/package.json tools/package-lock.json
+	npm ci --prefix tools --no-audit --no-fund
+	touch $@
+
+test: setup
+	$(CARGO) build --workspace --bins
+	$(CARGO) test --workspace
+
+lint:
+	$(CARGO) fmt --all --check
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+
+fmt:
+	$(CARGO) fmt --all
+
+# ---------------------------------------------------------------------------------------
+# Benchmarks (release). Peers run with $(DEOCCLUDE_PYTHON) when `make bench-deps` installed them.
+bench-deps: venv
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r bench/requirements.txt
+
+bench: ort
+	$(CARGO) bench --workspace
