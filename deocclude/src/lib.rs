@@ -13,6 +13,7 @@ pub mod grid;
 pub mod manifest;
 pub mod mesh;
 pub mod mosaic;
+pub mod onnx;
 pub mod progress;
 pub mod raster;
 
