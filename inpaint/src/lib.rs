@@ -1,4 +1,6 @@
-//! `inpaint` stage (not built yet).
+//! `inpaint` stage.
+pub mod patchmatch;
+pub mod solve;
 
 /// Runs the stage.
 pub fn run() -> anyhow::Result<()> {
