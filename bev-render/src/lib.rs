@@ -1,6 +1,28 @@
-//! `bev-render` stage (not built yet).
+//! `bev-render`: a textured mesh in, orthographic bird's-eye-view patches out.
+//!
+//! The first stage of the pipeline (paper, Section III): an orthographic camera looks
+//! straight down on the mesh and renders, per patch of the global grid
+//! ([`deocclude::grid::Grid`]), a color image and an exact height map. Output, one scene
+//! folder:
+//!
+//! ```text
+//! manifest.json        deocclude::manifest::SceneManifest (grid, cameras, files)
+//! color/<id>.png       RGB8 (sRGB), black where nothing was hit
+//! height/<id>.exr      f32 scene Z (= world Z), NaN where nothing was hit
+//! height16/<id>.tif    16-bit, normalized between height_min and height_max
+//! coverage/<id>.png    Gray8, 255 where the mesh was hit
+//! ```
+//!
+//! Library use: [`Renderer`] draws single patches in memory ([`Renderer::render_patch`]);
+//! [`render_scene`] does the whole folder exactly as the command line does.
 
-/// Runs the stage.
-pub fn run() -> anyhow::Result<()> {
-    anyhow::bail!("bev-render is not built yet")
-}
+mod cli;
+pub mod raster;
+pub mod scene;
+pub mod texture;
+
+pub use cli::{Cli, run, run_with};
+pub use raster::{Bins, DrawOptions, PatchRaster, Renderer};
+pub use scene::{
+    GsdSource, Plan, RenderOptions, RenderStats, derive_gsd, plan, render_plan, render_scene,
+};

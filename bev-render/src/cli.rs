@@ -1,0 +1,149 @@
+//! The command line.
+
+use crate::scene::{self, GsdSource, RenderOptions};
+use anyhow::{Context, Result};
+use clap::{Parser, ValueEnum};
+use deocclude::grid::Bounds;
+use deocclude::manifest::SourceInfo;
+use deocclude::mesh::{self, MeshLimits, UpAxis};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Up {
+    /// Y is up (glTF's convention; the default for .glb/.gltf).
+    Y,
+    /// Z is up (the default for .obj, usual for geospatial data).
+    Z,
+}
+
+/// Render a textured mesh top-down (orthographic) into overlapping BEV patches: color,
+/// exact height (EXR f32 and 16-bit TIFF) and coverage per patch, plus manifest.json.
+#[derive(Debug, Parser)]
+#[command(
+    name = "bev-render",
+    version,
+    after_help = "Examples:
+  bev-render --mesh port.glb --out scene
+  bev-render --mesh lot.glb --out scene --gsd 0.25 --patch-size 1024 --overlap 0.5
+  bev-render --mesh tile.obj --out scene --bounds 0,0,500,300 --up z --jobs 2 --quiet
+
+The output folder is written only when complete: on error it is left as it was."
+)]
+pub struct Cli {
+    /// Input mesh: .glb, .gltf (external or embedded buffers/images) or .obj (+ .mtl).
+    #[arg(long, value_name = "FILE")]
+    pub mesh: PathBuf,
+    /// Output scene folder (replaced as a whole when the render succeeds).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Ground sampling distance in metres per pixel. Default: about one texel per pixel
+    /// (median texel size on the ground), or the mesh's vertex spacing without textures.
+    #[arg(long, value_name = "M")]
+    pub gsd: Option<f64>,
+    /// Side of the square patches in pixels.
+    #[arg(long, value_name = "PX", default_value_t = 2048)]
+    pub patch_size: u32,
+    /// Fraction of a patch shared with each neighbour, in [0, 1).
+    #[arg(long, value_name = "F", default_value_t = 0.5)]
+    pub overlap: f64,
+    /// Area to render, scene frame (world minus the mesh origin), metres. Default: the
+    /// mesh's XY extent.
+    #[arg(long, value_name = "MINX,MINY,MAXX,MAXY", allow_hyphen_values = true)]
+    pub bounds: Option<String>,
+    /// Up axis of the input file; default: by format (glTF y, OBJ z).
+    #[arg(long, value_enum)]
+    pub up: Option<Up>,
+    /// Worker threads (default: all cores).
+    #[arg(long, value_name = "N")]
+    pub jobs: Option<usize>,
+    /// No progress bar and no summary.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the stage with the process's arguments.
+pub fn run() -> Result<()> {
+    run_with(Cli::parse())
+}
+
+fn format_of(path: &Path) -> String {
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
+}
+
+/// Runs the stage with parsed arguments.
+pub fn run_with(cli: Cli) -> Result<()> {
+    let t0 = Instant::now();
+    let bounds = cli.bounds.as_deref().map(Bounds::parse).transpose()?;
+    if cli.patch_size == 0 {
+        anyhow::bail!("--patch-size must be at least 1 pixel");
+    }
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = cli.jobs {
+        if j == 0 {
+            anyhow::bail!("--jobs must be at least 1");
+        }
+        pool = pool.num_threads(j);
+    }
+    let pool = pool.build().context("cannot start the worker threads")?;
+    let up = cli.up.map(|u| match u {
+        Up::Y => UpAxis::Y,
+        Up::Z => UpAxis::Z,
+    });
+    let format = format_of(&cli.mesh);
+    let mesh = pool.install(|| mesh::load(&cli.mesh, up, &MeshLimits::default()))?;
+    let up_used = up.unwrap_or(if format == "obj" {
+        UpAxis::Z
+    } else {
+        UpAxis::Y
+    });
+    let source = SourceInfo {
+        path: cli.mesh.display().to_string(),
+        sha256: deocclude::fsx::sha256_file(&cli.mesh)?,
+        format,
+        up_axis: up_used.as_str().into(),
+    };
+    let opts = RenderOptions {
+        gsd: cli.gsd,
+        patch_size: cli.patch_size,
+        overlap: cli.overlap,
+        bounds,
+        quiet: cli.quiet,
+    };
+    let plan = scene::plan(&mesh, &opts)?;
+    let g = plan.grid;
+    if !cli.quiet {
+        let why = match plan.gsd_source {
+            GsdSource::Given => "",
+            GsdSource::Texture => " (derived: about one texel per pixel; set with --gsd)",
+            GsdSource::VertexSpacing => {
+                " (derived from the vertex spacing, no texture; set with --gsd)"
+            }
+        };
+        eprintln!("bev-render: gsd {} m/px{why}", g.gsd);
+    }
+    let (manifest, stats) =
+        pool.install(|| scene::render_plan(&mesh, source, &plan, cli.quiet, &cli.out))?;
+    if !cli.quiet {
+        let secs = t0.elapsed().as_secs_f64();
+        eprintln!(
+            "bev-render: {} patches ({}×{}) of {}² px at {} m/px from {} triangles, height \
+             {:.3}..{:.3} m → {} ({:.1} MB) in {:.2} s, {:.1} Mpx/s",
+            manifest.patches.len(),
+            g.cols,
+            g.rows,
+            g.patch_size,
+            g.gsd,
+            stats.triangles,
+            manifest.height_min,
+            manifest.height_max,
+            cli.out.display(),
+            stats.bytes_written as f64 / 1e6,
+            secs,
+            stats.pixels as f64 / 1e6 / secs
+        );
+    }
+    Ok(())
+}

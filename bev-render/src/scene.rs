@@ -1,0 +1,409 @@
+//! A whole scene: choosing the grid, rendering every patch in parallel, encoding the
+//! four layers and the manifest into a staging folder that replaces `out` only once
+//! complete.
+
+use crate::raster::{Bins, DrawOptions, MAX_EXTENT_PX, PatchRaster, Renderer};
+use deocclude::error::{Error, Result};
+use deocclude::fsx::StagingDir;
+use deocclude::grid::{Bounds, Grid};
+use deocclude::manifest::{
+    self, MANIFEST_FILE, PatchEntry, PatchFiles, SceneManifest, SourceInfo, ToolInfo,
+};
+use deocclude::mesh::{self, Mesh};
+use deocclude::raster;
+use rayon::prelude::*;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Largest number of patches a scene may have; beyond it the GSD is surely a mistake.
+pub const MAX_PATCHES: usize = 100_000;
+
+/// What to render.
+#[derive(Debug, Clone)]
+pub struct RenderOptions {
+    /// Metres per pixel; derived from the mesh when `None` ([`derive_gsd`]).
+    pub gsd: Option<f64>,
+    pub patch_size: u32,
+    /// Fraction of a patch shared with its neighbour, in `[0, 1)`.
+    pub overlap: f64,
+    /// Scene-frame rectangle; the mesh's XY extent when `None`.
+    pub bounds: Option<Bounds>,
+    /// Hides the progress bar.
+    pub quiet: bool,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        // The paper's patches: 2048 px with 50 % overlap.
+        RenderOptions {
+            gsd: None,
+            patch_size: 2048,
+            overlap: 0.5,
+            bounds: None,
+            quiet: true,
+        }
+    }
+}
+
+/// Where a derived GSD came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GsdSource {
+    Given,
+    Texture,
+    VertexSpacing,
+}
+
+/// The grid and camera of a scene, decided before anything is drawn.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub grid: Grid,
+    pub bounds: Bounds,
+    pub gsd_source: GsdSource,
+    pub height_min: f64,
+    pub height_max: f64,
+    pub eye_z: f64,
+    pub near: f64,
+    pub far: f64,
+}
+
+/// Rounds to two significant digits (0.457 → 0.46, 0.1249 → 0.12).
+fn round_sensible(x: f64) -> f64 {
+    let e = x.log10().floor() - 1.0;
+    let g = 10f64.powf(e);
+    let r = (x / g).round() * g;
+    // Print-friendly: drop the binary noise of the multiplication.
+    format!("{r:.12}").parse().unwrap_or(r)
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    Some(*m)
+}
+
+fn xy_area(p: &[[f32; 3]], t: &[u32; 3]) -> f64 {
+    let [a, b, c] = t.map(|i| p[i as usize]);
+    let (x1, y1) = (b[0] as f64 - a[0] as f64, b[1] as f64 - a[1] as f64);
+    let (x2, y2) = (c[0] as f64 - a[0] as f64, c[1] as f64 - a[1] as f64);
+    0.5 * (x1 * y2 - x2 * y1).abs()
+}
+
+/// The GSD a mesh deserves: the median over textured triangles of the ground size of one
+/// texel, `sqrt(XY area / texel area)`, so a pixel is about a texel; without textures the
+/// median vertex spacing `sqrt(2 · XY area)` (the cell size of a gridded mesh). Rounded
+/// to two significant digits. `None` when no triangle faces up.
+pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
+    let mut texel = vec![];
+    let mut spacing = vec![];
+    for p in &mesh.primitives {
+        let tex = p
+            .material
+            .and_then(|m| mesh.materials.get(m))
+            .and_then(|m| m.base_color_texture.as_ref());
+        let uvs = tex.and_then(|t| {
+            if t.tex_coord == 0 {
+                p.uv0.as_ref()
+            } else {
+                p.uv1.as_ref()
+            }
+        });
+        let size = tex
+            .and_then(|t| mesh.images.get(t.image))
+            .map(|i| (i.image.width() as f64, i.image.height() as f64));
+        for t in &p.indices {
+            let a = xy_area(&p.positions, t);
+            if !(a > 0.0) {
+                continue;
+            }
+            spacing.push((2.0 * a).sqrt());
+            if let (Some(uvs), Some((w, h))) = (uvs, size) {
+                let [u0, u1, u2] = t.map(|i| uvs[i as usize]);
+                let ta = 0.5
+                    * (((u1[0] - u0[0]) as f64) * ((u2[1] - u0[1]) as f64)
+                        - ((u2[0] - u0[0]) as f64) * ((u1[1] - u0[1]) as f64))
+                        .abs()
+                    * w
+                    * h;
+                if ta > 0.0 {
+                    texel.push((a / ta).sqrt());
+                }
+            }
+        }
+    }
+    if let Some(m) = median(texel) {
+        return Some((round_sensible(m), GsdSource::Texture));
+    }
+    median(spacing).map(|m| (round_sensible(m), GsdSource::VertexSpacing))
+}
+
+/// Decides the grid: bounds (default: the mesh's XY extent, which must be met by any
+/// bounds given), GSD, patches, and the camera above the mesh's top.
+pub fn plan(mesh: &Mesh, opts: &RenderOptions) -> Result<Plan> {
+    let (lo, hi) =
+        mesh::bounding_box(mesh).ok_or_else(|| Error::invalid("the mesh has no triangles"))?;
+    let mesh_xy = Bounds {
+        min_x: lo[0] as f64,
+        min_y: lo[1] as f64,
+        max_x: hi[0] as f64,
+        max_y: hi[1] as f64,
+    };
+    if opts.patch_size == 0 {
+        return Err(Error::invalid("--patch-size must be at least 1 pixel"));
+    }
+    if opts.patch_size > 16384 {
+        return Err(Error::invalid(format!(
+            "--patch-size {} is above the largest raster the contract allows (16384)",
+            opts.patch_size
+        )));
+    }
+    let bounds = match opts.bounds {
+        Some(b) => {
+            // A mesh that is a line or a point along one axis still "meets" bounds
+            // containing it.
+            let meets = b.min_x <= mesh_xy.max_x
+                && mesh_xy.min_x <= b.max_x
+                && b.min_y <= mesh_xy.max_y
+                && mesh_xy.min_y <= b.max_y;
+            if !meets {
+                return Err(Error::invalid(format!(
+                    "bounds {},{},{},{} miss the mesh, whose XY extent is {},{},{},{} (scene frame)",
+                    b.min_x,
+                    b.min_y,
+                    b.max_x,
+                    b.max_y,
+                    mesh_xy.min_x,
+                    mesh_xy.min_y,
+                    mesh_xy.max_x,
+                    mesh_xy.max_y
+                )));
+            }
+            b
+        }
+        None => {
+            if !(mesh_xy.width() > 0.0 && mesh_xy.height() > 0.0) {
+                return Err(Error::invalid(
+                    "the mesh has no extent in X or Y: nothing to see from above",
+                ));
+            }
+            mesh_xy
+        }
+    };
+    let (gsd, gsd_source) = match opts.gsd {
+        Some(g) => (g, GsdSource::Given),
+        None => derive_gsd(mesh).ok_or_else(|| {
+            Error::invalid("cannot derive a GSD: no triangle faces up; pass --gsd")
+        })?,
+    };
+    let grid = Grid::covering(&bounds, gsd, opts.patch_size, opts.overlap)?;
+    if grid.patch_count() > MAX_PATCHES {
+        return Err(Error::invalid(format!(
+            "{}×{} = {} patches of {} px at {gsd} m/px: more than {MAX_PATCHES}; choose a \
+             coarser --gsd or smaller --bounds",
+            grid.cols,
+            grid.rows,
+            grid.patch_count(),
+            opts.patch_size
+        )));
+    }
+    let far_px = [
+        (mesh_xy.min_x - grid.x0).abs(),
+        (mesh_xy.max_x - grid.x0).abs(),
+        (grid.y0 - mesh_xy.min_y).abs(),
+        (grid.y0 - mesh_xy.max_y).abs(),
+    ]
+    .into_iter()
+    .fold(0.0f64, f64::max)
+        / gsd;
+    if !(far_px < MAX_EXTENT_PX) {
+        return Err(Error::invalid(format!(
+            "the mesh reaches {far_px:.0} px from the grid corner at {gsd} m/px (limit \
+             {MAX_EXTENT_PX}): choose a coarser --gsd"
+        )));
+    }
+    let (zmin, zmax) = (lo[2] as f64, hi[2] as f64);
+    let margin = (0.01 * (zmax - zmin)).max(1.0);
+    let eye_z = zmax + margin;
+    Ok(Plan {
+        grid,
+        bounds,
+        gsd_source,
+        height_min: zmin,
+        height_max: zmax,
+        eye_z,
+        near: 0.0,
+        far: eye_z - zmin + margin,
+    })
+}
+
+fn to_array(m: glam::DMat4) -> [f64; 16] {
+    m.to_cols_array()
+}
+
+/// Figures of a finished render.
+#[derive(Debug, Clone)]
+pub struct RenderStats {
+    pub triangles: usize,
+    /// Triangle references after binning (a triangle counts once per patch it reaches).
+    pub binned: usize,
+    pub pixels: u64,
+    pub bytes_written: u64,
+}
+
+/// The manifest entries of a plan, without touching the disk.
+pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManifest {
+    let g = &plan.grid;
+    let proj = to_array(g.projection_matrix(plan.near, plan.far));
+    let mut patches = Vec::with_capacity(g.patch_count());
+    for row in 0..g.rows {
+        for col in 0..g.cols {
+            let id = manifest::patch_id(row, col);
+            let (x0, y0) = g.patch_nw(row, col);
+            patches.push(PatchEntry {
+                files: PatchFiles {
+                    color: format!("color/{id}.png"),
+                    height: format!("height/{id}.exr"),
+                    height16: format!("height16/{id}.tif"),
+                    coverage: format!("coverage/{id}.png"),
+                },
+                id,
+                row,
+                col,
+                x0,
+                y0,
+                width: g.patch_size,
+                height: g.patch_size,
+                view: to_array(g.view_matrix(row, col, plan.eye_z)),
+                projection: proj,
+            });
+        }
+    }
+    SceneManifest {
+        version: deocclude::CONTRACT_VERSION,
+        tool: ToolInfo::new("bev-render", env!("CARGO_PKG_VERSION")),
+        source,
+        origin: mesh.origin,
+        crs: None,
+        bounds: plan.bounds,
+        grid: *g,
+        height_min: plan.height_min,
+        height_max: plan.height_max,
+        eye_z: plan.eye_z,
+        near: plan.near,
+        far: plan.far,
+        patches,
+    }
+}
+
+fn file_len(p: &Path) -> u64 {
+    std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)
+}
+
+/// Encodes one patch's four layers (in parallel) into the staging folder.
+fn write_patch(
+    staging: &StagingDir,
+    entry: &PatchEntry,
+    r: &PatchRaster,
+    hmin: f64,
+    hmax: f64,
+) -> Result<u64> {
+    let f = &entry.files;
+    let (pc, ph, p16, pcov) = (
+        staging.file(&f.color)?,
+        staging.file(&f.height)?,
+        staging.file(&f.height16)?,
+        staging.file(&f.coverage)?,
+    );
+    let ((a, b), (c, d)) = rayon::join(
+        || {
+            rayon::join(
+                || raster::write_png(&pc, &r.color),
+                || raster::write_exr(&ph, &r.height),
+            )
+        },
+        || {
+            rayon::join(
+                || raster::write_tiff16(&p16, &raster::normalize16(&r.height, hmin, hmax)),
+                || raster::write_png(&pcov, &r.coverage),
+            )
+        },
+    );
+    a?;
+    b?;
+    c?;
+    d?;
+    Ok([&pc, &ph, &p16, &pcov].iter().map(|p| file_len(p)).sum())
+}
+
+/// Renders `mesh` into the scene folder `out` (see the crate docs for the layout) and
+/// returns the manifest written. Uses the current rayon pool. `out` is replaced only when
+/// everything is written; on error it is left as it was.
+pub fn render_scene(
+    mesh: &Mesh,
+    source: SourceInfo,
+    opts: &RenderOptions,
+    out: &Path,
+) -> Result<(SceneManifest, RenderStats)> {
+    let plan = plan(mesh, opts)?;
+    render_plan(mesh, source, &plan, opts.quiet, out)
+}
+
+/// [`render_scene`] with a plan already made (e.g. to print it first).
+pub fn render_plan(
+    mesh: &Mesh,
+    source: SourceInfo,
+    plan: &Plan,
+    quiet: bool,
+    out: &Path,
+) -> Result<(SceneManifest, RenderStats)> {
+    let renderer = Renderer::new(mesh)?;
+    let bins: Bins = renderer.bin(&plan.grid);
+    let manifest = manifest_for(plan, mesh, source);
+    let staging = StagingDir::new(out)?;
+    let bar = deocclude::progress::bar(manifest.patches.len() as u64, "patches", quiet);
+    let bytes = AtomicU64::new(0);
+    manifest
+        .patches
+        .par_iter()
+        .enumerate()
+        .try_for_each(|(i, entry)| -> Result<()> {
+            let r = renderer.render_patch(
+                &plan.grid,
+                entry.row,
+                entry.col,
+                bins.patch(i),
+                DrawOptions::default(),
+            );
+            let n = write_patch(&staging, entry, &r, plan.height_min, plan.height_max)?;
+            bytes.fetch_add(n, Ordering::Relaxed);
+            bar.inc(1);
+            Ok(())
+        })?;
+    bar.finish_and_clear();
+    let mpath = staging.path().join(MANIFEST_FILE);
+    deocclude::fsx::write_json_atomic(&mpath, &manifest)?;
+    let bytes = bytes.into_inner() + file_len(&mpath);
+    staging.commit()?;
+    let stats = RenderStats {
+        triangles: mesh.triangle_count(),
+        binned: bins.total_refs(),
+        pixels: manifest.patches.len() as u64 * (plan.grid.patch_size as u64).pow(2),
+        bytes_written: bytes,
+    };
+    Ok((manifest, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sensible_rounding() {
+        assert_eq!(round_sensible(0.457), 0.46);
+        assert_eq!(round_sensible(0.1249), 0.12);
+        assert_eq!(round_sensible(0.1), 0.1);
+        assert_eq!(round_sensible(12.7), 13.0);
+    }
+}
