@@ -1,4 +1,7 @@
-//! `texture-bake` stage (not built yet).
+//! `texture-bake`: bakes the inpainted BEV color into a mesh's original texture atlas.
+pub mod charts;
+pub mod maskfield;
+pub mod uvraster;
 
 /// Runs the stage.
 pub fn run() -> anyhow::Result<()> {

@@ -1,0 +1,422 @@
+//! The removal mask as one global field over the BEV lattice, and the blend weight.
+//!
+//! Masks come per patch; through the contract's overlap rule ([`mosaic::locate`]) they form
+//! one global mask. Only the window of global pixels around the masked ones is kept (plus a
+//! margin), so a city-sized scene with a few vehicles costs a few megabytes.
+//!
+//! Support and weight. A texel takes part in the blend exactly where
+//! [`mosaic::sample_mask`] would say "masked" at its position (nearest global pixel), so
+//! texels outside the mask stay bit for bit. Inside, the weight ramps with the Euclidean
+//! distance `d` (BEV pixels) from the pixel centre to the nearest unmasked pixel centre:
+//! `w = min(1, d / feather)`; `feather ≤ 1` gives a hard mask (`d ≥ 1` inside). The ramp is
+//! the feather: the inpainted color fades in over the mask's first `feather` pixels rather
+//! than starting with a step at its border.
+//!
+//! [`MaskField::touches`] is the conservative triangle test: a triangle is baked when its
+//! footprint (XY) meets the closed square of any masked pixel, whichever part of it does.
+
+use deocclude::grid::Grid;
+use deocclude::mosaic;
+use image::GrayImage;
+
+/// The global mask window with blend weights.
+#[derive(Debug, Clone)]
+pub struct MaskField {
+    grid: Grid,
+    /// Global pixel of the window's top-left pixel.
+    gc0: i64,
+    gr0: i64,
+    w: usize,
+    h: usize,
+    /// Blend weight per window pixel, 0 where unmasked.
+    weight: Vec<f32>,
+    /// Summed-area table of "masked" over the window, `(w + 1)·(h + 1)`.
+    sat: Vec<u32>,
+    masked: u64,
+}
+
+/// Pixels of margin around the masked pixels: keeps every window border pixel unmasked,
+/// so the distance transform needs no special case at the window edge.
+const MARGIN: i64 = 2;
+
+impl MaskField {
+    /// Builds the field from the per-patch masks (row-major, as the scene lists patches;
+    /// value ≥ 128 = masked, as [`mosaic::sample_mask`] reads them).
+    pub fn new(grid: &Grid, masks: &[GrayImage], feather: f64) -> Self {
+        // The owned masked pixels, found patch by patch.
+        let mut owned: Vec<(i64, i64)> = vec![];
+        for row in 0..grid.rows {
+            for col in 0..grid.cols {
+                let idx = (row * grid.cols + col) as usize;
+                let m = &masks[idx];
+                let (pc0, pr0) = grid.patch_origin_px(row, col);
+                for (x, y, p) in m.enumerate_pixels() {
+                    if p.0[0] < 128 {
+                        continue;
+                    }
+                    let (gc, gr) = (pc0 as i64 + x as i64, pr0 as i64 + y as i64);
+                    if mosaic::locate(grid, gc, gr).is_some_and(|(i, _, _)| i == idx) {
+                        owned.push((gc, gr));
+                    }
+                }
+            }
+        }
+        Self::from_pixels(grid, &owned, feather)
+    }
+
+    /// Builds the field from a list of masked global pixels.
+    pub fn from_pixels(grid: &Grid, owned: &[(i64, i64)], feather: f64) -> Self {
+        if owned.is_empty() {
+            return MaskField {
+                grid: *grid,
+                gc0: 0,
+                gr0: 0,
+                w: 0,
+                h: 0,
+                weight: vec![],
+                sat: vec![0],
+                masked: 0,
+            };
+        }
+        let (mut c_lo, mut r_lo, mut c_hi, mut r_hi) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for &(c, r) in owned {
+            c_lo = c_lo.min(c);
+            r_lo = r_lo.min(r);
+            c_hi = c_hi.max(c);
+            r_hi = r_hi.max(r);
+        }
+        let (gc0, gr0) = (c_lo - MARGIN, r_lo - MARGIN);
+        let w = (c_hi - c_lo + 1 + 2 * MARGIN) as usize;
+        let h = (r_hi - r_lo + 1 + 2 * MARGIN) as usize;
+        let mut inside = vec![false; w * h];
+        for &(c, r) in owned {
+            inside[(r - gr0) as usize * w + (c - gc0) as usize] = true;
+        }
+        let d2 = edt_squared(&inside, w, h);
+        let weight = inside
+            .iter()
+            .zip(&d2)
+            .map(|(&m, &d2)| {
+                if !m {
+                    0.0
+                } else if feather <= 1.0 {
+                    1.0
+                } else {
+                    ((d2 as f64).sqrt() / feather).min(1.0) as f32
+                }
+            })
+            .collect();
+        let mut sat = vec![0u32; (w + 1) * (h + 1)];
+        for y in 0..h {
+            let mut run = 0u32;
+            for x in 0..w {
+                run += inside[y * w + x] as u32;
+                sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + run;
+            }
+        }
+        MaskField {
+            grid: *grid,
+            gc0,
+            gr0,
+            w,
+            h,
+            weight,
+            sat,
+            masked: owned.len() as u64,
+        }
+    }
+
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// Number of masked global pixels.
+    pub fn masked_pixels(&self) -> u64 {
+        self.masked
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.masked == 0
+    }
+
+    /// Blend weight at scene-frame `(x, y)` (0 outside the mask).
+    #[inline]
+    pub fn weight(&self, x: f64, y: f64) -> f32 {
+        let (u, v) = self.grid.world_to_pixel(x, y);
+        // The same rounding as `mosaic::sample_mask`.
+        let (gc, gr) = (u.round() as i64 - self.gc0, v.round() as i64 - self.gr0);
+        if gc < 0 || gr < 0 || gc >= self.w as i64 || gr >= self.h as i64 {
+            return 0.0;
+        }
+        self.weight[gr as usize * self.w + gc as usize]
+    }
+
+    /// Masked pixels in the window-clipped global pixel rectangle `[c0, c1] × [r0, r1]`.
+    fn count(&self, c0: i64, r0: i64, c1: i64, r1: i64) -> u32 {
+        let c0 = (c0 - self.gc0).max(0);
+        let r0 = (r0 - self.gr0).max(0);
+        let c1 = (c1 - self.gc0).min(self.w as i64 - 1);
+        let r1 = (r1 - self.gr0).min(self.h as i64 - 1);
+        if c0 > c1 || r0 > r1 {
+            return 0;
+        }
+        let s = self.w + 1;
+        let (c0, r0, c1, r1) = (c0 as usize, r0 as usize, c1 as usize + 1, r1 as usize + 1);
+        self.sat[r1 * s + c1] + self.sat[r0 * s + c0]
+            - self.sat[r0 * s + c1]
+            - self.sat[r1 * s + c0]
+    }
+
+    #[inline]
+    fn masked_at(&self, gc: i64, gr: i64) -> bool {
+        let (c, r) = (gc - self.gc0, gr - self.gr0);
+        c >= 0
+            && r >= 0
+            && c < self.w as i64
+            && r < self.h as i64
+            && self.weight[r as usize * self.w + c as usize] > 0.0
+    }
+
+    /// Whether a triangle given by scene-frame XY corners meets the closed square of any
+    /// masked pixel (conservative: any part of the triangle, not just its vertices).
+    pub fn touches(&self, xy: [[f64; 2]; 3]) -> bool {
+        if self.masked == 0 {
+            return false;
+        }
+        let p: [[f64; 2]; 3] = xy.map(|q| {
+            let (u, v) = self.grid.world_to_pixel(q[0], q[1]);
+            [u, v]
+        });
+        let lo = |k: usize| p[0][k].min(p[1][k]).min(p[2][k]);
+        let hi = |k: usize| p[0][k].max(p[1][k]).max(p[2][k]);
+        // Pixel squares [g − 0.5, g + 0.5] meeting the bounding box.
+        const EPS: f64 = 1e-6;
+        let c0 = (lo(0) - 0.5 - EPS).ceil() as i64;
+        let c1 = (hi(0) + 0.5 + EPS).floor() as i64;
+        let r0 = (lo(1) - 0.5 - EPS).ceil() as i64;
+        let r1 = (hi(1) + 0.5 + EPS).floor() as i64;
+        if self.count(c0, r0, c1, r1) == 0 {
+            return false;
+        }
+        let c0 = c0.max(self.gc0);
+        let r0 = r0.max(self.gr0);
+        let c1 = c1.min(self.gc0 + self.w as i64 - 1);
+        let r1 = r1.min(self.gr0 + self.h as i64 - 1);
+        for gr in r0..=r1 {
+            for gc in c0..=c1 {
+                if self.masked_at(gc, gr) && tri_meets_square(&p, gc as f64, gr as f64, 0.5 + EPS) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
+}
+
+/// Separating-axis test of a (possibly degenerate) triangle against the square of half
+/// side `h` centred at `(cx, cy)`.
+fn tri_meets_square(p: &[[f64; 2]; 3], cx: f64, cy: f64, h: f64) -> bool {
+    for k in 0..2 {
+        let c = if k == 0 { cx } else { cy };
+        let lo = p[0][k].min(p[1][k]).min(p[2][k]);
+        let hi = p[0][k].max(p[1][k]).max(p[2][k]);
+        if lo > c + h || hi < c - h {
+            return false;
+        }
+    }
+    for i in 0..3 {
+        let a = p[i];
+        let b = p[(i + 1) % 3];
+        let n = [a[1] - b[1], b[0] - a[0]];
+        if n[0] == 0.0 && n[1] == 0.0 {
+            continue;
+        }
+        let proj = |q: [f64; 2]| n[0] * q[0] + n[1] * q[1];
+        let t = [proj(p[0]), proj(p[1]), proj(p[2])];
+        let (tl, th) = (t[0].min(t[1]).min(t[2]), t[0].max(t[1]).max(t[2]));
+        let sc = proj([cx, cy]);
+        let sr = h * (n[0].abs() + n[1].abs());
+        if tl > sc + sr || th < sc - sr {
+            return false;
+        }
+    }
+    true
+}
+
+/// Squared Euclidean distance (pixels) from every pixel to the nearest `false` pixel
+/// (Felzenszwalb & Huttenlocher's separable transform; 0 on `false` pixels).
+fn edt_squared(inside: &[bool], w: usize, h: usize) -> Vec<f32> {
+    const INF: f64 = 1e20;
+    let mut g = vec![0f64; w * h];
+    for (gi, &m) in g.iter_mut().zip(inside) {
+        *gi = if m { INF } else { 0.0 };
+    }
+    let mut f = vec![0f64; w.max(h)];
+    let mut d = vec![0f64; w.max(h)];
+    let mut v = vec![0usize; w.max(h)];
+    let mut z = vec![0f64; w.max(h) + 1];
+    for x in 0..w {
+        for y in 0..h {
+            f[y] = g[y * w + x];
+        }
+        dt1d(&f[..h], &mut d[..h], &mut v, &mut z);
+        for y in 0..h {
+            g[y * w + x] = d[y];
+        }
+    }
+    for y in 0..h {
+        f[..w].copy_from_slice(&g[y * w..(y + 1) * w]);
+        dt1d(&f[..w], &mut d[..w], &mut v, &mut z);
+        g[y * w..(y + 1) * w].copy_from_slice(&d[..w]);
+    }
+    g.into_iter().map(|x| x as f32).collect()
+}
+
+fn dt1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    let mut k = 0usize;
+    v[0] = 0;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in 1..n {
+        loop {
+            let p = v[k];
+            let s = ((f[q] + (q * q) as f64) - (f[p] + (p * p) as f64)) / (2.0 * (q - p) as f64);
+            if s <= z[k] && k > 0 {
+                k -= 1;
+                continue;
+            }
+            if s <= z[k] {
+                // k == 0 and the new parabola dominates from −∞.
+                v[0] = q;
+                z[0] = f64::NEG_INFINITY;
+                z[1] = f64::INFINITY;
+                break;
+            }
+            k += 1;
+            v[k] = q;
+            z[k] = s;
+            z[k + 1] = f64::INFINITY;
+            break;
+        }
+    }
+    k = 0;
+    for (q, dq) in d.iter_mut().enumerate().take(n) {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        let dx = q as f64 - p as f64;
+        *dq = dx * dx + f[p];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deocclude::grid::Bounds;
+
+    fn grid() -> Grid {
+        let b = Bounds {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: 10.0,
+            max_y: 10.0,
+        };
+        Grid::covering(&b, 0.1, 64, 0.5).unwrap()
+    }
+
+    #[test]
+    fn edt_matches_brute_force() {
+        let (w, h) = (23, 17);
+        let inside: Vec<bool> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as i64, (i / w) as i64);
+                (x - 11).pow(2) + (y - 8).pow(2) < 40 || (x > 3 && x < 6 && y > 2 && y < 14)
+            })
+            .collect();
+        let d = edt_squared(&inside, w, h);
+        for y in 0..h {
+            for x in 0..w {
+                let mut best = f64::INFINITY;
+                for yy in 0..h {
+                    for xx in 0..w {
+                        if !inside[yy * w + xx] {
+                            let dd = ((x as i64 - xx as i64).pow(2) + (y as i64 - yy as i64).pow(2))
+                                as f64;
+                            best = best.min(dd);
+                        }
+                    }
+                }
+                assert_eq!(d[y * w + x] as f64, best, "at {x},{y}");
+            }
+        }
+    }
+
+    #[test]
+    fn weight_ramps_inside_and_is_zero_outside() {
+        let g = grid();
+        let mut px = vec![];
+        for r in 40..60 {
+            for c in 40..60 {
+                px.push((c, r));
+            }
+        }
+        let f = MaskField::from_pixels(&g, &px, 4.0);
+        let at = |c: f64, r: f64| {
+            let (x, y) = g.pixel_center(c, r);
+            f.weight(x, y)
+        };
+        assert_eq!(at(39.0, 50.0), 0.0);
+        assert_eq!(at(39.4, 50.0), 0.0);
+        assert_eq!(at(40.0, 50.0), 0.25);
+        assert_eq!(at(41.0, 50.0), 0.5);
+        assert_eq!(at(50.0, 50.0), 1.0);
+        // Agrees with the contract's mask sampling everywhere.
+        let masks: Vec<GrayImage> = (0..g.patch_count())
+            .map(|i| {
+                let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
+                let (pc, pr) = g.patch_origin_px(row, col);
+                GrayImage::from_fn(64, 64, |x, y| {
+                    let (c, r) = (pc as i64 + x as i64, pr as i64 + y as i64);
+                    image::Luma([if (40..60).contains(&c) && (40..60).contains(&r) {
+                        255
+                    } else {
+                        0
+                    }])
+                })
+            })
+            .collect();
+        let f2 = MaskField::new(&g, &masks, 4.0);
+        assert_eq!(f2.masked_pixels(), 400);
+        for i in 0..500 {
+            let x = 3.0 + (i as f64 * 0.0137) % 4.0;
+            let y = 3.0 + (i as f64 * 0.0291) % 4.0;
+            assert_eq!(
+                f2.weight(x, y) > 0.0,
+                mosaic::sample_mask(&g, &masks, x, y),
+                "{x},{y}"
+            );
+        }
+    }
+
+    #[test]
+    fn touches_is_conservative_for_thin_and_large_triangles() {
+        let g = grid();
+        let f = MaskField::from_pixels(&g, &[(50, 50)], 1.0);
+        let (cx, cy) = g.pixel_center(50.0, 50.0);
+        // A large triangle whose vertices are all far outside but whose interior covers it.
+        assert!(f.touches([[cx - 5.0, cy - 5.0], [cx + 5.0, cy - 5.0], [cx, cy + 5.0]]));
+        // A sliver passing through the pixel.
+        assert!(f.touches([[cx - 3.0, cy], [cx + 3.0, cy + 0.001], [cx + 3.0, cy]]));
+        // A vertical wall (degenerate in XY) crossing the pixel.
+        assert!(f.touches([[cx - 1.0, cy], [cx + 1.0, cy], [cx + 1.0, cy]]));
+        // Nearby but outside (pixel half side is 0.05 m).
+        assert!(!f.touches([[cx + 0.06, cy], [cx + 1.0, cy], [cx + 0.5, cy + 1.0]]));
+        assert!(!f.touches([
+            [cx + 0.2, cy + 0.2],
+            [cx + 1.0, cy + 0.05],
+            [cx + 0.05, cy + 1.0]
+        ]));
+    }
+}
