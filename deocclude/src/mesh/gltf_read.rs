@@ -1,12 +1,912 @@
 //! glTF 2.0 reader (`.gltf` with external or data-URI buffers and images, `.glb`).
+//!
+//! The `gltf` crate parses and validates the JSON (it is built without its `import`
+//! feature); everything that touches bytes happens here, so that every external path goes
+//! through [`fsx::safe_join`], every declared size is checked against [`MeshLimits`]
+//! before anything is allocated for it, and every range is checked before it is read.
+//! Damaged or hostile files end in an [`Error`] naming the file, never in a panic.
+//!
+//! Node transforms are taken from the raw JSON as f64 (the `gltf` crate stores them as
+//! f32, which would cost UTM-sized translations their centimetres) and composed in f64;
+//! the origin ([`Mesh::origin`], see the rule in [`crate::mesh`]) is subtracted before the
+//! result is rounded to f32.
 
-use super::{Mesh, MeshLimits, UpAxis};
+use super::{
+    Material, Mesh, MeshLimits, Primitive, Texture, TextureRef, UpAxis, Wrap, from_scene, to_scene,
+};
 use crate::error::{Error, Result};
-use std::path::Path;
+use crate::fsx;
+use base64::Engine as _;
+use glam::{DMat3, DMat4, DQuat, DVec3};
+use gltf::accessor::{DataType, Dimensions};
+use gltf::mesh::{Mode, Semantic};
+use std::borrow::Cow;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 
-pub fn load(path: &Path, _up: UpAxis, _limits: &MeshLimits) -> Result<Mesh> {
-    Err(Error::invalid(format!(
-        "{}: glTF reading is not built yet",
-        path.display()
-    )))
+/// Largest JSON part a glTF may have, on top of its buffers.
+const MAX_JSON_BYTES: u64 = 256 << 20;
+
+/// Reads a `.gltf` or `.glb` file (the content decides: GLB starts with `glTF`).
+/// `up` names the file's up axis; external files are resolved against `path`'s folder.
+pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
+    let bytes = read_limited(
+        path,
+        limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES),
+        "file size",
+    )?;
+    load_from_bytes(&bytes, path, up, limits)
+}
+
+/// Reads glTF or GLB bytes as if they had been read from `path` (which names the file in
+/// errors and whose folder external URIs are resolved against), and validates the mesh.
+pub fn load_from_bytes(bytes: &[u8], path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
+    if bytes.is_empty() {
+        return Err(Error::format(path, "empty file"));
+    }
+    let is_glb = bytes.starts_with(b"glTF");
+    let ext_glb = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
+    if ext_glb && !is_glb {
+        let magic: Vec<u8> = bytes.iter().take(4).copied().collect();
+        return Err(Error::format(
+            path,
+            format!(
+                "not a binary glTF file (magic {:?}, expected \"glTF\")",
+                String::from_utf8_lossy(&magic)
+            ),
+        ));
+    }
+    let (json, bin) = if is_glb {
+        split_glb(bytes, path)?
+    } else {
+        (bytes, None)
+    };
+    let raw: serde_json::Value = serde_json::from_slice(json)
+        .map_err(|e| Error::format(path, format!("invalid glTF JSON: {e}")))?;
+    precheck(&raw, path)?;
+    // The checks above cover the parser's known panics (gltf-json 1.4 indexes POSITION
+    // accessors unchecked while validating); the guard turns any other into an error.
+    let parsed = std::panic::catch_unwind(|| gltf::Gltf::from_slice(json))
+        .map_err(|_| Error::format(path, "invalid glTF: the glTF parser failed"))?;
+    let gltf =
+        parsed.map_err(|e| Error::format(path, format!("invalid glTF: {}", gltf_error(&e))))?;
+    let reader = Reader::new(&gltf.document, &raw, bin, path, limits)?;
+    let mesh = reader.mesh(up)?;
+    mesh.validate(path)?;
+    Ok(mesh)
+}
+
+/// Checks the references that the `gltf` crate's validation itself follows unchecked.
+fn precheck(raw: &serde_json::Value, path: &Path) -> Result<()> {
+    let count = |k: &str| raw.get(k).and_then(|v| v.as_array()).map_or(0, |a| a.len());
+    let accessors = count("accessors");
+    let meshes = raw.get("meshes").and_then(|v| v.as_array());
+    for (mi, m) in meshes.into_iter().flatten().enumerate() {
+        let prims = m.get("primitives").and_then(|v| v.as_array());
+        for (pi, p) in prims.into_iter().flatten().enumerate() {
+            let attrs = p.get("attributes").and_then(|v| v.as_object());
+            let refs = attrs
+                .into_iter()
+                .flatten()
+                .map(|(k, v)| (k.as_str(), v))
+                .chain(p.get("indices").map(|v| ("indices", v)));
+            for (what, v) in refs {
+                if v.as_u64().is_some_and(|a| a as usize >= accessors) {
+                    return Err(Error::format(
+                        path,
+                        format!(
+                            "invalid glTF: mesh {mi} primitive {pi}: {what} refers to accessor {v}, \
+                             which does not exist ({accessors} accessors)"
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn gltf_error(e: &gltf::Error) -> String {
+    match e {
+        gltf::Error::Validation(list) => list
+            .iter()
+            .take(5)
+            .map(|(p, err)| format!("{p}: {err}"))
+            .collect::<Vec<_>>()
+            .join("; "),
+        other => other.to_string(),
+    }
+}
+
+/// Reads a whole file, refusing files larger than `limit` before reading them.
+fn read_limited(path: &Path, limit: u64, what: &'static str) -> Result<Vec<u8>> {
+    let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    if len > limit {
+        return Err(Error::Limit {
+            path: path.to_path_buf(),
+            what,
+            value: len,
+            limit,
+        });
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    f.take(limit)
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    Ok(bytes)
+}
+
+fn le_u32(b: &[u8], at: usize) -> Option<u32> {
+    let s = b.get(at..at.checked_add(4)?)?;
+    Some(u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
+}
+
+/// Splits a GLB into its JSON chunk and optional BIN chunk, checking every length.
+fn split_glb<'a>(b: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [u8]>)> {
+    let bad = |msg: String| Error::format(path, msg);
+    if b.len() < 12 {
+        return Err(bad(format!(
+            "truncated GLB: {} bytes, the header alone has 12",
+            b.len()
+        )));
+    }
+    let version = le_u32(b, 4).unwrap_or(0);
+    if version != 2 {
+        return Err(bad(format!(
+            "unsupported GLB version {version} (expected 2)"
+        )));
+    }
+    let length = le_u32(b, 8).unwrap_or(0) as usize;
+    if length > b.len() {
+        return Err(bad(format!(
+            "truncated GLB: the header says {length} bytes, the file has {}",
+            b.len()
+        )));
+    }
+    if length < 20 {
+        return Err(bad(format!(
+            "GLB too short ({length} bytes) for a JSON chunk"
+        )));
+    }
+    let body = &b[..length];
+    let mut at = 12usize;
+    let mut json = None;
+    let mut bin = None;
+    while at < body.len() {
+        let (Some(clen), Some(ctype)) = (le_u32(body, at), le_u32(body, at + 4)) else {
+            return Err(bad(format!("truncated GLB: chunk header at byte {at}")));
+        };
+        let start = at + 8;
+        let end = start
+            .checked_add(clen as usize)
+            .filter(|&e| e <= body.len())
+            .ok_or_else(|| {
+                bad(format!(
+                    "truncated GLB: chunk at byte {at} has {clen} bytes, only {} remain",
+                    body.len().saturating_sub(start)
+                ))
+            })?;
+        let data = &body[start..end];
+        match &ctype.to_le_bytes() {
+            b"JSON" if json.is_none() && at == 12 => json = Some(data),
+            b"BIN\0" if json.is_some() && bin.is_none() => bin = Some(data),
+            b"JSON" | b"BIN\0" => {
+                return Err(bad(format!("misplaced GLB chunk at byte {at}")));
+            }
+            // Unknown chunks are to be ignored (glTF 2.0 § 4.4.3.1).
+            _ if json.is_some() => {}
+            _ => return Err(bad("the first GLB chunk is not JSON".into())),
+        }
+        at = end.next_multiple_of(4);
+    }
+    let json = json.ok_or_else(|| bad("GLB without a JSON chunk".into()))?;
+    Ok((json, bin))
+}
+
+/// Decodes `%XX` escapes of a URI reference (glTF URIs are RFC 3986 references).
+fn percent_decode(s: &str) -> Option<String> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// A URI's bytes: a base64 `data:` URI, or a relative file inside the glTF's folder.
+/// `what` names the referencing object in errors; at most `max` bytes are read.
+fn uri_bytes(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<(Vec<u8>, PathBuf)> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (header, payload) = rest
+            .split_once(',')
+            .ok_or_else(|| Error::format(gltf_path, format!("{what}: malformed data URI")))?;
+        if !header.ends_with(";base64") {
+            return Err(Error::format(
+                gltf_path,
+                format!("{what}: only base64 data URIs are supported"),
+            ));
+        }
+        let decoded_len = (payload.len() as u64 / 4) * 3;
+        if decoded_len > max.saturating_add(3) {
+            return Err(Error::Limit {
+                path: gltf_path.to_path_buf(),
+                what: "data URI size",
+                value: decoded_len,
+                limit: max,
+            });
+        }
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(payload.trim_end())
+            .map_err(|e| Error::format(gltf_path, format!("{what}: bad base64 data URI: {e}")))?;
+        return Ok((bytes, gltf_path.to_path_buf()));
+    }
+    let scheme_end = uri.find(':');
+    if let Some(k) = scheme_end
+        && k > 1
+        && uri[..k]
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c))
+    {
+        return Err(Error::UnsafePath {
+            path: gltf_path.to_path_buf(),
+            found: uri.to_string(),
+            why: "only relative paths and data: URIs are allowed",
+        });
+    }
+    let rel = percent_decode(uri).ok_or_else(|| Error::UnsafePath {
+        path: gltf_path.to_path_buf(),
+        found: uri.to_string(),
+        why: "malformed percent escape",
+    })?;
+    let dir = gltf_path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let file = fsx::safe_join(dir, &rel, gltf_path)?;
+    let read = || -> std::io::Result<Vec<u8>> {
+        let f = std::fs::File::open(&file)?;
+        let mut v = Vec::new();
+        f.take(max.saturating_add(1)).read_to_end(&mut v)?;
+        Ok(v)
+    };
+    let bytes = read().map_err(|e| {
+        Error::format(
+            gltf_path,
+            format!("{what}: cannot read {}: {e}", file.display()),
+        )
+    })?;
+    if bytes.len() as u64 > max {
+        return Err(Error::Limit {
+            path: file,
+            what: "external file size",
+            value: bytes.len() as u64,
+            limit: max,
+        });
+    }
+    Ok((bytes, file))
+}
+
+/// One component read from little-endian bytes.
+type Conv<T> = fn(&[u8]) -> T;
+
+fn float_conv(t: DataType, normalized: bool) -> Conv<f32> {
+    match (t, normalized) {
+        (DataType::F32, _) => |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+        (DataType::U8, true) => |b| b[0] as f32 / 255.0,
+        (DataType::I8, true) => |b| (b[0] as i8 as f32 / 127.0).max(-1.0),
+        (DataType::U16, true) => |b| u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
+        (DataType::I16, true) => |b| (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
+        (DataType::U32, true) => {
+            |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / u32::MAX as f32
+        }
+        (DataType::U8, false) => |b| b[0] as f32,
+        (DataType::I8, false) => |b| b[0] as i8 as f32,
+        (DataType::U16, false) => |b| u16::from_le_bytes([b[0], b[1]]) as f32,
+        (DataType::I16, false) => |b| i16::from_le_bytes([b[0], b[1]]) as f32,
+        (DataType::U32, false) => |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32,
+    }
+}
+
+fn index_conv(t: DataType) -> Option<Conv<u32>> {
+    match t {
+        DataType::U8 => Some(|b| b[0] as u32),
+        DataType::U16 => Some(|b| u16::from_le_bytes([b[0], b[1]]) as u32),
+        DataType::U32 => Some(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+        _ => None,
+    }
+}
+
+fn wrap(w: gltf::texture::WrappingMode) -> Wrap {
+    use gltf::texture::WrappingMode as W;
+    match w {
+        W::Repeat => Wrap::Repeat,
+        W::ClampToEdge => Wrap::ClampToEdge,
+        W::MirroredRepeat => Wrap::MirroredRepeat,
+    }
+}
+
+fn raw_f64s<const N: usize>(v: Option<&serde_json::Value>) -> Option<[f64; N]> {
+    let a = v?.as_array()?;
+    if a.len() != N {
+        return None;
+    }
+    let mut out = [0.0; N];
+    for (o, x) in out.iter_mut().zip(a) {
+        *o = x.as_f64()?;
+    }
+    Some(out)
+}
+
+struct Reader<'a> {
+    doc: &'a gltf::Document,
+    raw: &'a serde_json::Value,
+    buffers: Vec<Cow<'a, [u8]>>,
+    path: &'a Path,
+    limits: &'a MeshLimits,
+}
+
+impl<'a> Reader<'a> {
+    fn new(
+        doc: &'a gltf::Document,
+        raw: &'a serde_json::Value,
+        bin: Option<&'a [u8]>,
+        path: &'a Path,
+        limits: &'a MeshLimits,
+    ) -> Result<Self> {
+        let mut buffers = Vec::new();
+        for b in doc.buffers() {
+            let i = b.index();
+            let declared = b.length() as u64;
+            if declared > limits.max_buffer_bytes {
+                return Err(Error::Limit {
+                    path: path.to_path_buf(),
+                    what: "buffer byteLength",
+                    value: declared,
+                    limit: limits.max_buffer_bytes,
+                });
+            }
+            let data: Cow<'a, [u8]> = match b.source() {
+                gltf::buffer::Source::Bin => Cow::Borrowed(bin.ok_or_else(|| {
+                    Error::format(
+                        path,
+                        format!("buffer {i} refers to the GLB BIN chunk, which is missing"),
+                    )
+                })?),
+                gltf::buffer::Source::Uri(uri) => {
+                    Cow::Owned(uri_bytes(uri, path, &format!("buffer {i}"), declared)?.0)
+                }
+            };
+            if (data.len() as u64) < declared {
+                return Err(Error::format(
+                    path,
+                    format!(
+                        "buffer {i} has {} bytes, shorter than its byteLength {declared}",
+                        data.len()
+                    ),
+                ));
+            }
+            let data = match data {
+                Cow::Borrowed(d) => Cow::Borrowed(&d[..declared as usize]),
+                Cow::Owned(mut d) => {
+                    d.truncate(declared as usize);
+                    Cow::Owned(d)
+                }
+            };
+            buffers.push(data);
+        }
+        Ok(Reader {
+            doc,
+            raw,
+            buffers,
+            path,
+            limits,
+        })
+    }
+
+    fn err(&self, msg: impl std::fmt::Display) -> Error {
+        Error::format(self.path, msg)
+    }
+
+    fn view_bytes(&self, view: &gltf::buffer::View) -> Result<&[u8]> {
+        let buf = &self.buffers[view.buffer().index()];
+        view.offset()
+            .checked_add(view.length())
+            .filter(|&end| end <= buf.len())
+            .map(|end| &buf[view.offset()..end])
+            .ok_or_else(|| {
+                self.err(format!(
+                    "bufferView {} (bytes {}..+{}) lies outside buffer {} ({} bytes)",
+                    view.index(),
+                    view.offset(),
+                    view.length(),
+                    view.buffer().index(),
+                    buf.len()
+                ))
+            })
+    }
+
+    /// Reads every component of an accessor (dense part, then sparse substitution),
+    /// checking all ranges first. Returns the values, `count × components` long.
+    fn gather<T: Copy + Default>(
+        &self,
+        acc: &gltf::Accessor,
+        what: &str,
+        conv: Conv<T>,
+    ) -> Result<Vec<T>> {
+        let ai = acc.index();
+        let bad = |msg: String| self.err(format!("accessor {ai} ({what}): {msg}"));
+        if matches!(
+            acc.dimensions(),
+            Dimensions::Mat2 | Dimensions::Mat3 | Dimensions::Mat4
+        ) {
+            return Err(bad("matrix accessors are not supported here".into()));
+        }
+        let n = acc.count();
+        let comps = acc.dimensions().multiplicity();
+        let csize = acc.data_type().size();
+        let elem = comps * csize;
+        let total_bytes = (n as u64).saturating_mul(elem as u64);
+        if total_bytes > self.limits.max_buffer_bytes {
+            return Err(Error::Limit {
+                path: self.path.to_path_buf(),
+                what: "accessor size",
+                value: total_bytes,
+                limit: self.limits.max_buffer_bytes,
+            });
+        }
+        let mut out = vec![T::default(); n * comps];
+        if let Some(view) = acc.view() {
+            let data = self.view_bytes(&view)?;
+            let stride = view.stride().unwrap_or(elem);
+            if stride < elem {
+                return Err(bad(format!(
+                    "byteStride {stride} is smaller than an element ({elem} bytes)"
+                )));
+            }
+            let off = acc.offset();
+            if n > 0 {
+                let need = (n as u64 - 1)
+                    .checked_mul(stride as u64)
+                    .and_then(|x| x.checked_add(off as u64 + elem as u64));
+                if need.is_none_or(|need| need > data.len() as u64) {
+                    return Err(bad(format!(
+                        "{n} elements at offset {off} with stride {stride} read past bufferView {} ({} bytes)",
+                        view.index(),
+                        data.len()
+                    )));
+                }
+            }
+            for (i, o) in out.chunks_exact_mut(comps).enumerate() {
+                let base = off + i * stride;
+                for (c, v) in o.iter_mut().enumerate() {
+                    let p = base + c * csize;
+                    *v = conv(&data[p..p + csize]);
+                }
+            }
+        }
+        if let Some(sp) = acc.sparse() {
+            let sc = sp.count();
+            if sc > n {
+                return Err(bad(format!("sparse count {sc} exceeds count {n}")));
+            }
+            let iv = sp.indices();
+            let isize_ = match iv.index_type() {
+                gltf::accessor::sparse::IndexType::U8 => 1,
+                gltf::accessor::sparse::IndexType::U16 => 2,
+                gltf::accessor::sparse::IndexType::U32 => 4,
+            };
+            let idata = self.view_bytes(&iv.view())?;
+            let ioff = iv.offset();
+            if ioff as u64 + (sc * isize_) as u64 > idata.len() as u64 {
+                return Err(bad("sparse indices read past their bufferView".into()));
+            }
+            let vv = sp.values();
+            let vdata = self.view_bytes(&vv.view())?;
+            let voff = vv.offset();
+            if voff as u64 + (sc as u64) * (elem as u64) > vdata.len() as u64 {
+                return Err(bad("sparse values read past their bufferView".into()));
+            }
+            for k in 0..sc {
+                let ib = &idata[ioff + k * isize_..];
+                let idx = match isize_ {
+                    1 => ib[0] as usize,
+                    2 => u16::from_le_bytes([ib[0], ib[1]]) as usize,
+                    _ => u32::from_le_bytes([ib[0], ib[1], ib[2], ib[3]]) as usize,
+                };
+                if idx >= n {
+                    return Err(bad(format!(
+                        "sparse index {idx} out of range ({n} elements)"
+                    )));
+                }
+                for c in 0..comps {
+                    let p = voff + k * elem + c * csize;
+                    out[idx * comps + c] = conv(&vdata[p..p + csize]);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    fn floats<const N: usize>(
+        &self,
+        acc: &gltf::Accessor,
+        what: &str,
+        dims: Dimensions,
+    ) -> Result<Vec<[f32; N]>> {
+        if acc.dimensions() != dims {
+            return Err(self.err(format!(
+                "accessor {} ({what}): type {:?}, expected {dims:?}",
+                acc.index(),
+                acc.dimensions()
+            )));
+        }
+        let flat = self.gather(acc, what, float_conv(acc.data_type(), acc.normalized()))?;
+        Ok(flat
+            .chunks_exact(N)
+            .map(|c| std::array::from_fn(|k| c[k]))
+            .collect())
+    }
+
+    /// A vertex attribute with `n` elements, or `None` when the primitive lacks it.
+    fn attribute<const N: usize>(
+        &self,
+        prim: &gltf::Primitive,
+        sem: Semantic,
+        n: usize,
+        dims: Dimensions,
+    ) -> Result<Option<Vec<[f32; N]>>> {
+        let what = sem.to_string();
+        let Some(acc) = prim.get(&sem) else {
+            return Ok(None);
+        };
+        if acc.count() != n {
+            return Err(self.err(format!(
+                "accessor {} ({what}) has {} elements, POSITION has {n}",
+                acc.index(),
+                acc.count()
+            )));
+        }
+        self.floats(&acc, &what, dims).map(Some)
+    }
+
+    fn colors(&self, prim: &gltf::Primitive, n: usize) -> Result<Option<Vec<[f32; 4]>>> {
+        let Some(acc) = prim.get(&Semantic::Colors(0)) else {
+            return Ok(None);
+        };
+        match acc.dimensions() {
+            Dimensions::Vec4 => self.attribute(prim, Semantic::Colors(0), n, Dimensions::Vec4),
+            Dimensions::Vec3 => Ok(self
+                .attribute::<3>(prim, Semantic::Colors(0), n, Dimensions::Vec3)?
+                .map(|v| v.into_iter().map(|c| [c[0], c[1], c[2], 1.0]).collect())),
+            d => Err(self.err(format!(
+                "accessor {} (COLOR_0): type {d:?}, expected Vec3 or Vec4",
+                acc.index()
+            ))),
+        }
+    }
+
+    /// A node's local transform in f64, from the raw JSON where possible.
+    fn local_matrix(&self, node: &gltf::Node) -> DMat4 {
+        let raw = self.raw.get("nodes").and_then(|n| n.get(node.index()));
+        let field = |k: &str| raw.and_then(|r| r.get(k));
+        if let Some(m) = raw_f64s::<16>(field("matrix")) {
+            return DMat4::from_cols_array(&m);
+        }
+        let (t32, r32, s32) = node.transform().decomposed();
+        let t = raw_f64s::<3>(field("translation")).unwrap_or(t32.map(f64::from));
+        let r = raw_f64s::<4>(field("rotation")).unwrap_or(r32.map(f64::from));
+        let s = raw_f64s::<3>(field("scale")).unwrap_or(s32.map(f64::from));
+        let q = DQuat::from_xyzw(r[0], r[1], r[2], r[3]);
+        let q = if q.length_squared() > 0.0 && q != DQuat::IDENTITY {
+            q.normalize()
+        } else {
+            DQuat::IDENTITY
+        };
+        DMat4::from_scale_rotation_translation(DVec3::from(s), q, DVec3::from(t))
+    }
+
+    /// The root nodes to draw: the default scene's, else scene 0's, else every node
+    /// without a parent. Refuses hierarchies that are not disjoint trees (the spec's
+    /// rule), which also rules out cycles and exponential instancing.
+    fn roots(&self) -> Result<Vec<usize>> {
+        let n = self.doc.nodes().len();
+        let mut parent = vec![None::<usize>; n];
+        for node in self.doc.nodes() {
+            for c in node.children() {
+                if let Some(p) = parent[c.index()] {
+                    return Err(self.err(format!(
+                        "node {} has two parents ({p} and {}): not a tree",
+                        c.index(),
+                        node.index()
+                    )));
+                }
+                parent[c.index()] = Some(node.index());
+            }
+        }
+        let scene = self
+            .doc
+            .default_scene()
+            .or_else(|| self.doc.scenes().next());
+        let roots: Vec<usize> = match scene {
+            Some(s) => s.nodes().map(|n| n.index()).collect(),
+            None => (0..n).filter(|&i| parent[i].is_none()).collect(),
+        };
+        let mut seen = vec![false; n];
+        for &r in &roots {
+            if parent[r].is_some() {
+                return Err(self.err(format!("scene root node {r} has a parent")));
+            }
+            if std::mem::replace(&mut seen[r], true) {
+                return Err(self.err(format!("scene lists node {r} twice")));
+            }
+        }
+        Ok(roots)
+    }
+
+    fn images(&self) -> Result<Vec<Texture>> {
+        let json = self.doc.as_json();
+        let mut out = Vec::with_capacity(json.images.len());
+        for (i, img) in json.images.iter().enumerate() {
+            let what = format!("image {i}");
+            let (bytes, ctx): (Cow<[u8]>, PathBuf) = match (&img.buffer_view, &img.uri) {
+                (Some(v), _) => {
+                    let view =
+                        self.doc.views().nth(v.value()).ok_or_else(|| {
+                            self.err(format!("{what}: no bufferView {}", v.value()))
+                        })?;
+                    (
+                        Cow::Borrowed(self.view_bytes(&view)?),
+                        PathBuf::from(format!("{} ({what})", self.path.display())),
+                    )
+                }
+                (None, Some(uri)) => {
+                    let (b, p) = uri_bytes(uri, self.path, &what, self.limits.max_buffer_bytes)?;
+                    let p = if p == self.path {
+                        PathBuf::from(format!("{} ({what})", self.path.display()))
+                    } else {
+                        p
+                    };
+                    (Cow::Owned(b), p)
+                }
+                (None, None) => {
+                    return Err(self.err(format!("{what} has neither a bufferView nor a uri")));
+                }
+            };
+            if let Some(m) = &img.mime_type
+                && !matches!(m.0.as_str(), "image/png" | "image/jpeg")
+            {
+                return Err(self.err(format!(
+                    "{what}: unsupported image type {:?} (PNG and JPEG are)",
+                    m.0
+                )));
+            }
+            let decoded = crate::raster::decode_image(&bytes, &ctx)?;
+            out.push(Texture {
+                name: img.name.clone(),
+                image: decoded.to_rgba8(),
+            });
+        }
+        Ok(out)
+    }
+
+    fn materials(&self) -> Vec<Material> {
+        self.doc
+            .materials()
+            .map(|m| {
+                let pbr = m.pbr_metallic_roughness();
+                Material {
+                    name: m.name().map(str::to_string),
+                    base_color_factor: pbr.base_color_factor(),
+                    base_color_texture: pbr.base_color_texture().map(|info| {
+                        let tex = info.texture();
+                        let sampler = tex.sampler();
+                        TextureRef {
+                            image: tex.source().index(),
+                            tex_coord: info.tex_coord(),
+                            wrap_s: wrap(sampler.wrap_s()),
+                            wrap_t: wrap(sampler.wrap_t()),
+                        }
+                    }),
+                    double_sided: m.double_sided(),
+                }
+            })
+            .collect()
+    }
+
+    fn mesh(&self, up: UpAxis) -> Result<Mesh> {
+        let roots = self.roots()?;
+        let root_t: Vec<[f64; 3]> = roots
+            .iter()
+            .filter_map(|&r| self.doc.nodes().nth(r))
+            .map(|n| self.local_matrix(&n).w_axis.truncate().to_array())
+            .collect();
+        let origin = match root_t.first() {
+            Some(t0) if root_t.iter().all(|t| t == t0) => {
+                let s = to_scene(*t0, up);
+                [s[0], s[1], 0.0]
+            }
+            _ => [0.0; 3],
+        };
+        // World → origin-relative, in the file's axes, composed before any vertex is
+        // touched so that an origin-only root transform cancels exactly.
+        let to_rel = DMat4::from_translation(-DVec3::from(from_scene(origin, up)));
+
+        let mut mesh = Mesh {
+            origin,
+            primitives: vec![],
+            materials: self.materials(),
+            images: self.images()?,
+            extras: self.raw.get("extras").cloned(),
+        };
+        let mut triangles = 0u64;
+        let mut stack: Vec<(usize, DMat4)> = roots.iter().rev().map(|&r| (r, to_rel)).collect();
+        while let Some((ni, parent)) = stack.pop() {
+            let Some(node) = self.doc.nodes().nth(ni) else {
+                continue;
+            };
+            let m = parent * self.local_matrix(&node);
+            if let Some(gm) = node.mesh() {
+                for prim in gm.primitives() {
+                    if let Some(p) = self.primitive(&prim, &m, up, &mut triangles)? {
+                        mesh.primitives.push(p);
+                    }
+                }
+            }
+            for c in node.children().collect::<Vec<_>>().into_iter().rev() {
+                stack.push((c.index(), m));
+            }
+        }
+        Ok(mesh)
+    }
+
+    fn primitive(
+        &self,
+        prim: &gltf::Primitive,
+        m: &DMat4,
+        up: UpAxis,
+        triangles: &mut u64,
+    ) -> Result<Option<Primitive>> {
+        let mode = prim.mode();
+        if !matches!(
+            mode,
+            Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan
+        ) {
+            return Ok(None); // points and lines have no surface to render
+        }
+        let linear = DMat3::from_mat4(*m);
+        let det = linear.determinant();
+        if det == 0.0 || !det.is_finite() {
+            return Ok(None); // a zero scale hides the mesh
+        }
+        let pos_acc = prim.get(&Semantic::Positions).ok_or_else(|| {
+            self.err(format!(
+                "mesh primitive {} has no POSITION attribute",
+                prim.index()
+            ))
+        })?;
+        let n = pos_acc.count();
+        if n > u32::MAX as usize {
+            return Err(self.err(format!("primitive with {n} vertices (> 2^32)")));
+        }
+        let idx_acc = prim.indices();
+        let idx_count = idx_acc.as_ref().map_or(n, |a| a.count());
+        let tris = match mode {
+            Mode::Triangles => {
+                if !idx_count.is_multiple_of(3) {
+                    return Err(self.err(format!(
+                        "TRIANGLES primitive with {idx_count} indices (not a multiple of 3)"
+                    )));
+                }
+                idx_count / 3
+            }
+            _ => idx_count.saturating_sub(2),
+        } as u64;
+        *triangles += tris;
+        if *triangles > self.limits.max_triangles {
+            return Err(Error::Limit {
+                path: self.path.to_path_buf(),
+                what: "triangle count",
+                value: *triangles,
+                limit: self.limits.max_triangles,
+            });
+        }
+        let flat: Vec<u32> = match &idx_acc {
+            Some(a) => {
+                let conv = index_conv(a.data_type()).ok_or_else(|| {
+                    self.err(format!(
+                        "accessor {} (indices): component type {:?} is not an unsigned integer",
+                        a.index(),
+                        a.data_type()
+                    ))
+                })?;
+                if a.dimensions() != Dimensions::Scalar {
+                    return Err(self.err(format!("accessor {} (indices) is not SCALAR", a.index())));
+                }
+                let v = self.gather(a, "indices", conv)?;
+                if let Some(bad) = v.iter().find(|&&i| i as usize >= n) {
+                    return Err(self.err(format!(
+                        "accessor {} (indices): vertex index {bad} out of range ({n} vertices)",
+                        a.index()
+                    )));
+                }
+                v
+            }
+            None => (0..n as u32).collect(),
+        };
+        let mut indices: Vec<[u32; 3]> = match mode {
+            Mode::Triangles => flat.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
+            Mode::TriangleStrip => (0..flat.len().saturating_sub(2))
+                .map(|i| {
+                    if i % 2 == 0 {
+                        [flat[i], flat[i + 1], flat[i + 2]]
+                    } else {
+                        [flat[i], flat[i + 2], flat[i + 1]]
+                    }
+                })
+                .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+                .collect(),
+            _ => (0..flat.len().saturating_sub(2))
+                .map(|i| [flat[i + 1], flat[i + 2], flat[0]])
+                .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+                .collect(),
+        };
+        if det < 0.0 {
+            for t in &mut indices {
+                t.swap(1, 2);
+            }
+        }
+
+        let identity = *m == DMat4::IDENTITY;
+        let scene = |p: DVec3| {
+            let s = to_scene(p.to_array(), up);
+            [s[0] as f32, s[1] as f32, s[2] as f32]
+        };
+        let raw_pos = self.floats::<3>(&pos_acc, "POSITION", Dimensions::Vec3)?;
+        let positions = raw_pos
+            .iter()
+            .map(|p| {
+                let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                // Skipping the product keeps the identity case bit-exact (−0.0 included).
+                scene(if identity { p } else { m.transform_point3(p) })
+            })
+            .collect();
+        let normal_m = linear.inverse().transpose();
+        let normals = self
+            .attribute::<3>(prim, Semantic::Normals, n, Dimensions::Vec3)?
+            .map(|v| {
+                v.iter()
+                    .map(|q| {
+                        let q = DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+                        if identity {
+                            scene(q)
+                        } else {
+                            scene((normal_m * q).normalize_or_zero())
+                        }
+                    })
+                    .collect()
+            });
+        let uv0 = self.attribute::<2>(prim, Semantic::TexCoords(0), n, Dimensions::Vec2)?;
+        let uv1 = self.attribute::<2>(prim, Semantic::TexCoords(1), n, Dimensions::Vec2)?;
+        let colors = self.colors(prim, n)?;
+        Ok(Some(Primitive {
+            positions,
+            normals,
+            uv0,
+            uv1,
+            colors,
+            indices,
+            material: prim.material().index(),
+        }))
+    }
 }
