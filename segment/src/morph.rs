@@ -1,0 +1,335 @@
+//! Grey-scale morphology and connected components on whole patches.
+//!
+//! The ground estimate is a grey-scale opening (erosion then dilation) with a flat square
+//! window larger than the largest occluder: everything narrower than the window is cut
+//! away, planes and large flat areas pass unchanged (the opening of a linear function is
+//! exact, also with windows clipped at the patch border). Min and max filters use van Herk
+//! / Gil-Werman, three comparisons per pixel whatever the window, separably (rows, then
+//! columns processed as whole rows so the inner loops vectorise).
+
+use deocclude::raster::HeightMap;
+
+#[derive(Clone, Copy)]
+enum Op {
+    Min,
+    Max,
+}
+
+impl Op {
+    #[inline(always)]
+    fn f(self, a: f32, b: f32) -> f32 {
+        match self {
+            Op::Min => a.min(b),
+            Op::Max => a.max(b),
+        }
+    }
+    fn neutral(self) -> f32 {
+        match self {
+            Op::Min => f32::INFINITY,
+            Op::Max => f32::NEG_INFINITY,
+        }
+    }
+}
+
+/// van Herk / Gil-Werman along one row: `out[i] = op(x[i−r ..= i+r])`, the window clipped
+/// to the row (outside values are the operation's neutral element).
+fn herk_1d(x: &[f32], r: usize, op: Op, g: &mut Vec<f32>, h: &mut Vec<f32>, out: &mut [f32]) {
+    let n = x.len();
+    let k = 2 * r + 1;
+    let m = n + 2 * r;
+    let m = m.div_ceil(k) * k;
+    g.clear();
+    g.resize(m, op.neutral());
+    h.clear();
+    h.resize(m, op.neutral());
+    let e = |i: usize| -> f32 {
+        if i >= r && i - r < n {
+            x[i - r]
+        } else {
+            op.neutral()
+        }
+    };
+    for b in (0..m).step_by(k) {
+        let mut acc = op.neutral();
+        for i in b..b + k {
+            acc = op.f(acc, e(i));
+            g[i] = acc;
+        }
+        let mut acc = op.neutral();
+        for i in (b..b + k).rev() {
+            acc = op.f(acc, e(i));
+            h[i] = acc;
+        }
+    }
+    // Window of output i in the extended array is [i, i + 2r].
+    for i in 0..n {
+        out[i] = op.f(h[i], g[i + 2 * r]);
+    }
+}
+
+fn filter_rows(data: &mut [f32], w: usize, r: usize, op: Op) {
+    let (mut g, mut h) = (Vec::new(), Vec::new());
+    let mut out = vec![0.0f32; w];
+    for row in data.chunks_exact_mut(w) {
+        herk_1d(row, r, op, &mut g, &mut h, &mut out);
+        row.copy_from_slice(&out);
+    }
+}
+
+/// The column pass works on whole rows at a time: the same recurrences as [`herk_1d`],
+/// with each "element" a row vector.
+fn filter_cols(data: &mut [f32], w: usize, hgt: usize, r: usize, op: Op) {
+    let k = 2 * r + 1;
+    let m = (hgt + 2 * r).div_ceil(k) * k;
+    let neutral = op.neutral();
+    let mut g = vec![neutral; m * w];
+    let mut h = vec![neutral; m * w];
+    let src = |i: usize| -> Option<&[f32]> {
+        (i >= r && i - r < hgt).then(|| &data[(i - r) * w..(i - r + 1) * w])
+    };
+    for b in (0..m).step_by(k) {
+        for i in b..b + k {
+            let (prev, cur) = g.split_at_mut(i * w);
+            let cur = &mut cur[..w];
+            match (i == b, src(i)) {
+                (true, Some(s)) => cur.copy_from_slice(s),
+                (true, None) => cur.fill(neutral),
+                (false, Some(s)) => {
+                    let p = &prev[(i - 1) * w..];
+                    for j in 0..w {
+                        cur[j] = op.f(p[j], s[j]);
+                    }
+                }
+                (false, None) => {
+                    let p = &prev[(i - 1) * w..(i - 1) * w + w];
+                    cur.copy_from_slice(p);
+                }
+            }
+        }
+        for i in (b..b + k).rev() {
+            let (cur, next) = h.split_at_mut((i + 1) * w);
+            let cur = &mut cur[i * w..];
+            match (i == b + k - 1, src(i)) {
+                (true, Some(s)) => cur.copy_from_slice(s),
+                (true, None) => cur.fill(neutral),
+                (false, Some(s)) => {
+                    let nx = &next[..w];
+                    for j in 0..w {
+                        cur[j] = op.f(nx[j], s[j]);
+                    }
+                }
+                (false, None) => cur.copy_from_slice(&next[..w]),
+            }
+        }
+    }
+    let mut out = vec![0.0f32; w];
+    for i in 0..hgt {
+        let hh = &h[i * w..(i + 1) * w];
+        let gg = &g[(i + 2 * r) * w..(i + 2 * r + 1) * w];
+        for j in 0..w {
+            out[j] = op.f(hh[j], gg[j]);
+        }
+        data[i * w..(i + 1) * w].copy_from_slice(&out);
+    }
+}
+
+/// Min (`erode`) or max filter over a `(2r+1)²` square, clipped at the borders.
+fn filter2d(data: &mut [f32], w: usize, h: usize, r: usize, op: Op) {
+    if r == 0 || w == 0 || h == 0 {
+        return;
+    }
+    filter_rows(data, w, r, op);
+    filter_cols(data, w, h, r, op);
+}
+
+/// Grey-scale opening of a height map with a `(2r+1)²` square: the ground estimate.
+/// No-surface pixels (NaN) take no part: they are neutral in both filters, and pixels whose
+/// whole window has no surface come out NaN.
+pub fn opening(hm: &HeightMap, r: usize) -> HeightMap {
+    let (w, h) = (hm.width as usize, hm.height as usize);
+    let mut d: Vec<f32> = hm
+        .data
+        .iter()
+        .map(|&v| if v.is_nan() { f32::INFINITY } else { v })
+        .collect();
+    filter2d(&mut d, w, h, r, Op::Min);
+    // A window without surface eroded to +inf; it must not win the max that follows.
+    for v in d.iter_mut() {
+        if *v == f32::INFINITY {
+            *v = f32::NEG_INFINITY;
+        }
+    }
+    filter2d(&mut d, w, h, r, Op::Max);
+    for v in d.iter_mut() {
+        if !v.is_finite() {
+            *v = f32::NAN;
+        }
+    }
+    HeightMap {
+        width: hm.width,
+        height: hm.height,
+        data: d,
+    }
+}
+
+/// 8-connected components of `fg` (row-major `w`×`h`): a label per pixel (0 = background,
+/// components numbered 1.. in scan order) and the number of components.
+pub fn label_components(fg: &[bool], w: usize, h: usize) -> (Vec<u32>, u32) {
+    let mut labels = vec![0u32; w * h];
+    let mut parent: Vec<u32> = vec![0];
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            if !fg[i] {
+                continue;
+            }
+            let mut best = 0u32;
+            let mut neigh = [0u32; 4];
+            let mut nn = 0;
+            if x > 0 && labels[i - 1] != 0 {
+                neigh[nn] = labels[i - 1];
+                nn += 1;
+            }
+            if y > 0 {
+                let up = i - w;
+                if x > 0 && labels[up - 1] != 0 {
+                    neigh[nn] = labels[up - 1];
+                    nn += 1;
+                }
+                if labels[up] != 0 {
+                    neigh[nn] = labels[up];
+                    nn += 1;
+                }
+                if x + 1 < w && labels[up + 1] != 0 {
+                    neigh[nn] = labels[up + 1];
+                    nn += 1;
+                }
+            }
+            for &l in &neigh[..nn] {
+                let root = find(&mut parent, l);
+                if best == 0 || root < best {
+                    best = root;
+                }
+            }
+            if best == 0 {
+                best = parent.len() as u32;
+                parent.push(best);
+            } else {
+                for &l in &neigh[..nn] {
+                    let root = find(&mut parent, l);
+                    if root != best {
+                        parent[root as usize] = best;
+                    }
+                }
+            }
+            labels[i] = best;
+        }
+    }
+    // Compact the roots to 1..n in scan order.
+    let mut map = vec![0u32; parent.len()];
+    let mut n = 0u32;
+    for l in labels.iter_mut() {
+        if *l == 0 {
+            continue;
+        }
+        let root = find(&mut parent, *l) as usize;
+        if map[root] == 0 {
+            n += 1;
+            map[root] = n;
+        }
+        *l = map[root];
+    }
+    (labels, n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn brute(data: &[f32], w: usize, h: usize, r: usize, min: bool) -> Vec<f32> {
+        let mut out = vec![0.0; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut acc = if min {
+                    f32::INFINITY
+                } else {
+                    f32::NEG_INFINITY
+                };
+                for yy in y.saturating_sub(r)..(y + r + 1).min(h) {
+                    for xx in x.saturating_sub(r)..(x + r + 1).min(w) {
+                        let v = data[yy * w + xx];
+                        acc = if min { acc.min(v) } else { acc.max(v) };
+                    }
+                }
+                out[y * w + x] = acc;
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn van_herk_matches_brute_force() {
+        let (w, h) = (37, 23);
+        let data: Vec<f32> = (0..w * h)
+            .map(|i| ((i * 7919) % 101) as f32 * 0.37 - 10.0)
+            .collect();
+        for r in [1, 2, 5, 11, 30] {
+            for min in [true, false] {
+                let mut d = data.clone();
+                filter2d(&mut d, w, h, r, if min { Op::Min } else { Op::Max });
+                assert_eq!(d, brute(&data, w, h, r, min), "r={r} min={min}");
+            }
+        }
+    }
+
+    #[test]
+    fn opening_keeps_planes_and_removes_boxes() {
+        let (w, h) = (120u32, 90u32);
+        let plane = |x: u32, y: u32| 0.02 * x as f32 - 0.03 * y as f32 + 5.0;
+        let mut hm = HeightMap::new(w, h, 0.0);
+        for y in 0..h {
+            for x in 0..w {
+                let boxed = (30..45).contains(&x) && (20..28).contains(&y);
+                hm.set(x, y, plane(x, y) + if boxed { 1.5 } else { 0.0 });
+            }
+        }
+        hm.set(5, 5, f32::NAN);
+        let g = opening(&hm, 10);
+        for y in 0..h {
+            for x in 0..w {
+                if (x, y) == (5, 5) {
+                    continue;
+                }
+                assert!((g.get(x, y) - plane(x, y)).abs() < 1e-4, "{x},{y}");
+            }
+        }
+        // A NaN pixel gets the ground of its window.
+        assert!((g.get(5, 5) - plane(5, 5)).abs() < 1e-4);
+        let all_nan = HeightMap::new(8, 8, f32::NAN);
+        assert!(opening(&all_nan, 2).data.iter().all(|v| v.is_nan()));
+    }
+
+    #[test]
+    fn components_are_8_connected() {
+        #[rustfmt::skip]
+        let img = [
+            1, 0, 0, 1,
+            0, 1, 0, 1,
+            0, 0, 0, 0,
+            1, 1, 0, 1,
+        ];
+        let fg: Vec<bool> = img.iter().map(|&v| v == 1).collect();
+        let (l, n) = label_components(&fg, 4, 4);
+        assert_eq!(n, 4);
+        assert_eq!(l[0], l[5]);
+        assert_eq!(l[3], l[7]);
+        assert_ne!(l[12], l[15]);
+    }
+}

@@ -1,0 +1,444 @@
+//! Mask refinement after any backend: grow to ground, shadow extension, dilation.
+//!
+//! **Grow to ground.** A photogrammetry mesh drapes every occluder with a slope about one
+//! mesh cell wide; a mask tight to the footprint leaves that ramp on the hole border and
+//! every filler then interpolates from it. The mask is grown (8-connected region growing)
+//! over every neighbouring pixel that still stands more than `tol` above the ground
+//! estimate, at most `max_px` pixels beyond the original mask, so its outer border lies on
+//! the ground.
+//!
+//! **Shadows.** A cast shadow is a dark region attached to the object on the side away
+//! from the sun, at most `h / tan(elevation)` long. For every detection we collect the dark
+//! ground pixels attached to it within a search box ([`shadow_evidence`]); the offset of
+//! their centroid from the object's gives a shadow direction per object, the weighted
+//! circular mean over all objects of the scene (with outliers dropped) gives the sun
+//! azimuth, and the median of `atan(h / length)` its elevation ([`estimate_sun`]). Each
+//! mask is then extended over the dark pixels attached to it inside its swept shadow
+//! volume ([`extend_shadow`]).
+
+use crate::region::Region;
+use deocclude::raster::HeightMap;
+use image::RgbImage;
+use std::collections::VecDeque;
+
+const N8: [(i32, i32); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+#[inline]
+fn ndsm(height: &HeightMap, ground: &HeightMap, x: i32, y: i32) -> f32 {
+    let i = y as usize * height.width as usize + x as usize;
+    height.data[i] - ground.data[i]
+}
+
+/// Grows `r` over connected pixels more than `tol` metres above the ground, at most
+/// `max_px` pixels (Chebyshev) beyond the original mask.
+pub fn grow_to_ground(
+    r: &Region,
+    height: &HeightMap,
+    ground: &HeightMap,
+    tol: f32,
+    max_px: u32,
+) -> Region {
+    if max_px == 0 {
+        return r.clone();
+    }
+    let (w, h) = (height.width, height.height);
+    let mut out = r.padded(max_px, w, h);
+    let mut dist: Vec<u32> = out
+        .bits
+        .iter()
+        .map(|&b| if b { 0 } else { u32::MAX })
+        .collect();
+    let mut q: VecDeque<(i32, i32)> = out.pixels().collect();
+    while let Some((x, y)) = q.pop_front() {
+        let d = dist[((y - out.y0) as u32 * out.w + (x - out.x0) as u32) as usize];
+        if d >= max_px {
+            continue;
+        }
+        for (dx, dy) in N8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < out.x0
+                || ny < out.y0
+                || nx >= out.x0 + out.w as i32
+                || ny >= out.y0 + out.h as i32
+            {
+                continue;
+            }
+            let k = ((ny - out.y0) as u32 * out.w + (nx - out.x0) as u32) as usize;
+            if dist[k] != u32::MAX {
+                continue;
+            }
+            let v = ndsm(height, ground, nx, ny);
+            if v > tol {
+                dist[k] = d + 1;
+                out.bits[k] = true;
+                q.push_back((nx, ny));
+            }
+        }
+    }
+    out.trimmed()
+}
+
+/// Height of an object above the ground: the 98th percentile of the nDSM over its mask
+/// (robust to a few spikes), 0 when unknown.
+pub fn object_height(r: &Region, height: &HeightMap, ground: &HeightMap) -> f32 {
+    let mut v: Vec<f32> = r
+        .pixels()
+        .map(|(x, y)| ndsm(height, ground, x, y))
+        .filter(|v| v.is_finite())
+        .collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = ((v.len() - 1) as f64 * 0.98).round() as usize;
+    let (_, kth, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    kth.max(0.0)
+}
+
+/// Rec. 601 luma of a colour patch, one f32 per pixel.
+pub fn luminance(img: &RgbImage) -> Vec<f32> {
+    img.pixels()
+        .map(|p| 0.299 * p.0[0] as f32 + 0.587 * p.0[1] as f32 + 0.114 * p.0[2] as f32)
+        .collect()
+}
+
+/// Parameters of the shadow search.
+#[derive(Debug, Clone, Copy)]
+pub struct ShadowParams {
+    /// A pixel is dark if its luma is below `dark` × the reference ground luma around the
+    /// object (the 75th percentile of the ground ring, robust to the shadow itself).
+    pub dark: f32,
+    /// Lowest sun elevation considered while searching (degrees): bounds the search box.
+    pub min_elevation_deg: f64,
+    /// Longest shadow searched, metres.
+    pub max_length_m: f64,
+    /// nDSM tolerance that separates ground from raised pixels.
+    pub tol: f32,
+}
+
+/// Scene context of one patch the shadow functions read.
+#[derive(Debug)]
+pub struct ShadowCtx<'a> {
+    pub lum: &'a [f32],
+    pub height: &'a HeightMap,
+    pub ground: &'a HeightMap,
+    /// Pixels belonging to any detection of the patch: never shadow, never reference.
+    pub objects: &'a [bool],
+    pub gsd: f64,
+}
+
+impl ShadowCtx<'_> {
+    fn w(&self) -> u32 {
+        self.height.width
+    }
+    fn h(&self) -> u32 {
+        self.height.height
+    }
+    fn idx(&self, x: i32, y: i32) -> usize {
+        y as usize * self.w() as usize + x as usize
+    }
+    fn is_ground(&self, x: i32, y: i32, tol: f32) -> bool {
+        let v = ndsm(self.height, self.ground, x, y);
+        !self.objects[self.idx(x, y)] && !(v > tol)
+    }
+}
+
+/// Reference luma: the 75th percentile of the ground pixels in `search` outside `r`.
+fn reference_luma(r: &Region, search: &Region, ctx: &ShadowCtx<'_>, tol: f32) -> Option<f32> {
+    let mut v = vec![];
+    for j in 0..search.h as i32 {
+        for i in 0..search.w as i32 {
+            let (x, y) = (search.x0 + i, search.y0 + j);
+            if !r.contains(x, y) && ctx.is_ground(x, y, tol) {
+                v.push(ctx.lum[ctx.idx(x, y)]);
+            }
+        }
+    }
+    if v.len() < 16 {
+        return None;
+    }
+    let k = (v.len() - 1) * 3 / 4;
+    let (_, kth, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    Some(*kth)
+}
+
+/// Dark ground pixels 8-connected to `r` inside `search` (a padded copy of `r`), allowed
+/// by `allow`.
+fn attached_dark(
+    r: &Region,
+    search: &Region,
+    ctx: &ShadowCtx<'_>,
+    thr: f32,
+    tol: f32,
+    allow: impl Fn(i32, i32) -> bool,
+) -> Region {
+    let mut out = Region::new(search.x0, search.y0, search.w, search.h);
+    let mut q: VecDeque<(i32, i32)> = r.pixels().collect();
+    let (bx0, by0, bx1, by1) = (out.x0, out.y0, out.x0 + out.w as i32, out.y0 + out.h as i32);
+    let inside = |x: i32, y: i32| x >= bx0 && y >= by0 && x < bx1 && y < by1;
+    while let Some((x, y)) = q.pop_front() {
+        for (dx, dy) in N8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if !inside(nx, ny) || out.contains(nx, ny) || r.contains(nx, ny) {
+                continue;
+            }
+            if ctx.lum[ctx.idx(nx, ny)] < thr && ctx.is_ground(nx, ny, tol) && allow(nx, ny) {
+                out.set(nx, ny, true);
+                q.push_back((nx, ny));
+            }
+        }
+    }
+    out
+}
+
+/// What one object says about the sun.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ShadowEvidence {
+    /// Unit shadow direction in pixel axes (x east, y south).
+    pub dir: (f64, f64),
+    /// Number of attached dark pixels.
+    pub weight: f64,
+    /// Object height, metres, and shadow length beyond the object along `dir`, metres.
+    pub height_m: f64,
+    pub length_m: f64,
+}
+
+/// Collects the dark pixels attached to an object and summarises them.
+pub fn shadow_evidence(
+    r: &Region,
+    obj_height: f32,
+    ctx: &ShadowCtx<'_>,
+    p: &ShadowParams,
+) -> Option<ShadowEvidence> {
+    if obj_height <= p.tol || r.is_empty() {
+        return None;
+    }
+    let reach_m = (obj_height as f64 / p.min_elevation_deg.to_radians().tan()).min(p.max_length_m);
+    let reach = (reach_m / ctx.gsd).ceil().max(3.0) as u32;
+    let search = r.padded(reach, ctx.w(), ctx.h());
+    let refl = reference_luma(r, &search, ctx, p.tol)?;
+    let dark = attached_dark(r, &search, ctx, p.dark * refl, p.tol, |_, _| true);
+    let n = dark.area();
+    // A handful of pixels is texture noise, not a shadow.
+    if n < 8 {
+        return None;
+    }
+    let (cx, cy) = r.centroid()?;
+    let (dx, dy) = dark.centroid()?;
+    let (vx, vy) = (dx - cx, dy - cy);
+    let len = (vx * vx + vy * vy).sqrt();
+    if len < 0.5 {
+        return None;
+    }
+    let dir = (vx / len, vy / len);
+    let proj = |x: i32, y: i32| (x as f64 - cx) * dir.0 + (y as f64 - cy) * dir.1;
+    let obj_far = r.pixels().map(|(x, y)| proj(x, y)).fold(f64::MIN, f64::max);
+    let mut pr: Vec<f64> = dark.pixels().map(|(x, y)| proj(x, y)).collect();
+    pr.sort_by(|a, b| a.total_cmp(b));
+    let far = pr[((pr.len() - 1) as f64 * 0.98).round() as usize];
+    Some(ShadowEvidence {
+        dir,
+        weight: n as f64,
+        height_m: obj_height as f64,
+        length_m: ((far - obj_far).max(0.5)) * ctx.gsd,
+    })
+}
+
+/// Sun position: azimuth clockwise from north and elevation above the horizon, degrees.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Sun {
+    pub azimuth_deg: f64,
+    pub elevation_deg: f64,
+}
+
+impl Sun {
+    /// Unit direction in which shadows fall, in pixel axes (x east, y south).
+    pub fn shadow_dir(&self) -> (f64, f64) {
+        let a = self.azimuth_deg.to_radians();
+        (-a.sin(), a.cos())
+    }
+
+    /// Parses `AZ,EL` in degrees.
+    pub fn parse(s: &str) -> Result<Sun, String> {
+        let v: Vec<f64> = s
+            .split(',')
+            .map(|t| t.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| format!("--sun {s:?}: expected AZ,EL in degrees"))?;
+        if v.len() != 2 || !v.iter().all(|x| x.is_finite()) {
+            return Err(format!("--sun {s:?}: expected AZ,EL in degrees"));
+        }
+        if !(v[1] > 0.0 && v[1] < 90.0) {
+            return Err(format!("--sun {s:?}: elevation must be in (0, 90) degrees"));
+        }
+        Ok(Sun {
+            azimuth_deg: v[0].rem_euclid(360.0),
+            elevation_deg: v[1],
+        })
+    }
+}
+
+fn azimuth_of_shadow(d: (f64, f64)) -> f64 {
+    // Shadow (dx, dy) in pixel axes; the sun lies opposite: east = −dx, north = +dy.
+    (-d.0).atan2(d.1).to_degrees().rem_euclid(360.0)
+}
+
+/// Combines per-object evidence: weighted circular mean of the shadow directions, twice
+/// re-estimated from the objects within 30° of the current mean; elevation from the
+/// median of `atan(h / L)` over the agreeing objects.
+pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
+    if ev.is_empty() {
+        return None;
+    }
+    let mean = |sel: &dyn Fn(&ShadowEvidence) -> bool| -> Option<(f64, f64)> {
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for e in ev.iter().filter(|e| sel(e)) {
+            sx += e.weight * e.dir.0;
+            sy += e.weight * e.dir.1;
+        }
+        let l = (sx * sx + sy * sy).sqrt();
+        (l > 0.0).then(|| (sx / l, sy / l))
+    };
+    let mut d = mean(&|_| true)?;
+    let cos30 = 30f64.to_radians().cos();
+    for _ in 0..2 {
+        let c = d;
+        if let Some(n) = mean(&|e| e.dir.0 * c.0 + e.dir.1 * c.1 >= cos30) {
+            d = n;
+        }
+    }
+    let mut els: Vec<f64> = ev
+        .iter()
+        .filter(|e| e.dir.0 * d.0 + e.dir.1 * d.1 >= cos30 && e.length_m > 0.0)
+        .map(|e| (e.height_m / e.length_m).atan().to_degrees())
+        .collect();
+    if els.is_empty() {
+        return None;
+    }
+    els.sort_by(|a, b| a.total_cmp(b));
+    Some(Sun {
+        azimuth_deg: azimuth_of_shadow(d),
+        elevation_deg: els[els.len() / 2].clamp(1.0, 89.0),
+    })
+}
+
+/// The shadow of one object: dark ground pixels attached to it inside the volume swept by
+/// the object along the shadow direction for `height / tan(elevation)` (+10 %, +2 px).
+pub fn extend_shadow(
+    r: &Region,
+    obj_height: f32,
+    sun: &Sun,
+    ctx: &ShadowCtx<'_>,
+    p: &ShadowParams,
+) -> Region {
+    if obj_height <= p.tol || r.is_empty() {
+        return Region::empty();
+    }
+    let len_m = (obj_height as f64 / sun.elevation_deg.to_radians().tan()).min(p.max_length_m);
+    let len = len_m / ctx.gsd * 1.1 + 2.0;
+    let pad = len.ceil() as u32 + 1;
+    let search = r.padded(pad, ctx.w(), ctx.h());
+    let Some(refl) = reference_luma(r, &search, ctx, p.tol) else {
+        return Region::empty();
+    };
+    // The swept volume, marched from the mask's border pixels in half-pixel steps.
+    let (sx, sy) = sun.shadow_dir();
+    let mut swept = Region::new(search.x0, search.y0, search.w, search.h);
+    let steps = (len * 2.0).ceil() as i32;
+    for (x, y) in r.pixels() {
+        let border = N8.iter().any(|(dx, dy)| !r.contains(x + dx, y + dy));
+        if !border {
+            continue;
+        }
+        for k in 1..=steps {
+            let t = k as f64 * 0.5;
+            let px = (x as f64 + sx * t).round() as i32;
+            let py = (y as f64 + sy * t).round() as i32;
+            if px < swept.x0
+                || py < swept.y0
+                || px >= swept.x0 + swept.w as i32
+                || py >= swept.y0 + swept.h as i32
+            {
+                break;
+            }
+            swept.set(px, py, true);
+        }
+    }
+    let mut sh = attached_dark(r, &search, ctx, p.dark * refl, p.tol, |x, y| {
+        swept.contains(x, y)
+    });
+    // Close pin-holes left by bright texture speckles inside the shadow.
+    for _ in 0..2 {
+        let mut add = vec![];
+        for (x, y) in swept.pixels() {
+            if sh.contains(x, y) || r.contains(x, y) || ctx.objects[ctx.idx(x, y)] {
+                continue;
+            }
+            let n = N8
+                .iter()
+                .filter(|(dx, dy)| sh.contains(x + dx, y + dy) || r.contains(x + dx, y + dy))
+                .count();
+            if n >= 5 {
+                add.push((x, y));
+            }
+        }
+        for (x, y) in add {
+            sh.set(x, y, true);
+        }
+    }
+    sh.trimmed()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sun_direction_conventions() {
+        // Sun in the south casts shadows north (up in the image, −y).
+        let s = Sun {
+            azimuth_deg: 180.0,
+            elevation_deg: 45.0,
+        };
+        let (dx, dy) = s.shadow_dir();
+        assert!(dx.abs() < 1e-12 && (dy + 1.0).abs() < 1e-12);
+        for az in [0.0, 37.0, 135.0, 290.0] {
+            let s = Sun {
+                azimuth_deg: az,
+                elevation_deg: 30.0,
+            };
+            assert!((azimuth_of_shadow(s.shadow_dir()) - az).abs() < 1e-9);
+        }
+        assert!(Sun::parse("120,40").is_ok());
+        assert!(Sun::parse("120").is_err());
+        assert!(Sun::parse("120,95").is_err());
+    }
+
+    #[test]
+    fn grow_reaches_the_ground() {
+        // A 10×10 box of height 2 with a 3 px ramp around it on flat ground.
+        let n = 40u32;
+        let mut hm = HeightMap::new(n, n, 0.0);
+        for y in 0..n as i32 {
+            for x in 0..n as i32 {
+                let d = (15 - x).max(x - 24).max(15 - y).max(y - 24).max(0);
+                hm.set(x as u32, y as u32, (2.0 - d as f32 * 0.6).max(0.0));
+            }
+        }
+        let ground = HeightMap::new(n, n, 0.0);
+        let core = Region::from_fn(15, 15, 10, 10, |_, _| true);
+        let g = grow_to_ground(&core, &hm, &ground, 0.05, 10);
+        assert_eq!(g.bbox(), Some([12, 12, 28, 28]));
+        let capped = grow_to_ground(&core, &hm, &ground, 0.05, 1);
+        assert_eq!(capped.bbox(), Some([14, 14, 26, 26]));
+        assert!((object_height(&core, &hm, &ground) - 2.0).abs() < 1e-6);
+    }
+}
