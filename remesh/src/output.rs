@@ -1,0 +1,551 @@
+//! Assembling the output mesh: the triangles that touch the mask move into new
+//! primitives whose material shows the inpainted orthophoto atlas through `TEXCOORD_1`,
+//! the others stay in their primitive with their material, and the blend mask is stored
+//! as a texture described in the root `extras` (see `docs/remesh.md`).
+
+use crate::atlas::{self, Atlas};
+use crate::geometry::GeometryOutput;
+use crate::inputs::Sampler;
+use deocclude::mesh::{Material, Mesh, Primitive, Texture, TextureRef, Wrap};
+use rayon::prelude::*;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Copy)]
+pub struct AtlasParams {
+    /// Largest page side in texels (GPU texture limit; 8192 is safe on WebGL 2).
+    pub max_side: u32,
+    /// Texels of context around every crop (bilinear filtering and mipmaps read them).
+    pub margin: u32,
+}
+
+impl Default for AtlasParams {
+    fn default() -> Self {
+        AtlasParams {
+            max_side: 8192,
+            margin: 4,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct OutputStats {
+    /// Triangles moved into atlas primitives.
+    pub atlas_triangles: usize,
+    pub atlas_crops: usize,
+    /// `[width, height]` of every atlas page.
+    pub atlas_pages: Vec<[u32; 2]>,
+    pub atlas_texels: u64,
+    /// Crops sampled coarser than one texel per BEV pixel.
+    pub atlas_coarse_crops: usize,
+    pub vertices_out: usize,
+    pub triangles_out: usize,
+}
+
+/// Tiles of `TILE`² global pixels that hold at least one masked pixel: lets the footprint
+/// test skip the (many) triangles far from any mask without touching pixels.
+const TILE: i64 = 32;
+
+struct MaskTiles {
+    cols: i64,
+    rows: i64,
+    set: Vec<bool>,
+}
+
+impl MaskTiles {
+    fn new(s: &Sampler<'_>) -> Self {
+        let g = &s.grid;
+        let (gw, gh) = g.global_size();
+        let cols = (gw as i64 + TILE - 1) / TILE;
+        let rows = (gh as i64 + TILE - 1) / TILE;
+        let marks: Vec<Vec<usize>> = (0..g.patch_count())
+            .into_par_iter()
+            .map(|i| {
+                let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
+                let (oc, or) = g.patch_origin_px(row, col);
+                let m = &s.masks[i];
+                let mut out = vec![];
+                for (px, py, v) in m.enumerate_pixels() {
+                    if v.0[0] < 128 {
+                        continue;
+                    }
+                    let (gc, gr) = (oc as i64 + px as i64, or as i64 + py as i64);
+                    if deocclude::mosaic::locate(g, gc, gr).is_some_and(|(j, _, _)| j == i) {
+                        out.push(((gr / TILE) * cols + gc / TILE) as usize);
+                    }
+                }
+                out.sort_unstable();
+                out.dedup();
+                out
+            })
+            .collect();
+        let mut set = vec![false; (cols * rows) as usize];
+        for v in marks {
+            for t in v {
+                set[t] = true;
+            }
+        }
+        MaskTiles { cols, rows, set }
+    }
+
+    /// Does the triangle (lattice coordinates, edges on integers) cover the centre of a
+    /// masked pixel?
+    fn covers_mask(&self, s: &Sampler<'_>, t: [(f64, f64); 3]) -> bool {
+        let umin = t.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+        let umax = t.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        let vmin = t.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        let vmax = t.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+        // Pixels whose centre (c + 0.5) lies in the box.
+        let c0 = ((umin - 0.5).ceil() as i64).max(0);
+        let c1 = ((umax - 0.5).floor() as i64).min(self.cols * TILE - 1);
+        let r0 = ((vmin - 0.5).ceil() as i64).max(0);
+        let r1 = ((vmax - 0.5).floor() as i64).min(self.rows * TILE - 1);
+        if c0 > c1 || r0 > r1 {
+            return false;
+        }
+        let area = (t[1].0 - t[0].0) * (t[2].1 - t[0].1) - (t[1].1 - t[0].1) * (t[2].0 - t[0].0);
+        if area == 0.0 {
+            return false;
+        }
+        let sgn = area.signum();
+        let inside = |x: f64, y: f64| {
+            (0..3).all(|k| {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                sgn * ((b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0)) >= 0.0
+            })
+        };
+        for tr in r0 / TILE..=r1 / TILE {
+            for tc in c0 / TILE..=c1 / TILE {
+                if !self.set[(tr * self.cols + tc) as usize] {
+                    continue;
+                }
+                for gr in (tr * TILE).max(r0)..=((tr + 1) * TILE - 1).min(r1) {
+                    for gc in (tc * TILE).max(c0)..=((tc + 1) * TILE - 1).min(c1) {
+                        if inside(gc as f64 + 0.5, gr as f64 + 0.5) && s.mask_px(gc, gr) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+fn find(parent: &mut [u32], mut x: u32) -> u32 {
+    while parent[x as usize] != x {
+        let p = parent[x as usize];
+        parent[x as usize] = parent[p as usize];
+        x = p;
+    }
+    x
+}
+
+/// Which alive triangles touch the mask: a corner inside it, or a masked pixel centre
+/// under the triangle (what a BEV render of it would show).
+pub fn touching(mesh: &Mesh, g: &GeometryOutput, s: &Sampler<'_>) -> Vec<Vec<bool>> {
+    let tiles = MaskTiles::new(s);
+    mesh.primitives
+        .iter()
+        .enumerate()
+        .map(|(pi, prim)| {
+            prim.indices
+                .par_iter()
+                .enumerate()
+                .map(|(t, tri)| {
+                    if !g.alive[pi][t] {
+                        return false;
+                    }
+                    if tri.iter().any(|&v| g.in_mask[pi][v as usize]) {
+                        return true;
+                    }
+                    let c = tri.map(|v| {
+                        let p = g.positions[pi][v as usize];
+                        s.to_lattice(p[0] as f64, p[1] as f64)
+                    });
+                    tiles.covers_mask(s, c)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Builds the output mesh.
+pub fn assemble(
+    mesh: &Mesh,
+    g: &GeometryOutput,
+    s: &Sampler<'_>,
+    params: &AtlasParams,
+) -> (Mesh, OutputStats) {
+    let touch = touching(mesh, g, s);
+    let mut stats = OutputStats::default();
+
+    // Groups of atlas triangles connected through final points.
+    let npoints = g
+        .point
+        .iter()
+        .flatten()
+        .copied()
+        .max()
+        .map_or(0, |m| m as usize + 1);
+    let mut parent: Vec<u32> = (0..npoints as u32).collect();
+    let mut atlas_tris: Vec<(usize, usize)> = vec![];
+    for (pi, prim) in mesh.primitives.iter().enumerate() {
+        for (t, tri) in prim.indices.iter().enumerate() {
+            if !touch[pi][t] {
+                continue;
+            }
+            atlas_tris.push((pi, t));
+            let p = tri.map(|v| g.point[pi][v as usize]);
+            let a = find(&mut parent, p[0]);
+            for &q in &p[1..] {
+                let b = find(&mut parent, q);
+                if a != b {
+                    parent[b as usize] = a;
+                }
+            }
+        }
+    }
+    stats.atlas_triangles = atlas_tris.len();
+    let lat = |pi: usize, v: u32| {
+        let p = g.positions[pi][v as usize];
+        s.to_lattice(p[0] as f64, p[1] as f64)
+    };
+    let tri_box = |pi: usize, t: usize| {
+        let tri = mesh.primitives[pi].indices[t];
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for &v in &tri {
+            let (u, w) = lat(pi, v);
+            b = [b[0].min(u), b[1].min(w), b[2].max(u), b[3].max(w)];
+        }
+        b
+    };
+    let union_box = |a: [f64; 4], b: [f64; 4]| {
+        [
+            a[0].min(b[0]),
+            a[1].min(b[1]),
+            a[2].max(b[2]),
+            a[3].max(b[3]),
+        ]
+    };
+    // Group → (bbox, triangles).
+    let mut groups: crate::fxhash::FxHashMap<u32, ([f64; 4], Vec<usize>)> =
+        crate::fxhash::map_with_capacity(64);
+    for (k, &(pi, t)) in atlas_tris.iter().enumerate() {
+        let v = mesh.primitives[pi].indices[t][0];
+        let root = find(&mut parent, g.point[pi][v as usize]);
+        let b = tri_box(pi, t);
+        let e = groups.entry(root).or_insert((
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            vec![],
+        ));
+        e.0 = union_box(e.0, b);
+        e.1.push(k);
+    }
+    let mut groups: Vec<([f64; 4], Vec<usize>)> = groups.into_values().collect();
+    groups.sort_by_key(|g| g.1[0]);
+    // Cut groups wider than a page into chunks by triangle centroid.
+    let fit = (params.max_side - 2 * params.margin) as f64;
+    let chunk = (params.max_side / 2) as f64;
+    let mut crops = vec![];
+    let mut crop_of = vec![0usize; atlas_tris.len()];
+    for (b, tris) in groups {
+        if b[2] - b[0] <= fit && b[3] - b[1] <= fit {
+            for &k in &tris {
+                crop_of[k] = crops.len();
+            }
+            crops.push(atlas::crop_for(b, params.margin, params.max_side));
+            continue;
+        }
+        let mut chunks: std::collections::BTreeMap<(i64, i64), ([f64; 4], Vec<usize>)> =
+            Default::default();
+        for &k in &tris {
+            let (pi, t) = atlas_tris[k];
+            let tb = tri_box(pi, t);
+            let key = (
+                (((tb[0] + tb[2]) * 0.5 - b[0]) / chunk).floor() as i64,
+                (((tb[1] + tb[3]) * 0.5 - b[1]) / chunk).floor() as i64,
+            );
+            let e = chunks.entry(key).or_insert((
+                [
+                    f64::INFINITY,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NEG_INFINITY,
+                ],
+                vec![],
+            ));
+            e.0 = union_box(e.0, tb);
+            e.1.push(k);
+        }
+        for (_, (cb, ks)) in chunks {
+            for &k in &ks {
+                crop_of[k] = crops.len();
+            }
+            crops.push(atlas::crop_for(cb, params.margin, params.max_side));
+        }
+    }
+    let atlas: Atlas = atlas::pack(crops, params.max_side);
+    stats.atlas_crops = atlas.crops.len();
+    stats.atlas_coarse_crops = atlas.crops.iter().filter(|c| c.scale > 1).count();
+    stats.atlas_pages = atlas.pages.iter().map(|p| [p.width, p.height]).collect();
+    stats.atlas_texels = atlas
+        .pages
+        .iter()
+        .map(|p| p.width as u64 * p.height as u64)
+        .sum();
+    let rendered = if atlas.crops.is_empty() {
+        vec![]
+    } else {
+        atlas::render(&atlas, s)
+    };
+
+    // Output: the untouched part of each primitive, then atlas primitives.
+    let mut out = Mesh {
+        origin: mesh.origin,
+        primitives: vec![],
+        materials: mesh.materials.clone(),
+        images: mesh.images.clone(),
+        extras: mesh.extras.clone(),
+    };
+    for (pi, prim) in mesh.primitives.iter().enumerate() {
+        let tris: Vec<usize> = (0..prim.indices.len())
+            .filter(|&t| g.alive[pi][t] && !touch[pi][t])
+            .collect();
+        if !tris.is_empty() {
+            out.primitives
+                .push(subset(prim, g, pi, &tris, None, &atlas, s));
+        }
+    }
+    let mut page_images = vec![];
+    for (page, (color, blend)) in rendered.into_iter().enumerate() {
+        let ci = out.images.len();
+        out.images.push(Texture {
+            name: Some(format!("deocclude-atlas-{page}")),
+            image: color,
+        });
+        let bi = out.images.len();
+        out.images.push(Texture {
+            name: Some(format!("deocclude-blend-{page}")),
+            image: blend,
+        });
+        page_images.push((ci, bi));
+    }
+    let mut atlas_materials: Vec<((usize, bool), usize)> = vec![];
+    let mut atlas_prims = vec![];
+    // Atlas triangles grouped by (primitive, page), in a fixed order.
+    let mut by_key: std::collections::BTreeMap<(usize, usize), Vec<(usize, usize)>> =
+        Default::default();
+    for (k, &(pi, t)) in atlas_tris.iter().enumerate() {
+        by_key
+            .entry((pi, atlas.crops[crop_of[k]].page))
+            .or_default()
+            .push((t, k));
+    }
+    for ((pi, page), list) in by_key {
+        let prim = &mesh.primitives[pi];
+        let double_sided = prim
+            .material
+            .and_then(|m| mesh.materials.get(m))
+            .is_some_and(|m| m.double_sided);
+        let mat = match atlas_materials
+            .iter()
+            .find(|(k, _)| *k == (page, double_sided))
+        {
+            Some(&(_, m)) => m,
+            None => {
+                let m = out.materials.len();
+                out.materials.push(Material {
+                    name: Some(format!("deocclude-atlas-{page}")),
+                    base_color_factor: [1.0; 4],
+                    base_color_texture: Some(TextureRef {
+                        image: page_images[page].0,
+                        tex_coord: 1,
+                        wrap_s: Wrap::ClampToEdge,
+                        wrap_t: Wrap::ClampToEdge,
+                    }),
+                    double_sided,
+                });
+                atlas_materials.push(((page, double_sided), m));
+                m
+            }
+        };
+        let tris: Vec<usize> = list.iter().map(|&(t, _)| t).collect();
+        let crop_list: Vec<usize> = list.iter().map(|&(_, k)| crop_of[k]).collect();
+        let mut p = subset(prim, g, pi, &tris, Some(&crop_list), &atlas, s);
+        p.material = Some(mat);
+        atlas_prims.push(out.primitives.len() + atlas_prims.len());
+        out.primitives.push(p);
+    }
+    stats.vertices_out = out.vertex_count();
+    stats.triangles_out = out.triangle_count();
+
+    if !atlas.crops.is_empty() {
+        let desc = serde_json::json!({
+            "description": "Inpainted orthophoto atlas and blend mask written by deocclude remesh. \
+                Primitives listed in atlas_primitives show the atlas through TEXCOORD_1 and keep the \
+                original TEXCOORD_0; blend (255 = inpainted, 0 = original) is laid out like the atlas, \
+                so a custom shader can mix the original texture (TEXCOORD_0) and the atlas \
+                (TEXCOORD_1) by the blend value.",
+            "texcoord": 1,
+            "pages": page_images.iter().enumerate().map(|(i, &(c, b))| serde_json::json!({
+                "atlas_image": c,
+                "blend_image": b,
+                "width": atlas.pages[i].width,
+                "height": atlas.pages[i].height,
+            })).collect::<Vec<_>>(),
+            "atlas_materials": atlas_materials.iter().map(|&(_, m)| m).collect::<Vec<_>>(),
+            "atlas_primitives": atlas_prims,
+        });
+        let mut root = match out.extras.take() {
+            Some(serde_json::Value::Object(m)) => m,
+            Some(other) => {
+                let mut m = serde_json::Map::new();
+                m.insert("original".into(), other);
+                m
+            }
+            None => serde_json::Map::new(),
+        };
+        root.insert("deocclude_blend_mask".into(), desc);
+        out.extras = Some(serde_json::Value::Object(root));
+    }
+    (out, stats)
+}
+
+/// A primitive made of triangles `tris` of `prim` (indices into `prim.indices`), with the
+/// used vertices in their original order. Unchanged vertices are copied bit for bit;
+/// changed vertices with identical attributes (merged points) become one. With `crops`
+/// (one per triangle), `TEXCOORD_1` points into the atlas, vertices are split per crop and
+/// `COLOR_0` is dropped (glTF would multiply the atlas by it).
+fn subset(
+    prim: &Primitive,
+    g: &GeometryOutput,
+    pi: usize,
+    tris: &[usize],
+    crops: Option<&[usize]>,
+    atlas: &Atlas,
+    s: &Sampler<'_>,
+) -> Primitive {
+    // (vertex, crop) → new index.
+    let mut slot: crate::fxhash::FxHashMap<(u32, u32), u32> =
+        crate::fxhash::map_with_capacity(tris.len() * 2);
+    let mut dedup: crate::fxhash::FxHashMap<Vec<u32>, u32> = crate::fxhash::map_with_capacity(64);
+    let mut order: Vec<(u32, u32)> = vec![];
+    let mut new_index = |v: u32, c: u32, order: &mut Vec<(u32, u32)>| -> u32 {
+        if let Some(&i) = slot.get(&(v, c)) {
+            return i;
+        }
+        let i = if g.changed[pi][v as usize] {
+            let key = attr_key(prim, g, pi, v, c);
+            *dedup.entry(key).or_insert_with(|| {
+                order.push((v, c));
+                order.len() as u32 - 1
+            })
+        } else {
+            order.push((v, c));
+            order.len() as u32 - 1
+        };
+        slot.insert((v, c), i);
+        i
+    };
+    // First-use order of vertices follows the original vertex order: visit vertices in
+    // index order by sorting the (vertex, crop) uses.
+    let mut uses: Vec<(u32, u32)> = tris
+        .iter()
+        .enumerate()
+        .flat_map(|(k, &t)| {
+            let c = crops.map_or(u32::MAX, |cs| cs[k] as u32);
+            prim.indices[t].iter().map(move |&v| (v, c))
+        })
+        .collect();
+    uses.sort_unstable();
+    uses.dedup();
+    for &(v, c) in &uses {
+        new_index(v, c, &mut order);
+    }
+    let indices: Vec<[u32; 3]> = tris
+        .iter()
+        .enumerate()
+        .map(|(k, &t)| {
+            let c = crops.map_or(u32::MAX, |cs| cs[k] as u32);
+            prim.indices[t].map(|v| slot[&(v, c)])
+        })
+        .collect();
+    let positions = order
+        .iter()
+        .map(|&(v, _)| g.positions[pi][v as usize])
+        .collect();
+    let normals = g.normals[pi]
+        .as_ref()
+        .map(|ns| order.iter().map(|&(v, _)| ns[v as usize]).collect());
+    let uv1_atlas: Option<Vec<[f32; 2]>> = crops.map(|_| {
+        order
+            .iter()
+            .map(|&(v, c)| {
+                let p = g.positions[pi][v as usize];
+                let (u, w) = s.to_lattice(p[0] as f64, p[1] as f64);
+                atlas.uv(c as usize, u, w)
+            })
+            .collect()
+    });
+    let uv0 = prim
+        .uv0
+        .as_ref()
+        .map(|uv| order.iter().map(|&(v, _)| uv[v as usize]).collect());
+    match uv1_atlas {
+        Some(uv1) => Primitive {
+            positions,
+            normals,
+            uv0: Some(uv0.unwrap_or_else(|| uv1.clone())),
+            uv1: Some(uv1),
+            colors: None,
+            indices,
+            material: prim.material,
+        },
+        None => Primitive {
+            positions,
+            normals,
+            uv0,
+            uv1: prim
+                .uv1
+                .as_ref()
+                .map(|uv| order.iter().map(|&(v, _)| uv[v as usize]).collect()),
+            colors: prim
+                .colors
+                .as_ref()
+                .map(|cs| order.iter().map(|&(v, _)| cs[v as usize]).collect()),
+            indices,
+            material: prim.material,
+        },
+    }
+}
+
+/// Every attribute's bits, for merging changed vertices that became identical.
+fn attr_key(prim: &Primitive, g: &GeometryOutput, pi: usize, v: u32, c: u32) -> Vec<u32> {
+    let i = v as usize;
+    let mut k = Vec::with_capacity(16);
+    k.push(c);
+    k.extend(crate::topology::pos_key(g.positions[pi][i]));
+    if let Some(ns) = &g.normals[pi] {
+        k.extend(ns[i].map(f32::to_bits));
+    }
+    if let Some(uv) = &prim.uv0 {
+        k.extend(uv[i].map(f32::to_bits));
+    }
+    if let Some(uv) = &prim.uv1 {
+        k.extend(uv[i].map(f32::to_bits));
+    }
+    if let Some(cs) = &prim.colors {
+        k.extend(cs[i].map(f32::to_bits));
+    }
+    k
+}
