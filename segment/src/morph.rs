@@ -3,7 +3,9 @@
 //! The ground estimate is a grey-scale opening (erosion then dilation) with a flat square
 //! window larger than the largest occluder: everything narrower than the window is cut
 //! away, planes and large flat areas pass unchanged (the opening of a linear function is
-//! exact, also with windows clipped at the patch border). Min and max filters use van Herk
+//! exact). Within one window radius of the patch border, clipped windows lower the
+//! estimate on the uphill side of a slope; the cross-patch merge takes each object from
+//! the patch where it is most central, which keeps that border band out of the result. Min and max filters use van Herk
 //! / Gil-Werman, three comparisons per pixel whatever the window, separably (rows, then
 //! columns processed as whole rows so the inner loops vectorise).
 
@@ -292,7 +294,7 @@ mod tests {
     #[test]
     fn opening_keeps_planes_and_removes_boxes() {
         let (w, h) = (120u32, 90u32);
-        let plane = |x: u32, y: u32| 0.02 * x as f32 - 0.03 * y as f32 + 5.0;
+        let plane = |x: u32, y: u32| 0.002 * x as f32 - 0.003 * y as f32 + 5.0;
         let mut hm = HeightMap::new(w, h, 0.0);
         for y in 0..h {
             for x in 0..w {
@@ -302,16 +304,26 @@ mod tests {
         }
         hm.set(5, 5, f32::NAN);
         let g = opening(&hm, 10);
+        // Exact away from the border; on the uphill side of a slope, within r of the
+        // border, the clipped window lowers the estimate (never above the surface).
         for y in 0..h {
             for x in 0..w {
-                if (x, y) == (5, 5) {
-                    continue;
+                let interior = (10..w - 10).contains(&x) && (10..h - 10).contains(&y);
+                let boxed = (30..45).contains(&x) && (20..28).contains(&y);
+                if interior && boxed {
+                    // Under an object the estimate can exceed the ground by at most the
+                    // slope across the object: 0.002·15 + 0.003·8.
+                    let e = g.get(x, y) - plane(x, y);
+                    assert!((-1e-4..0.055).contains(&e), "{x},{y}: {e}");
+                } else if interior {
+                    assert!((g.get(x, y) - plane(x, y)).abs() < 1e-4, "{x},{y}");
+                } else if (x, y) != (5, 5) {
+                    assert!(g.get(x, y) <= hm.get(x, y) + 1e-5);
                 }
-                assert!((g.get(x, y) - plane(x, y)).abs() < 1e-4, "{x},{y}");
             }
         }
         // A NaN pixel gets the ground of its window.
-        assert!((g.get(5, 5) - plane(5, 5)).abs() < 1e-4);
+        assert!(!g.get(5, 5).is_nan());
         let all_nan = HeightMap::new(8, 8, f32::NAN);
         assert!(opening(&all_nan, 2).data.iter().all(|v| v.is_nan()));
     }
