@@ -1,8 +1,542 @@
-//! `inpaint` stage.
+//! `inpaint`: fills the masked colour and height of every patch of a scene.
+//!
+//! Reads a scene folder (`bev-render`) and a masks folder (`segment`), fills every masked
+//! component once on the global mosaic ([`fill`]) so overlapping patches agree exactly,
+//! and writes `inpainted/color/<id>.png`, `inpainted/height/<id>.exr` (pixels outside
+//! each patch's mask bit-identical to the input), `inpainted/manifest.json` and
+//! `inpainted/metrics.json` through a staging folder (all or nothing).
+//!
+//! Methods: height `harmonic` (default) / `biharmonic` ([`solve`], multigrid) or `onnx`;
+//! colour `patchmatch` (default, [`patchmatch`]) or `onnx` ([`onnx_fill`]).
+
+pub mod fill;
+pub mod metrics;
+pub mod onnx_fill;
 pub mod patchmatch;
 pub mod solve;
 
-/// Runs the stage.
-pub fn run() -> anyhow::Result<()> {
-    anyhow::bail!("inpaint is not built yet")
+use anyhow::{Context, Result, bail};
+use clap::{Parser, ValueEnum};
+use deocclude::fsx;
+use deocclude::grid::Grid;
+use deocclude::manifest::{self, InputRef, Scene, StageManifest, StagePatch, ToolInfo, keys};
+use deocclude::mosaic;
+use deocclude::raster::{self, HeightMap};
+use fill::{ColorMethod, HeightMethod, Mosaic, NanBorder, Options};
+use image::{GrayImage, RgbImage};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum HeightArg {
+    /// Laplace fill (membrane): exact at the boundary, never over- or undershoots.
+    Harmonic,
+    /// Bi-Laplace fill (thin plate): also continues the boundary slopes.
+    Biharmonic,
+    /// A LaMa-style ONNX model (--height-model).
+    Onnx,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ColorArg {
+    /// Multi-scale PatchMatch exemplar completion: copies texture from around the hole.
+    Patchmatch,
+    /// A LaMa-style ONNX model (--color-model).
+    Onnx,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum NanBorderArg {
+    /// Refuse to fill a region whose border has pixels without surface (NaN).
+    Error,
+    /// Leave such pixels out of the boundary (zero-flux) and keep their NaN.
+    Ignore,
+}
+
+const EXAMPLES: &str = "\
+Examples:
+  inpaint --scene scene --masks masks --out inpainted
+  inpaint --scene scene --masks masks --out inpainted --height-method biharmonic --guide-height
+  inpaint --scene scene --masks masks --out inpainted --truth clean-scene
+  inpaint --scene scene --masks masks --out inpainted \\
+          --color-method onnx --color-model big-lama.onnx --height-method onnx --height-model big-lama.onnx
+
+Every masked region (in world space) is filled once, so overlapping patches agree pixel
+for pixel; pixels outside a patch's mask are copied bit for bit. A table of metrics goes to
+stderr and inpainted/metrics.json (see docs/inpaint.md).";
+
+/// Fill the masked colour and height of a bird's-eye-view scene.
+#[derive(Debug, Parser)]
+#[command(name = "inpaint", version, after_help = EXAMPLES)]
+pub struct Args {
+    /// Scene folder written by bev-render (manifest.json, color/, height/).
+    #[arg(long, value_name = "DIR")]
+    pub scene: PathBuf,
+    /// Masks folder written by segment (manifest.json of kind "masks", key "mask").
+    #[arg(long, value_name = "DIR")]
+    pub masks: PathBuf,
+    /// Output folder (replaced whole on success, untouched on failure).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// How colour is filled.
+    #[arg(long, value_enum, default_value_t = ColorArg::Patchmatch)]
+    pub color_method: ColorArg,
+    /// How height is filled.
+    #[arg(long, value_enum, default_value_t = HeightArg::Harmonic)]
+    pub height_method: HeightArg,
+    /// ONNX model for --color-method onnx.
+    #[arg(long, value_name = "FILE")]
+    pub color_model: Option<PathBuf>,
+    /// ONNX model for --height-method onnx.
+    #[arg(long, value_name = "FILE")]
+    pub height_model: Option<PathBuf>,
+    /// Guide PatchMatch by the inpainted height, so water fills from water, quay from quay.
+    #[arg(long)]
+    pub guide_height: bool,
+    /// Weight of the height guide: colour levels per metre of height difference.
+    #[arg(long, default_value_t = 20.0, value_name = "LEVELS")]
+    pub guide_weight: f32,
+    /// PatchMatch patch side in pixels (odd, 3-15).
+    #[arg(long, default_value_t = 7, value_name = "PX")]
+    pub patch_size: usize,
+    /// What a height without surface (NaN) next to a masked region means.
+    #[arg(long, value_enum, default_value_t = NanBorderArg::Error)]
+    pub nan_border: NanBorderArg,
+    /// Clean scene rendered with identical flags: adds RMSE/MAE, PSNR/SSIM and texture ratio.
+    #[arg(long, value_name = "DIR")]
+    pub truth: Option<PathBuf>,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub jobs: usize,
+    /// No progress bars, no table.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the stage from the command line.
+pub fn run() -> Result<()> {
+    let args = Args::parse();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.jobs)
+        .build()
+        .context("cannot start the worker pool")?;
+    pool.install(|| run_with(&args))
+}
+
+struct PatchIn {
+    id: String,
+    rgb: RgbImage,
+    height: HeightMap,
+    mask: GrayImage,
+}
+
+fn load_patches(
+    scene: &Scene,
+    masks: &StageManifest,
+    masks_dir: &Path,
+    quiet: bool,
+) -> Result<Vec<PatchIn>> {
+    let n = scene.manifest.grid.patch_size;
+    let pb = deocclude::progress::bar(scene.manifest.patches.len() as u64, "reading", quiet);
+    let out = scene
+        .manifest
+        .patches
+        .par_iter()
+        .map(|p| -> Result<PatchIn> {
+            let cpath = scene.path(&p.files.color)?;
+            let hpath = scene.path(&p.files.height)?;
+            let mpath = masks.file(masks_dir, &p.id, keys::MASK)?;
+            let rgb = raster::read_rgb(&cpath)?;
+            let height = raster::read_exr(&hpath)?;
+            let mask = raster::read_gray8(&mpath)?;
+            for (what, path, w, h) in [
+                ("color", &cpath, rgb.width(), rgb.height()),
+                ("height", &hpath, height.width, height.height),
+                ("mask", &mpath, mask.width(), mask.height()),
+            ] {
+                if (w, h) != (n, n) {
+                    bail!(
+                        "{}: {what} of patch {} is {w}×{h}, the scene's patches are {n}×{n}",
+                        path.display(),
+                        p.id
+                    );
+                }
+            }
+            pb.inc(1);
+            Ok(PatchIn {
+                id: p.id.clone(),
+                rgb,
+                height,
+                mask,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    pb.finish_and_clear();
+    Ok(out)
+}
+
+/// The owner-rule mosaic of the scene's patches (patches in grid row-major order).
+fn build_mosaic(grid: &Grid, patches: &[PatchIn]) -> Mosaic {
+    let (gw, gh) = grid.global_size();
+    let (gw, gh) = (gw as usize, gh as usize);
+    type Row = (Vec<[u8; 3]>, Vec<f32>, Vec<bool>);
+    let rows: Vec<Row> = (0..gh)
+        .into_par_iter()
+        .map(|gy| {
+            let mut rgb = Vec::with_capacity(gw);
+            let mut h = Vec::with_capacity(gw);
+            let mut m = Vec::with_capacity(gw);
+            for gx in 0..gw {
+                let (i, x, y) = mosaic::locate(grid, gx as i64, gy as i64).expect("inside lattice");
+                let p = &patches[i];
+                rgb.push(p.rgb.get_pixel(x, y).0);
+                h.push(p.height.get(x, y));
+                m.push(p.mask.get_pixel(x, y).0[0] >= 128);
+            }
+            (rgb, h, m)
+        })
+        .collect();
+    let mut out = Mosaic {
+        w: gw,
+        h: gh,
+        rgb: Vec::with_capacity(gw * gh),
+        height: Vec::with_capacity(gw * gh),
+        mask: Vec::with_capacity(gw * gh),
+    };
+    for (a, b, c) in rows {
+        out.rgb.extend(a);
+        out.height.extend(b);
+        out.mask.extend(c);
+    }
+    out
+}
+
+/// Everything a run produced, before it is written.
+pub struct Outcome {
+    pub metrics: Vec<metrics::PatchMetrics>,
+    pub stats: fill::FillStats,
+}
+
+fn run_with(args: &Args) -> Result<()> {
+    let t0 = std::time::Instant::now();
+    if args.patch_size.is_multiple_of(2) || !(3..=15).contains(&args.patch_size) {
+        bail!(
+            "--patch-size must be odd and in 3..15, got {}",
+            args.patch_size
+        );
+    }
+    let scene = Scene::open(&args.scene)?;
+    let masks = StageManifest::open(&args.masks, "masks", Some(&scene.manifest))?;
+    let grid = scene.manifest.grid;
+    // Patches in grid row-major order, as mosaic::locate indexes them.
+    let mut ordered = scene.clone();
+    ordered.manifest.patches.sort_by_key(|p| (p.row, p.col));
+    let load_models = |m: Option<&PathBuf>,
+                       flag: &str,
+                       needed: bool|
+     -> Result<Option<Mutex<onnx_fill::OnnxFiller>>> {
+        match (m, needed) {
+            (Some(p), true) => Ok(Some(Mutex::new(onnx_fill::OnnxFiller::open(p)?))),
+            (None, true) => bail!("{flag} is required by the onnx method"),
+            (Some(_), false) => bail!("{flag} given but the method is not onnx"),
+            (None, false) => Ok(None),
+        }
+    };
+    let color_model = load_models(
+        args.color_model.as_ref(),
+        "--color-model",
+        args.color_method == ColorArg::Onnx,
+    )?;
+    let height_model = load_models(
+        args.height_model.as_ref(),
+        "--height-model",
+        args.height_method == HeightArg::Onnx,
+    )?;
+    let truth = match &args.truth {
+        Some(dir) => {
+            let t = Scene::open(dir).context("--truth")?;
+            if t.manifest.grid != grid {
+                bail!(
+                    "{}: the truth scene's grid differs from the scene's; render it with identical flags",
+                    dir.join(manifest::MANIFEST_FILE).display()
+                );
+            }
+            Some(t)
+        }
+        None => None,
+    };
+    let patches = load_patches(&ordered, &masks, &args.masks, args.quiet)?;
+    let mut mos = build_mosaic(&grid, &patches);
+    let opts = Options {
+        height: match args.height_method {
+            HeightArg::Harmonic => HeightMethod::Harmonic,
+            HeightArg::Biharmonic => HeightMethod::Biharmonic,
+            HeightArg::Onnx => HeightMethod::Onnx,
+        },
+        color: match args.color_method {
+            ColorArg::Patchmatch => ColorMethod::PatchMatch,
+            ColorArg::Onnx => ColorMethod::Onnx,
+        },
+        patchmatch: patchmatch::Params {
+            patch: args.patch_size,
+            ..Default::default()
+        },
+        guide_height: args.guide_height.then_some(args.guide_weight),
+        nan_border: match args.nan_border {
+            NanBorderArg::Error => NanBorder::Error,
+            NanBorderArg::Ignore => NanBorder::Ignore,
+        },
+        height_model: height_model.as_ref(),
+        color_model: color_model.as_ref(),
+        do_color: true,
+        do_height: true,
+    };
+    if !args.quiet {
+        eprintln!(
+            "inpaint: {} patches, {}×{} global pixels, {} masked",
+            patches.len(),
+            mos.w,
+            mos.h,
+            mos.mask.iter().filter(|&&b| b).count()
+        );
+    }
+    let stats = fill::inpaint_mosaic(&mut mos, &opts).map_err(|e| {
+        let loc = mosaic::locate(&grid, e.gx as i64, e.gy as i64)
+            .map(|(i, x, y)| format!("patch {} pixel ({x}, {y})", patches[i].id))
+            .unwrap_or_default();
+        anyhow::anyhow!("{e} [{loc}]")
+    })?;
+
+    let staging = fsx::StagingDir::new(&args.out)?;
+    let pb = deocclude::progress::bar(patches.len() as u64, "writing", args.quiet);
+    let (lo, hi) = (scene.manifest.height_min, scene.manifest.height_max);
+    let written: Vec<(StagePatch, metrics::PatchMetrics)> = patches
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| -> Result<(StagePatch, metrics::PatchMetrics)> {
+            let entry = &ordered.manifest.patches[i];
+            let (ox, oy) = grid.patch_origin_px(entry.row, entry.col);
+            let n = grid.patch_size as usize;
+            let mut rgb = p.rgb.clone();
+            let mut hm = p.height.clone();
+            let mut mask = vec![false; n * n];
+            for y in 0..n {
+                for x in 0..n {
+                    if p.mask.get_pixel(x as u32, y as u32).0[0] < 128 {
+                        continue;
+                    }
+                    mask[y * n + x] = true;
+                    let g = (oy as usize + y) * mos.w + ox as usize + x;
+                    rgb.put_pixel(x as u32, y as u32, image::Rgb(mos.rgb[g]));
+                    hm.set(x as u32, y as u32, mos.height[g]);
+                }
+            }
+            let crel = format!("color/{}.png", p.id);
+            let hrel = format!("height/{}.exr", p.id);
+            raster::write_png(&staging.file(&crel)?, &rgb)?;
+            raster::write_exr(&staging.file(&hrel)?, &hm)?;
+            let truth_px = match &truth {
+                Some(t) => {
+                    let te = &t.manifest.patches[t
+                        .manifest
+                        .patch_index(entry.row, entry.col)
+                        .context("truth scene lacks a patch")?];
+                    let trgb = raster::read_rgb(&t.path(&te.files.color)?)?;
+                    let th = raster::read_exr(&t.path(&te.files.height)?)?;
+                    if trgb.dimensions() != (n as u32, n as u32)
+                        || (th.width, th.height) != (n as u32, n as u32)
+                    {
+                        bail!("truth patch {} has a different size", te.id);
+                    }
+                    Some((pixels(&trgb), th.data))
+                }
+                None => None,
+            };
+            let (src, out) = (pixels(&p.rgb), pixels(&rgb));
+            let m = metrics::patch_metrics(
+                &p.id,
+                &metrics::PatchData {
+                    w: n,
+                    h: n,
+                    src_rgb: &src,
+                    out_rgb: &out,
+                    src_h: &p.height.data,
+                    out_h: &hm.data,
+                    mask: &mask,
+                    truth: truth_px.as_ref().map(|(a, b)| (a.as_slice(), b.as_slice())),
+                    lo,
+                    hi,
+                },
+            );
+            pb.inc(1);
+            Ok((
+                StagePatch {
+                    id: p.id.clone(),
+                    files: [
+                        (keys::COLOR.to_string(), crel),
+                        (keys::HEIGHT.to_string(), hrel),
+                    ]
+                    .into(),
+                },
+                m,
+            ))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    pb.finish_and_clear();
+    let (entries, pm): (Vec<_>, Vec<_>) = written.into_iter().unzip();
+    let summary = summarize(&pm);
+    let metrics_json = serde_json::json!({ "patches": pm, "mean": summary });
+    fsx::write_json_atomic(&staging.file("metrics.json")?, &metrics_json)?;
+    let mut man = StageManifest::new(
+        "inpainted",
+        ToolInfo::new("inpaint", env!("CARGO_PKG_VERSION")),
+    );
+    man.inputs = vec![
+        InputRef {
+            role: "scene".into(),
+            path: args.scene.display().to_string(),
+            sha256: scene.manifest_sha256.clone(),
+        },
+        InputRef {
+            role: "masks".into(),
+            path: args.masks.display().to_string(),
+            sha256: fsx::sha256_file(&args.masks.join(manifest::MANIFEST_FILE))?,
+        },
+    ];
+    man.params = serde_json::json!({
+        "color_method": format!("{:?}", args.color_method).to_lowercase(),
+        "height_method": format!("{:?}", args.height_method).to_lowercase(),
+        "color_model": args.color_model.as_ref().map(|p| p.display().to_string()),
+        "height_model": args.height_model.as_ref().map(|p| p.display().to_string()),
+        "guide_height": args.guide_height.then_some(args.guide_weight),
+        "patch_size": args.patch_size,
+        "nan_border": format!("{:?}", args.nan_border).to_lowercase(),
+    });
+    man.patches = entries;
+    man.summary = serde_json::json!({
+        "components": stats.components,
+        "filled_pixels": stats.pixels,
+        "mean": summary,
+    });
+    fsx::write_json_atomic(&staging.file(manifest::MANIFEST_FILE)?, &man)?;
+    staging.commit()?;
+    if !args.quiet {
+        print_table(&pm, &summary);
+    }
+    eprintln!(
+        "inpaint: {} patches, {} components, {} pixels filled ({}/{}) in {:.1} s -> {}",
+        pm.len(),
+        stats.components,
+        stats.pixels,
+        format!("{:?}", args.height_method).to_lowercase(),
+        format!("{:?}", args.color_method).to_lowercase(),
+        t0.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn pixels(img: &RgbImage) -> Vec<[u8; 3]> {
+    img.pixels().map(|p| p.0).collect()
+}
+
+/// Means over the patches that have masked pixels (all patches if none has).
+pub fn summarize(pm: &[metrics::PatchMetrics]) -> serde_json::Value {
+    let sel: Vec<&metrics::PatchMetrics> = {
+        let s: Vec<_> = pm.iter().filter(|m| m.masked_pixels > 0).collect();
+        if s.is_empty() { pm.iter().collect() } else { s }
+    };
+    let mean = |f: &dyn Fn(&metrics::PatchMetrics) -> Option<f64>| -> Option<f64> {
+        let v: Vec<f64> = sel
+            .iter()
+            .filter_map(|m| f(m))
+            .filter(|x| x.is_finite())
+            .collect();
+        (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+    };
+    serde_json::json!({
+        "patches": sel.len(),
+        "masked_pixels": pm.iter().map(|m| m.masked_pixels).sum::<usize>(),
+        "color_entropy_source": mean(&|m| Some(m.color_entropy_source)),
+        "color_entropy": mean(&|m| Some(m.color_entropy)),
+        "color_emd": mean(&|m| Some(m.color_emd)),
+        "height_entropy_source": mean(&|m| Some(m.height_entropy_source)),
+        "height_entropy": mean(&|m| Some(m.height_entropy)),
+        "height_emd_m": mean(&|m| Some(m.height_emd_m)),
+        "height_rmse_m": mean(&|m| m.truth.as_ref().map(|t| t.height_rmse_m)),
+        "height_mae_m": mean(&|m| m.truth.as_ref().map(|t| t.height_mae_m)),
+        "color_psnr_db": mean(&|m| m.truth.as_ref().map(|t| t.color_psnr_db)),
+        "color_ssim": mean(&|m| m.truth.as_ref().map(|t| t.color_ssim)),
+        "texture_ratio": mean(&|m| m.truth.as_ref().map(|t| t.texture_ratio)),
+    })
+}
+
+fn print_table(pm: &[metrics::PatchMetrics], mean: &serde_json::Value) {
+    let with_truth = pm.iter().any(|m| m.truth.is_some());
+    let mut head = format!(
+        "{:<10} {:>9} {:>12} {:>8} {:>12} {:>9}",
+        "patch", "masked", "H color", "EMD col", "H height", "EMD h m"
+    );
+    if with_truth {
+        head += &format!(
+            " {:>8} {:>8} {:>8} {:>6} {:>6}",
+            "RMSE m", "MAE m", "PSNR", "SSIM", "tex"
+        );
+    }
+    eprintln!("{head}");
+    let f = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.3}")
+        } else {
+            "-".into()
+        }
+    };
+    for m in pm {
+        let mut line = format!(
+            "{:<10} {:>9} {:>5.2}→{:<5.2} {:>8.2} {:>5.2}→{:<5.2} {:>9.4}",
+            m.id,
+            m.masked_pixels,
+            m.color_entropy_source,
+            m.color_entropy,
+            m.color_emd,
+            m.height_entropy_source,
+            m.height_entropy,
+            m.height_emd_m
+        );
+        if let Some(t) = &m.truth {
+            line += &format!(
+                " {:>8} {:>8} {:>8} {:>6} {:>6}",
+                f(t.height_rmse_m),
+                f(t.height_mae_m),
+                format!("{:.2}", t.color_psnr_db),
+                f(t.color_ssim),
+                f(t.texture_ratio)
+            );
+        }
+        eprintln!("{line}");
+    }
+    let g = |k: &str| mean[k].as_f64().unwrap_or(f64::NAN);
+    let mut line = format!(
+        "{:<10} {:>9} {:>5.2}→{:<5.2} {:>8.2} {:>5.2}→{:<5.2} {:>9.4}",
+        "mean",
+        mean["masked_pixels"].as_u64().unwrap_or(0),
+        g("color_entropy_source"),
+        g("color_entropy"),
+        g("color_emd"),
+        g("height_entropy_source"),
+        g("height_entropy"),
+        g("height_emd_m")
+    );
+    if with_truth {
+        line += &format!(
+            " {:>8} {:>8} {:>8.2} {:>6} {:>6}",
+            f(g("height_rmse_m")),
+            f(g("height_mae_m")),
+            g("color_psnr_db"),
+            f(g("color_ssim")),
+            f(g("texture_ratio"))
+        );
+    }
+    eprintln!("{line}");
 }

@@ -391,7 +391,7 @@ pub fn complete(
     let mut rng = Rng(params.seed | 1);
     let coarsest = levels.len() - 1;
     init_smooth(levels.last_mut().unwrap())?;
-    let mut prev: Option<(usize, Vec<u32>, Vec<(u32, u32)>)> = None;
+    let mut prev: Option<Coarser> = None;
     for l in (0..=coarsest).rev() {
         if l < coarsest {
             // Initialise the hole from the coarser result (nearest upsampling).
@@ -467,6 +467,9 @@ pub fn complete(
     }
     Ok(())
 }
+
+/// A coarser level's width, target map and matches, for upsampling.
+type Coarser = (usize, Vec<u32>, Vec<(u32, u32)>);
 
 fn bbox(lv: &Level) -> (usize, usize, usize, usize) {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
@@ -551,7 +554,7 @@ mod tests {
     #[test]
     fn checkerboard_is_continued_through_a_hole() {
         let check = |x: usize, y: usize| {
-            if (x / 8 + y / 8) % 2 == 0 {
+            if (x / 8 + y / 8).is_multiple_of(2) {
                 [230.0, 230.0, 230.0]
             } else {
                 [20.0, 30.0, 120.0]

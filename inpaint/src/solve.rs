@@ -374,7 +374,7 @@ impl Hierarchy {
         let mut a = a;
         let mut coords = coords.to_vec();
         let (mut w, mut h) = (w, h);
-        while a.n > COARSEST && w > 1 || a.n > COARSEST && h > 1 {
+        while a.n > COARSEST && (w > 1 || h > 1) {
             let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
             let mut cmap = vec![u32::MAX; cw * ch];
             let mut ccoords = Vec::new();

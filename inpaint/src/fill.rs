@@ -1,0 +1,406 @@
+//! Seam-free inpainting of a mosaic: every connected masked component is filled once, on
+//! a crop of the global raster around it, so every patch that sees the component later
+//! receives the identical result.
+//!
+//! A [`Mosaic`] is the global raster of a scene (or a single image): colour, height and the
+//! fill mask. [`inpaint_mosaic`] labels its 8-connected masked components, fills the
+//! heights of each component (harmonic, biharmonic or a model) on a small crop, writes
+//! them back, then fills the colours of each component (PatchMatch, optionally guided by
+//! the inpainted heights, or a model) on a larger context crop. Components are
+//! independent, so they run in parallel, and each writes only its own pixels: the result
+//! does not depend on the thread count.
+//!
+//! Boundary rules of the height fill, per component: known heights 4-adjacent to the
+//! component are its Dirichlet boundary. Pixels of *other* masked components inside the
+//! crop are never used as boundary values (they are occluders). A NaN height (no surface)
+//! on the boundary is an error by default ([`NanBorder::Error`]); with
+//! [`NanBorder::Ignore`] such pixels are left out of the stencil (zero-flux boundary) and
+//! keep their NaN, since pixels outside the mask are never changed.
+
+use crate::onnx_fill::OnnxFiller;
+use crate::patchmatch;
+use crate::solve;
+use rayon::prelude::*;
+use std::sync::Mutex;
+
+/// A global raster: colour, height and the fill mask, row-major.
+#[derive(Debug, Clone)]
+pub struct Mosaic {
+    pub w: usize,
+    pub h: usize,
+    pub rgb: Vec<[u8; 3]>,
+    pub height: Vec<f32>,
+    pub mask: Vec<bool>,
+}
+
+/// How heights are filled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HeightMethod {
+    Harmonic,
+    Biharmonic,
+    Onnx,
+}
+
+/// How colours are filled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ColorMethod {
+    PatchMatch,
+    Onnx,
+}
+
+/// What a NaN height on a component's boundary means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NanBorder {
+    Error,
+    Ignore,
+}
+
+/// Options of [`inpaint_mosaic`].
+#[derive(Debug)]
+pub struct Options<'a> {
+    pub height: HeightMethod,
+    pub color: ColorMethod,
+    pub patchmatch: patchmatch::Params,
+    /// Weight of the inpainted height as a PatchMatch guide channel, in colour levels per
+    /// metre; `None` = unguided.
+    pub guide_height: Option<f32>,
+    pub nan_border: NanBorder,
+    pub height_model: Option<&'a Mutex<OnnxFiller>>,
+    pub color_model: Option<&'a Mutex<OnnxFiller>>,
+    /// Fill colour (true) and height (true); a pass that is off leaves its layer unchanged.
+    pub do_color: bool,
+    pub do_height: bool,
+}
+
+impl Default for Options<'_> {
+    fn default() -> Self {
+        Options {
+            height: HeightMethod::Harmonic,
+            color: ColorMethod::PatchMatch,
+            patchmatch: patchmatch::Params::default(),
+            guide_height: None,
+            nan_border: NanBorder::Error,
+            height_model: None,
+            color_model: None,
+            do_color: true,
+            do_height: true,
+        }
+    }
+}
+
+/// A failure at one component, located by its first global pixel.
+#[derive(Debug, Clone)]
+pub struct FillError {
+    pub gx: usize,
+    pub gy: usize,
+    pub what: &'static str,
+    pub msg: String,
+}
+
+impl std::fmt::Display for FillError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} fill of the masked region at global pixel ({}, {}): {}",
+            self.what, self.gx, self.gy, self.msg
+        )
+    }
+}
+
+impl std::error::Error for FillError {}
+
+/// One 8-connected masked component.
+#[derive(Debug, Clone)]
+pub struct Component {
+    /// Global pixel indices (`y·w + x`), in scan order.
+    pub pixels: Vec<usize>,
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl Component {
+    fn first(&self, w: usize) -> (usize, usize) {
+        (self.pixels[0] % w, self.pixels[0] / w)
+    }
+    fn side(&self) -> usize {
+        (self.x1 - self.x0).max(self.y1 - self.y0) + 1
+    }
+}
+
+/// 8-connected components of `mask`, ordered by their first pixel.
+pub fn components(w: usize, h: usize, mask: &[bool]) -> Vec<Component> {
+    let mut seen = vec![false; w * h];
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if !mask[start] || seen[start] {
+            continue;
+        }
+        seen[start] = true;
+        stack.push(start);
+        let mut px = Vec::new();
+        while let Some(p) = stack.pop() {
+            px.push(p);
+            let (x, y) = (p % w, p / w);
+            for dy in -1i64..=1 {
+                for dx in -1i64..=1 {
+                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                    if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                        continue;
+                    }
+                    let q = ny as usize * w + nx as usize;
+                    if mask[q] && !seen[q] {
+                        seen[q] = true;
+                        stack.push(q);
+                    }
+                }
+            }
+        }
+        px.sort_unstable();
+        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+        for &p in &px {
+            x0 = x0.min(p % w);
+            x1 = x1.max(p % w);
+            y0 = y0.min(p / w);
+            y1 = y1.max(p / w);
+        }
+        out.push(Component {
+            pixels: px,
+            x0,
+            y0,
+            x1,
+            y1,
+        });
+    }
+    out
+}
+
+/// A window of the mosaic: `[x0, x1) × [y0, y1)`.
+#[derive(Debug, Clone, Copy)]
+pub struct Window {
+    pub x0: usize,
+    pub y0: usize,
+    pub x1: usize,
+    pub y1: usize,
+}
+
+impl Window {
+    fn around(c: &Component, margin: usize, w: usize, h: usize) -> Window {
+        Window {
+            x0: c.x0.saturating_sub(margin),
+            y0: c.y0.saturating_sub(margin),
+            x1: (c.x1 + 1 + margin).min(w),
+            y1: (c.y1 + 1 + margin).min(h),
+        }
+    }
+    pub fn w(&self) -> usize {
+        self.x1 - self.x0
+    }
+    pub fn h(&self) -> usize {
+        self.y1 - self.y0
+    }
+    /// Crop index of global index `p` (which must lie inside).
+    fn local(&self, p: usize, gw: usize) -> usize {
+        (p / gw - self.y0) * self.w() + (p % gw - self.x0)
+    }
+    fn global(&self, i: usize, gw: usize) -> usize {
+        (self.y0 + i / self.w()) * gw + self.x0 + i % self.w()
+    }
+}
+
+/// Context margin of the colour crop: about the hole's size, within limits.
+fn color_margin(c: &Component, patch: usize) -> usize {
+    c.side().clamp(4 * patch, 160)
+}
+
+/// Counts of what [`inpaint_mosaic`] did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct FillStats {
+    pub components: usize,
+    pub pixels: usize,
+    pub solver_iterations_max: usize,
+}
+
+/// Fills every masked pixel of `m` in place (see the module doc).
+pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillError> {
+    let comps = components(m.w, m.h, &m.mask);
+    let mut stats = FillStats {
+        components: comps.len(),
+        pixels: comps.iter().map(|c| c.pixels.len()).sum(),
+        ..Default::default()
+    };
+    if comps.is_empty() {
+        return Ok(stats);
+    }
+    let labels = {
+        let mut l = vec![u32::MAX; m.w * m.h];
+        for (i, c) in comps.iter().enumerate() {
+            for &p in &c.pixels {
+                l[p] = i as u32;
+            }
+        }
+        l
+    };
+    if opts.do_height {
+        let results: Vec<Result<(Vec<f32>, usize), FillError>> = comps
+            .par_iter()
+            .enumerate()
+            .map(|(i, c)| fill_height(m, &labels, i as u32, c, opts))
+            .collect();
+        for (c, r) in comps.iter().zip(results) {
+            let (vals, iters) = r?;
+            stats.solver_iterations_max = stats.solver_iterations_max.max(iters);
+            for (&p, v) in c.pixels.iter().zip(vals) {
+                m.height[p] = v;
+            }
+        }
+    }
+    if opts.do_color {
+        let results: Vec<Result<Vec<[u8; 3]>, FillError>> =
+            comps.par_iter().map(|c| fill_color(m, c, opts)).collect();
+        for (c, r) in comps.iter().zip(results) {
+            for (&p, v) in c.pixels.iter().zip(r?) {
+                m.rgb[p] = v;
+            }
+        }
+    }
+    Ok(stats)
+}
+
+fn fill_height(
+    m: &Mosaic,
+    labels: &[u32],
+    id: u32,
+    c: &Component,
+    opts: &Options,
+) -> Result<(Vec<f32>, usize), FillError> {
+    let (gx, gy) = c.first(m.w);
+    let err = |msg: String| FillError {
+        gx,
+        gy,
+        what: "height",
+        msg,
+    };
+    // The mask border: known pixels 4-adjacent to the component.
+    let mut border_ok = false;
+    for &p in &c.pixels {
+        let (x, y) = (p % m.w, p / m.w);
+        for (nx, ny) in [
+            (x.wrapping_sub(1), y),
+            (x + 1, y),
+            (x, y.wrapping_sub(1)),
+            (x, y + 1),
+        ] {
+            if nx >= m.w || ny >= m.h {
+                continue;
+            }
+            let q = ny * m.w + nx;
+            if m.mask[q] {
+                continue;
+            }
+            if m.height[q].is_nan() {
+                if opts.nan_border == NanBorder::Error {
+                    return Err(err(format!(
+                        "the height at global pixel ({nx}, {ny}) next to the mask is NaN (no \
+                         surface); grow the mask over it or pass --nan-border ignore"
+                    )));
+                }
+            } else {
+                border_ok = true;
+            }
+        }
+    }
+    if !border_ok {
+        return Err(err(
+            "no known height around it (the whole neighbourhood is masked or has no surface): \
+             nothing to fill from"
+                .into(),
+        ));
+    }
+    if opts.height == HeightMethod::Onnx {
+        let model = opts
+            .height_model
+            .ok_or_else(|| err("--height-method onnx needs --height-model".into()))?;
+        let win = Window::around(c, c.side().clamp(16, 128), m.w, m.h);
+        return crate::onnx_fill::fill_height(model, m, c, &win)
+            .map(|v| (v, 0))
+            .map_err(|e| err(format!("{e:#}")));
+    }
+    let win = Window::around(c, 3, m.w, m.h);
+    let (cw, ch) = (win.w(), win.h());
+    let mut vals = vec![f64::NAN; cw * ch];
+    let mut unknown = vec![false; cw * ch];
+    for (i, (v, u)) in vals.iter_mut().zip(unknown.iter_mut()).enumerate() {
+        let p = win.global(i, m.w);
+        if labels[p] == id {
+            *u = true;
+            *v = 0.0;
+        } else if !m.mask[p] {
+            *v = m.height[p] as f64;
+        }
+    }
+    let order = match opts.height {
+        HeightMethod::Biharmonic => solve::Order::Biharmonic,
+        _ => solve::Order::Harmonic,
+    };
+    let s = solve::fill(cw, ch, &mut vals, &unknown, order).map_err(|e| err(e.to_string()))?;
+    let out = c
+        .pixels
+        .iter()
+        .map(|&p| vals[win.local(p, m.w)] as f32)
+        .collect();
+    Ok((out, s.iterations))
+}
+
+fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>, FillError> {
+    let (gx, gy) = c.first(m.w);
+    let err = |msg: String| FillError {
+        gx,
+        gy,
+        what: "color",
+        msg,
+    };
+    let win = Window::around(c, color_margin(c, opts.patchmatch.patch), m.w, m.h);
+    if opts.color == ColorMethod::Onnx {
+        let model = opts
+            .color_model
+            .ok_or_else(|| err("--color-method onnx needs --color-model".into()))?;
+        return crate::onnx_fill::fill_color(model, m, c, &win).map_err(|e| err(format!("{e:#}")));
+    }
+    let (cw, ch) = (win.w(), win.h());
+    let mut rgb = vec![0.0f32; 3 * cw * ch];
+    let mut hole = vec![false; cw * ch];
+    for i in 0..cw * ch {
+        let p = win.global(i, m.w);
+        let v = m.rgb[p];
+        rgb[3 * i] = v[0] as f32;
+        rgb[3 * i + 1] = v[1] as f32;
+        rgb[3 * i + 2] = v[2] as f32;
+        hole[i] = m.mask[p];
+    }
+    let guide = opts.guide_height.map(|k| {
+        let g: Vec<f32> = (0..cw * ch).map(|i| m.height[win.global(i, m.w)]).collect();
+        let finite: Vec<f32> = g.iter().copied().filter(|v| v.is_finite()).collect();
+        let mean = if finite.is_empty() {
+            0.0
+        } else {
+            finite.iter().map(|&v| v as f64).sum::<f64>() / finite.len() as f64
+        } as f32;
+        g.into_iter()
+            .map(|v| if v.is_finite() { (v - mean) * k } else { 0.0 })
+            .collect::<Vec<f32>>()
+    });
+    let mut params = opts.patchmatch;
+    params.seed ^= (c.pixels[0] as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    patchmatch::complete(cw, ch, &mut rgb, &hole, guide.as_deref(), &params)
+        .map_err(|e| err(e.to_string()))?;
+    Ok(c.pixels
+        .iter()
+        .map(|&p| {
+            let i = win.local(p, m.w);
+            [0, 1, 2].map(|k| rgb[3 * i + k].round().clamp(0.0, 255.0) as u8)
+        })
+        .collect())
+}
