@@ -103,19 +103,40 @@ pub fn fill(
         let v = values[p];
         (!unknown[p] && v.is_finite()).then_some(v - offset)
     };
-    let (a, b) = match order {
-        Order::Harmonic => harmonic_system(w, h, &index, &coords, &known),
-        Order::Biharmonic => biharmonic_system(w, h, &index, &coords, &known),
-    };
-    let hier = Hierarchy::build(a, &coords, w, h);
+    let (lap, lap_b) = harmonic_system(w, h, &index, &coords, &known);
     let mut x = vec![0.0; n];
-    let stats = pcg(&hier, &b, &mut x)?;
+    let (stats, levels) = match order {
+        Order::Harmonic => {
+            let hier = Hierarchy::build(lap, &coords, w, h);
+            (
+                pcg(
+                    &hier.levels[0].a,
+                    &|r, z| hier.cycle(0, r, z),
+                    &lap_b,
+                    &mut x,
+                )?,
+                hier.levels.len(),
+            )
+        }
+        Order::Biharmonic => {
+            // The bi-Laplacian behaves like the square of the Laplacian: precondition it
+            // with two multigrid cycles of the Laplacian on the same unknowns.
+            let (a, b) = biharmonic_system(w, h, &index, &coords, &known);
+            let hier = Hierarchy::build(lap, &coords, w, h);
+            let precond = |r: &[f64], z: &mut [f64]| {
+                let mut t = vec![0.0; r.len()];
+                hier.cycle(0, r, &mut t);
+                hier.cycle(0, &t, z);
+            };
+            (pcg(&a, &precond, &b, &mut x)?, hier.levels.len())
+        }
+    };
     for (i, &(cx, cy)) in coords.iter().enumerate() {
         values[cy as usize * w + cx as usize] = x[i] + offset;
     }
     Ok(SolveStats {
         unknowns: n,
-        levels: hier.levels.len(),
+        levels,
         ..stats
     })
 }
@@ -211,8 +232,10 @@ fn harmonic_system(
     (Csr::new(n, ptr, col, val), b)
 }
 
-/// Normal equations of min Σ_p (Δu)_p² over every pixel p whose 5-point stencil is fully
-/// available and touches an unknown: the 13-point bi-Laplacian away from the boundary.
+/// Normal equations of min Σ_p (L u)_p², L the graph Laplacian of the available pixels,
+/// over every available pixel p whose row touches an unknown: the 13-point bi-Laplacian
+/// away from the boundary, natural (zero-flux) conditions at unavailable pixels. The rows
+/// at the unknowns themselves contain the Dirichlet Laplacian, so the system is definite.
 fn biharmonic_system(
     w: usize,
     h: usize,
@@ -231,33 +254,34 @@ fn biharmonic_system(
                 continue;
             }
             visited[p] = true;
-            let (x, y) = (p % w, p / w);
-            if x == 0 || y == 0 || x + 1 == w || y + 1 == h {
+            // Row of the graph Laplacian at p over the available pixels: unknown
+            // coefficients + known constant. Unavailable neighbours drop out (Neumann).
+            let p_unknown = index[p] != u32::MAX;
+            let p_known = known(p);
+            if !p_unknown && p_known.is_none() {
                 continue;
             }
-            // Row of the Laplacian at p: unknown coefficients + known constant.
             let mut unk: [(u32, f64); 5] = [(0, 0.0); 5];
             let mut nu = 0;
             let mut c = 0.0;
-            let mut complete = true;
-            for (s, coef) in [
-                (p, -4.0),
-                (p - 1, 1.0),
-                (p + 1, 1.0),
-                (p - w, 1.0),
-                (p + w, 1.0),
-            ] {
+            let mut deg = 0.0;
+            for s in neighbours4(w, h, p) {
                 if index[s] != u32::MAX {
-                    unk[nu] = (index[s], coef);
+                    unk[nu] = (index[s], 1.0);
                     nu += 1;
+                    deg += 1.0;
                 } else if let Some(v) = known(s) {
-                    c += coef * v;
-                } else {
-                    complete = false;
-                    break;
+                    c += v;
+                    deg += 1.0;
                 }
             }
-            if !complete || nu == 0 {
+            if p_unknown {
+                unk[nu] = (index[p], -deg);
+                nu += 1;
+            } else if let Some(v) = p_known {
+                c -= deg * v;
+            }
+            if nu == 0 {
                 continue;
             }
             for &(i, ci) in &unk[..nu] {
@@ -520,8 +544,12 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Preconditioned conjugate gradients from `x` (zero) to [`TOLERANCE`].
-fn pcg(h: &Hierarchy, b: &[f64], x: &mut [f64]) -> Result<SolveStats, SolveError> {
-    let a = &h.levels[0].a;
+fn pcg(
+    a: &Csr,
+    precond: &dyn Fn(&[f64], &mut [f64]),
+    b: &[f64],
+    x: &mut [f64],
+) -> Result<SolveStats, SolveError> {
     let n = a.n;
     let bnorm = dot(b, b).sqrt();
     if bnorm == 0.0 {
@@ -530,7 +558,7 @@ fn pcg(h: &Hierarchy, b: &[f64], x: &mut [f64]) -> Result<SolveStats, SolveError
     }
     let mut r = b.to_vec();
     let mut z = vec![0.0; n];
-    h.cycle(0, &r, &mut z);
+    precond(&r, &mut z);
     let mut p = z.clone();
     let mut ap = vec![0.0; n];
     let mut rz = dot(&r, &z);
@@ -554,7 +582,7 @@ fn pcg(h: &Hierarchy, b: &[f64], x: &mut [f64]) -> Result<SolveStats, SolveError
                 ..Default::default()
             });
         }
-        h.cycle(0, &r, &mut z);
+        precond(&r, &mut z);
         let rz_new = dot(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
