@@ -4,7 +4,8 @@
 //! of the height patch with a window wider than the largest occluder (computed once per
 //! patch by the pipeline, [`crate::morph::opening`]). Pixels more than `min_height` above
 //! the ground form 8-connected components; those with a footprint between `min_area` and
-//! `max_area` square metres are detections. Geometry alone cannot tell a car from a
+//! `max_area` square metres are detections, each cut at half its own height (the middle
+//! of the drape ramp, where the true edge lies). Geometry alone cannot tell a car from a
 //! kiosk, a tree or a small building: all are raised and compact (see docs/segment.md).
 //! `max_green` optionally drops components whose colour is vegetation-green.
 
@@ -78,9 +79,21 @@ impl Backend for HeightBackend {
                 continue;
             }
             let [x0, y0, x1, y1] = boxes[l];
-            let region = Region::from_fn(x0, y0, (x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
+            let comp = Region::from_fn(x0, y0, (x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
                 labels[y as usize * w + x as usize] as usize == l
             });
+            // The half-height contour: a mesh drapes the object with a ramp centred on
+            // its true edge, so half the object's height marks the footprint without bias.
+            let half = 0.5 * crate::refine::object_height(&comp, p.height, p.ground);
+            let region = if half > thr {
+                let r = Region::from_fn(comp.x0, comp.y0, comp.w, comp.h, |x, y| {
+                    let i = y as usize * w + x as usize;
+                    comp.contains(x, y) && p.height.data[i] - p.ground.data[i] > half
+                });
+                if r.is_empty() { comp } else { r.trimmed() }
+            } else {
+                comp
+            };
             out.push(Detection {
                 class: "raised".into(),
                 score: 1.0,

@@ -3,9 +3,9 @@
 //! The ground estimate is a grey-scale opening (erosion then dilation) with a flat square
 //! window larger than the largest occluder: everything narrower than the window is cut
 //! away, planes and large flat areas pass unchanged (the opening of a linear function is
-//! exact). Within one window radius of the patch border, clipped windows lower the
-//! estimate on the uphill side of a slope; the cross-patch merge takes each object from
-//! the patch where it is most central, which keeps that border band out of the result. Min and max filters use van Herk
+//! exact; the patch is extended by odd reflection so this holds up to its border). Under
+//! an object the estimate can exceed the true ground by at most the ground's rise across
+//! the object. Min and max filters use van Herk
 //! / Gil-Werman, three comparisons per pixel whatever the window, separably (rows, then
 //! columns processed as whole rows so the inner loops vectorise).
 
@@ -144,33 +144,69 @@ fn filter2d(data: &mut [f32], w: usize, h: usize, r: usize, op: Op) {
     filter_cols(data, w, h, r, op);
 }
 
+/// Odd reflection (`f(−x) = 2·f(0) − f(x)`) of a `w`×`h` raster by `px`/`py` pixels:
+/// linear ground continues exactly across the border, so the clipped-window bias of the
+/// opening on slopes (up to slope × radius on the uphill side) disappears.
+fn pad_odd(d: &[f32], w: usize, h: usize, px: usize, py: usize) -> Vec<f32> {
+    let (pw, ph) = (w + 2 * px, h + 2 * py);
+    let mut out = vec![0.0f32; pw * ph];
+    for y in 0..h {
+        let src = &d[y * w..(y + 1) * w];
+        let dst = &mut out[(y + py) * pw..(y + py + 1) * pw];
+        dst[px..px + w].copy_from_slice(src);
+        for k in 1..=px {
+            dst[px - k] = 2.0 * src[0] - src[k.min(w - 1)];
+            dst[px + w - 1 + k] = 2.0 * src[w - 1] - src[(w - 1).saturating_sub(k)];
+        }
+    }
+    for k in 1..=py {
+        let (a, b) = (py, py + k.min(h - 1));
+        for x in 0..pw {
+            out[(py - k) * pw + x] = 2.0 * out[a * pw + x] - out[b * pw + x];
+        }
+        let (a, b) = (py + h - 1, py + h - 1 - k.min(h - 1));
+        for x in 0..pw {
+            out[(py + h - 1 + k) * pw + x] = 2.0 * out[a * pw + x] - out[b * pw + x];
+        }
+    }
+    out
+}
+
 /// Grey-scale opening of a height map with a `(2r+1)²` square: the ground estimate.
-/// No-surface pixels (NaN) take no part: they are neutral in both filters, and pixels whose
-/// whole window has no surface come out NaN.
+/// The raster is first extended by odd reflection (up to `r`, at most its own size), so
+/// planes are reproduced exactly up to the border. No-surface pixels (NaN) take no part:
+/// they are neutral in both filters, and pixels whose whole window has no surface come out
+/// NaN.
 pub fn opening(hm: &HeightMap, r: usize) -> HeightMap {
     let (w, h) = (hm.width as usize, hm.height as usize);
-    let mut d: Vec<f32> = hm
-        .data
-        .iter()
-        .map(|&v| if v.is_nan() { f32::INFINITY } else { v })
-        .collect();
-    filter2d(&mut d, w, h, r, Op::Min);
+    let (px, py) = (r.min(w.saturating_sub(1)), r.min(h.saturating_sub(1)));
+    let mut d = pad_odd(&hm.data, w, h, px, py);
+    let (pw, ph) = (w + 2 * px, h + 2 * py);
+    for v in d.iter_mut() {
+        if v.is_nan() {
+            *v = f32::INFINITY;
+        }
+    }
+    filter2d(&mut d, pw, ph, r, Op::Min);
     // A window without surface eroded to +inf; it must not win the max that follows.
     for v in d.iter_mut() {
         if *v == f32::INFINITY {
             *v = f32::NEG_INFINITY;
         }
     }
-    filter2d(&mut d, w, h, r, Op::Max);
-    for v in d.iter_mut() {
-        if !v.is_finite() {
-            *v = f32::NAN;
-        }
+    filter2d(&mut d, pw, ph, r, Op::Max);
+    let mut data = Vec::with_capacity(w * h);
+    for y in 0..h {
+        data.extend(
+            d[(y + py) * pw + px..(y + py) * pw + px + w]
+                .iter()
+                .map(|&v| if v.is_finite() { v } else { f32::NAN }),
+        );
     }
     HeightMap {
         width: hm.width,
         height: hm.height,
-        data: d,
+        data,
     }
 }
 
@@ -304,21 +340,17 @@ mod tests {
         }
         hm.set(5, 5, f32::NAN);
         let g = opening(&hm, 10);
-        // Exact away from the border; on the uphill side of a slope, within r of the
-        // border, the clipped window lowers the estimate (never above the surface).
+        // Exact up to the border thanks to the odd reflection.
         for y in 0..h {
             for x in 0..w {
-                let interior = (10..w - 10).contains(&x) && (10..h - 10).contains(&y);
                 let boxed = (30..45).contains(&x) && (20..28).contains(&y);
-                if interior && boxed {
+                if boxed {
                     // Under an object the estimate can exceed the ground by at most the
                     // slope across the object: 0.002·15 + 0.003·8.
                     let e = g.get(x, y) - plane(x, y);
                     assert!((-1e-4..0.055).contains(&e), "{x},{y}: {e}");
-                } else if interior {
-                    assert!((g.get(x, y) - plane(x, y)).abs() < 1e-4, "{x},{y}");
                 } else if (x, y) != (5, 5) {
-                    assert!(g.get(x, y) <= hm.get(x, y) + 1e-5);
+                    assert!((g.get(x, y) - plane(x, y)).abs() < 1e-4, "{x},{y}");
                 }
             }
         }

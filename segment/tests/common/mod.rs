@@ -1,0 +1,256 @@
+//! Synthetic scenes with known truth for the segment tests: sloped ground with a noisy
+//! grey texture, boxes (cars, containers) draped by a one-cell ramp as a photogrammetry
+//! mesh would be, and cast shadows painted into the colour. Written patch by patch through
+//! `deocclude::raster` with a proper `SceneManifest`, as bev-render would.
+#![allow(dead_code)]
+
+use deocclude::fsx;
+use deocclude::grid::{Bounds, Grid};
+use deocclude::manifest::{
+    MANIFEST_FILE, PatchEntry, PatchFiles, SceneManifest, SourceInfo, ToolInfo, patch_id,
+};
+use deocclude::raster::{self, HeightMap};
+use image::{GrayImage, Luma, Rgb, RgbImage};
+use std::path::Path;
+
+/// An axis-aligned box standing on the ground.
+#[derive(Debug, Clone, Copy)]
+pub struct BoxObj {
+    pub x0: f64,
+    pub y0: f64,
+    pub x1: f64,
+    pub y1: f64,
+    pub h: f64,
+}
+
+impl BoxObj {
+    pub fn car(cx: f64, cy: f64, along_x: bool) -> Self {
+        let (hx, hy) = if along_x { (2.25, 0.9) } else { (0.9, 2.25) };
+        BoxObj {
+            x0: cx - hx,
+            y0: cy - hy,
+            x1: cx + hx,
+            y1: cy + hy,
+            h: 1.5,
+        }
+    }
+    /// Signed distance to the footprint's outline (negative inside).
+    fn signed_dist(&self, x: f64, y: f64) -> f64 {
+        let dx = (self.x0 - x).max(x - self.x1);
+        let dy = (self.y0 - y).max(y - self.y1);
+        if dx <= 0.0 && dy <= 0.0 {
+            dx.max(dy)
+        } else {
+            (dx.max(0.0).powi(2) + dy.max(0.0).powi(2)).sqrt()
+        }
+    }
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x0 && x <= self.x1 && y >= self.y0 && y <= self.y1
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Synth {
+    pub boxes: Vec<BoxObj>,
+    /// Sun azimuth (to the sun, clockwise from north) and elevation, degrees.
+    pub sun: (f64, f64),
+    /// Width of the drape ramp around each box, metres.
+    pub ramp: f64,
+    pub shadow_factor: f64,
+}
+
+fn hash(x: i64, y: i64) -> f64 {
+    let mut z = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    z ^= z >> 31;
+    z = z.wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z ^= z >> 29;
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+impl Synth {
+    pub fn ground(&self, x: f64, y: f64) -> f64 {
+        10.0 + 0.01 * x - 0.005 * y
+    }
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        let mut top: f64 = 0.0;
+        for b in &self.boxes {
+            // A ramp one mesh cell wide centred on the true edge, as a mesh drapes it.
+            let d = b.signed_dist(x, y);
+            top = top.max(b.h * (0.5 - d / self.ramp).clamp(0.0, 1.0));
+        }
+        self.ground(x, y) + top
+    }
+    pub fn occluder(&self, x: f64, y: f64) -> bool {
+        self.boxes.iter().any(|b| b.contains(x, y))
+    }
+    /// Ground point in a cast shadow (march towards the sun).
+    pub fn shadow(&self, x: f64, y: f64) -> bool {
+        if self.occluder(x, y) {
+            return false;
+        }
+        let (az, el) = (self.sun.0.to_radians(), self.sun.1.to_radians());
+        let (sx, sy) = (az.sin(), az.cos());
+        let tan = el.tan();
+        let maxh = self.boxes.iter().map(|b| b.h).fold(0.0, f64::max);
+        let mut t = 0.0;
+        while t <= maxh / tan {
+            let (px, py) = (x + sx * t, y + sy * t);
+            if self
+                .boxes
+                .iter()
+                .any(|b| b.contains(px, py) && b.h >= t * tan)
+            {
+                return true;
+            }
+            t += 0.02;
+        }
+        false
+    }
+    pub fn color(&self, x: f64, y: f64) -> [u8; 3] {
+        if let Some(k) = self.boxes.iter().position(|b| b.contains(x, y)) {
+            let palette = [
+                [200, 40, 40],
+                [30, 60, 180],
+                [230, 230, 230],
+                [40, 40, 40],
+                [200, 160, 20],
+            ];
+            return palette[k % palette.len()];
+        }
+        // Asphalt-like texture: grey with per-decimetre noise.
+        let n = hash((x * 10.0).floor() as i64, (y * 10.0).floor() as i64);
+        let mut g = 125.0 + 30.0 * (n - 0.5);
+        if self.shadow(x, y) {
+            g *= self.shadow_factor;
+        }
+        let g = g.round() as u8;
+        [g, g, g.saturating_add(4)]
+    }
+
+    /// Writes a scene folder covering `bounds`.
+    pub fn write_scene(
+        &self,
+        dir: &Path,
+        bounds: Bounds,
+        gsd: f64,
+        patch: u32,
+        overlap: f64,
+    ) -> SceneManifest {
+        let grid = Grid::covering(&bounds, gsd, patch, overlap).unwrap();
+        let mut patches = vec![];
+        let (hmin, hmax) = (0.0, 30.0);
+        let (eye, near, far) = (40.0, 0.0, 60.0);
+        for row in 0..grid.rows {
+            for col in 0..grid.cols {
+                let id = patch_id(row, col);
+                let (x0, y0) = grid.patch_nw(row, col);
+                let mut hm = HeightMap::new(patch, patch, 0.0);
+                let mut rgb = RgbImage::new(patch, patch);
+                for r in 0..patch {
+                    for c in 0..patch {
+                        let x = x0 + (c as f64 + 0.5) * gsd;
+                        let y = y0 - (r as f64 + 0.5) * gsd;
+                        hm.set(c, r, self.height(x, y) as f32);
+                        rgb.put_pixel(c, r, Rgb(self.color(x, y)));
+                    }
+                }
+                let files = PatchFiles {
+                    color: format!("color/{id}.png"),
+                    height: format!("height/{id}.exr"),
+                    height16: format!("height16/{id}.tif"),
+                    coverage: format!("coverage/{id}.png"),
+                };
+                raster::write_png(&dir.join(&files.color), &rgb).unwrap();
+                raster::write_exr(&dir.join(&files.height), &hm).unwrap();
+                raster::write_tiff16(
+                    &dir.join(&files.height16),
+                    &raster::normalize16(&hm, hmin, hmax),
+                )
+                .unwrap();
+                raster::write_png(
+                    &dir.join(&files.coverage),
+                    &GrayImage::from_pixel(patch, patch, Luma([255])),
+                )
+                .unwrap();
+                patches.push(PatchEntry {
+                    id,
+                    row,
+                    col,
+                    x0,
+                    y0,
+                    width: patch,
+                    height: patch,
+                    view: grid.view_matrix(row, col, eye).to_cols_array(),
+                    projection: grid.projection_matrix(near, far).to_cols_array(),
+                    files,
+                });
+            }
+        }
+        let m = SceneManifest {
+            version: deocclude::CONTRACT_VERSION,
+            tool: ToolInfo::new("synthetic", "0"),
+            source: SourceInfo {
+                path: "synthetic".into(),
+                sha256: "0".repeat(64),
+                format: "glb".into(),
+                up_axis: "z".into(),
+            },
+            origin: [0.0; 3],
+            crs: None,
+            bounds,
+            grid,
+            height_min: hmin,
+            height_max: hmax,
+            eye_z: eye,
+            near,
+            far,
+            patches,
+        };
+        fsx::write_json_atomic(&dir.join(MANIFEST_FILE), &m).unwrap();
+        m
+    }
+
+    /// Truth rasters of one patch: (occluder, shadow).
+    pub fn truth(&self, m: &SceneManifest, index: usize) -> (Vec<bool>, Vec<bool>) {
+        let p = &m.patches[index];
+        let gsd = m.grid.gsd;
+        let n = (p.width * p.height) as usize;
+        let (mut occ, mut sh) = (vec![false; n], vec![false; n]);
+        for r in 0..p.height {
+            for c in 0..p.width {
+                let x = p.x0 + (c as f64 + 0.5) * gsd;
+                let y = p.y0 - (r as f64 + 0.5) * gsd;
+                let i = (r * p.width + c) as usize;
+                occ[i] = self.occluder(x, y);
+                sh[i] = self.shadow(x, y);
+            }
+        }
+        (occ, sh)
+    }
+}
+
+pub fn iou(a: &[bool], b: &[bool]) -> f64 {
+    let i = a.iter().zip(b).filter(|(x, y)| **x && **y).count();
+    let u = a.iter().zip(b).filter(|(x, y)| **x || **y).count();
+    if u == 0 { 1.0 } else { i as f64 / u as f64 }
+}
+
+pub fn gray_bits(img: &GrayImage) -> Vec<bool> {
+    img.as_raw().iter().map(|&v| v >= 128).collect()
+}
+
+/// `segment` CLI arguments with the scene and out folders.
+pub fn args(scene: &Path, out: &Path, extra: &[&str]) -> segment::Args {
+    use clap::Parser;
+    let mut v = vec![
+        "segment".to_string(),
+        "--scene".into(),
+        scene.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+        "--quiet".into(),
+    ];
+    v.extend(extra.iter().map(|s| s.to_string()));
+    segment::Args::try_parse_from(v).unwrap()
+}
