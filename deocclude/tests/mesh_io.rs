@@ -1025,3 +1025,179 @@ fn random_obj_damage_never_panics() {
         let _ = mesh::load(&p, None, &limits());
     }
 }
+
+#[test]
+fn texture_transform_is_baked_into_uvs() {
+    let mut d = Doc::new();
+    let pos = d.f32s(&[0., 0., 0., 1., 0., 0., 1., 0., -1.], "VEC3");
+    let uv = d.f32s(&[0.25, 0.5, 0.0, 0.0, 1.0, 1.0], "VEC2");
+    let mut png = vec![];
+    image::DynamicImage::ImageRgba8(rgba_image(4, 4, false))
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    let doc = |tt: Value| {
+        let mut d = Doc {
+            bin: d.bin.clone(),
+            views: d.views.clone(),
+            accessors: d.accessors.clone(),
+        };
+        d.bin.shrink_to_fit();
+        d.finish(json!({
+            "extensionsUsed": ["KHR_texture_transform"],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": pos, "TEXCOORD_0": uv}, "material": 0}]}],
+            "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0,
+                "extensions": {"KHR_texture_transform": tt}}}}],
+            "textures": [{"source": 0}],
+            "images": [{"uri": format!("data:image/png;base64,{}", b64(&png))}],
+            "nodes": [{"mesh": 0}],
+        }))
+    };
+    let m = load_gltf_bytes(
+        &doc(json!({"offset": [0.5, 0.0], "scale": [2.0, 2.0]})),
+        "tt.gltf",
+        UpAxis::Y,
+    )
+    .unwrap();
+    assert_eq!(m.primitives[0].uv0.as_ref().unwrap()[0], [1.0, 1.0]);
+    assert_eq!(m.images[0].image, rgba_image(4, 4, false));
+    let m = load_gltf_bytes(
+        &doc(json!({"rotation": std::f64::consts::FRAC_PI_2})),
+        "tt.gltf",
+        UpAxis::Y,
+    )
+    .unwrap();
+    // A quarter turn: (u, v) → (v, −u).
+    let got = m.primitives[0].uv0.as_ref().unwrap()[0];
+    assert!(
+        (got[0] - 0.5).abs() < 1e-6 && (got[1] + 0.25).abs() < 1e-6,
+        "{got:?}"
+    );
+}
+
+/// Hostile values in every numeric field of a valid GLB's JSON (counts, offsets, indices,
+/// lengths, strides): each load is an error or a valid mesh, never a panic.
+#[test]
+fn hostile_json_numbers_never_panic() {
+    let good = glb::to_bytes(&rich_mesh()).unwrap();
+    let jlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let j: Value = serde_json::from_slice(&good[20..20 + jlen]).unwrap();
+    fn paths(v: &Value, at: &mut Vec<String>, out: &mut Vec<String>) {
+        match v {
+            Value::Number(_) => out.push(format!("/{}", at.join("/"))),
+            Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    at.push(i.to_string());
+                    paths(x, at, out);
+                    at.pop();
+                }
+            }
+            Value::Object(o) => {
+                for (k, x) in o {
+                    at.push(k.clone());
+                    paths(x, at, out);
+                    at.pop();
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut all = vec![];
+    paths(&j, &mut vec![], &mut all);
+    let hostile = [
+        json!(0),
+        json!(1),
+        json!(3),
+        json!(-1),
+        json!(255),
+        json!(65535),
+        json!(1u64 << 31),
+        json!(u32::MAX),
+        json!(1u64 << 32),
+        json!(u64::MAX),
+        json!(1e30),
+        json!(0.5),
+        json!(5120),
+        json!(5121),
+        json!(5123),
+        json!(5),
+        json!(6),
+    ];
+    let mut state = 0x1234_5678_9abc_def1u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let mut ok = 0;
+    for round in 0..2500 {
+        let mut m = j.clone();
+        for _ in 0..1 + next() % 2 {
+            let p = &all[next() as usize % all.len()];
+            *m.pointer_mut(p).unwrap() = hostile[next() as usize % hostile.len()].clone();
+        }
+        let b = patch_glb(&good, |x| *x = m);
+        // Every few rounds, also shrink the limits to exercise those paths.
+        let lim = if round % 5 == 0 {
+            MeshLimits {
+                max_buffer_bytes: 4096,
+                max_triangles: 50,
+            }
+        } else {
+            limits()
+        };
+        if gltf_read::load_from_bytes(&b, Path::new("h.glb"), UpAxis::Y, &lim).is_ok() {
+            ok += 1;
+        }
+    }
+    eprintln!("{ok} of 2500 mutated files still loaded");
+}
+
+#[test]
+fn sparse_accessors_matrices_and_f64_translations() {
+    let mut d = Doc::new();
+    let pos = d.f32s(&[0., 0., 0., 1., 0., 0., 1., 0., -1.], "VEC3");
+    // Sparse substitution of vertex 2 by (3, 4, −5), on top of the dense data.
+    let sidx = d.add(&2u16.to_le_bytes(), 1, 5123, "SCALAR", json!({}));
+    let svals: Vec<u8> = [3f32, 4., -5.]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let sval = d.add(&svals, 1, 5126, "VEC3", json!({}));
+    let view = |a: usize, d: &Doc| d.accessors[a]["bufferView"].clone();
+    let sparse = json!({"bufferView": view(pos, &d), "componentType": 5126, "count": 3, "type": "VEC3",
+        "min": [0.0, 0.0, -5.0], "max": [3.0, 4.0, 0.0],
+        "sparse": {"count": 1, "indices": {"bufferView": view(sidx, &d), "componentType": 5123},
+                   "values": {"bufferView": view(sval, &d)}}});
+    d.accessors.push(sparse);
+    let spos = d.accessors.len() - 1;
+    let degenerate = d.u32s(&[0, 1, 1]);
+    // A translation that f32 cannot hold: 512345.123456789 needs f64.
+    let (tx, tz) = (512345.123456789f64, -5234567.987654321f64);
+    let bytes = d.finish(json!({
+        "meshes": [{"primitives": [{"attributes": {"POSITION": spos}}]}],
+        "nodes": [
+            {"translation": [tx, 7.0, tz], "children": [1]},
+            {"mesh": 0, "matrix": [1.0, 0.0, 0.0, 0.0,  0.0, 1.0, 0.0, 0.0,  0.0, 0.0, 1.0, 0.0,  0.5, 0.25, -0.125, 1.0]},
+        ],
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+    }));
+    let m = load_gltf_bytes(&bytes, "sparse.gltf", UpAxis::Y).unwrap();
+    assert_eq!(m.origin, [tx, -tz, 0.0]);
+    let p = &m.primitives[0].positions;
+    // glTF (x, y, z) + child (0.5, 0.25, −0.125) + root y 7 → scene (x, −z, y).
+    assert_eq!(p[0], [0.5, 0.125, 7.25]);
+    assert_eq!(p[1], [1.5, 0.125, 7.25]);
+    assert_eq!(p[2], [3.5, 5.125, 11.25]);
+    // A sparse index past the count is refused.
+    let mut j: Value = serde_json::from_slice(&bytes).unwrap();
+    j["accessors"][spos]["count"] = json!(2);
+    j["meshes"][0]["primitives"][0]["indices"] = json!(degenerate);
+    let e = err_of(load_gltf_bytes(
+        &serde_json::to_vec(&j).unwrap(),
+        "sparse.gltf",
+        UpAxis::Y,
+    ));
+    assert!(e.contains("sparse index 2 out of range"), "{e}");
+}

@@ -10,6 +10,11 @@
 //! f32, which would cost UTM-sized translations their centimetres) and composed in f64;
 //! the origin ([`Mesh::origin`], see the rule in [`crate::mesh`]) is subtracted before the
 //! result is rounded to f32.
+//!
+//! Only what a top-down render needs is kept: base color factor and texture (with its
+//! `KHR_texture_transform` baked into the UV set it reads), vertex colors, UV sets 0 and
+//! 1, normals. Every image of the file is decoded (in file order, so [`Mesh::images`]
+//! indices are glTF image indices and `extras` may refer to images no material uses).
 
 use super::{
     Material, Mesh, MeshLimits, Primitive, Texture, TextureRef, UpAxis, Wrap, from_scene, to_scene,
@@ -713,7 +718,10 @@ impl<'a> Reader<'a> {
                         let sampler = tex.sampler();
                         TextureRef {
                             image: tex.source().index(),
-                            tex_coord: info.tex_coord(),
+                            tex_coord: info
+                                .texture_transform()
+                                .and_then(|t| t.tex_coord())
+                                .unwrap_or(info.tex_coord()),
                             wrap_s: wrap(sampler.wrap_s()),
                             wrap_t: wrap(sampler.wrap_t()),
                         }
@@ -896,8 +904,31 @@ impl<'a> Reader<'a> {
                     })
                     .collect()
             });
-        let uv0 = self.attribute::<2>(prim, Semantic::TexCoords(0), n, Dimensions::Vec2)?;
-        let uv1 = self.attribute::<2>(prim, Semantic::TexCoords(1), n, Dimensions::Vec2)?;
+        let mut uv0 = self.attribute::<2>(prim, Semantic::TexCoords(0), n, Dimensions::Vec2)?;
+        let mut uv1 = self.attribute::<2>(prim, Semantic::TexCoords(1), n, Dimensions::Vec2)?;
+        // KHR_texture_transform on the base color texture is baked into the UV set it
+        // reads, since our materials carry no texture transform.
+        if let Some(info) = prim
+            .material()
+            .pbr_metallic_roughness()
+            .base_color_texture()
+            && let Some(tt) = info.texture_transform()
+        {
+            let set = match tt.tex_coord().unwrap_or(info.tex_coord()) {
+                0 => uv0.as_mut(),
+                1 => uv1.as_mut(),
+                _ => None,
+            };
+            let ([ox, oy], r, [sx, sy]) = (tt.offset(), tt.rotation(), tt.scale());
+            let (sin, cos) = (r as f64).sin_cos();
+            for uv in set.into_iter().flatten() {
+                let (u, v) = (uv[0] as f64 * sx as f64, uv[1] as f64 * sy as f64);
+                *uv = [
+                    (cos * u + sin * v + ox as f64) as f32,
+                    (-sin * u + cos * v + oy as f64) as f32,
+                ];
+            }
+        }
         let colors = self.colors(prim, n)?;
         Ok(Some(Primitive {
             positions,
