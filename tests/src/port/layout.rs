@@ -412,5 +412,63 @@ pub(super) fn build(p: &PortParams) -> (Ground, Layout, Vec<Occluder>) {
             y += 6.5;
         }
     }
-    (ground, layout, pl.occ)
+    let mut occ = pl.occ;
+    quantize(&mut occ);
+    (q_ground(ground), q_layout(layout), occ)
+}
+
+/// Rounds to the micrometre: such numbers print short in `port.json` and read back into
+/// the very same f64 (serde_json parses them exactly), so a model rebuilt from the JSON
+/// gives bit-identical truth.
+fn q6(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+fn q_poly(p: &mut [P2]) {
+    for v in p.iter_mut() {
+        *v = [q6(v[0]), q6(v[1])];
+    }
+}
+
+fn quantize(occ: &mut [Occluder]) {
+    for o in occ {
+        q_poly(&mut o.footprint);
+        o.center = [q6(o.center[0]), q6(o.center[1])];
+        o.base_z = q6(o.base_z);
+        o.height = q6(o.height);
+        o.top_z = q6(o.top_z);
+        o.yaw_deg = q6(o.yaw_deg);
+        o.length = q6(o.length);
+        o.width = q6(o.width);
+        for p in &mut o.parts {
+            q_poly(&mut p.polygon);
+            p.top_z = q6(p.top_z);
+        }
+    }
+}
+
+fn q_ground(g: Ground) -> Ground {
+    Ground {
+        water_z: q6(g.water_z),
+        quay_edge_y: q6(g.quay_edge_y),
+        quay_z: q6(g.quay_z),
+        quay_slope: g.quay_slope,
+    }
+}
+
+fn q_layout(mut l: Layout) -> Layout {
+    l.safety_line_y = q6(l.safety_line_y);
+    for v in l.apron.iter_mut().chain(l.road.iter_mut()) {
+        *v = q6(*v);
+    }
+    for v in l.parking_area.iter_mut().chain(l.yard.iter_mut()) {
+        *v = q6(*v);
+    }
+    for r in &mut l.bay_rows {
+        for v in [&mut r.x0, &mut r.x1, &mut r.y0, &mut r.y1] {
+            *v = q6(*v);
+        }
+    }
+    l.grass_y = q6(l.grass_y);
+    l
 }
