@@ -601,3 +601,50 @@ impl Backend for OnnxBackend {
             .collect())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cand(class: usize, score: f32, b: [i32; 4], truncated: bool, order: usize) -> Candidate {
+        Candidate {
+            class,
+            score,
+            bbox: b.map(|v| v as f64),
+            mask: Region::from_fn(
+                b[0],
+                b[1],
+                (b[2] - b[0]) as u32,
+                (b[3] - b[1]) as u32,
+                |_, _| true,
+            ),
+            truncated,
+            order: (order, 0),
+        }
+    }
+
+    #[test]
+    fn nms_suppresses_duplicates_and_joins_window_cut_pieces() {
+        let kept = nms(
+            vec![
+                cand(0, 0.9, [0, 0, 100, 20], false, 0),
+                // Duplicate from another window: suppressed.
+                cand(0, 0.8, [2, 0, 100, 20], false, 1),
+                // Same place, other class: kept.
+                cand(1, 0.7, [0, 0, 100, 20], false, 2),
+                // A piece cut by a window edge, inside the first box: merged into it.
+                cand(0, 0.6, [70, 0, 130, 20], true, 3),
+                // Elsewhere.
+                cand(0, 0.5, [300, 0, 320, 20], false, 4),
+            ],
+            0.5,
+        );
+        assert_eq!(kept.len(), 3);
+        assert_eq!(kept[0].bbox, [0.0, 0.0, 130.0, 20.0]);
+        assert_eq!(kept[0].mask.area(), 130 * 20);
+        assert_eq!(kept[1].class, 1);
+        assert_eq!(window_starts(128, 64, 0.5), vec![0, 32, 64]);
+        assert_eq!(window_starts(48, 64, 0.5), vec![0]);
+        assert_eq!(window_starts(2048, 640, 0.25), vec![0, 480, 960, 1408]);
+    }
+}

@@ -1,0 +1,306 @@
+//! Decoding of YOLO-seg outputs through ONNX Runtime, on tiny models built with Python's
+//! `onnx` whose outputs are known constants: the exact instances, classes and masks must
+//! come out, across window borders (cross-window NMS) and through letterbox padding and
+//! scaling. Skipped (with a message) when ONNX Runtime or Python `onnx` is missing.
+
+mod common;
+
+use common::{Synth, args};
+use deocclude::grid::Bounds;
+use deocclude::raster;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const MAKE_MODEL: &str = r#"
+import sys, json
+import numpy as np
+import onnx
+from onnx import helper, TensorProto, numpy_helper
+out, spec = sys.argv[1], json.loads(sys.argv[2])
+S, nc, nm = spec["size"], spec["nc"], 32
+rows = spec.get("rows", 4 + nc + nm)
+dets = spec["dets"]
+o0 = np.zeros((1, rows, len(dets)), np.float32)
+for j, (cx, cy, w, h, c, s, k) in enumerate(dets):
+    o0[0, 0:4, j] = [cx, cy, w, h]
+    o0[0, 4 + c, j] = s
+    o0[0, 4 + nc + k, j] = 1.0
+pr = np.full((1, nm, S // 4, S // 4), -10.0, np.float32)
+for k, (x0, y0, x1, y1) in enumerate(spec["protos"]):
+    pr[0, k, y0:y1, x0:x1] = 10.0
+nodes = [
+    helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
+    helper.make_node("Mul", ["m", "zero"], ["z"]),
+    helper.make_node("Add", ["c0", "z"], ["output0"]),
+    helper.make_node("Add", ["c1", "z"], ["output1"]),
+]
+inits = [numpy_helper.from_array(o0, "c0"), numpy_helper.from_array(pr, "c1"),
+         numpy_helper.from_array(np.zeros((), np.float32), "zero")]
+g = helper.make_graph(nodes, "yolo-seg-const",
+    [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, S, S])],
+    [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(o0.shape)),
+     helper.make_tensor_value_info("output1", TensorProto.FLOAT, list(pr.shape))], inits)
+m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
+m.ir_version = 8
+helper.set_model_props(m, {"names": "{0: 'car', 1: 'ship'}", "task": "segment", "imgsz": f"[{S}, {S}]"})
+onnx.save(m, out)
+"#;
+
+/// Builds a model from a JSON spec; `None` when Python `onnx` is unavailable.
+fn make_model(dir: &Path, name: &str, spec: serde_json::Value) -> Option<PathBuf> {
+    let py = std::env::var("DEOCCLUDE_PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = dir.join(name);
+    let o = Command::new(py)
+        .arg("-c")
+        .arg(MAKE_MODEL)
+        .arg(&out)
+        .arg(spec.to_string())
+        .output()
+        .ok()?;
+    if !o.status.success() {
+        eprintln!("model build failed: {}", String::from_utf8_lossy(&o.stderr));
+        return None;
+    }
+    Some(out)
+}
+
+fn ready() -> bool {
+    if !deocclude::onnx::available() {
+        eprintln!(
+            "skipping: ONNX Runtime not available ({:?})",
+            deocclude::onnx::find_runtime().err()
+        );
+        return false;
+    }
+    true
+}
+
+/// Input-pixel detections: A car 0.9, B car 0.8, C ship 0.7 (touches the window's right
+/// edge), D car 0.2 (below --min-score), E ship 0.6 (an 8 px corner box).
+fn spec() -> serde_json::Value {
+    serde_json::json!({
+        "size": 64, "nc": 2,
+        "dets": [
+            [16, 16, 16, 16, 0, 0.9, 0],
+            [48, 16, 16, 16, 0, 0.8, 1],
+            [58, 32, 12, 16, 1, 0.7, 2],
+            [32, 32, 10, 10, 0, 0.2, 1],
+            [4, 4, 8, 8, 1, 0.6, 3],
+        ],
+        // Proto rectangles (cells of 4 input px), reaching past the boxes on the axis they
+        // do not test so that no rounded bilinear corner falls inside a box: A's mask ends
+        // at x = 20 input px (its box [8,24)² cuts the rest), B's spans y in [12, 20);
+        // C and E cover their boxes.
+        "protos": [[1, 0, 5, 16], [0, 3, 16, 5], [11, 5, 16, 11], [0, 0, 3, 3]],
+    })
+}
+
+/// (class, score, [x0, y0, x1, y1]) of every instance, read back from the outputs, with the
+/// instance mask checked to be exactly that rectangle.
+fn read_instances(out: &Path, id: &str) -> BTreeSet<(String, u32, [i32; 4])> {
+    let det: Vec<serde_json::Value> =
+        deocclude::fsx::read_json(&out.join(format!("detections/{id}.json"))).unwrap();
+    let inst = raster::read_gray16(&out.join(format!("instances/{id}.png"))).unwrap();
+    let mut set = BTreeSet::new();
+    for d in &det {
+        let b: Vec<i32> = d["box"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_i64().unwrap() as i32)
+            .collect();
+        let k = d["id"].as_u64().unwrap() as u16;
+        let area = d["area_px"].as_u64().unwrap() as i32;
+        assert_eq!(
+            area,
+            (b[2] - b[0]) * (b[3] - b[1]),
+            "instance {k} is not a rectangle: {d}"
+        );
+        for (x, y, p) in inst.enumerate_pixels() {
+            let inside = (b[0]..b[2]).contains(&(x as i32)) && (b[1]..b[3]).contains(&(y as i32));
+            assert_eq!(p.0[0] == k, inside, "instance {k} at {x},{y}");
+        }
+        let score = (d["score"].as_f64().unwrap() * 100.0).round() as u32;
+        set.insert((
+            d["class"].as_str().unwrap().to_string(),
+            score,
+            [b[0], b[1], b[2], b[3]],
+        ));
+    }
+    assert_eq!(set.len(), det.len());
+    set
+}
+
+fn scene(dir: &Path, patch: u32) -> PathBuf {
+    let s = Synth {
+        boxes: vec![],
+        sun: (135.0, 35.0),
+        ramp: 0.2,
+        shadow_factor: 0.5,
+    };
+    let p = dir.join(format!("scene{patch}"));
+    let side = patch as f64 * 0.1;
+    s.write_scene(
+        &p,
+        Bounds {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: side,
+            max_y: side,
+        },
+        0.1,
+        patch,
+        0.0,
+    );
+    p
+}
+
+const RAW: [&str; 5] = ["--no-grow", "--no-shadow", "--dilate", "1", "--backend"];
+
+#[test]
+fn sliced_windows_and_cross_window_nms_decode_exactly() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let Some(model) = make_model(dir.path(), "m.onnx", spec()) else {
+        eprintln!("skipping: Python `onnx` not available");
+        return;
+    };
+    let sc = scene(dir.path(), 128);
+    let out = dir.path().join("masks");
+    let mut a: Vec<&str> = RAW.to_vec();
+    let m = model.display().to_string();
+    a.extend([
+        "onnx",
+        "--model",
+        &m,
+        "--window",
+        "64",
+        "--window-overlap",
+        "0.5",
+    ]);
+    let sum = segment::run_args(&args(&sc, &out, &a)).unwrap();
+    // Windows start at 0, 32 and 64 on both axes.
+    let mut want = BTreeSet::new();
+    for wy in [0, 32, 64] {
+        for wx in [0, 32, 64] {
+            want.insert(("car".to_string(), 90, [wx + 8, wy + 8, wx + 20, wy + 24]));
+            // B of window wx lands exactly on A of window wx + 32: suppressed there.
+            if wx == 64 {
+                want.insert(("car".to_string(), 80, [wx + 40, wy + 12, wx + 56, wy + 20]));
+            }
+            want.insert(("ship".to_string(), 70, [wx + 52, wy + 24, wx + 64, wy + 40]));
+            want.insert(("ship".to_string(), 60, [wx, wy, wx + 8, wy + 8]));
+        }
+    }
+    let got = read_instances(&out, "r000c000");
+    assert_eq!(got, want);
+    assert_eq!(sum.objects, want.len());
+    assert_eq!(sum.classes["car"], 12);
+}
+
+#[test]
+fn letterbox_padding_and_scaling_are_undone() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let Some(model) = make_model(dir.path(), "m.onnx", spec()) else {
+        eprintln!("skipping: Python `onnx` not available");
+        return;
+    };
+    let m = model.display().to_string();
+    // A 48² patch in a 64² input: 8 px of padding on every side, gain 1.
+    let sc = scene(dir.path(), 48);
+    let out = dir.path().join("pad");
+    let mut a: Vec<&str> = RAW.to_vec();
+    a.extend(["onnx", "--model", &m]);
+    segment::run_args(&args(&sc, &out, &a)).unwrap();
+    let want: BTreeSet<_> = [
+        ("car".to_string(), 90, [0, 0, 12, 16]),
+        ("car".to_string(), 80, [32, 4, 48, 12]),
+        // C's box runs into the right padding: clipped to the image.
+        ("ship".to_string(), 70, [44, 16, 48, 32]),
+        // E lies entirely in the padding: gone.
+    ]
+    .into_iter()
+    .collect();
+    assert_eq!(read_instances(&out, "r000c000"), want);
+
+    // --classes keeps only ships.
+    let out2 = dir.path().join("ships");
+    let mut a2 = a.clone();
+    a2.extend(["--classes", "ship"]);
+    segment::run_args(&args(&sc, &out2, &a2)).unwrap();
+    let want2: BTreeSet<_> = [("ship".to_string(), 70, [44, 16, 48, 32])]
+        .into_iter()
+        .collect();
+    assert_eq!(read_instances(&out2, "r000c000"), want2);
+    let mut a3 = a.clone();
+    a3.extend(["--classes", "plane"]);
+    let e = segment::run_args(&args(&sc, &dir.path().join("x"), &a3))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("plane") && e.contains("car, ship"), "{e}");
+
+    // A 128² patch in one 128-px window scaled into the 64² input (gain 0.5): A's box
+    // [8,24)² becomes [16,48)², its mask edge at x = 20 moves to 40; B's y-range
+    // [12, 20) becomes [24, 40).
+    let sc = scene(dir.path(), 128);
+    let out = dir.path().join("scaled");
+    let mut a: Vec<&str> = RAW.to_vec();
+    a.extend(["onnx", "--model", &m, "--window", "128"]);
+    segment::run_args(&args(&sc, &out, &a)).unwrap();
+    let want: BTreeSet<_> = [
+        ("car".to_string(), 90, [16, 16, 40, 48]),
+        ("car".to_string(), 80, [80, 24, 112, 40]),
+        ("ship".to_string(), 70, [104, 48, 128, 80]),
+        ("ship".to_string(), 60, [0, 0, 16, 16]),
+    ]
+    .into_iter()
+    .collect();
+    assert_eq!(read_instances(&out, "r000c000"), want);
+}
+
+#[test]
+fn models_without_yolo_seg_shapes_are_refused() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = spec();
+    s["rows"] = serde_json::json!(10);
+    let Some(model) = make_model(dir.path(), "bad.onnx", s) else {
+        eprintln!("skipping: Python `onnx` not available");
+        return;
+    };
+    let sc = scene(dir.path(), 48);
+    let out = dir.path().join("masks");
+    let o = Command::new(env!("CARGO_BIN_EXE_segment"))
+        .args([
+            "--scene",
+            sc.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--backend",
+            "onnx",
+            "--model",
+        ])
+        .arg(&model)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.starts_with("segment: error:") && err.contains("YOLO-seg") && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        2,
+        "something half-written"
+    );
+}
