@@ -310,12 +310,16 @@ struct Target {
     hits: Option<Vec<u16>>,
 }
 
-/// `f(x, y) = a·x + b·y + c` over patch pixel coordinates (pixel edges on integers).
+/// `f(x, y) = c + a·(x − x0) + b·(y − y0)` over *global* pixel coordinates (pixel edges on
+/// integers), anchored at a vertex: every patch evaluates the same expression, so
+/// overlapping patches agree bit for bit.
 #[derive(Debug, Clone, Copy, Default)]
 struct Plane {
     a: f64,
     b: f64,
     c: f64,
+    x0: f64,
+    y0: f64,
 }
 
 impl Plane {
@@ -324,17 +328,17 @@ impl Plane {
         let (x10, y10) = (p[1][0] - p[0][0], p[1][1] - p[0][1]);
         let (x20, y20) = (p[2][0] - p[0][0], p[2][1] - p[0][1]);
         let (f10, f20) = (f[1] - f[0], f[2] - f[0]);
-        let a = (f10 * y20 - f20 * y10) * inv_det;
-        let b = (x10 * f20 - x20 * f10) * inv_det;
         Plane {
-            a,
-            b,
-            c: f[0] - a * p[0][0] - b * p[0][1],
+            a: (f10 * y20 - f20 * y10) * inv_det,
+            b: (x10 * f20 - x20 * f10) * inv_det,
+            c: f[0],
+            x0: p[0][0],
+            y0: p[0][1],
         }
     }
     #[inline]
     fn at(&self, x: f64, y: f64) -> f64 {
-        self.a * x + self.b * y + self.c
+        self.c + self.a * (x - self.x0) + self.b * (y - self.y0)
     }
 }
 
@@ -413,7 +417,7 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
         let v = prim.positions[tri[k] as usize];
         let gx = (v[0] as f64 - g.x0) / g.gsd;
         let gy = (g.y0 - v[1] as f64) / g.gsd;
-        fp[k] = [gx - t.origin_px.0, gy - t.origin_px.1];
+        fp[k] = [gx, gy];
         sp[k] = [
             (gx * SUB as f64).round() as i64 - t.origin_sub.0,
             (gy * SUB as f64).round() as i64 - t.origin_sub.1,
@@ -474,33 +478,53 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
     let mut sampler = Sampler::new(prim, shade, &fp, idx, inv_det);
 
     let w = size as usize;
-    let mut started = false;
+    let width = x1 - x0;
+    // Narrow triangles (most of a dense mesh) test every pixel of their bounding box row;
+    // wide ones get each row's span by division, exactly the same integer condition.
+    let narrow = width < 24;
+    // No early exit on an empty row: a thin triangle can miss every pixel centre of a row
+    // and cover some in the next.
     for y in y0..=y1 {
-        let (a0, b0) = e0.span();
-        let (a1, b1) = e1.span();
-        let (a2, b2) = e2.span();
-        let lo = a0.max(a1).max(a2);
-        let hi = b0.min(b1).min(b2).min(x1 - x0);
+        let (lo, hi) = if narrow {
+            let (mut lo, mut hi) = (1i64, 0i64);
+            let (mut a, mut b, mut c) = (e0.e_row, e1.e_row, e2.e_row);
+            for t in 0..=width {
+                if (a | b | c) >= 0 {
+                    if lo > hi {
+                        lo = t;
+                    }
+                    hi = t;
+                } else if lo <= hi {
+                    break;
+                }
+                a += e0.dx;
+                b += e1.dx;
+                c += e2.dx;
+            }
+            (lo, hi)
+        } else {
+            let (a0, b0) = e0.span();
+            let (a1, b1) = e1.span();
+            let (a2, b2) = e2.span();
+            (a0.max(a1).max(a2), b0.min(b1).min(b2).min(width))
+        };
         if lo <= hi {
-            started = true;
-            let cy = y as f64 + 0.5;
+            let cy = t.origin_px.1 + y as f64 + 0.5;
             let row = y as usize * w;
+            let zrow = zp.c + zp.b * (cy - zp.y0);
             for x in (x0 + lo)..=(x0 + hi) {
                 let i = row + x as usize;
                 if let Some(h) = t.hits.as_mut() {
                     h[i] = h[i].saturating_add(1);
                 }
-                let cx = x as f64 + 0.5;
-                let zz = zp.at(cx, cy).clamp(zmin, zmax) as f32;
+                let cx = t.origin_px.0 + x as f64 + 0.5;
+                let zz = (zrow + zp.a * (cx - zp.x0)).clamp(zmin, zmax) as f32;
                 if zz > t.height[i] {
                     t.height[i] = zz;
                     let c = sampler.color(cx, cy);
                     t.color[3 * i..3 * i + 3].copy_from_slice(&c);
                 }
             }
-        } else if started {
-            // Convex: once the rows leave the triangle they do not come back.
-            break;
         }
         for e in [&mut e0, &mut e1, &mut e2] {
             e.e_row += e.dy;

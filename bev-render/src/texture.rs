@@ -69,6 +69,16 @@ impl Encoder {
     }
 }
 
+/// `f64::floor` without the libm call (no SSE4.1 `roundsd` in the baseline target).
+#[inline]
+fn floor(x: f64) -> f64 {
+    if !(x.abs() < 4.0e15) {
+        return x.floor();
+    }
+    let t = x as i64 as f64;
+    if t > x { t - 1.0 } else { t }
+}
+
 /// One level of a mip pyramid (sRGB RGBA8, row-major).
 #[derive(Debug, Clone)]
 pub struct Level {
@@ -87,6 +97,9 @@ pub struct MipChain {
 #[inline]
 fn wrap(i: i64, n: u32, mode: Wrap) -> usize {
     let n = n as i64;
+    if (0..n).contains(&i) {
+        return i as usize;
+    }
     (match mode {
         Wrap::Repeat => i.rem_euclid(n),
         Wrap::ClampToEdge => i.clamp(0, n - 1),
@@ -157,7 +170,7 @@ impl MipChain {
         let l = &self.levels[level];
         let x = u * l.w as f64 - 0.5;
         let y = v * l.h as f64 - 0.5;
-        let (xf, yf) = (x.floor(), y.floor());
+        let (xf, yf) = (floor(x), floor(y));
         let (fx, fy) = ((x - xf) as f32, (y - yf) as f32);
         let (xi, yi) = (xf as i64, yf as i64);
         let x0 = wrap(xi, l.w, ws);
@@ -196,14 +209,15 @@ pub struct LodChoice {
 /// Chooses the level from the UV/screen Jacobian (`du/dx, dv/dx, du/dy, dv/dy` in
 /// level-0 texels per pixel): the larger of the two axes' footprints, as OpenGL does.
 pub fn choose_lod(j: [f64; 4], levels: usize) -> LodChoice {
-    let rho = (j[0].hypot(j[1])).max(j[2].hypot(j[3]));
-    let lod = if rho > 0.0 { rho.log2() } else { 0.0 };
-    if !(lod > 0.0) || levels <= 1 {
+    let rho2 = (j[0] * j[0] + j[1] * j[1]).max(j[2] * j[2] + j[3] * j[3]);
+    // Magnification (the common case at GSD ≈ texel size) needs no logarithm.
+    if !(rho2 > 1.0) || levels <= 1 {
         return LodChoice {
             level: 0,
             frac: 0.0,
         };
     }
+    let lod = 0.5 * rho2.log2();
     let last = levels - 1;
     let base = lod.floor();
     let mut level = base as usize;
