@@ -319,6 +319,9 @@ fn atlas_charts_are_disjoint_and_uvs_hit_the_painted_texels() {
     assert!(checked > 4000, "{checked}");
 }
 
+/// A grid post `(i, j)`.
+type Post = (i64, i64);
+
 /// Boundary loops of a mesh, vertices welded by position.
 fn boundary_loops(m: &Mesh, cell: f64) -> (usize, usize, usize) {
     let key = |v: &[f32; 3]| {
@@ -327,7 +330,7 @@ fn boundary_loops(m: &Mesh, cell: f64) -> (usize, usize, usize) {
             (v[1] as f64 / cell).round() as i64,
         )
     };
-    let mut directed: HashMap<((i64, i64), (i64, i64)), u32> = HashMap::new();
+    let mut directed: HashMap<(Post, Post), u32> = HashMap::new();
     for p in &m.primitives {
         for t in &p.indices {
             for e in 0..3 {

@@ -33,7 +33,7 @@ impl Chart {
     /// Size of the placed chart in page pixels (rotated), without gutter.
     pub fn placed_size(&self) -> [u32; 2] {
         let [a, b] = self.texels;
-        if self.rotation % 180 == 0 {
+        if self.rotation.is_multiple_of(180) {
             [a, b]
         } else {
             [b, a]
