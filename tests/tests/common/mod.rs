@@ -1,0 +1,212 @@
+//! Shared plumbing of the end-to-end tests: where the stage binaries are, running them,
+//! and running the whole pipeline on a generated port.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// Folder of the binaries cargo built for this test run (`target/<profile>`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().to_path_buf()
+}
+
+/// Path of a stage binary; the stage crates' binaries are built by `make test`
+/// (`cargo build --workspace --bins`) before `cargo test` runs.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.is_file(),
+        "{} is missing: build the stage binaries first (`cargo build --workspace --bins`; `make test` does it)",
+        p.display()
+    );
+    p
+}
+
+/// Python interpreter of the test environment (`make setup` makes .venv).
+pub fn python() -> String {
+    std::env::var("DEOCCLUDE_PYTHON").unwrap_or_else(|_| {
+        let venv = root().join(".venv/bin/python");
+        if venv.is_file() { venv.display().to_string() } else { "python3".into() }
+    })
+}
+
+/// True when `python` can import every module in `mods`.
+pub fn python_has(mods: &[&str]) -> bool {
+    let code = mods.iter().map(|m| format!("import {m}")).collect::<Vec<_>>().join("; ");
+    Command::new(python())
+        .args(["-c", &code])
+        .env("OPENCV_IO_ENABLE_OPENEXR", "1")
+        .output()
+        .is_ok_and(|o| o.status.success())
+}
+
+/// Runs a command, panicking with its stderr when it fails.
+pub fn run_ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed ({}):\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+pub fn stage(name: &str) -> Command {
+    let mut c = Command::new(bin(name));
+    c.arg("--quiet");
+    c
+}
+
+/// The grid flags that make bev-render reproduce `scene`'s grid on another mesh.
+pub fn same_grid_flags(scene: &Path) -> Vec<String> {
+    let m = deocclude::manifest::Scene::open(scene).unwrap().manifest;
+    let b = m.bounds;
+    vec![
+        "--gsd".into(),
+        m.grid.gsd.to_string(),
+        "--patch-size".into(),
+        m.grid.patch_size.to_string(),
+        "--overlap".into(),
+        m.grid.overlap().to_string(),
+        "--bounds".into(),
+        format!("{},{},{},{}", b.min_x, b.min_y, b.max_x, b.max_y),
+    ]
+}
+
+/// The stage commands the pipeline runs; each may be swapped for an external tool.
+pub struct Stages {
+    pub segment: Vec<String>,
+    pub inpaint: Vec<String>,
+}
+
+impl Default for Stages {
+    fn default() -> Self {
+        Stages {
+            segment: vec![bin("segment").display().to_string(), "--quiet".into()],
+            inpaint: vec![bin("inpaint").display().to_string(), "--quiet".into()],
+        }
+    }
+}
+
+fn cmd(argv: &[String]) -> Command {
+    let mut c = Command::new(&argv[0]);
+    c.args(&argv[1..]);
+    c
+}
+
+/// Generates the test port into `d/input` and its truth, renders it with `patch` px
+/// patches, and returns the scene folder.
+pub fn prepare(d: &Path, patch: u32) -> PathBuf {
+    run_ok(stage("gen-scene").args(["--preset", "test", "--out"]).arg(d.join("input")));
+    run_ok(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("input/port.glb"))
+            .arg("--out")
+            .arg(d.join("scene"))
+            .args(["--patch-size", &patch.to_string()]),
+    );
+    let grid = same_grid_flags(&d.join("scene"));
+    run_ok(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("input/port-clean.glb"))
+            .arg("--out")
+            .arg(d.join("truth"))
+            .args(&grid),
+    );
+    run_ok(
+        stage("gen-scene")
+            .arg("truth-masks")
+            .arg("--port")
+            .arg(d.join("input/port.json"))
+            .arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--out")
+            .arg(d.join("truth-masks")),
+    );
+    d.join("scene")
+}
+
+/// Runs segment → inpaint → remesh → texture-bake on a prepared folder, renders the baked
+/// mesh on the same grid into `d/after`, and writes the report; returns its scores.
+pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
+    run_ok(cmd(&stages.segment).arg("--scene").arg(d.join("scene")).arg("--out").arg(d.join("masks")));
+    run_ok(
+        cmd(&stages.inpaint)
+            .arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--masks")
+            .arg(d.join("masks"))
+            .arg("--out")
+            .arg(d.join("inpainted")),
+    );
+    let common = |c: &mut Command| {
+        c.arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--masks")
+            .arg(d.join("masks"))
+            .arg("--inpainted")
+            .arg(d.join("inpainted"));
+    };
+    let mut c = Command::new(bin("remesh"));
+    c.arg("--mesh").arg(d.join("input/port.glb")).arg("--out").arg(d.join("remeshed.glb"));
+    common(&mut c);
+    run_ok(&mut c);
+    let mut c = Command::new(bin("texture-bake"));
+    c.arg("--mesh").arg(d.join("remeshed.glb")).arg("--out").arg(d.join("baked.glb"));
+    common(&mut c);
+    run_ok(&mut c);
+    let grid = same_grid_flags(&d.join("scene"));
+    run_ok(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("baked.glb"))
+            .arg("--out")
+            .arg(d.join("after"))
+            .args(&grid),
+    );
+    let out = run_ok(
+        Command::new(bin("report"))
+            .arg("--run")
+            .arg(d)
+            .arg("--mesh")
+            .arg(d.join("input/port.glb")),
+    );
+    serde_json::from_slice(&out.stdout).expect("report prints its scores as JSON")
+}
+
+/// Runs the Khronos glTF Validator (tools/validate-gltf.mjs) on a GLB; `None` when node or
+/// the validator package is not installed (`make setup` installs it).
+pub fn validate_gltf(glb: &Path) -> Option<serde_json::Value> {
+    let script = root().join("tools/validate-gltf.mjs");
+    if !root().join("tools/node_modules/gltf-validator").is_dir() {
+        eprintln!("skipping glTF validation: tools/node_modules/gltf-validator missing (make setup)");
+        return None;
+    }
+    let out = Command::new("node")
+        .arg(&script)
+        .arg(glb)
+        .env("GLTF_VALIDATOR_DIR", root().join("tools"))
+        .output()
+        .ok()?;
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|_| panic!("validator output: {}", String::from_utf8_lossy(&out.stdout)));
+    Some(report)
+}
+
+/// Reads a number out of the report's scores, e.g. `num(&s, "final_mesh.occluders.height_rmse_m")`.
+pub fn num(v: &serde_json::Value, path: &str) -> f64 {
+    let mut x = v;
+    for k in path.split('.') {
+        x = &x[k];
+    }
+    x.as_f64().unwrap_or_else(|| panic!("{path} missing in {v:#}"))
+}
