@@ -39,13 +39,18 @@ pub struct Cli {
     pub out: PathBuf,
     /// Ground sampling distance in metres per pixel. Default: about one texel per pixel
     /// (median texel size on the ground), or the mesh's vertex spacing without textures.
-    #[arg(long, value_name = "M")]
+    #[arg(long, value_name = "M", allow_hyphen_values = true)]
     pub gsd: Option<f64>,
     /// Side of the square patches in pixels.
     #[arg(long, value_name = "PX", default_value_t = 2048)]
     pub patch_size: u32,
     /// Fraction of a patch shared with each neighbour, in [0, 1).
-    #[arg(long, value_name = "F", default_value_t = 0.5)]
+    #[arg(
+        long,
+        value_name = "F",
+        default_value_t = 0.5,
+        allow_hyphen_values = true
+    )]
     pub overlap: f64,
     /// Area to render, scene frame (world minus the mesh origin), metres. Default: the
     /// mesh's XY extent.
