@@ -82,6 +82,8 @@ ORT_LIB     := $(CURDIR)/.ort/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION)
 export ORT_DYLIB_PATH ?= $(ORT_LIB)
 VENV := $(CURDIR)/.venv
 export DEOCCLUDE_PYTHON ?= $(VENV)/bin/python
+export GLTF_VALIDATOR_DIR ?= $(CURDIR)/tools
+REPORT ?= $(BIN)/report
 
 .PHONY: help build all demo demo-autzen report view test setup ort venv node bench \
         bench-deps bench-pipeline lint fmt clean-demo
@@ -117,6 +119,13 @@ $(1)/remeshed.glb: $(2) $(1)/scene/manifest.json $(1)/masks/manifest.json \
 	$$(REMESH) --mesh $(2) --scene $(1)/scene --masks $(1)/masks \
 	    --inpainted $(1)/inpainted --out $$@ $$(REMESH_ARGS)
 
+$(1)/after/manifest.json: $(1)/baked.glb $(1)/scene/manifest.json | build
+	$$(BEV_RENDER) --mesh $(1)/baked.glb --like $(1)/scene --out $(1)/after $$(COMMON_FLAGS)
+
+$(1)/report/index.html: $(1)/after/manifest.json $(1)/remeshed.glb $(1)/masks/manifest.json \
+                        $(1)/inpainted/manifest.json | build
+	$$(REPORT) --run $(1) --mesh $(2) > /dev/null
+
 $(1)/baked.glb: $(1)/remeshed.glb $(1)/scene/manifest.json $(1)/masks/manifest.json \
                 $(1)/inpainted/manifest.json | build
 	$$(TEXTURE_BAKE) --mesh $(1)/remeshed.glb --scene $(1)/scene --masks $(1)/masks \
@@ -125,8 +134,9 @@ endef
 
 ifneq ($(strip $(MESH)),)
 $(eval $(call pipeline,$(OUT),$(MESH)))
-all: $(OUT)/baked.glb
+all: $(OUT)/baked.glb $(OUT)/report/index.html
 	@echo "deocclude: results in $(OUT)/ (remeshed.glb, baked.glb, scene/, masks/, inpainted/)" >&2
+	@echo "  pictures and metrics: $(OUT)/report/index.html" >&2
 else
 all:
 	@echo "usage: make all MESH=path/to/map.glb OUT=dir" >&2; exit 2
@@ -151,15 +161,32 @@ $(DEMO)/truth-masks/manifest.json: $(DEMO)/input/port.json $(DEMO)/scene/manifes
 	$(GEN_SCENE) truth-masks --port $(DEMO)/input/port.json --scene $(DEMO)/scene \
 	    --out $(DEMO)/truth-masks
 
+# The peer the report compares the color fill with: OpenCV Telea, as an external inpainter.
+$(DEMO)/telea/manifest.json: $(DEMO)/scene/manifest.json $(DEMO)/masks/manifest.json | venv
+	$(DEOCCLUDE_PYTHON) examples/opencv_inpaint.py --scene $(DEMO)/scene --masks $(DEMO)/masks \
+	    --out $(DEMO)/telea
+
 ifeq ($(strip $(MESH)),)
 $(eval $(call pipeline,$(DEMO),$(DEMO_MESH)))
 endif
 $(DEMO)/inpainted/manifest.json: $(DEMO)/truth/manifest.json
+$(DEMO)/report/index.html: $(DEMO)/truth-masks/manifest.json $(DEMO)/telea/manifest.json
 
-demo: $(DEMO)/baked.glb $(DEMO)/truth-masks/manifest.json
+demo: $(DEMO)/baked.glb $(DEMO)/report/index.html
 	@echo "deocclude demo: results in $(DEMO)/" >&2
 	@echo "  cleaned mesh:  $(DEMO)/remeshed.glb (TEXCOORD_1 atlas), $(DEMO)/baked.glb (rebaked texture)" >&2
 	@echo "  intermediates: $(DEMO)/scene, $(DEMO)/masks, $(DEMO)/inpainted (metrics.json)" >&2
+	@echo "  pictures and scores against the ground truth: $(DEMO)/report/index.html" >&2
+	@echo "  look at it in 3D: make view" >&2
+
+# Before/after in a browser: make view [BEFORE=a.glb AFTER=b.glb]
+BEFORE ?= $(DEMO_MESH)
+AFTER  ?= $(DEMO)/baked.glb
+view: viewer/node_modules/.package-lock.json
+	node viewer/serve.mjs $(BEFORE) $(AFTER)
+viewer/node_modules/.package-lock.json: viewer/package.json viewer/package-lock.json
+	npm ci --prefix viewer --no-audit --no-fund
+	touch $@
 
 AUTZEN := ../shared/data/autzen-lot-north/lot-north-textured.glb
 demo-autzen:
@@ -171,7 +198,7 @@ clean-demo:
 
 # ---------------------------------------------------------------------------------------
 # Tests: everything they need is installed under this folder.
-setup: ort venv node
+setup: ort venv node viewer/node_modules/.package-lock.json
 
 ort: $(ORT_LIB)
 $(ORT_LIB):
@@ -208,3 +235,7 @@ bench-deps: venv
 
 bench: ort
 	$(CARGO) bench --workspace
+
+bench-pipeline:
+	$(CARGO) build --release --workspace --bins
+	$(PYTHON) bench/pipeline.py --bin target/release
