@@ -237,13 +237,21 @@ async function main() {
       if (m.type() === 'error') problems.push(`console error: ${m.text()}`);
     });
     page.on('pageerror', (e) => problems.push(`page error: ${e.message}`));
-    page.on('requestfailed', (r) => problems.push(`request failed: ${r.url()} ${r.failure()?.errorText}`));
-    // Nothing but the local server may be asked for anything.
-    await page.route('**/*', (route) => {
-      const u = route.request().url();
-      if (u.startsWith(origin + '/') || u.startsWith('data:') || u.startsWith('blob:')) return route.continue();
-      problems.push(`request off localhost: ${u}`);
-      return route.abort();
+    const notes = [];
+    page.on('requestfailed', async (r) => {
+      const why = r.failure()?.errorText;
+      const res = await r.response().catch(() => null);
+      // Under load Chromium now and then reports a fetch whose 200 response was read to
+      // the end as ERR_ABORTED; whether the model really arrived is what the triangle
+      // counts check. Anything else is a failure.
+      if (why === 'net::ERR_ABORTED' && res?.status() === 200) notes.push(`${r.url()} ${why} after a 200 response`);
+      else problems.push(`request failed: ${r.url()} ${why}${res ? ` (status ${res.status()})` : ''}`);
+    });
+    // Nothing but the local server may be asked for anything. (Recorded, not intercepted:
+    // page.route's interception itself aborts large streamed responses now and then.)
+    page.on('request', (r) => {
+      const u = r.url();
+      if (!(u.startsWith(origin + '/') || u.startsWith('data:') || u.startsWith('blob:'))) problems.push(`request off localhost: ${u}`);
     });
 
     await page.goto(server.url, { waitUntil: 'load', timeout: TIMEOUT_MS });
@@ -312,6 +320,7 @@ async function main() {
     const back = countDiff(shaded, await shot('after'));
     check(back < 0.001 * wire.width * wire.height, `toggling back restores the shaded view: ${back} px differ`);
 
+    for (const n of notes) console.log(`# note: ${n}`);
     check(problems.length === 0, `no console errors, page errors or outside requests${problems.length ? ':\n  ' + problems.join('\n  ') : ''}`);
   } catch (e) {
     check(false, `browser run: ${e.message.split('\n')[0]}`);
