@@ -530,6 +530,24 @@ fn truth_masks_match_the_footprints_in_any_frame() {
         }
     }
     assert_eq!(both, 0, "a pixel is both occluder and shadow");
+    // The in-memory helpers give the same masks as the files, and heights on the raster.
+    let p0 = &sc.manifest.patches[1];
+    let (occ, sh) = port::masks_at(
+        m,
+        p0.x0 + shift[0],
+        p0.y0 + shift[1],
+        gsd,
+        p0.width,
+        p0.height,
+    );
+    assert!(occ == masks[1] && sh == shadows[1]);
+    let hm = s.clean_height_map(p0.x0 + shift[0], p0.y0 + shift[1], gsd, p0.width, p0.height);
+    let (c, r) = (100u32, 37u32);
+    let (x, y) = (
+        p0.x0 + shift[0] + (c as f64 + 0.5) * gsd,
+        p0.y0 + shift[1] - (r as f64 + 0.5) * gsd,
+    );
+    assert_eq!(hm.get(c, r), s.clean_height(x, y).unwrap() as f32);
     let area: f64 = m.occluders.iter().map(|o| geom::area(&o.footprint)).sum();
     let measured = occ_px as f64 * gsd * gsd;
     assert!(

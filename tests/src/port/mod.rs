@@ -36,13 +36,14 @@ pub mod truth;
 
 use crate::port::geom::P2;
 use deocclude::mesh::Mesh;
+use deocclude::raster::HeightMap;
 use deocclude::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use atlas::{Atlas, Chart};
 pub use paint::texel_colors;
-pub use truth::{TruthSummary, write_truth_masks};
+pub use truth::{TruthSummary, masks_at, write_truth_masks};
 
 /// Version of the generator, recorded in `port.json`.
 pub const GENERATOR_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -715,6 +716,53 @@ impl PortScene {
     pub fn occluders(&self) -> &[Occluder] {
         &self.model.occluders
     }
+    /// The clean height on a raster whose pixel `(c, r)` has its centre at
+    /// `(x0 + (c + 0.5)·gsd, y0 − (r + 0.5)·gsd)` (port scene frame), NaN outside the scene:
+    /// what `bev-render` gives for `port-clean.glb` on such a patch.
+    pub fn clean_height_map(
+        &self,
+        x0: f64,
+        y0: f64,
+        gsd: f64,
+        width: u32,
+        height: u32,
+    ) -> HeightMap {
+        self.height_map(&self.clean, x0, y0, gsd, width, height)
+    }
+
+    /// As [`PortScene::clean_height_map`], for the occluded surface (`port.glb`).
+    pub fn surface_height_map(
+        &self,
+        x0: f64,
+        y0: f64,
+        gsd: f64,
+        width: u32,
+        height: u32,
+    ) -> HeightMap {
+        self.height_map(&self.surface, x0, y0, gsd, width, height)
+    }
+
+    fn height_map(
+        &self,
+        g: &HeightGrid,
+        x0: f64,
+        y0: f64,
+        gsd: f64,
+        width: u32,
+        height: u32,
+    ) -> HeightMap {
+        let mut hm = HeightMap::new(width, height, f32::NAN);
+        for r in 0..height {
+            for c in 0..width {
+                let (x, y) = (x0 + (c as f64 + 0.5) * gsd, y0 - (r as f64 + 0.5) * gsd);
+                if let Some(z) = g.height(x, y) {
+                    hm.set(c, r, z as f32);
+                }
+            }
+        }
+        hm
+    }
+
     /// `(occluded, clean)`.
     pub fn meshes(&self) -> (&Mesh, &Mesh) {
         (&self.mesh, &self.clean_mesh)

@@ -24,19 +24,22 @@ pub struct TruthSummary {
     pub shadow_pixels: u64,
 }
 
-/// The two masks of one patch of `scene` (Gray8, 255 = set).
-pub fn patch_masks(model: &PortModel, scene: &Scene, index: usize) -> (GrayImage, GrayImage) {
-    let m = &scene.manifest;
-    let p = &m.patches[index];
-    let gsd = m.grid.gsd;
-    let dx = m.origin[0] - model.params.origin[0];
-    let dy = m.origin[1] - model.params.origin[1];
-    let mut occ = GrayImage::new(p.width, p.height);
-    let mut sh = GrayImage::new(p.width, p.height);
-    for r in 0..p.height {
-        let y = p.y0 - (r as f64 + 0.5) * gsd + dy;
-        for c in 0..p.width {
-            let x = p.x0 + (c as f64 + 0.5) * gsd + dx;
+/// The two masks (Gray8, 255 = set) of a `width × height` raster whose pixel `(c, r)` has
+/// its centre at port scene-frame `(x0 + (c + 0.5)·gsd, y0 − (r + 0.5)·gsd)`.
+pub fn masks_at(
+    model: &PortModel,
+    x0: f64,
+    y0: f64,
+    gsd: f64,
+    width: u32,
+    height: u32,
+) -> (GrayImage, GrayImage) {
+    let mut occ = GrayImage::new(width, height);
+    let mut sh = GrayImage::new(width, height);
+    for r in 0..height {
+        let y = y0 - (r as f64 + 0.5) * gsd;
+        for c in 0..width {
+            let x = x0 + (c as f64 + 0.5) * gsd;
             if model.is_occluder(x, y) {
                 occ.put_pixel(c, r, Luma([255]));
             } else if model.shadowed(x, y, model.ground_height(x, y)) {
@@ -45,6 +48,15 @@ pub fn patch_masks(model: &PortModel, scene: &Scene, index: usize) -> (GrayImage
         }
     }
     (occ, sh)
+}
+
+/// The two masks of patch `index` of `scene`, carried through world coordinates.
+pub fn patch_masks(model: &PortModel, scene: &Scene, index: usize) -> (GrayImage, GrayImage) {
+    let m = &scene.manifest;
+    let p = &m.patches[index];
+    let dx = m.origin[0] - model.params.origin[0];
+    let dy = m.origin[1] - model.params.origin[1];
+    masks_at(model, p.x0 + dx, p.y0 + dy, m.grid.gsd, p.width, p.height)
 }
 
 /// Writes `out/occluders/<id>.png`, `out/shadow/<id>.png` and `out/manifest.json` (kind
