@@ -182,11 +182,7 @@ impl<'a> Renderer<'a> {
             let k0 = (lo - 0.5).ceil() as i64 - 1;
             let k1 = (hi - 0.5).floor() as i64 + 1;
             // Patches c with c·s ≤ k1 and c·s + p − 1 ≥ k0.
-            let c0 = if k0 - p + 1 <= 0 {
-                0
-            } else {
-                (k0 - p + 1 + s - 1) / s
-            };
+            let c0 = if k0 < p { 0 } else { (k0 - p + 1 + s - 1) / s };
             let c1 = if k1 < 0 { -1 } else { (k1 / s).min(count - 1) };
             (c0 <= c1).then_some((c0, c1))
         };

@@ -115,7 +115,7 @@ pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
             .map(|i| (i.image.width() as f64, i.image.height() as f64));
         for t in &p.indices {
             let a = xy_area(&p.positions, t);
-            if !(a > 0.0) {
+            if a.is_nan() || a <= 0.0 {
                 continue;
             }
             spacing.push((2.0 * a).sqrt());
@@ -217,7 +217,7 @@ pub fn plan(mesh: &Mesh, opts: &RenderOptions) -> Result<Plan> {
     .into_iter()
     .fold(0.0f64, f64::max)
         / gsd;
-    if !(far_px < MAX_EXTENT_PX) {
+    if far_px.is_nan() || far_px >= MAX_EXTENT_PX {
         return Err(Error::invalid(format!(
             "the mesh reaches {far_px:.0} px from the grid corner at {gsd} m/px (limit \
              {MAX_EXTENT_PX}): choose a coarser --gsd"

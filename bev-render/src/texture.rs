@@ -72,7 +72,7 @@ impl Encoder {
 /// `f64::floor` without the libm call (no SSE4.1 `roundsd` in the baseline target).
 #[inline]
 fn floor(x: f64) -> f64 {
-    if !(x.abs() < 4.0e15) {
+    if x.is_nan() || x.abs() >= 4.0e15 {
         return x.floor();
     }
     let t = x as i64 as f64;
@@ -211,7 +211,7 @@ pub struct LodChoice {
 pub fn choose_lod(j: [f64; 4], levels: usize) -> LodChoice {
     let rho2 = (j[0] * j[0] + j[1] * j[1]).max(j[2] * j[2] + j[3] * j[3]);
     // Magnification (the common case at GSD ≈ texel size) needs no logarithm.
-    if !(rho2 > 1.0) || levels <= 1 {
+    if rho2.is_nan() || rho2 <= 1.0 || levels <= 1 {
         return LodChoice {
             level: 0,
             frac: 0.0,
