@@ -230,7 +230,64 @@ fn shadows_fall_away_from_the_sun_with_the_right_length() {
         }
     }
     assert!(n > 500, "only {n} shadow samples");
-    assert!(n_sun_side < n, "shadows look symmetric");
+    assert!(
+        2 * n_sun_side < n,
+        "shadows look symmetric: {n_sun_side} of {n}"
+    );
+}
+
+#[test]
+fn a_lone_box_casts_exactly_its_swept_shadow() {
+    // One container on the flat part of the quay, sun from the south-east: the truth
+    // shadow is the footprint swept by height / tan(elevation) away from the sun.
+    let base = scene();
+    let g = base.model.ground.clone();
+    let mut params = base.model.params.clone();
+    params.sun = port::Sun {
+        azimuth_deg: 120.0,
+        elevation_deg: 40.0,
+    };
+    let c = [30.0, g.quay_edge_y + 3.3];
+    let foot = geom::rect(c, 6.06, 2.44, 0.3);
+    let z0 = g.height(c[0], c[1]);
+    let mut o = base
+        .model
+        .occluders
+        .iter()
+        .find(|o| o.kind == Kind::Container)
+        .unwrap()
+        .clone();
+    o.footprint = foot.clone();
+    o.parts[0].polygon = foot.clone();
+    o.base_z = z0;
+    o.height = 2.6;
+    o.top_z = z0 + 2.6;
+    o.parts[0].top_z = z0 + 2.6;
+    let m = PortModel::new(
+        params.clone(),
+        g.clone(),
+        base.model.layout.clone(),
+        vec![o],
+    );
+    // The quay slopes a little, so compare with sweeps a few millimetres shorter and longer.
+    let h = |d: f64| params.sun.shadow_offset(2.6 + d);
+    let (inner, outer) = (geom::sweep(&foot, h(-0.01)), geom::sweep(&foot, h(0.01)));
+    let (mut n, mut bad) = (0, 0);
+    for p in lattice([c[0] - 10.0, c[1] - 5.0, c[0] + 10.0, c[1] + 5.0], 0.0371) {
+        let want_in = geom::contains(&inner, p) && !geom::contains(&foot, p);
+        let want_out = !geom::contains(&outer, p) || geom::contains(&foot, p);
+        let got = m.is_shadow(p[0], p[1]);
+        n += got as usize;
+        bad += ((want_in && !got) || (want_out && got)) as usize;
+    }
+    let want_area = geom::area(&geom::sweep(&foot, h(0.0))) - geom::area(&foot);
+    assert_eq!(bad, 0);
+    let area = n as f64 * 0.0371 * 0.0371;
+    assert!(
+        (area / want_area - 1.0).abs() < 0.02,
+        "shadow {area} m² vs {want_area} m²"
+    );
+    assert!(want_area > 6.0 * 2.0);
 }
 
 #[test]
