@@ -4,7 +4,7 @@
 //! of the height patch with a window wider than the largest occluder (computed once per
 //! patch by the pipeline, [`crate::morph::opening`]). Pixels more than `min_height` above
 //! the ground form 8-connected components; those with a footprint between `min_area` and
-//! `max_area` square metres are detections, each cut at half its own height (the middle
+//! `max_area` square metres are detections, each cut at half its local height (the middle
 //! of the drape ramp, where the true edge lies). Geometry alone cannot tell a car from a
 //! kiosk, a tree or a small building: all are raised and compact (see docs/segment.md).
 //! `max_green` optionally drops components whose colour is vegetation-green.
@@ -23,6 +23,74 @@ pub struct HeightBackend {
     pub max_area: f64,
     /// Drop components whose mean excess green `(2G − R − B)/(R + G + B)` exceeds this.
     pub max_green: Option<f64>,
+}
+
+impl HeightBackend {
+    /// Radius of the local-maximum window of the half-height cut: about the width of a
+    /// drape ramp (a mesh cell of ~0.2-0.3 m), at least 2 px.
+    fn edge_px(&self, gsd: f64) -> i32 {
+        ((0.3 / gsd).round() as i32).max(2)
+    }
+}
+
+/// The footprint inside a raised component: pixels above half the *local* top (the
+/// highest nDSM within `r` pixels). A mesh drapes an object with a ramp centred on its
+/// true edge, so half the height of the nearest top marks the edge without bias, for the
+/// low body of a car as for its cabin, for one container as for a stack. Interior holes
+/// (the foot of a cabin on a car body) are filled.
+fn half_height_footprint(comp: &Region, p: &PatchInput<'_>, r: i32) -> Region {
+    let w = p.height.width as usize;
+    let nd = |x: i32, y: i32| -> f32 {
+        let i = y as usize * w + x as usize;
+        p.height.data[i] - p.ground.data[i]
+    };
+    let mut cut = Region::new(comp.x0, comp.y0, comp.w, comp.h);
+    for (x, y) in comp.pixels() {
+        let mut top = f32::MIN;
+        for yy in (y - r).max(comp.y0)..(y + r + 1).min(comp.y0 + comp.h as i32) {
+            for xx in (x - r).max(comp.x0)..(x + r + 1).min(comp.x0 + comp.w as i32) {
+                if comp.contains(xx, yy) {
+                    top = top.max(nd(xx, yy));
+                }
+            }
+        }
+        if nd(x, y) > 0.5 * top {
+            cut.set(x, y, true);
+        }
+    }
+    // Fill holes: background of the box not reachable from the box border.
+    let (bw, bh) = (cut.w as i32, cut.h as i32);
+    let mut outside = vec![false; cut.bits.len()];
+    let mut stack: Vec<(i32, i32)> = vec![];
+    for i in 0..bw {
+        stack.push((i, 0));
+        stack.push((i, bh - 1));
+    }
+    for j in 0..bh {
+        stack.push((0, j));
+        stack.push((bw - 1, j));
+    }
+    while let Some((i, j)) = stack.pop() {
+        if i < 0 || j < 0 || i >= bw || j >= bh {
+            continue;
+        }
+        let k = (j * bw + i) as usize;
+        if outside[k] || cut.bits[k] {
+            continue;
+        }
+        outside[k] = true;
+        stack.extend([(i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)]);
+    }
+    for k in 0..cut.bits.len() {
+        if !outside[k] && comp.bits[k] {
+            cut.bits[k] = true;
+        }
+    }
+    if cut.is_empty() {
+        comp.clone()
+    } else {
+        cut.trimmed()
+    }
 }
 
 impl Backend for HeightBackend {
@@ -82,18 +150,7 @@ impl Backend for HeightBackend {
             let comp = Region::from_fn(x0, y0, (x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
                 labels[y as usize * w + x as usize] as usize == l
             });
-            // The half-height contour: a mesh drapes the object with a ramp centred on
-            // its true edge, so half the object's height marks the footprint without bias.
-            let half = 0.5 * crate::refine::object_height(&comp, p.height, p.ground);
-            let region = if half > thr {
-                let r = Region::from_fn(comp.x0, comp.y0, comp.w, comp.h, |x, y| {
-                    let i = y as usize * w + x as usize;
-                    comp.contains(x, y) && p.height.data[i] - p.ground.data[i] > half
-                });
-                if r.is_empty() { comp } else { r.trimmed() }
-            } else {
-                comp
-            };
+            let region = half_height_footprint(&comp, p, self.edge_px(p.gsd));
             out.push(Detection {
                 class: "raised".into(),
                 score: 1.0,

@@ -4,9 +4,12 @@
 //! global lattice, so a detection moves to another patch by a pure pixel offset. Detections
 //! of different patches that cover the same object (intersection ≥ half of the smaller
 //! one) are grouped. Each group is decided by the overlap rule of the contract
-//! ([`deocclude::mosaic::locate`]): the patch that owns the group's centre — where the
-//! object lies farthest from a patch border — supplies the object's mask; when that patch
-//! did not see it, the largest member does. The chosen mask is then painted into every
+//! ([`deocclude::mosaic::locate`]): the patch that owns the centre of the group's largest
+//! member — where the object lies farthest from a patch border — supplies the object's
+//! mask; when that patch did not see it, the group is dropped as a border artefact (an
+//! object cut by one patch's edge is central, and whole, in a neighbour that owns it).
+//! The object's mask is the union of all its views (an object longer than a patch is
+//! only ever seen in pieces), painted into every
 //! patch it overlaps, so a car cut by one patch's edge is the same whole mask, with the
 //! same id, in every patch that sees it.
 
@@ -113,14 +116,28 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
             .expect("groups are non-empty");
         let (cx, cy) = items[largest].mask.centroid().expect("non-empty mask");
         let owner = mosaic::locate(grid, cx.round() as i64, cy.round() as i64).map(|o| o.0);
+        // The owner patch decides: if it saw nothing there, the detections of other
+        // patches are border artefacts (a plateau cut by their edge looks raised, a model
+        // sees half an object) and the group is dropped.
         let chosen: Vec<usize> = match owner {
-            Some(o) if members.iter().any(|&i| items[i].patch == o) => members
+            Some(o) => members
                 .iter()
                 .copied()
                 .filter(|&i| items[i].patch == o)
                 .collect(),
-            _ => vec![largest],
+            None => vec![largest],
         };
+        if chosen.is_empty() {
+            continue;
+        }
+        // The object is the union of all views of it: an object longer than a patch (a
+        // vessel) is only seen in pieces, each cut by some patch edge.
+        let mut chosen = chosen;
+        for &i in &members {
+            if !chosen.contains(&i) {
+                chosen.push(i);
+            }
+        }
         let first = &items[chosen[0]];
         let (row, col) = (
             first.patch as u32 / grid.cols,
@@ -133,8 +150,10 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
         let mut height = first.det.height_m;
         for &c in &chosen[1..] {
             let it = &items[c];
+            let (r, c) = (it.patch as u32 / grid.cols, it.patch as u32 % grid.cols);
+            let (px, py) = grid.patch_origin_px(r, c);
             mask = mask.union(&it.mask);
-            shadow = shadow.union(&it.det.shadow.shifted(ox as i32, oy as i32));
+            shadow = shadow.union(&it.det.shadow.shifted(px as i32, py as i32));
             score = score.max(it.det.score);
             height = height.max(it.det.height_m);
         }
