@@ -134,7 +134,7 @@ where
         image::EncodableLayout::as_bytes(&**img.as_raw()),
         img.width(),
         img.height(),
-        P::COLOR_TYPE.into(),
+        P::COLOR_TYPE,
     )
     .map_err(std::io::Error::other)
 }
