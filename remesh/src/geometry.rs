@@ -33,12 +33,16 @@ const AREA_EPS: f64 = 1e-9;
 pub struct GeometryParams {
     /// Changed points closer than this (metres, 3D) merge.
     pub merge_distance: f64,
+    /// A merge is refused when the merged surface misses the inpainted height of a merged
+    /// point by more than this (metres): keeps kinks such as a quay edge in place.
+    pub merge_tolerance: f64,
 }
 
 impl Default for GeometryParams {
     fn default() -> Self {
         GeometryParams {
             merge_distance: 0.4,
+            merge_tolerance: 0.05,
         }
     }
 }
@@ -65,6 +69,8 @@ pub struct GeometryStats {
     pub refused_hole: usize,
     pub refused_non_manifold: usize,
     pub refused_flip: usize,
+    /// Refused because the merged surface would miss a merged point's height.
+    pub refused_shape: usize,
     pub triangles: usize,
     pub triangles_removed_degenerate: usize,
     pub triangles_removed_duplicate: usize,
@@ -99,6 +105,7 @@ enum Refusal {
     Hole,
     NonManifold,
     Flip,
+    Shape,
 }
 
 /// The effect of one simulated collapse.
@@ -123,7 +130,16 @@ struct State<'a> {
 }
 
 impl State<'_> {
-    fn plan(&mut self, movers: &[u32], r: u32, tri_set: &[u32]) -> Result<Plan, Refusal> {
+    /// Simulates collapsing `movers` onto `r`; `also` are points merged into `r` before,
+    /// whose heights the merged surface must keep too.
+    fn plan(
+        &mut self,
+        movers: &[u32],
+        also: &[u32],
+        r: u32,
+        tri_set: &[u32],
+        tolerance: f64,
+    ) -> Result<Plan, Refusal> {
         self.stamp += 1;
         for &m in movers {
             self.mover[m as usize] = self.stamp;
@@ -142,6 +158,7 @@ impl State<'_> {
         };
         // Triangles this collapse leaves alone, and those it remaps.
         let mut seen: Vec<[u32; 3]> = vec![];
+        let mut fan: Vec<[u32; 3]> = vec![];
         let mut moved: Vec<(u32, [u32; 3])> = vec![];
         for &t in tri_set {
             if !self.alive[t as usize] {
@@ -151,6 +168,7 @@ impl State<'_> {
             let new = old.map(map);
             if new == old {
                 seen.push(sorted(old));
+                fan.push(old);
             } else {
                 moved.push((t, new));
             }
@@ -184,10 +202,21 @@ impl State<'_> {
                 return Err(Refusal::Flip);
             }
             seen.push(s);
+            fan.push(new);
             for k in 0..3 {
                 plan.edge_delta.push((edge(new[k], new[(k + 1) % 3]), 1));
             }
             plan.remap.push((t, new));
+        }
+        // The merged surface must still pass (within the tolerance) through the inpainted
+        // height at every point that disappears into `r`.
+        for &m in movers.iter().chain(also) {
+            let p = self.pos[m as usize];
+            if let Some(z) = height_on(&fan, self.pos, p[0] as f64, p[1] as f64)
+                && (z - p[2] as f64).abs() > tolerance
+            {
+                return Err(Refusal::Shape);
+            }
         }
         plan.edge_delta.sort_unstable();
         let mut merged: Vec<((u32, u32), i32)> = vec![];
@@ -239,6 +268,26 @@ impl State<'_> {
         }
         stats.points_merged += movers.len();
     }
+}
+
+/// Height at `(x, y)` of the first triangle of `fan` whose BEV projection contains it
+/// (boundary included), by barycentric interpolation.
+fn height_on(fan: &[[u32; 3]], pos: &[[f32; 3]], x: f64, y: f64) -> Option<f64> {
+    for t in fan {
+        let [a, b, c] = t.map(|p| pos[p as usize].map(|v| v as f64));
+        let d = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+        if d.abs() <= AREA_EPS {
+            continue;
+        }
+        let l1 = ((x - a[0]) * (c[1] - a[1]) - (y - a[1]) * (c[0] - a[0])) / d;
+        let l2 = ((b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])) / d;
+        let l0 = 1.0 - l1 - l2;
+        let e = -1e-9;
+        if l0 >= e && l1 >= e && l2 >= e {
+            return Some(l0 * a[2] + l1 * b[2] + l2 * c[2]);
+        }
+    }
+    None
 }
 
 fn dist2(a: [f32; 3], b: [f64; 3]) -> f64 {
@@ -326,6 +375,7 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
         Refusal::Hole => stats.refused_hole += 1,
         Refusal::NonManifold => stats.refused_non_manifold += 1,
         Refusal::Flip => stats.refused_flip += 1,
+        Refusal::Shape => stats.refused_shape += 1,
     };
     for cl in &clusters.clusters {
         let n = cl.len() as f64;
@@ -348,7 +398,7 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
         let mut first_refusal = None;
         for &r in cands.iter().take(3) {
             let movers: Vec<u32> = cl.iter().copied().filter(|&m| m != r).collect();
-            match st.plan(&movers, r, &tri_set) {
+            match st.plan(&movers, &[], r, &tri_set, params.merge_tolerance) {
                 Ok(plan) => {
                     st.apply(plan, &movers, r, &mut stats);
                     done = true;
@@ -374,9 +424,13 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
             let db = dist2(pos[b as usize], rp.map(|v| v as f64));
             da.total_cmp(&db).then(a.cmp(&b))
         });
+        let mut merged_into_r: Vec<u32> = vec![];
         for m in rest {
-            match st.plan(&[m], r, &tri_set) {
-                Ok(plan) => st.apply(plan, &[m], r, &mut stats),
+            match st.plan(&[m], &merged_into_r, r, &tri_set, params.merge_tolerance) {
+                Ok(plan) => {
+                    st.apply(plan, &[m], r, &mut stats);
+                    merged_into_r.push(m);
+                }
                 Err(e) => refuse(e, &mut stats),
             }
         }
@@ -493,4 +547,247 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
         t0 += nt;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topology::edge_stats;
+    use deocclude::grid::{Bounds, Grid};
+    use deocclude::mesh::Primitive;
+    use deocclude::raster::HeightMap;
+    use image::{GrayImage, Luma, RgbImage};
+
+    /// One 128² patch at 0.1 m over [0, 12.8]²; mask = `inside`, inpainted height = `h`.
+    fn rasters(
+        inside: impl Fn(f64, f64) -> bool,
+        h: impl Fn(f64, f64) -> f32,
+    ) -> (Grid, Vec<GrayImage>, Vec<HeightMap>, Vec<RgbImage>) {
+        let b = Bounds {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: 12.8,
+            max_y: 12.8,
+        };
+        let g = Grid::covering(&b, 0.1, 128, 0.5).unwrap();
+        let mut m = GrayImage::new(128, 128);
+        let mut hm = HeightMap::new(128, 128, 0.0);
+        for r in 0..128 {
+            for c in 0..128 {
+                let (x, y) = g.pixel_center(c as f64, r as f64);
+                if inside(x, y) {
+                    m.put_pixel(c, r, Luma([255]));
+                }
+                hm.set(c, r, h(x, y));
+            }
+        }
+        (g, vec![m], vec![hm], vec![RgbImage::new(128, 128)])
+    }
+
+    /// A 2.5D grid mesh of `n`² cells of `cell` m with height `z(x, y)`.
+    fn grid_mesh(n: usize, cell: f32, z: impl Fn(f32, f32) -> f32) -> Mesh {
+        let mut p = Primitive::default();
+        let mut uv = vec![];
+        for j in 0..=n {
+            for i in 0..=n {
+                let (x, y) = (0.4 + i as f32 * cell, 0.4 + j as f32 * cell);
+                p.positions.push([x, y, z(x, y)]);
+                uv.push([i as f32 / n as f32, 1.0 - j as f32 / n as f32]);
+            }
+        }
+        let id = |i: usize, j: usize| (j * (n + 1) + i) as u32;
+        for j in 0..n {
+            for i in 0..n {
+                p.indices.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                p.indices.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+        p.uv0 = Some(uv);
+        Mesh {
+            primitives: vec![p],
+            ..Default::default()
+        }
+    }
+
+    fn bump(x: f32, y: f32) -> f32 {
+        let inb = (4.0..7.0).contains(&x) && (5.0..8.0).contains(&y);
+        0.02 * x + if inb { 2.5 } else { 0.0 }
+    }
+
+    #[test]
+    fn flattens_merges_and_keeps_the_rest_bit_for_bit() {
+        let plane = |x: f64, _y: f64| (0.02 * x) as f32;
+        let inside = |x: f64, y: f64| (3.5..7.5).contains(&x) && (4.5..8.5).contains(&y);
+        let (grid, masks, heights, colors) = rasters(inside, plane);
+        let s = Sampler {
+            grid,
+            offset: [0.0, 0.0],
+            masks: &masks,
+            heights: &heights,
+            colors: &colors,
+        };
+        let mesh = grid_mesh(48, 0.25, bump);
+        let g = process(&mesh, &s, &GeometryParams::default()).unwrap();
+        let st = &g.stats;
+        assert!(st.points_moved > 100 && st.points_merged > 50, "{st:?}");
+        assert!(st.triangles_removed_degenerate > 100, "{st:?}");
+        assert_eq!(st.boundary_edges_before, st.boundary_edges_after);
+        assert_eq!(st.flipped_triangles, 0);
+        let p0 = &mesh.primitives[0];
+        for (v, &c) in g.changed[0].iter().enumerate() {
+            let [x, y, z] = g.positions[0][v];
+            if c {
+                // On the inpainted plane (bilinear of a plane is exact up to f32).
+                assert!((z - 0.02 * x).abs() < 1e-4, "vertex {v} at {x},{y},{z}");
+            } else {
+                assert_eq!(
+                    g.positions[0][v].map(f32::to_bits),
+                    p0.positions[v].map(f32::to_bits)
+                );
+                assert!(!inside(x as f64, y as f64) || g.in_mask[0][v]);
+            }
+        }
+        // Triangles outside the mask all survive.
+        for (t, tri) in p0.indices.iter().enumerate() {
+            if !tri.iter().any(|&v| g.changed[0][v as usize]) {
+                assert!(g.alive[0][t]);
+            }
+        }
+        // Rebuild and check the boundary on the welded result.
+        let mut out = mesh.clone();
+        out.primitives[0].positions = g.positions[0].clone();
+        let alive = &g.alive[0];
+        out.primitives[0].indices = p0
+            .indices
+            .iter()
+            .enumerate()
+            .filter(|(t, _)| alive[*t])
+            .map(|(_, t)| *t)
+            .collect();
+        assert_eq!(edge_stats(&out), edge_stats(&mesh));
+    }
+
+    /// Largest difference between the output surface and `truth` at the input vertices'
+    /// XY (where the output has a surface there).
+    fn surface_error(mesh: &Mesh, g: &GeometryOutput, truth: impl Fn(f64, f64) -> f64) -> f64 {
+        let pos = &g.positions[0];
+        let fan: Vec<[u32; 3]> = mesh.primitives[0]
+            .indices
+            .iter()
+            .enumerate()
+            .filter(|(t, _)| g.alive[0][*t])
+            .map(|(_, t)| *t)
+            .collect();
+        let mut worst = 0.0f64;
+        for v in &mesh.primitives[0].positions {
+            let (x, y) = (v[0] as f64, v[1] as f64);
+            if let Some(z) = height_on(&fan, pos, x, y) {
+                worst = worst.max((z - truth(x, y)).abs());
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn a_kink_is_not_merged_away() {
+        // Flat, then a 1.2:1 ramp from y = 6 (a quay edge seen by a DSM): merging across
+        // the kink would cut it.
+        let truth = |_x: f64, y: f64| if y > 6.0 { 1.2 * (y - 6.0) } else { 0.0 };
+        let (grid, masks, heights, colors) = rasters(|_, _| true, |x, y| truth(x, y) as f32);
+        let s = Sampler {
+            grid,
+            offset: [0.0, 0.0],
+            masks: &masks,
+            heights: &heights,
+            colors: &colors,
+        };
+        let mesh = grid_mesh(40, 0.25, |_, _| 1.0);
+        let tight = process(&mesh, &s, &GeometryParams::default()).unwrap();
+        assert!(tight.stats.refused_shape > 0, "{:?}", tight.stats);
+        let loose = process(
+            &mesh,
+            &s,
+            &GeometryParams {
+                merge_tolerance: f64::INFINITY,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(loose.stats.points_merged > tight.stats.points_merged);
+        let (et, el) = (
+            surface_error(&mesh, &tight, truth),
+            surface_error(&mesh, &loose, truth),
+        );
+        // Bilinear sampling at the kink costs up to slope·gsd/4 = 0.03 m on its own.
+        assert!(et <= 0.05 + 0.031, "tight {et}");
+        assert!(el > et + 0.02, "tight {et} loose {el}");
+        eprintln!("kink: surface error {et:.4} m with the guard, {el:.4} m without");
+    }
+
+    #[test]
+    fn a_closed_box_stays_closed_when_flattened() {
+        // A closed 2 × 2 × 2 m box made of 0.25 m quads, fully masked, inpainted flat.
+        let mut p = Primitive::default();
+        let n = 8;
+        let mut idx = std::collections::HashMap::new();
+        let mut vid = |p: &mut Primitive, v: [i32; 3]| -> u32 {
+            *idx.entry(v).or_insert_with(|| {
+                p.positions.push([
+                    5.0 + v[0] as f32 * 0.25,
+                    5.0 + v[1] as f32 * 0.25,
+                    1.0 + v[2] as f32 * 0.25,
+                ]);
+                p.positions.len() as u32 - 1
+            })
+        };
+        // Faces as (origin, u, v) with u × v pointing outwards.
+        let faces: [([i32; 3], [i32; 3], [i32; 3]); 6] = [
+            ([0, 0, n], [1, 0, 0], [0, 1, 0]),
+            ([0, 0, 0], [0, 1, 0], [1, 0, 0]),
+            ([0, 0, 0], [1, 0, 0], [0, 0, 1]),
+            ([0, n, 0], [0, 0, 1], [1, 0, 0]),
+            ([0, 0, 0], [0, 0, 1], [0, 1, 0]),
+            ([n, 0, 0], [0, 1, 0], [0, 0, 1]),
+        ];
+        for (o, u, v) in faces {
+            for a in 0..n {
+                for b in 0..n {
+                    let at =
+                        |i: i32, j: i32| [0, 1, 2].map(|k| o[k] + u[k] * (a + i) + v[k] * (b + j));
+                    let q = [at(0, 0), at(1, 0), at(1, 1), at(0, 1)].map(|c| vid(&mut p, c));
+                    p.indices.push([q[0], q[1], q[2]]);
+                    p.indices.push([q[0], q[2], q[3]]);
+                }
+            }
+        }
+        let mesh = Mesh {
+            primitives: vec![p],
+            ..Default::default()
+        };
+        assert_eq!(edge_stats(&mesh).boundary, 0);
+        let (grid, masks, heights, colors) = rasters(|_, _| true, |_, _| 0.5);
+        let s = Sampler {
+            grid,
+            offset: [0.0, 0.0],
+            masks: &masks,
+            heights: &heights,
+            colors: &colors,
+        };
+        let g = process(&mesh, &s, &GeometryParams::default()).unwrap();
+        assert_eq!(g.stats.boundary_edges_after, 0, "{:?}", g.stats);
+        assert_eq!(g.stats.non_manifold_edges_after, 0, "{:?}", g.stats);
+        assert_eq!(g.stats.flipped_triangles, 0);
+        assert!(g.stats.points_merged > 0);
+        let mut out = mesh.clone();
+        out.primitives[0].positions = g.positions[0].clone();
+        let alive = &g.alive[0];
+        out.primitives[0].indices = mesh.primitives[0]
+            .indices
+            .iter()
+            .enumerate()
+            .filter(|(t, _)| alive[*t])
+            .map(|(_, t)| *t)
+            .collect();
+        assert_eq!(edge_stats(&out).boundary, 0);
+    }
 }

@@ -73,6 +73,10 @@ pub struct Args {
     /// Changed vertices closer than this many metres merge (the paper used 0.4 m).
     #[arg(long, default_value_t = 0.4)]
     pub merge_distance: f64,
+    /// A merge is refused where the merged surface would miss the inpainted height of a
+    /// merged vertex by more than this many metres (keeps edges such as a quay wall).
+    #[arg(long, default_value_t = 0.05)]
+    pub merge_tolerance: f64,
     /// Largest atlas page side in texels.
     #[arg(long, default_value_t = 8192)]
     pub atlas_max: u32,
@@ -257,6 +261,12 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
             args.merge_distance
         );
     }
+    if !(args.merge_tolerance >= 0.0) {
+        bail!(
+            "--merge-tolerance must be a non-negative number of metres, got {}",
+            args.merge_tolerance
+        );
+    }
     if !(16..=16384).contains(&args.atlas_max) || args.atlas_margin * 4 >= args.atlas_max {
         bail!("--atlas-max must be in 16..=16384 and larger than 4 × --atlas-margin");
     }
@@ -292,6 +302,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
         let params = Params {
             geometry: GeometryParams {
                 merge_distance: args.merge_distance,
+                merge_tolerance: args.merge_tolerance,
             },
             atlas: AtlasParams {
                 max_side: args.atlas_max,

@@ -14,6 +14,7 @@
 
 use crate::fxhash::{FxHashMap, map_with_capacity};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Clusters of points to merge.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -45,22 +46,6 @@ pub enum MergeError {
         pos: [f32; 3],
         distance: f64,
     },
-}
-
-/// Offsets of the 13 neighbour cells that come after a cell in lexicographic order: with
-/// the cell itself they visit every unordered pair of neighbouring cells exactly once.
-fn forward_neighbours() -> Vec<[i32; 3]> {
-    let mut v = vec![];
-    for dx in -1..=1 {
-        for dy in -1..=1 {
-            for dz in -1..=1 {
-                if [dx, dy, dz] > [0, 0, 0] {
-                    v.push([dx, dy, dz]);
-                }
-            }
-        }
-    }
-    v
 }
 
 #[inline]
@@ -109,6 +94,158 @@ impl UnionFind {
     }
 }
 
+/// The spatial hash: points bucketed by XY cell of side = distance. Changed points lie on
+/// the inpainted height field, so Z adds no selectivity worth a third hash axis; it is
+/// checked by the exact distance. Small extents use a dense cell table (a counting sort,
+/// no hashing at all); sparse points over a huge extent fall back to a hash map of cells.
+struct Buckets {
+    /// Points (original indices) in cell order, and their positions.
+    order: Vec<u32>,
+    pos: Vec<[f32; 3]>,
+    /// Occupied cells: key and first slot in `order`; one past the end at the end.
+    cells: Vec<([i64; 2], u32)>,
+    lookup: Lookup,
+}
+
+enum Lookup {
+    Dense {
+        x0: i64,
+        y0: i64,
+        nx: i64,
+        ny: i64,
+        cell_at: Vec<u32>,
+    },
+    Hash(FxHashMap<[i64; 2], u32>),
+}
+
+impl Buckets {
+    fn new(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Self, MergeError> {
+        let inv = 1.0 / distance;
+        let limit = (1i64 << 40) as f64;
+        let keys: Vec<[i64; 2]> = active
+            .par_iter()
+            .map(|&i| {
+                let p = points[i as usize];
+                let cx = (p[0] as f64 * inv).floor();
+                let cy = (p[1] as f64 * inv).floor();
+                if !(cx.abs() < limit && cy.abs() < limit && p[2].is_finite()) {
+                    return Err(MergeError::OutOfRange {
+                        index: i,
+                        pos: p,
+                        distance,
+                    });
+                }
+                Ok([cx as i64, cy as i64])
+            })
+            .collect::<Result<_, _>>()?;
+        let n = active.len();
+        let (mut x0, mut y0, mut x1, mut y1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for k in &keys {
+            x0 = x0.min(k[0]);
+            y0 = y0.min(k[1]);
+            x1 = x1.max(k[0]);
+            y1 = y1.max(k[1]);
+        }
+        let (nx, ny) = (x1 - x0 + 1, y1 - y0 + 1);
+        let dense = (nx as i128 * ny as i128) <= (4 * n as i128 + (1 << 20));
+        let mut slots: Vec<(u64, u32)>;
+        if dense {
+            // Counting sort by dense cell index.
+            let ncell = (nx * ny) as usize;
+            let idx: Vec<u32> = keys
+                .iter()
+                .map(|k| ((k[1] - y0) * nx + (k[0] - x0)) as u32)
+                .collect();
+            let mut start = vec![0u32; ncell + 1];
+            for &c in &idx {
+                start[c as usize + 1] += 1;
+            }
+            for c in 0..ncell {
+                start[c + 1] += start[c];
+            }
+            let mut fill = start.clone();
+            let mut order = vec![0u32; n];
+            for (j, &c) in idx.iter().enumerate() {
+                order[fill[c as usize] as usize] = active[j];
+                fill[c as usize] += 1;
+            }
+            let mut cells = Vec::new();
+            let mut cell_at = vec![u32::MAX; ncell];
+            for c in 0..ncell {
+                if start[c + 1] > start[c] {
+                    cell_at[c] = cells.len() as u32;
+                    let c = c as i64;
+                    cells.push(([x0 + c % nx, y0 + c / nx], start[c as usize]));
+                }
+            }
+            cells.push(([i64::MAX; 2], n as u32));
+            let pos = order.iter().map(|&i| points[i as usize]).collect();
+            return Ok(Buckets {
+                order,
+                pos,
+                cells,
+                lookup: Lookup::Dense {
+                    x0,
+                    y0,
+                    nx,
+                    ny,
+                    cell_at,
+                },
+            });
+        }
+        slots = keys
+            .iter()
+            .enumerate()
+            .map(|(j, k)| ((((k[1] - y0) as u64) << 32) | (k[0] - x0) as u64, active[j]))
+            .collect();
+        slots.par_sort_unstable();
+        let order: Vec<u32> = slots.iter().map(|s| s.1).collect();
+        let mut cells = Vec::new();
+        let mut map: FxHashMap<[i64; 2], u32> = map_with_capacity(n / 2 + 1);
+        for (s, &(k, _)) in slots.iter().enumerate() {
+            if s == 0 || slots[s - 1].0 != k {
+                let key = [x0 + (k & 0xffff_ffff) as i64, y0 + (k >> 32) as i64];
+                map.insert(key, cells.len() as u32);
+                cells.push((key, s as u32));
+            }
+        }
+        cells.push(([i64::MAX; 2], n as u32));
+        let pos = order.iter().map(|&i| points[i as usize]).collect();
+        Ok(Buckets {
+            order,
+            pos,
+            cells,
+            lookup: Lookup::Hash(map),
+        })
+    }
+
+    #[inline]
+    fn cell(&self, k: [i64; 2]) -> Option<usize> {
+        match &self.lookup {
+            Lookup::Dense {
+                x0,
+                y0,
+                nx,
+                ny,
+                cell_at,
+            } => {
+                let (x, y) = (k[0] - x0, k[1] - y0);
+                if x < 0 || y < 0 || x >= *nx || y >= *ny {
+                    return None;
+                }
+                let c = cell_at[(y * nx + x) as usize];
+                (c != u32::MAX).then_some(c as usize)
+            }
+            Lookup::Hash(m) => m.get(&k).map(|&c| c as usize),
+        }
+    }
+
+    #[inline]
+    fn range(&self, c: usize) -> std::ops::Range<usize> {
+        self.cells[c].1 as usize..self.cells[c + 1].1 as usize
+    }
+}
+
 /// Clusters the points `active` (indices into `points`, each at most once) that lie
 /// closer than `distance` (strictly, Euclidean, in 3D).
 pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clusters, MergeError> {
@@ -119,65 +256,32 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
     if n < 2 {
         return Ok(Clusters::default());
     }
-    let inv = 1.0 / distance;
-    let limit = (1i64 << 30) as f64;
-    // 1. Hash: sort points by cell so a cell is a contiguous run.
-    let mut keyed: Vec<([i32; 3], u32)> = active
-        .par_iter()
-        .map(|&i| {
-            let p = points[i as usize];
-            let mut k = [0i32; 3];
-            for a in 0..3 {
-                let c = (p[a] as f64 * inv).floor();
-                if !(c.abs() < limit) {
-                    return Err(MergeError::OutOfRange {
-                        index: i,
-                        pos: p,
-                        distance,
-                    });
-                }
-                k[a] = c as i32;
-            }
-            Ok((k, i))
-        })
-        .collect::<Result<_, _>>()?;
-    keyed.par_sort_unstable();
-    let mut cell_start: Vec<u32> = Vec::with_capacity(n / 2 + 1);
-    let mut cell_of: FxHashMap<[i32; 3], u32> = map_with_capacity(n / 2 + 1);
-    for (s, (k, _)) in keyed.iter().enumerate() {
-        if s == 0 || keyed[s - 1].0 != *k {
-            cell_of.insert(*k, cell_start.len() as u32);
-            cell_start.push(s as u32);
-        }
-    }
-    cell_start.push(n as u32);
-    let pos: Vec<[f32; 3]> = keyed.iter().map(|&(_, i)| points[i as usize]).collect();
+    // 1. Hash.
+    let b = Buckets::new(points, active, distance)?;
+    let ncells = b.cells.len() - 1;
 
-    // 2. Pairs closer than the distance, in sorted-position indices.
+    // 2. Pairs closer than the distance, in slot indices: each cell with itself and with
+    //    its 4 forward neighbours (+x; −x+y, y, +x+y), so every pair is seen once.
     let d2 = distance * distance;
-    let offsets = forward_neighbours();
-    let ncells = cell_start.len() - 1;
     let pairs: Vec<(u32, u32)> = (0..ncells)
         .into_par_iter()
+        .with_min_len(1024)
         .fold(Vec::new, |mut out, c| {
-            let (a0, a1) = (cell_start[c] as usize, cell_start[c + 1] as usize);
-            for s in a0..a1 {
-                for t in s + 1..a1 {
+            let ra = b.range(c);
+            let pos = &b.pos;
+            for s in ra.clone() {
+                for t in s + 1..ra.end {
                     if dist2(pos[s], pos[t]) < d2 {
                         out.push((s as u32, t as u32));
                     }
                 }
             }
-            let k = keyed[a0].0;
-            for o in &offsets {
-                let nk = [k[0] + o[0], k[1] + o[1], k[2] + o[2]];
-                if let Some(&nc) = cell_of.get(&nk) {
-                    let (b0, b1) = (
-                        cell_start[nc as usize] as usize,
-                        cell_start[nc as usize + 1] as usize,
-                    );
-                    for s in a0..a1 {
-                        for t in b0..b1 {
+            let k = b.cells[c].0;
+            for o in [[1, 0], [-1, 1], [0, 1], [1, 1]] {
+                if let Some(nc) = b.cell([k[0] + o[0], k[1] + o[1]]) {
+                    let rb = b.range(nc);
+                    for s in ra.clone() {
+                        for t in rb.clone() {
                             if dist2(pos[s], pos[t]) < d2 {
                                 out.push((s as u32, t as u32));
                             }
@@ -198,14 +302,11 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
         return Ok(Clusters::default());
     }
 
-    // 3. Union-find: connected components of the pair graph.
+    // 3. Union-find: connected components of the pair graph; adjacency (CSR) for step 4.
     let mut uf = UnionFind::new(n);
+    let mut deg = vec![0u32; n];
     for &(s, t) in &pairs {
         uf.union(s, t);
-    }
-    // Adjacency (CSR) of the pair graph, both directions.
-    let mut deg = vec![0u32; n + 1];
-    for &(s, t) in &pairs {
         deg[s as usize] += 1;
         deg[t as usize] += 1;
     }
@@ -221,45 +322,39 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
         adj[fill[t as usize] as usize] = s;
         fill[t as usize] += 1;
     }
-    let mut members: FxHashMap<u32, Vec<u32>> = map_with_capacity(pairs.len().min(n));
-    for s in 0..n as u32 {
-        if deg[s as usize] > 0 {
-            let r = uf.find(s);
-            members.entry(r).or_default().push(s);
+    // Components as runs of (root, point index): the claim order inside a component is
+    // point index order, as in Open3D's loop over vertices.
+    let mut by_comp: Vec<(u32, u32, u32)> = (0..n as u32)
+        .filter(|&s| deg[s as usize] > 0)
+        .map(|s| (uf.find(s), b.order[s as usize], s))
+        .collect();
+    by_comp.par_sort_unstable();
+    let mut runs: Vec<std::ops::Range<usize>> = vec![];
+    let mut i = 0;
+    while i < by_comp.len() {
+        let mut j = i + 1;
+        while j < by_comp.len() && by_comp[j].0 == by_comp[i].0 {
+            j += 1;
         }
+        runs.push(i..j);
+        i = j;
     }
-    let mut comps: Vec<Vec<u32>> = members.into_values().collect();
-    // Claim order is point index order, as Open3D's loop over vertices.
-    let point_of = |s: u32| keyed[s as usize].1;
-    comps
-        .par_iter_mut()
-        .for_each(|c| c.sort_unstable_by_key(|&s| point_of(s)));
-    let components = comps.len();
+    let components = runs.len();
 
-    // 4. Greedy seeds inside each component.
-    let mut local = vec![u32::MAX; n];
-    for c in &comps {
-        for (j, &s) in c.iter().enumerate() {
-            local[s as usize] = j as u32;
-        }
-    }
-    let mut clusters: Vec<Vec<u32>> = comps
+    // 4. Greedy seeds, components in parallel (they share no point).
+    let claimed: Vec<AtomicBool> = (0..n).map(|_| AtomicBool::new(false)).collect();
+    let mut clusters: Vec<Vec<u32>> = runs
         .par_iter()
-        .flat_map_iter(|c| {
-            let mut claimed = vec![false; c.len()];
+        .flat_map_iter(|r| {
             let mut out: Vec<Vec<u32>> = vec![];
-            for (j, &s) in c.iter().enumerate() {
-                if claimed[j] {
+            for &(_, point, s) in &by_comp[r.clone()] {
+                if claimed[s as usize].swap(true, Ordering::Relaxed) {
                     continue;
                 }
-                claimed[j] = true;
-                let mut cl = vec![point_of(s)];
-                let nb = &adj[adj_start[s as usize] as usize..adj_start[s as usize + 1] as usize];
-                for &t in nb {
-                    let lt = local[t as usize] as usize;
-                    if !claimed[lt] {
-                        claimed[lt] = true;
-                        cl.push(point_of(t));
+                let mut cl = vec![point];
+                for &t in &adj[adj_start[s as usize] as usize..adj_start[s as usize + 1] as usize] {
+                    if !claimed[t as usize].swap(true, Ordering::Relaxed) {
+                        cl.push(b.order[t as usize]);
                     }
                 }
                 if cl.len() > 1 {
