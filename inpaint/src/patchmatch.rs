@@ -28,6 +28,8 @@ pub struct Params {
     /// PatchMatch iterations per EM iteration.
     pub pm_iters: usize,
     pub seed: u64,
+    /// End with a best-match vote instead of the weighted mean (keeps texture).
+    pub sharpen: bool,
 }
 
 impl Default for Params {
@@ -38,6 +40,7 @@ impl Default for Params {
             em_fine: 3,
             pm_iters: 3,
             seed: 0x5eed,
+            sharpen: true,
         }
     }
 }
@@ -297,8 +300,12 @@ impl<'a> Field<'a> {
 
     /// The EM vote: every hole pixel becomes the similarity-weighted mean of what the
     /// overlapping matches copy onto it.
-    fn vote(&self, px: &mut [[f32; 4]]) {
+    fn vote(&self, px: &mut [[f32; 4]], sharp: bool) {
         if self.targets.is_empty() {
+            return;
+        }
+        if sharp {
+            self.vote_best(px);
             return;
         }
         let w = self.lv.w;
@@ -334,6 +341,71 @@ impl<'a> Field<'a> {
                 px[p][0] = a[0] / a[3];
                 px[p][1] = a[1] / a[3];
                 px[p][2] = a[2] / a[3];
+            }
+        }
+    }
+}
+
+impl Field<'_> {
+    /// The final vote: each hole pixel takes the value that its best-matching overlapping
+    /// patch copies onto it. Averaging many slightly misaligned copies is what blurs EM
+    /// completions; a single copy keeps the source's grain.
+    fn vote_best(&self, px: &mut [[f32; 4]]) {
+        let w = self.lv.w;
+        let r = self.r as isize;
+        // For hole pixels and the known ring around the hole: best distance, copied value.
+        let ring: Vec<bool> = (0..px.len())
+            .map(|p| {
+                let (x, y) = (p % w, p / w);
+                !self.lv.hole[p]
+                    && ((x > 0 && self.lv.hole[p - 1])
+                        || (x + 1 < w && self.lv.hole[p + 1])
+                        || (y > 0 && self.lv.hole[p - w])
+                        || (y + 1 < self.lv.h && self.lv.hole[p + w]))
+            })
+            .collect();
+        let mut best = vec![(f32::INFINITY, [0.0f32; 3]); px.len()];
+        for (k, &(tx, ty)) in self.targets.iter().enumerate() {
+            let (sx, sy) = self.nnf[k];
+            let d = self.dist[k];
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let q = ((ty as isize + dy) as usize) * w + (tx as isize + dx) as usize;
+                    if !(self.lv.hole[q] || ring[q]) || best[q].0 <= d {
+                        continue;
+                    }
+                    let s = ((sy as isize + dy) as usize) * w + (sx as isize + dx) as usize;
+                    best[q] = (d, [px[s][0], px[s][1], px[s][2]]);
+                }
+            }
+        }
+        // Poisson-style correction: what the copies get wrong on the known ring, spread
+        // harmonically over the hole, removes colour offsets between copy and
+        // surroundings without touching the copied detail.
+        let mut correction = vec![[0.0f32; 3]; px.len()];
+        for c in 0..3 {
+            let mut v: Vec<f64> = (0..px.len())
+                .map(|p| {
+                    if ring[p] && best[p].0.is_finite() {
+                        (px[p][c] - best[p].1[c]) as f64
+                    } else {
+                        f64::NAN
+                    }
+                })
+                .collect();
+            if solve::fill(w, self.lv.h, &mut v, &self.lv.hole, solve::Order::Harmonic).is_ok() {
+                for (p, x) in v.iter().enumerate() {
+                    if self.lv.hole[p] {
+                        correction[p][c] = *x as f32;
+                    }
+                }
+            }
+        }
+        for (p, (d, v)) in best.iter().enumerate() {
+            if self.lv.hole[p] && d.is_finite() {
+                for c in 0..3 {
+                    px[p][c] = v[c] + correction[p][c];
+                }
             }
         }
     }
@@ -453,7 +525,12 @@ pub fn complete(
                 params.pm_iters
             };
             field.patchmatch(&px, iters, &mut rng);
-            field.vote(&mut px);
+            field.vote(&mut px, false);
+        }
+        if l == 0 && params.sharpen {
+            field.refresh(&px);
+            field.patchmatch(&px, params.pm_iters, &mut rng);
+            field.vote(&mut px, true);
         }
         levels[l].px = px;
         prev = Some((lv_snapshot.w, field.tmap.clone(), field.nnf.clone()));
