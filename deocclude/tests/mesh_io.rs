@@ -150,8 +150,13 @@ fn rich_mesh() -> Mesh {
                 name: None,
                 image: rgba_image(5, 9, true),
             },
+            // No material uses it; extras refer to it (as texture-bake's blend mask).
+            Texture {
+                name: Some("blend-mask".into()),
+                image: RgbaImage::from_fn(8, 8, |x, _| image::Rgba([x as u8 * 30, 0, 0, 255])),
+            },
         ],
-        extras: Some(json!({"deocclude": {"blend_mask": 1, "note": "ünïcode", "x": 0.1}})),
+        extras: Some(json!({"deocclude": {"blend_mask": 2, "note": "ünïcode", "x": 0.1}})),
     }
 }
 
@@ -215,7 +220,8 @@ fn glb_writer_layout_follows_the_spec() {
     assert!(pos["min"].is_array() && pos["max"].is_array());
     assert_eq!(j["images"][0]["mimeType"], "image/png");
     assert_eq!(j["samplers"][0], json!({"wrapS": 33071, "wrapT": 33648}));
-    assert_eq!(j["extras"]["deocclude"]["blend_mask"], 1);
+    assert_eq!(j["extras"]["deocclude"]["blend_mask"], 2);
+    assert_eq!(j["images"].as_array().unwrap().len(), 3);
     let bin_at = 20 + jlen;
     assert_eq!(&bytes[bin_at + 4..bin_at + 8], b"BIN\0");
     let blen = u32::from_le_bytes(bytes[bin_at..bin_at + 4].try_into().unwrap()) as usize;
@@ -265,6 +271,14 @@ fn written_glb_passes_the_khronos_validator() {
         let Some(report) = khronos_validate(&p) else {
             return;
         };
+        eprintln!(
+            "{name}: Khronos validator {}: {} errors, {} warnings, {} infos, {} hints",
+            report["validatorVersion"],
+            report["numErrors"],
+            report["numWarnings"],
+            report["numInfos"],
+            report["numHints"]
+        );
         assert_eq!(report["numErrors"], 0, "{name}: {report:#}");
         assert_eq!(report["numWarnings"], 0, "{name}: {report:#}");
     }

@@ -302,36 +302,6 @@ fn uri_bytes(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<(Vec<u
     Ok((bytes, file))
 }
 
-/// One component read from little-endian bytes.
-type Conv<T> = fn(&[u8]) -> T;
-
-fn float_conv(t: DataType, normalized: bool) -> Conv<f32> {
-    match (t, normalized) {
-        (DataType::F32, _) => |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
-        (DataType::U8, true) => |b| b[0] as f32 / 255.0,
-        (DataType::I8, true) => |b| (b[0] as i8 as f32 / 127.0).max(-1.0),
-        (DataType::U16, true) => |b| u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
-        (DataType::I16, true) => |b| (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
-        (DataType::U32, true) => {
-            |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / u32::MAX as f32
-        }
-        (DataType::U8, false) => |b| b[0] as f32,
-        (DataType::I8, false) => |b| b[0] as i8 as f32,
-        (DataType::U16, false) => |b| u16::from_le_bytes([b[0], b[1]]) as f32,
-        (DataType::I16, false) => |b| i16::from_le_bytes([b[0], b[1]]) as f32,
-        (DataType::U32, false) => |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32,
-    }
-}
-
-fn index_conv(t: DataType) -> Option<Conv<u32>> {
-    match t {
-        DataType::U8 => Some(|b| b[0] as u32),
-        DataType::U16 => Some(|b| u16::from_le_bytes([b[0], b[1]]) as u32),
-        DataType::U32 => Some(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-        _ => None,
-    }
-}
-
 fn wrap(w: gltf::texture::WrappingMode) -> Wrap {
     use gltf::texture::WrappingMode as W;
     match w {
@@ -443,11 +413,11 @@ impl<'a> Reader<'a> {
 
     /// Reads every component of an accessor (dense part, then sparse substitution),
     /// checking all ranges first. Returns the values, `count × components` long.
-    fn gather<T: Copy + Default>(
+    fn gather<T: Copy + Default, F: Fn(&[u8]) -> T>(
         &self,
         acc: &gltf::Accessor,
         what: &str,
-        conv: Conv<T>,
+        conv: F,
     ) -> Result<Vec<T>> {
         let ai = acc.index();
         let bad = |msg: String| self.err(format!("accessor {ai} ({what}): {msg}"));
@@ -492,11 +462,18 @@ impl<'a> Reader<'a> {
                     )));
                 }
             }
-            for (i, o) in out.chunks_exact_mut(comps).enumerate() {
-                let base = off + i * stride;
-                for (c, v) in o.iter_mut().enumerate() {
-                    let p = base + c * csize;
-                    *v = conv(&data[p..p + csize]);
+            if stride == elem {
+                let dense = &data[off..off + n * elem];
+                for (v, b) in out.iter_mut().zip(dense.chunks_exact(csize)) {
+                    *v = conv(b);
+                }
+            } else {
+                for (i, o) in out.chunks_exact_mut(comps).enumerate() {
+                    let base = off + i * stride;
+                    for (c, v) in o.iter_mut().enumerate() {
+                        let p = base + c * csize;
+                        *v = conv(&data[p..p + csize]);
+                    }
                 }
             }
         }
@@ -543,6 +520,32 @@ impl<'a> Reader<'a> {
         Ok(out)
     }
 
+    /// An accessor's components as f32, normalized integers mapped as glTF says.
+    fn float_components(&self, acc: &gltf::Accessor, what: &str) -> Result<Vec<f32>> {
+        let u16_ = |b: &[u8]| u16::from_le_bytes([b[0], b[1]]);
+        let i16_ = |b: &[u8]| i16::from_le_bytes([b[0], b[1]]);
+        let u32_ = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        match (acc.data_type(), acc.normalized()) {
+            (DataType::F32, _) => self.gather(acc, what, |b| f32::from_bits(u32_(b))),
+            (DataType::U8, true) => self.gather(acc, what, |b| b[0] as f32 / 255.0),
+            (DataType::I8, true) => {
+                self.gather(acc, what, |b| (b[0] as i8 as f32 / 127.0).max(-1.0))
+            }
+            (DataType::U16, true) => self.gather(acc, what, |b| u16_(b) as f32 / 65535.0),
+            (DataType::I16, true) => {
+                self.gather(acc, what, |b| (i16_(b) as f32 / 32767.0).max(-1.0))
+            }
+            (DataType::U32, true) => {
+                self.gather(acc, what, |b| (u32_(b) as f64 / u32::MAX as f64) as f32)
+            }
+            (DataType::U8, false) => self.gather(acc, what, |b| b[0] as f32),
+            (DataType::I8, false) => self.gather(acc, what, |b| b[0] as i8 as f32),
+            (DataType::U16, false) => self.gather(acc, what, |b| u16_(b) as f32),
+            (DataType::I16, false) => self.gather(acc, what, |b| i16_(b) as f32),
+            (DataType::U32, false) => self.gather(acc, what, |b| u32_(b) as f32),
+        }
+    }
+
     fn floats<const N: usize>(
         &self,
         acc: &gltf::Accessor,
@@ -556,7 +559,7 @@ impl<'a> Reader<'a> {
                 acc.dimensions()
             )));
         }
-        let flat = self.gather(acc, what, float_conv(acc.data_type(), acc.normalized()))?;
+        let flat = self.float_components(acc, what)?;
         Ok(flat
             .chunks_exact(N)
             .map(|c| std::array::from_fn(|k| c[k]))
@@ -831,17 +834,24 @@ impl<'a> Reader<'a> {
         }
         let flat: Vec<u32> = match &idx_acc {
             Some(a) => {
-                let conv = index_conv(a.data_type()).ok_or_else(|| {
-                    self.err(format!(
-                        "accessor {} (indices): component type {:?} is not an unsigned integer",
-                        a.index(),
-                        a.data_type()
-                    ))
-                })?;
                 if a.dimensions() != Dimensions::Scalar {
                     return Err(self.err(format!("accessor {} (indices) is not SCALAR", a.index())));
                 }
-                let v = self.gather(a, "indices", conv)?;
+                let v = match a.data_type() {
+                    DataType::U8 => self.gather(a, "indices", |b| b[0] as u32)?,
+                    DataType::U16 => {
+                        self.gather(a, "indices", |b| u16::from_le_bytes([b[0], b[1]]) as u32)?
+                    }
+                    DataType::U32 => self.gather(a, "indices", |b| {
+                        u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+                    })?,
+                    t => {
+                        return Err(self.err(format!(
+                            "accessor {} (indices): component type {t:?} is not an unsigned integer",
+                            a.index()
+                        )));
+                    }
+                };
                 if let Some(bad) = v.iter().find(|&&i| i as usize >= n) {
                     return Err(self.err(format!(
                         "accessor {} (indices): vertex index {bad} out of range ({n} vertices)",
