@@ -923,7 +923,7 @@ fn obj_with_mtl_texture_origin_and_v_flip() {
 #[test]
 fn obj_vertex_colors_and_map_options() {
     let dir = tempfile::tempdir().unwrap();
-    let obj = "v 0 0 0 1 0.5 0\nv 1 0 0 0 0 1\nv 0 1 0 1 1 1\nf 1 2 3\n";
+    let obj = "v 0 0 0 1 0.5 0\nv 1 0 0 0 0 1\nv 0 1 0 1 1 1\nvn 0 3 4\nf 1//1 2//1 3//1\n";
     std::fs::write(dir.path().join("c.obj"), obj).unwrap();
     let m = mesh::load(&dir.path().join("c.obj"), None, &limits()).unwrap();
     let c = m.primitives[0].colors.as_ref().unwrap();
@@ -934,6 +934,11 @@ fn obj_vertex_colors_and_map_options() {
         c[0]
     );
     assert_eq!(c[1], [0.0, 0.0, 1.0, 1.0]);
+    // Normals are made unit length (glTF requires it); Z up: no axis swap.
+    assert_eq!(
+        m.primitives[0].normals.as_ref().unwrap()[0],
+        [0.0, 0.6, 0.8]
+    );
     assert!(m.primitives[0].uv0.is_none() && m.materials.is_empty());
     let p = write_obj_scene(
         dir.path(),
@@ -1214,4 +1219,14 @@ fn sparse_accessors_matrices_and_f64_translations() {
         UpAxis::Y,
     ));
     assert!(e.contains("sparse index 2 out of range"), "{e}");
+    // A bufferView-less accessor asking for 1.2 GB of zeros is refused.
+    let mut j: Value = serde_json::from_slice(&bytes).unwrap();
+    j["accessors"][spos]["count"] = json!(100_000_002);
+    j["accessors"][spos]
+        .as_object_mut()
+        .unwrap()
+        .remove("bufferView");
+    let e =
+        load_gltf_bytes(&serde_json::to_vec(&j).unwrap(), "sparse.gltf", UpAxis::Y).unwrap_err();
+    assert!(matches!(e, deocclude::Error::Limit { .. }), "{e}");
 }

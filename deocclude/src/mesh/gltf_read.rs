@@ -32,6 +32,9 @@ use std::path::{Path, PathBuf};
 /// Largest JSON part a glTF may have, on top of its buffers.
 const MAX_JSON_BYTES: u64 = 256 << 20;
 
+/// Largest accessor without a bufferView (all zeros but its sparse values).
+const MAX_VIEWLESS_BYTES: u64 = 64 << 20;
+
 /// Reads a `.gltf` or `.glb` file (the content decides: GLB starts with `glTF`).
 /// `up` names the file's up axis; external files are resolved against `path`'s folder.
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
@@ -438,6 +441,16 @@ impl<'a> Reader<'a> {
                 what: "accessor size",
                 value: total_bytes,
                 limit: self.limits.max_buffer_bytes,
+            });
+        }
+        // Without a bufferView the accessor is zeros plus its sparse values: real files
+        // use that for small patches, a hostile one to ask for gigabytes from nothing.
+        if acc.view().is_none() && total_bytes > MAX_VIEWLESS_BYTES {
+            return Err(Error::Limit {
+                path: self.path.to_path_buf(),
+                what: "accessor without bufferView",
+                value: total_bytes,
+                limit: MAX_VIEWLESS_BYTES,
             });
         }
         let mut out = vec![T::default(); n * comps];

@@ -246,8 +246,10 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
                 mesh.normals
                     .chunks_exact(3)
                     .map(|v| {
+                        // OBJ does not require unit normals, glTF (and our writer) does.
                         let s = to_scene([v[0], v[1], v[2]], up);
-                        [s[0] as f32, s[1] as f32, s[2] as f32]
+                        let s = glam::DVec3::from(s).normalize_or_zero();
+                        [s.x as f32, s.y as f32, s.z as f32]
                     })
                     .collect(),
             ),
