@@ -291,7 +291,7 @@ fn real_autzen_glb_counts_and_frame() {
     assert_eq!(m.primitives.len(), 1);
     assert_eq!(m.vertex_count(), 49_950);
     assert_eq!(m.triangle_count(), 98_936);
-    assert_eq!(m.origin, [0.0; 3]);
+    assert_eq!(m.origin.map(f64::to_bits), [0; 3]);
     let prim = &m.primitives[0];
     assert!(prim.uv0.is_some() && prim.uv1.is_none() && prim.normals.is_none());
     assert_eq!(m.images.len(), 1);

@@ -758,7 +758,8 @@ impl<'a> Reader<'a> {
         let origin = match root_t.first() {
             Some(t0) if root_t.iter().all(|t| t == t0) => {
                 let s = to_scene(*t0, up);
-                [s[0], s[1], 0.0]
+                // `+ 0.0` turns the −0.0 of a negated zero into 0.0.
+                [s[0] + 0.0, s[1] + 0.0, 0.0]
             }
             _ => [0.0; 3],
         };
