@@ -88,9 +88,12 @@ def main():
         dt = time.perf_counter() - t
     elif mode == "patchmatch":
         try:
-            from patch_match import patch_match
-        except Exception as e:  # the module loads a shared library at import
-            skip(f"pypatchmatch is not usable ({e})")
+            from patchmatch import patch_match  # pypatchmatch >= 2
+        except Exception:
+            try:
+                from patch_match import patch_match  # older layout
+            except Exception as e:  # the module loads a shared library at import
+                skip(f"pypatchmatch is not usable ({e})")
         t = time.perf_counter()
         out = patch_match.inpaint(np.ascontiguousarray(rgb), (mask > 0).astype(np.uint8) * 255,
                                   patch_size=7)

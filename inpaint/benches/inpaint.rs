@@ -153,11 +153,20 @@ fn main() {
         rayon::current_num_threads()
     );
 
-    // Height.
+    let only = std::env::var("INPAINT_BENCH_ONLY").unwrap_or_default();
+    if only != "color" {
+        bench_height(n, &mask);
+    }
+    if only != "height" {
+        bench_color(n, &mask);
+    }
+}
+
+fn bench_height(n: usize, mask: &[bool]) {
     let truth: Vec<f32> = (0..n * n).map(|p| terrain(p % n, p / n)).collect();
     let input: Vec<f32> = truth
         .iter()
-        .zip(&mask)
+        .zip(mask)
         .map(|(&t, &m)| if m { t + 2.0 } else { t })
         .collect();
     let rmse = |h: &[f32]| {
@@ -178,7 +187,7 @@ fn main() {
             h: n,
             rgb: vec![[0; 3]; n * n],
             height: input.clone(),
-            mask: mask.clone(),
+            mask: mask.to_vec(),
         };
         let opts = fill::Options {
             height: method,
@@ -197,7 +206,7 @@ fn main() {
         ours_h.push((dt, rmse(&m.height)));
     }
     let bytes: Vec<u8> = input.iter().flat_map(|v| v.to_le_bytes()).collect();
-    if let Some((dt, out)) = peer("fillnodata", n, n, &bytes, &mask) {
+    if let Some((dt, out)) = peer("fillnodata", n, n, &bytes, mask) {
         let h: Vec<f32> = out
             .chunks(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
@@ -210,15 +219,16 @@ fn main() {
             ours_h[0].1 / r
         );
     }
+}
 
-    // Colour.
+fn bench_color(n: usize, mask: &[bool]) {
     let photo = photo(n);
     let mut m = Mosaic {
         w: n,
         h: n,
         rgb: photo.clone(),
         height: vec![0.0; n * n],
-        mask: mask.clone(),
+        mask: mask.to_vec(),
     };
     for (p, &b) in mask.iter().enumerate() {
         if b {
@@ -245,7 +255,7 @@ fn main() {
         ("telea", "OpenCV Telea"),
         ("patchmatch", "PyPatchMatch 7×7"),
     ] {
-        if let Some((dt, out)) = peer(mode, n, n, &masked_rgb, &mask) {
+        if let Some((dt, out)) = peer(mode, n, n, &masked_rgb, mask) {
             let img: Vec<[u8; 3]> = out.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
             let (p, t) = score(&img);
             println!("  {name}: {dt:.2} s, PSNR {p:.2} dB, texture ratio {t:.2}");

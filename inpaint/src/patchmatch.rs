@@ -510,6 +510,12 @@ pub fn complete(
             }
             field.nnf[k] = s.unwrap_or_else(|| field.random_source(&mut rng));
         }
+        if prev.is_some() {
+            // Wexler's initialisation: copy fine source pixels through the upsampled
+            // matches, so the level starts with texture instead of a blurred coarse image.
+            field.refresh(&px);
+            field.vote(&mut px, false);
+        }
         let em = if coarsest == 0 {
             params.em_coarse
         } else {
