@@ -421,7 +421,8 @@ fn bake_image(
         };
         for k in 0..3 {
             let v = texel[k] as f32 + (target[k] - texel[k] as f32) * wgt;
-            texel[k] = v.round().clamp(0.0, 255.0) as u8;
+            // `as u8` saturates; +0.5 rounds the non-negative value to nearest.
+            texel[k] = (v + 0.5) as u8;
         }
         *fl = 2;
     });
@@ -485,11 +486,9 @@ fn pad_gutter(
     banded(w, h, &near, &mut state, &mut unit, &hidden, |_, _, s, _| {
         *s = 1
     });
-    let mut frontier: Vec<usize> = vec![];
-    for (k, &f) in flag.iter().enumerate() {
+    for (st, &f) in state.iter_mut().zip(flag) {
         if f == 2 {
-            state[k] = 1;
-            frontier.push(k);
+            *st = 1;
         }
     }
     let neighbours = |k: usize| {
@@ -511,13 +510,35 @@ fn pad_gutter(
         out
     };
     let mut padded = 0u64;
-    for _ in 0..rings {
+    // Ring 1 by a scan of the uncovered texels next to the baked ones: a frontier of all
+    // baked texels would visit every texel of a fully baked atlas eight times.
+    let mut frontier: Vec<usize> = vec![];
+    for y in y0.saturating_sub(1)..(y1 + 2).min(hu) {
+        for x in x0.saturating_sub(1)..(x1 + 2).min(wu) {
+            let k = y * wu + x;
+            if state[k] == 0
+                && neighbours(k)
+                    .iter()
+                    .any(|&nb| nb != usize::MAX && flag[nb] == 2)
+            {
+                frontier.push(k);
+            }
+        }
+    }
+    for ring in 0..rings {
         let mut cand = vec![];
-        for &k in &frontier {
-            for nb in neighbours(k) {
-                if nb != usize::MAX && state[nb] == 0 {
-                    state[nb] = 3;
-                    cand.push(nb);
+        if ring == 0 {
+            for &k in &frontier {
+                state[k] = 3;
+            }
+            cand = std::mem::take(&mut frontier);
+        } else {
+            for &k in &frontier {
+                for nb in neighbours(k) {
+                    if nb != usize::MAX && state[nb] == 0 {
+                        state[nb] = 3;
+                        cand.push(nb);
+                    }
                 }
             }
         }
