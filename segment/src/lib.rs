@@ -307,7 +307,7 @@ fn shadows_for(l: &Loaded, grown: &[Grown], sun: &Sun, sp: &ShadowParams, gsd: f
     };
     grown
         .iter()
-        .map(|g| refine::extend_shadow(&g.footprint, g.height_m, sun, &ctx, sp))
+        .map(|g| refine::extend_shadow(&g.footprint, &g.det.region, g.height_m, sun, &ctx, sp))
         .collect()
 }
 
@@ -379,7 +379,15 @@ pub fn segment_scene(
                     };
                     ev = grown
                         .iter()
-                        .filter_map(|g| refine::shadow_evidence(&g.footprint, g.height_m, &ctx, sp))
+                        .filter_map(|g| {
+                            refine::shadow_evidence(
+                                &g.footprint,
+                                &g.det.region,
+                                g.height_m,
+                                &ctx,
+                                sp,
+                            )
+                        })
                         .collect();
                 } else if let Some(sun) = &params.sun {
                     shadows = Some(shadows_for(&l, &grown, sun, sp, gsd));
@@ -440,7 +448,7 @@ pub fn segment_scene(
                 .zip(sh)
                 .map(|(g, s)| {
                     let shadow = Region::from_fn(s.x0, s.y0, s.w, s.h, |x, y| {
-                        s.contains(x, y) && !g.footprint.contains(x, y)
+                        s.contains(x, y) && !g.det.region.contains(x, y)
                     })
                     .trimmed();
                     let mask = g

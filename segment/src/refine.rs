@@ -151,7 +151,7 @@ impl ShadowCtx<'_> {
     }
 }
 
-/// Reference luma: the 75th percentile of the ground pixels in `search` outside `r`.
+/// Reference luma: the 80th percentile of the ground pixels in `search` outside `r`.
 fn reference_luma(r: &Region, search: &Region, ctx: &ShadowCtx<'_>, tol: f32) -> Option<f32> {
     let mut v = vec![];
     for j in 0..search.h as i32 {
@@ -165,7 +165,9 @@ fn reference_luma(r: &Region, search: &Region, ctx: &ShadowCtx<'_>, tol: f32) ->
     if v.len() < 16 {
         return None;
     }
-    let k = (v.len() - 1) * 3 / 4;
+    // Around dense objects most of the ground is in shadow: the unshadowed level is a
+    // high percentile, not the median.
+    let k = (v.len() - 1) * 4 / 5;
     let (_, kth, _) = v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
     Some(*kth)
 }
@@ -209,11 +211,22 @@ pub struct ShadowEvidence {
     /// Object height, metres, and shadow length beyond the object along `dir`, metres.
     pub height_m: f64,
     pub length_m: f64,
+    /// Shadow length (metres) along each of 36 directions (10° steps of shadow azimuth
+    /// from north, clockwise), for re-measuring once the scene's azimuth is known.
+    pub lengths_m: [f32; 36],
 }
 
-/// Collects the dark pixels attached to an object and summarises them.
+/// What one object says about the sun: the darkness around it, as a direction.
+///
+/// Over a band of ground pixels around the mask (1 px to about half the object's height
+/// away), each pixel darker than the band's median pulls the direction towards itself by
+/// its luminance deficit. A cast shadow starts right at the object on the side away from
+/// the sun, so it dominates the band on that side; uniformly dark ground, bright lines and
+/// neighbouring objects (excluded) pull equally in all directions or not at all. The
+/// shadow's length is then measured along that direction.
 pub fn shadow_evidence(
     r: &Region,
+    core: &Region,
     obj_height: f32,
     ctx: &ShadowCtx<'_>,
     p: &ShadowParams,
@@ -221,35 +234,105 @@ pub fn shadow_evidence(
     if obj_height <= p.tol || r.is_empty() {
         return None;
     }
-    let reach_m = (obj_height as f64 / p.min_elevation_deg.to_radians().tan()).min(p.max_length_m);
-    let reach = (reach_m / ctx.gsd).ceil().max(3.0) as u32;
-    let search = r.padded(reach, ctx.w(), ctx.h());
-    let refl = reference_luma(r, &search, ctx, p.tol)?;
-    let dark = attached_dark(r, &search, ctx, p.dark * refl, p.tol, |_, _| true);
-    let n = dark.area();
-    // A handful of pixels is texture noise, not a shadow.
-    if n < 8 {
-        return None;
-    }
+    let band = ((0.5 * obj_height as f64 / ctx.gsd).round() as u32).clamp(3, 60);
+    let search = r.padded(band, ctx.w(), ctx.h());
+    let near = r.dilate_square(band, ctx.w(), ctx.h());
     let (cx, cy) = r.centroid()?;
-    let (dx, dy) = dark.centroid()?;
-    let (vx, vy) = (dx - cx, dy - cy);
-    let len = (vx * vx + vy * vy).sqrt();
-    if len < 0.5 {
+    let mut px = vec![];
+    for (x, y) in near.pixels() {
+        if !r.contains(x, y) && ctx.is_ground(x, y, p.tol) {
+            px.push((x, y, ctx.lum[ctx.idx(x, y)]));
+        }
+    }
+    if px.len() < 16 {
         return None;
     }
-    let dir = (vx / len, vy / len);
-    let proj = |x: i32, y: i32| (x as f64 - cx) * dir.0 + (y as f64 - cy) * dir.1;
-    let obj_far = r.pixels().map(|(x, y)| proj(x, y)).fold(f64::MIN, f64::max);
-    let mut pr: Vec<f64> = dark.pixels().map(|(x, y)| proj(x, y)).collect();
-    pr.sort_by(|a, b| a.total_cmp(b));
-    let far = pr[((pr.len() - 1) as f64 * 0.98).round() as usize];
+    let mut l: Vec<f32> = px.iter().map(|t| t.2).collect();
+    let mid = l.len() / 2;
+    let (_, med, _) = l.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
+    let med = *med;
+    let (mut sx, mut sy, mut sw) = (0.0f64, 0.0f64, 0.0f64);
+    for &(x, y, v) in &px {
+        let deficit = (med - v).max(0.0) as f64;
+        if deficit <= 0.0 {
+            continue;
+        }
+        let (vx, vy) = (x as f64 - cx, y as f64 - cy);
+        let n = (vx * vx + vy * vy).sqrt().max(1e-9);
+        sx += deficit * vx / n;
+        sy += deficit * vy / n;
+        sw += deficit;
+    }
+    let len = (sx * sx + sy * sy).sqrt();
+    // Concentration of the darkness: 0 for darkness all around, 1 for one direction.
+    if sw <= 0.0 || len / sw < 0.15 {
+        return None;
+    }
+    let dir = (sx / len, sy / len);
+    let refl = reference_luma(r, &search, ctx, p.tol).unwrap_or(med);
+    let mut lengths_m = [0f32; 36];
+    for (k, l) in lengths_m.iter_mut().enumerate() {
+        let a = (k as f64 * 10.0).to_radians();
+        // Shadow azimuth a (from north, clockwise) in pixel axes.
+        let d = (a.sin(), -a.cos());
+        *l = (shadow_length(r, core, d, refl, ctx, p).unwrap_or(0.0) * ctx.gsd) as f32;
+    }
+    let length_m = shadow_length(r, core, dir, refl, ctx, p)? * ctx.gsd;
     Some(ShadowEvidence {
         dir,
-        weight: n as f64,
+        weight: len / sw,
         height_m: obj_height as f64,
-        length_m: ((far - obj_far).max(0.5)) * ctx.gsd,
+        length_m,
+        lengths_m,
     })
+}
+
+/// Shadow length (pixels) beyond the object along `dir`: from every border pixel of the
+/// detected `core` facing `dir`, the run of dark pixels (below `p.dark` × `reference`) over
+/// the grown rim and the ground; the 90th percentile of the runs that start dark.
+fn shadow_length(
+    r: &Region,
+    core: &Region,
+    dir: (f64, f64),
+    reference: f32,
+    ctx: &ShadowCtx<'_>,
+    p: &ShadowParams,
+) -> Option<f64> {
+    let thr = p.dark * reference;
+    let max = (p.max_length_m / ctx.gsd).ceil() as i32;
+    let mut runs = vec![];
+    for (x, y) in core.pixels() {
+        let fx = (x as f64 + dir.0).round() as i32;
+        let fy = (y as f64 + dir.1).round() as i32;
+        if core.contains(fx, fy) {
+            continue;
+        }
+        let mut run = 0;
+        for k in 1..=max {
+            let qx = (x as f64 + dir.0 * k as f64).round() as i32;
+            let qy = (y as f64 + dir.1 * k as f64).round() as i32;
+            if qx < 0 || qy < 0 || qx >= ctx.w() as i32 || qy >= ctx.h() as i32 {
+                break;
+            }
+            if core.contains(qx, qy) {
+                continue;
+            }
+            let dark = ctx.lum[ctx.idx(qx, qy)] < thr;
+            let passable = r.contains(qx, qy) || ctx.is_ground(qx, qy, p.tol);
+            if !(dark && passable) {
+                break;
+            }
+            run = k;
+        }
+        if run > 0 {
+            runs.push(run as f64);
+        }
+    }
+    if runs.len() < 3 {
+        return None;
+    }
+    runs.sort_by(|a, b| a.total_cmp(b));
+    Some(runs[((runs.len() - 1) as f64 * 0.9).round() as usize])
 }
 
 /// Sun position: azimuth clockwise from north and elevation above the horizon, degrees.
@@ -291,9 +374,9 @@ fn azimuth_of_shadow(d: (f64, f64)) -> f64 {
     (-d.0).atan2(d.1).to_degrees().rem_euclid(360.0)
 }
 
-/// Combines per-object evidence: weighted circular mean of the shadow directions, twice
-/// re-estimated from the objects within 30° of the current mean; elevation from the
-/// median of `atan(h / L)` over the agreeing objects.
+/// Combines per-object evidence: the direction with the most (weighted) objects within
+/// 30°, refined twice by the weighted circular mean of the objects within 30° of it;
+/// elevation from the lower quartile of `atan(h / L)` over the agreeing objects.
 pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
     if ev.is_empty() {
         return None;
@@ -307,18 +390,35 @@ pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
         let l = (sx * sx + sy * sy).sqrt();
         (l > 0.0).then(|| (sx / l, sy / l))
     };
-    let mut d = mean(&|_| true)?;
     let cos30 = 30f64.to_radians().cos();
+    // Start from the densest direction (the mode), not the mean: a few objects on odd
+    // ground (a vessel on dark water, a container between others) must not drag it.
+    let support = |c: (f64, f64)| -> f64 {
+        ev.iter()
+            .filter(|e| e.dir.0 * c.0 + e.dir.1 * c.1 >= cos30)
+            .map(|e| e.weight)
+            .sum()
+    };
+    let mut d = ev
+        .iter()
+        .map(|e| e.dir)
+        .max_by(|a, b| support(*a).total_cmp(&support(*b)))?;
+    if let Some(n) = mean(&|_| true).filter(|_| ev.len() == 1) {
+        d = n;
+    }
     for _ in 0..2 {
         let c = d;
         if let Some(n) = mean(&|e| e.dir.0 * c.0 + e.dir.1 * c.1 >= cos30) {
             d = n;
         }
     }
+    // Lengths re-measured along the scene's direction (nearest 10° step).
+    let az_shadow = (azimuth_of_shadow(d) + 180.0).rem_euclid(360.0);
+    let k = ((az_shadow / 10.0).round() as usize) % 36;
     let mut els: Vec<f64> = ev
         .iter()
-        .filter(|e| e.dir.0 * d.0 + e.dir.1 * d.1 >= cos30 && e.length_m > 0.0)
-        .map(|e| (e.height_m / e.length_m).atan().to_degrees())
+        .filter(|e| e.dir.0 * d.0 + e.dir.1 * d.1 >= cos30 && e.lengths_m[k] > 0.0)
+        .map(|e| (e.height_m / e.lengths_m[k] as f64).atan().to_degrees())
         .collect();
     if els.is_empty() {
         return None;
@@ -326,14 +426,18 @@ pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
     els.sort_by(|a, b| a.total_cmp(b));
     Some(Sun {
         azimuth_deg: azimuth_of_shadow(d),
-        elevation_deg: els[els.len() / 2].clamp(1.0, 89.0),
+        // The lower quartile: a run of dark pixels ends early at texture speckles far
+        // more often than it overshoots, so short shadows (high elevations) are biased.
+        elevation_deg: els[els.len() / 4].clamp(1.0, 89.0),
     })
 }
 
-/// The shadow of one object: dark ground pixels attached to it inside the volume swept by
-/// the object along the shadow direction for `height / tan(elevation)` (+10 %, +2 px).
+/// The shadow of one object: dark ground pixels attached to its grown mask `r` inside the
+/// volume its columns sweep along the shadow direction (each `z / tan(elevation)` long
+/// +25 %, +1 px), plus the dark part of the grown rim outside the detected `core`.
 pub fn extend_shadow(
     r: &Region,
+    core: &Region,
     obj_height: f32,
     sun: &Sun,
     ctx: &ShadowCtx<'_>,
@@ -349,15 +453,21 @@ pub fn extend_shadow(
     let Some(refl) = reference_luma(r, &search, ctx, p.tol) else {
         return Region::empty();
     };
-    // The swept volume, marched from the mask's border pixels in half-pixel steps.
+    // The swept volume: every mask pixel casts its own column's shadow, as long as its
+    // height above the ground / tan(elevation) (+25 % for the uncertainty of an estimated elevation, +1 px), so a low hull and a tall
+    // superstructure of one vessel each get their own reach.
     let (sx, sy) = sun.shadow_dir();
+    let tan = sun.elevation_deg.to_radians().tan();
     let mut swept = Region::new(search.x0, search.y0, search.w, search.h);
-    let steps = (len * 2.0).ceil() as i32;
-    for (x, y) in r.pixels() {
-        let border = N8.iter().any(|(dx, dy)| !r.contains(x + dx, y + dy));
-        if !border {
+    let w = ctx.w() as usize;
+    for (x, y) in core.pixels() {
+        let i = y as usize * w + x as usize;
+        let z = (ctx.height.data[i] - ctx.ground.data[i]) as f64;
+        if !(z > p.tol as f64) {
             continue;
         }
+        let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.25 + 1.0;
+        let steps = (reach * 2.0).ceil() as i32;
         for k in 1..=steps {
             let t = k as f64 * 0.5;
             let px = (x as f64 + sx * t).round() as i32;
@@ -369,12 +479,21 @@ pub fn extend_shadow(
             {
                 break;
             }
-            swept.set(px, py, true);
+            if !core.contains(px, py) {
+                swept.set(px, py, true);
+            }
         }
     }
     let mut sh = attached_dark(r, &search, ctx, p.dark * refl, p.tol, |x, y| {
         swept.contains(x, y)
     });
+    // The grown rim (drape ramp) is not ground, but its shadowed part belongs to the shadow
+    // layer too: dark rim pixels inside the sweep.
+    for (x, y) in r.pixels() {
+        if !core.contains(x, y) && swept.contains(x, y) && ctx.lum[ctx.idx(x, y)] < p.dark * refl {
+            sh.set(x, y, true);
+        }
+    }
     // Close pin-holes left by bright texture speckles inside the shadow.
     for _ in 0..2 {
         let mut add = vec![];

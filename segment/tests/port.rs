@@ -211,6 +211,18 @@ fn port_scene_height_backend_grow_and_shadows() {
         let got =
             gray_bits(&raster::read_gray8(&out.join(format!("shadow/{}.png", p.id))).unwrap());
         let sh = gray_bits(&truths[pi].1);
+        if let Some(dbg) = std::env::var_os("SEGMENT_DEBUG_DIR") {
+            let mut img = raster::read_rgb(&scene.path(&p.files.color).unwrap()).unwrap();
+            for (k, px) in img.pixels_mut().enumerate() {
+                match (sh[k], got[k]) {
+                    (true, true) => px.0 = [0, 255, 0],
+                    (true, false) => px.0 = [255, 0, 0],
+                    (false, true) => px.0 = [0, 0, 255],
+                    _ => {}
+                }
+            }
+            raster::write_png(&Path::new(&dbg).join(format!("{}.png", p.id)), &img).unwrap();
+        }
         for &k in &owners[pi] {
             tp += (got[k] && sh[k]) as usize;
             tr += sh[k] as usize;

@@ -22,6 +22,8 @@ fn synth() -> Synth {
                 y1: 11.0,
                 h: 2.6,
             },
+            BoxObj::car(8.5, 3.0, false),
+            BoxObj::car(3.0, 10.5, false),
         ],
         sun: (135.0, 35.0),
         ramp: 0.2,
@@ -85,7 +87,7 @@ fn height_backend_footprints_match_truth() {
         ],
     );
     let sum = segment::run_args(&a).unwrap();
-    assert_eq!(sum.objects, 4, "{sum:?}");
+    assert_eq!(sum.objects, 6, "{sum:?}");
     for (i, p) in m.patches.iter().enumerate() {
         let (occ, _) = s.truth(&m, i);
         let got = gray_bits(&raster::read_gray8(&out.join(format!("{}.png", p.id))).unwrap());
@@ -168,10 +170,10 @@ fn straddling_car_is_one_whole_mask_in_both_patches() {
         assert!(n > 300, "patch {} sees {n} car pixels", p.id);
         assert_eq!(ids.len(), 1, "patch {}: ids {ids:?}", p.id);
     }
-    // Patch r000c000 sees the west half of the car only: ~half of 45×18 px.
+    // Patch r000c000 lists its three cars and the west half of the straddling one.
     let det: Vec<serde_json::Value> =
         deocclude::fsx::read_json(&out.join("detections/r000c000.json")).unwrap();
-    assert_eq!(det.len(), 2, "{det:?}");
+    assert_eq!(det.len(), 4, "{det:?}");
 }
 
 #[test]
