@@ -13,7 +13,7 @@
 //!
 //! Triangles are binned to patches by their XY bounding box ([`Bins`]) once per scene.
 
-use crate::texture::{ENCODE, LodChoice, MipChain, choose_lod};
+use crate::texture::{DECODE, ENCODE, LodChoice, MipChain, choose_lod, floor};
 use deocclude::error::{Error, Result};
 use deocclude::grid::Grid;
 use deocclude::mesh::{Mesh, Primitive, Wrap};
@@ -414,9 +414,11 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
         let gx = (v[0] as f64 - g.x0) / g.gsd;
         let gy = (g.y0 - v[1] as f64) / g.gsd;
         fp[k] = [gx, gy];
+        // Round to the sub-pixel grid (half up; any fixed rule will do, as long as every
+        // patch applies the same one to the same global coordinate).
         sp[k] = [
-            (gx * SUB as f64).round() as i64 - t.origin_sub.0,
-            (gy * SUB as f64).round() as i64 - t.origin_sub.1,
+            floor(gx * SUB as f64 + 0.5) as i64 - t.origin_sub.0,
+            floor(gy * SUB as f64 + 0.5) as i64 - t.origin_sub.1,
         ];
         z[k] = v[2] as f64;
     }
@@ -480,11 +482,11 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
     let narrow = width < 24;
     // No early exit on an empty row: a thin triangle can miss every pixel centre of a row
     // and cover some in the next.
-    for y in y0..=y1 {
+    for y in y0..y1 + 1 {
         let (lo, hi) = if narrow {
             let (mut lo, mut hi) = (1i64, 0i64);
             let (mut a, mut b, mut c) = (e0.e_row, e1.e_row, e2.e_row);
-            for t in 0..=width {
+            for t in 0..width + 1 {
                 if (a | b | c) >= 0 {
                     if lo > hi {
                         lo = t;
@@ -508,7 +510,7 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
             let cy = t.origin_px.1 + y as f64 + 0.5;
             let row = y as usize * w;
             let zrow = zp.c + zp.b * (cy - zp.y0);
-            for x in (x0 + lo)..=(x0 + hi) {
+            for x in (x0 + lo)..(x0 + hi + 1) {
                 let i = row + x as usize;
                 if let Some(h) = t.hits.as_mut() {
                     h[i] = h[i].saturating_add(1);
@@ -528,9 +530,46 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
     }
 }
 
-/// Per-triangle color setup: affine UV and vertex-color planes, the mip level.
+/// A texture level with the triangle's texel-coordinate planes on it.
+struct LevelPlanes<'s> {
+    level: &'s crate::texture::Level,
+    x: Plane,
+    y: Plane,
+}
+
+impl<'s> LevelPlanes<'s> {
+    fn new(mip: &'s MipChain, level: usize, up: &Plane, vp: &Plane) -> Self {
+        let l = &mip.levels[level];
+        // Texel coordinates with texel centres on integers: u·w − ½.
+        let scale = |p: &Plane, n: u32| Plane {
+            a: p.a * n as f64,
+            b: p.b * n as f64,
+            c: p.c * n as f64 - 0.5,
+            x0: p.x0,
+            y0: p.y0,
+        };
+        LevelPlanes {
+            level: l,
+            x: scale(up, l.w),
+            y: scale(vp, l.h),
+        }
+    }
+}
+
+struct TexSampler<'s> {
+    l0: LevelPlanes<'s>,
+    /// Trilinear: the next level and the blend weight towards it.
+    l1: Option<(LevelPlanes<'s>, f32)>,
+    ws: Wrap,
+    wt: Wrap,
+}
+
+/// Per-triangle color setup: affine texel-coordinate and vertex-color planes, the mip
+/// level.
 struct Sampler<'s> {
-    tex: Option<(&'s MipChain, LodChoice, Plane, Plane, Wrap, Wrap)>,
+    dec: &'static [f32; 256],
+    enc: &'static crate::texture::Encoder,
+    tex: Option<TexSampler<'s>>,
     vc: Option<[Plane; 3]>,
     factor: [f32; 3],
 }
@@ -554,11 +593,17 @@ impl<'s> Sampler<'s> {
             let vp = Plane::through(fp, uv.map(|t| t[1] as f64), inv_det);
             let l0 = &tb.mip.levels[0];
             let (w, h) = (l0.w as f64, l0.h as f64);
-            let lod = choose_lod(
+            let lod: LodChoice = choose_lod(
                 [up.a * w, vp.a * h, up.b * w, vp.b * h],
                 tb.mip.levels.len(),
             );
-            Some((&*tb.mip, lod, up, vp, tb.wrap_s, tb.wrap_t))
+            Some(TexSampler {
+                l0: LevelPlanes::new(&tb.mip, lod.level, &up, &vp),
+                l1: (lod.frac > 0.0)
+                    .then(|| (LevelPlanes::new(&tb.mip, lod.level + 1, &up, &vp), lod.frac)),
+                ws: tb.wrap_s,
+                wt: tb.wrap_t,
+            })
         });
         let vc = if shade.vertex_colors {
             prim.colors.as_ref().map(|cols| {
@@ -569,6 +614,8 @@ impl<'s> Sampler<'s> {
             None
         };
         Sampler {
+            dec: &DECODE,
+            enc: &ENCODE,
             tex,
             vc,
             factor: shade.factor,
@@ -578,15 +625,19 @@ impl<'s> Sampler<'s> {
     #[inline]
     fn color(&mut self, x: f64, y: f64) -> [u8; 3] {
         let mut c = match &self.tex {
-            Some((mip, lod, up, vp, ws, wt)) => {
-                let (u, v) = (up.at(x, y), vp.at(x, y));
-                let a = mip.bilinear(lod.level, u, v, *ws, *wt);
-                if lod.frac > 0.0 {
-                    let b = mip.bilinear(lod.level + 1, u, v, *ws, *wt);
-                    let f = lod.frac;
-                    [0, 1, 2].map(|k| a[k] + f * (b[k] - a[k]))
-                } else {
-                    a
+            Some(t) => {
+                let l = &t.l0;
+                let a = l
+                    .level
+                    .sample_with(self.dec, l.x.at(x, y), l.y.at(x, y), t.ws, t.wt);
+                match &t.l1 {
+                    Some((l, f)) => {
+                        let b =
+                            l.level
+                                .sample_with(self.dec, l.x.at(x, y), l.y.at(x, y), t.ws, t.wt);
+                        [0, 1, 2].map(|k| a[k] + f * (b[k] - a[k]))
+                    }
+                    None => a,
                 }
             }
             None => [1.0; 3],
@@ -596,7 +647,7 @@ impl<'s> Sampler<'s> {
                 c[k] *= vc[k].at(x, y).max(0.0) as f32;
             }
         }
-        let enc = &*ENCODE;
+        let enc = self.enc;
         [
             enc.encode(c[0] * self.factor[0]),
             enc.encode(c[1] * self.factor[1]),

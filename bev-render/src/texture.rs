@@ -29,49 +29,52 @@ pub static DECODE: LazyLock<[f32; 256]> = LazyLock::new(|| {
     t
 });
 
-const GUESS_BITS: usize = 12;
+const BUCKET_BITS: u32 = 16;
 
 /// Exact linear → sRGB byte encoder: `thresholds[k]` is the linear value halfway (in sRGB
-/// space) between codes `k` and `k + 1`; a coarse table gives the start of the search.
+/// space) between codes `k` and `k + 1`. A 2^16-bucket table gives the code at each
+/// bucket's start; buckets are narrower than the smallest gap between thresholds (1.2e-4
+/// near black), so at most one threshold lies inside a bucket and one comparison settles
+/// it.
 pub struct Encoder {
-    thresholds: [f32; 255],
-    guess: Vec<u8>,
+    thresholds: [f32; 256],
+    base: Box<[u8; 1 << BUCKET_BITS]>,
 }
 
 pub static ENCODE: LazyLock<Encoder> = LazyLock::new(|| {
-    let mut thresholds = [0f32; 255];
-    for (k, t) in thresholds.iter_mut().enumerate() {
+    let mut thresholds = [f32::INFINITY; 256];
+    for (k, t) in thresholds.iter_mut().take(255).enumerate() {
         *t = eotf((k as f64 + 0.5) / 255.0) as f32;
     }
-    let n = 1usize << GUESS_BITS;
-    let guess = (0..n)
+    let n = 1usize << BUCKET_BITS;
+    let scale = (n - 1) as f32;
+    let base: Vec<u8> = (0..n)
         .map(|i| {
-            let l = i as f32 / (n - 1) as f32;
-            thresholds.iter().take_while(|&&t| l >= t).count() as u8
+            // The smallest l that maps to bucket i.
+            let mut l = i as f32 / scale;
+            while l > 0.0 && ((l.next_down() * scale) as usize) == i {
+                l = l.next_down();
+            }
+            thresholds[..255].partition_point(|&t| l >= t) as u8
         })
         .collect();
-    Encoder { thresholds, guess }
+    let base = base.into_boxed_slice().try_into().expect("table size");
+    Encoder { thresholds, base }
 });
 
 impl Encoder {
     #[inline]
     pub fn encode(&self, l: f32) -> u8 {
-        // NaN fails both comparisons and ends up as 0.
+        // NaN fails the comparison and ends up as 0.
         let l = if l > 0.0 { l.min(1.0) } else { 0.0 };
-        let mut k = self.guess[(l * ((1 << GUESS_BITS) - 1) as f32) as usize] as usize;
-        while k < 255 && l >= self.thresholds[k] {
-            k += 1;
-        }
-        while k > 0 && l < self.thresholds[k - 1] {
-            k -= 1;
-        }
-        k as u8
+        let b = self.base[(l * ((1u32 << BUCKET_BITS) - 1) as f32) as u16 as usize];
+        b + (l >= self.thresholds[b as usize]) as u8
     }
 }
 
 /// `f64::floor` without the libm call (no SSE4.1 `roundsd` in the baseline target).
 #[inline]
-fn floor(x: f64) -> f64 {
+pub fn floor(x: f64) -> f64 {
     if x.is_nan() || x.abs() >= 4.0e15 {
         return x.floor();
     }
@@ -165,33 +168,67 @@ impl MipChain {
 
     /// Bilinear sample of `level` at normalized `(u, v)` (glTF: `(0, 0)` = top-left
     /// corner), linear RGB.
-    #[inline]
     pub fn bilinear(&self, level: usize, u: f64, v: f64, ws: Wrap, wt: Wrap) -> [f32; 3] {
         let l = &self.levels[level];
-        let x = u * l.w as f64 - 0.5;
-        let y = v * l.h as f64 - 0.5;
-        let (xf, yf) = (floor(x), floor(y));
-        let (fx, fy) = ((x - xf) as f32, (y - yf) as f32);
-        let (xi, yi) = (xf as i64, yf as i64);
-        let x0 = wrap(xi, l.w, ws);
-        let x1 = wrap(xi + 1, l.w, ws);
-        let y0 = wrap(yi, l.h, wt) * l.w as usize;
-        let y1 = wrap(yi + 1, l.h, wt) * l.w as usize;
-        let dec = &*DECODE;
-        let t00 = l.texels[y0 + x0];
-        let t10 = l.texels[y0 + x1];
-        let t01 = l.texels[y1 + x0];
-        let t11 = l.texels[y1 + x1];
-        let w00 = (1.0 - fx) * (1.0 - fy);
-        let w10 = fx * (1.0 - fy);
-        let w01 = (1.0 - fx) * fy;
-        let w11 = fx * fy;
+        l.sample(u * l.w as f64 - 0.5, v * l.h as f64 - 0.5, ws, wt)
+    }
+}
+
+/// Integer part (floor) and fraction of a texel coordinate; coordinates beyond ±2^40
+/// texels (absurd UVs) are clamped first, so the integer conversion is exact.
+#[inline(always)]
+fn split(x: f64) -> (i64, f32) {
+    let x = x.clamp(-1.0e12, 1.0e12);
+    let mut i = x as i64;
+    if (i as f64) > x {
+        i -= 1;
+    }
+    (i, (x - i as f64) as f32)
+}
+
+#[cold]
+fn wrap_pair(i: i64, n: u32, mode: Wrap) -> (usize, usize) {
+    (wrap(i, n, mode), wrap(i + 1, n, mode))
+}
+
+impl Level {
+    /// Bilinear sample at texel coordinates `(x, y)` (texel centres on integers), linear
+    /// RGB in lanes 0-2.
+    #[inline(always)]
+    pub fn sample(&self, x: f64, y: f64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+        self.sample_with(&DECODE, x, y, ws, wt)
+    }
+
+    /// [`Level::sample`] with the decode table passed in (hot loops hoist the lazy
+    /// static's check out).
+    #[inline(always)]
+    pub fn sample_with(&self, dec: &[f32; 256], x: f64, y: f64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+        let (xi, fx) = split(x);
+        let (yi, fy) = split(y);
+        let (w, h) = (self.w as i64, self.h as i64);
+        // Inside the texture (the common case) no wrapping is needed.
+        let (x0, x1) = if xi >= 0 && xi + 1 < w {
+            (xi as usize, xi as usize + 1)
+        } else {
+            wrap_pair(xi, self.w, ws)
+        };
+        let (y0, y1) = if yi >= 0 && yi + 1 < h {
+            (yi as usize, yi as usize + 1)
+        } else {
+            wrap_pair(yi, self.h, wt)
+        };
+        let stride = self.w as usize;
+        let (r0, r1) = (y0 * stride, y1 * stride);
+        let d = |t: [u8; 4]| [dec[t[0] as usize], dec[t[1] as usize], dec[t[2] as usize]];
+        let t00 = d(self.texels[r0 + x0]);
+        let t10 = d(self.texels[r0 + x1]);
+        let t01 = d(self.texels[r1 + x0]);
+        let t11 = d(self.texels[r1 + x1]);
         let mut out = [0f32; 3];
         for c in 0..3 {
-            out[c] = w00 * dec[t00[c] as usize]
-                + w10 * dec[t10[c] as usize]
-                + w01 * dec[t01[c] as usize]
-                + w11 * dec[t11[c] as usize];
+            let top = t00[c] + fx * (t10[c] - t00[c]);
+            let bottom = t01[c] + fx * (t11[c] - t01[c]);
+            out[c] = top + fy * (bottom - top);
         }
         out
     }
@@ -256,6 +293,27 @@ mod tests {
         assert_eq!(ENCODE.encode(f32::NAN), 0);
         // Halfway in linear light between black and white is sRGB 188, not 128.
         assert_eq!(ENCODE.encode(0.5), 188);
+        // Against the definition, densely (every threshold's neighbourhood included).
+        let oetf = |l: f64| {
+            if l <= 0.0031308 {
+                12.92 * l
+            } else {
+                1.055 * l.powf(1.0 / 2.4) - 0.055
+            }
+        };
+        for i in 0..=200_000 {
+            let l = i as f32 / 200_000.0;
+            let want = (oetf(l as f64) * 255.0).round() as u8;
+            let got = ENCODE.encode(l);
+            // Only values within float noise of a rounding boundary may differ.
+            if got != want {
+                let exact = oetf(l as f64) * 255.0;
+                assert!(
+                    (exact - exact.floor() - 0.5).abs() < 1e-4,
+                    "{l}: {got} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]
