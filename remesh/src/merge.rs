@@ -99,22 +99,20 @@ impl UnionFind {
 /// checked by the exact distance. Small extents use a dense cell table (a counting sort,
 /// no hashing at all); sparse points over a huge extent fall back to a hash map of cells.
 struct Buckets {
-    /// Points (original indices) in cell order, and their positions.
+    /// Points (original indices) in cell order ("slots"), and their positions.
     order: Vec<u32>,
     pos: Vec<[f32; 3]>,
-    /// Occupied cells: key and first slot in `order`; one past the end at the end.
-    cells: Vec<([i64; 2], u32)>,
+    /// Slot of the `j`-th active point.
+    slot_of: Vec<u32>,
+    /// Cells: key and first slot (one past the end at the end). Dense: every cell of the
+    /// `nx × ny` table, row-major, empty ones included; hash: occupied cells only.
+    cells: Vec<u32>,
+    keys: Vec<[i64; 2]>,
     lookup: Lookup,
 }
 
 enum Lookup {
-    Dense {
-        x0: i64,
-        y0: i64,
-        nx: i64,
-        ny: i64,
-        cell_at: Vec<u32>,
-    },
+    Dense { x0: i64, y0: i64, nx: i64, ny: i64 },
     Hash(FxHashMap<[i64; 2], u32>),
 }
 
@@ -148,12 +146,11 @@ impl Buckets {
         }
         let (nx, ny) = (x1 - x0 + 1, y1 - y0 + 1);
         let dense = (nx as i128 * ny as i128) <= (4 * n as i128 + (1 << 20));
-        let mut slots: Vec<(u64, u32)>;
         if dense {
             // Counting sort by dense cell index.
             let ncell = (nx * ny) as usize;
             let idx: Vec<u32> = keys
-                .iter()
+                .par_iter()
                 .map(|k| ((k[1] - y0) * nx + (k[0] - x0)) as u32)
                 .collect();
             let mut start = vec![0u32; ncell + 1];
@@ -165,76 +162,73 @@ impl Buckets {
             }
             let mut fill = start.clone();
             let mut order = vec![0u32; n];
+            let mut slot_of = vec![0u32; n];
             for (j, &c) in idx.iter().enumerate() {
-                order[fill[c as usize] as usize] = active[j];
+                let s = fill[c as usize];
+                order[s as usize] = active[j];
+                slot_of[j] = s;
                 fill[c as usize] += 1;
             }
-            let mut cells = Vec::new();
-            let mut cell_at = vec![u32::MAX; ncell];
-            for c in 0..ncell {
-                if start[c + 1] > start[c] {
-                    cell_at[c] = cells.len() as u32;
-                    let c = c as i64;
-                    cells.push(([x0 + c % nx, y0 + c / nx], start[c as usize]));
-                }
-            }
-            cells.push(([i64::MAX; 2], n as u32));
-            let pos = order.iter().map(|&i| points[i as usize]).collect();
+            let pos = order.par_iter().map(|&i| points[i as usize]).collect();
             return Ok(Buckets {
                 order,
                 pos,
-                cells,
-                lookup: Lookup::Dense {
-                    x0,
-                    y0,
-                    nx,
-                    ny,
-                    cell_at,
-                },
+                slot_of,
+                cells: start,
+                keys: vec![],
+                lookup: Lookup::Dense { x0, y0, nx, ny },
             });
         }
-        slots = keys
+        let mut slots: Vec<(u64, u32)> = keys
             .iter()
             .enumerate()
-            .map(|(j, k)| ((((k[1] - y0) as u64) << 32) | (k[0] - x0) as u64, active[j]))
+            .map(|(j, k)| ((((k[1] - y0) as u64) << 32) | (k[0] - x0) as u64, j as u32))
             .collect();
         slots.par_sort_unstable();
-        let order: Vec<u32> = slots.iter().map(|s| s.1).collect();
+        let order: Vec<u32> = slots.iter().map(|s| active[s.1 as usize]).collect();
+        let mut slot_of = vec![0u32; n];
         let mut cells = Vec::new();
+        let mut cell_keys = Vec::new();
         let mut map: FxHashMap<[i64; 2], u32> = map_with_capacity(n / 2 + 1);
-        for (s, &(k, _)) in slots.iter().enumerate() {
+        for (s, &(k, j)) in slots.iter().enumerate() {
+            slot_of[j as usize] = s as u32;
             if s == 0 || slots[s - 1].0 != k {
                 let key = [x0 + (k & 0xffff_ffff) as i64, y0 + (k >> 32) as i64];
                 map.insert(key, cells.len() as u32);
-                cells.push((key, s as u32));
+                cells.push(s as u32);
+                cell_keys.push(key);
             }
         }
-        cells.push(([i64::MAX; 2], n as u32));
+        cells.push(n as u32);
         let pos = order.iter().map(|&i| points[i as usize]).collect();
         Ok(Buckets {
             order,
             pos,
+            slot_of,
             cells,
+            keys: cell_keys,
             lookup: Lookup::Hash(map),
         })
+    }
+
+    fn cell_count(&self) -> usize {
+        self.cells.len() - 1
+    }
+
+    #[inline]
+    fn key(&self, c: usize) -> [i64; 2] {
+        match &self.lookup {
+            Lookup::Dense { x0, y0, nx, .. } => [x0 + c as i64 % nx, y0 + c as i64 / nx],
+            Lookup::Hash(_) => self.keys[c],
+        }
     }
 
     #[inline]
     fn cell(&self, k: [i64; 2]) -> Option<usize> {
         match &self.lookup {
-            Lookup::Dense {
-                x0,
-                y0,
-                nx,
-                ny,
-                cell_at,
-            } => {
+            Lookup::Dense { x0, y0, nx, ny } => {
                 let (x, y) = (k[0] - x0, k[1] - y0);
-                if x < 0 || y < 0 || x >= *nx || y >= *ny {
-                    return None;
-                }
-                let c = cell_at[(y * nx + x) as usize];
-                (c != u32::MAX).then_some(c as usize)
+                (x >= 0 && y >= 0 && x < *nx && y < *ny).then_some((y * nx + x) as usize)
             }
             Lookup::Hash(m) => m.get(&k).map(|&c| c as usize),
         }
@@ -242,7 +236,7 @@ impl Buckets {
 
     #[inline]
     fn range(&self, c: usize) -> std::ops::Range<usize> {
-        self.cells[c].1 as usize..self.cells[c + 1].1 as usize
+        self.cells[c] as usize..self.cells[c + 1] as usize
     }
 }
 
@@ -252,13 +246,25 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
     if !(distance.is_finite() && distance > 0.0) {
         return Err(MergeError::BadDistance(distance));
     }
-    let n = active.len();
-    if n < 2 {
+    if active.len() < 2 {
         return Ok(Clusters::default());
     }
     // 1. Hash.
+    // Components come out in point order when `active` is ascending (as every caller
+    // passes it); sort a copy otherwise.
+    let sorted_copy;
+    let active = if active.windows(2).all(|w| w[0] < w[1]) {
+        active
+    } else {
+        let mut a = active.to_vec();
+        a.sort_unstable();
+        a.dedup();
+        sorted_copy = a;
+        &sorted_copy[..]
+    };
+    let n = active.len();
     let b = Buckets::new(points, active, distance)?;
-    let ncells = b.cells.len() - 1;
+    let ncells = b.cell_count();
 
     // 2. Pairs closer than the distance, in slot indices: each cell with itself and with
     //    its 4 forward neighbours (+x; −x+y, y, +x+y), so every pair is seen once.
@@ -268,6 +274,9 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
         .with_min_len(1024)
         .fold(Vec::new, |mut out, c| {
             let ra = b.range(c);
+            if ra.is_empty() {
+                return out;
+            }
             let pos = &b.pos;
             for s in ra.clone() {
                 for t in s + 1..ra.end {
@@ -276,7 +285,7 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
                     }
                 }
             }
-            let k = b.cells[c].0;
+            let k = b.key(c);
             for o in [[1, 0], [-1, 1], [0, 1], [1, 1]] {
                 if let Some(nc) = b.cell([k[0] + o[0], k[1] + o[1]]) {
                     let rb = b.range(nc);
@@ -322,23 +331,41 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
         adj[fill[t as usize] as usize] = s;
         fill[t as usize] += 1;
     }
-    // Components as runs of (root, point index): the claim order inside a component is
-    // point index order, as in Open3D's loop over vertices.
-    let mut by_comp: Vec<(u32, u32, u32)> = (0..n as u32)
-        .filter(|&s| deg[s as usize] > 0)
-        .map(|s| (uf.find(s), b.order[s as usize], s))
+    // Components as runs, by a counting sort on the root visiting points in ascending
+    // index order: the claim order inside a component is point index order, as in
+    // Open3D's loop over vertices.
+    let roots: Vec<u32> = (0..n as u32)
+        .map(|s| {
+            if deg[s as usize] > 0 {
+                uf.find(s)
+            } else {
+                u32::MAX
+            }
+        })
         .collect();
-    by_comp.par_sort_unstable();
-    let mut runs: Vec<std::ops::Range<usize>> = vec![];
-    let mut i = 0;
-    while i < by_comp.len() {
-        let mut j = i + 1;
-        while j < by_comp.len() && by_comp[j].0 == by_comp[i].0 {
-            j += 1;
+    let mut comp_start = vec![0u32; n + 1];
+    for &r in &roots {
+        if r != u32::MAX {
+            comp_start[r as usize + 1] += 1;
         }
-        runs.push(i..j);
-        i = j;
     }
+    for r in 0..n {
+        comp_start[r + 1] += comp_start[r];
+    }
+    let mut fill = comp_start.clone();
+    let mut by_comp = vec![0u32; comp_start[n] as usize];
+    for j in 0..n {
+        let s = b.slot_of[j];
+        let r = roots[s as usize];
+        if r != u32::MAX {
+            by_comp[fill[r as usize] as usize] = s;
+            fill[r as usize] += 1;
+        }
+    }
+    let runs: Vec<std::ops::Range<usize>> = (0..n)
+        .filter(|&r| comp_start[r + 1] > comp_start[r])
+        .map(|r| comp_start[r] as usize..comp_start[r + 1] as usize)
+        .collect();
     let components = runs.len();
 
     // 4. Greedy seeds, components in parallel (they share no point).
@@ -347,11 +374,11 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
         .par_iter()
         .flat_map_iter(|r| {
             let mut out: Vec<Vec<u32>> = vec![];
-            for &(_, point, s) in &by_comp[r.clone()] {
+            for &s in &by_comp[r.clone()] {
                 if claimed[s as usize].swap(true, Ordering::Relaxed) {
                     continue;
                 }
-                let mut cl = vec![point];
+                let mut cl = vec![b.order[s as usize]];
                 for &t in &adj[adj_start[s as usize] as usize..adj_start[s as usize + 1] as usize] {
                     if !claimed[t as usize].swap(true, Ordering::Relaxed) {
                         cl.push(b.order[t as usize]);
