@@ -130,8 +130,14 @@ def harmonic_fill(h: np.ndarray, unknown: np.ndarray, tol: float) -> tuple[np.nd
     if not u.any():
         return out, 0
     inv = np.where(u, 1.0 / np.maximum(deg, 1.0), 0.0)
-    # Start from the mean boundary height: the harmonic solution's range.
+    # Start from the solution at half resolution (recursively): CG then only has to fix
+    # the fine detail, instead of diffusing the border inwards pixel by pixel. Where that
+    # has nothing, from the mean boundary height.
     x = np.where(u, float(b[u].sum() / max(deg[u].sum(), 1.0)), 0.0)
+    guess = _coarse_guess(h, unknown, tol)
+    if guess is not None:
+        good = u & np.isfinite(guess)
+        x[good] = guess[good]
     r = b - apply(x)
     z = inv * r
     p = z.copy()
@@ -151,6 +157,26 @@ def harmonic_fill(h: np.ndarray, unknown: np.ndarray, tol: float) -> tuple[np.nd
         it += 1
     out[u] = x[u]
     return out, it
+
+
+def _coarse_guess(h: np.ndarray, unknown: np.ndarray, tol: float):
+    """`harmonic_fill` of the 2×2-block-reduced problem, upsampled to `h`'s shape; None
+    when the problem is small enough to solve directly."""
+    if min(h.shape) < 24 or unknown.sum() < 1024:
+        return None
+    H, W = h.shape
+    H2, W2 = -(-H // 2), -(-W // 2)
+    hp = np.full((2 * H2, 2 * W2), np.nan)
+    up = np.zeros((2 * H2, 2 * W2), dtype=bool)
+    known = ~unknown & np.isfinite(h)
+    hp[:H, :W] = np.where(known, h, np.nan)
+    up[:H, :W] = unknown
+    blocks = hp.reshape(H2, 2, W2, 2)
+    cnt = np.isfinite(blocks).sum(axis=(1, 3))
+    ch = np.where(cnt > 0, np.nansum(blocks, axis=(1, 3)) / np.maximum(cnt, 1), np.nan)
+    cu = up.reshape(H2, 2, W2, 2).any(axis=(1, 3)) & (cnt == 0)
+    coarse, _ = harmonic_fill(ch, cu, tol)
+    return np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)[:H, :W]
 
 
 # ------------------------------------------------------------------------- the stage

@@ -174,10 +174,24 @@ async function main() {
     p.caption.textContent = `${p.role}: ${s.name}\n${p.triangles.toLocaleString('en')} triangles${size}`;
   });
 
-  const dist = radius / Math.sin(THREE.MathUtils.degToRad(panes[0].camera.fov / 2));
-  // glTF is Y-up; start oblique from the south (+Z), looking north and down.
-  const home = new THREE.Vector3(0, 0.75, 0.66).normalize().multiplyScalar(dist);
+  // glTF is Y-up; start oblique from the south (+Z), looking north and down, just far
+  // enough for all eight corners of the box to be in view.
+  const homeDir = new THREE.Vector3(0, 0.75, 0.66).normalize();
+  const fitDistance = (aspect) => {
+    const tv = Math.tan(THREE.MathUtils.degToRad(panes[0].camera.fov / 2));
+    const right = new THREE.Vector3().crossVectors(new THREE.Vector3(0, 1, 0), homeDir).normalize();
+    const up = new THREE.Vector3().crossVectors(homeDir, right);
+    let d = 0;
+    for (const x of [box.min.x, box.max.x]) for (const y of [box.min.y, box.max.y]) for (const z of [box.min.z, box.max.z]) {
+      const c = new THREE.Vector3(x, y, z).sub(centre);
+      const toward = c.dot(homeDir);
+      d = Math.max(d, toward + Math.abs(c.dot(up)) / tv, toward + Math.abs(c.dot(right)) / (tv * aspect));
+    }
+    return 1.08 * Math.max(d, radius * 0.1);
+  };
   const resetView = () => {
+    const dist = fitDistance(panes[0].camera.aspect);
+    const home = homeDir.clone().multiplyScalar(dist);
     for (const p of panes) {
       p.camera.near = radius / 1000;
       p.camera.far = dist + radius * 20;
