@@ -211,6 +211,14 @@ async function main() {
 
   const server = await startServer(opts.before, opts.after);
   const origin = new URL(server.url).origin;
+
+  // The server hands out the page, three.js and the two models, nothing else: files that
+  // exist beside them must stay out of reach, encoded traversal included.
+  const status = async (p) => (await fetch(origin + p, { method: 'HEAD' })).status;
+  const served = await Promise.all(['/', '/main.js', '/node_modules/three/build/three.module.js', '/models/before.glb', '/models/after.glb'].map(status));
+  check(served.every((s) => s === 200), `server serves the page, three.js and both models (${served.join(' ')})`);
+  const hidden = await Promise.all(['/package.json', '/serve.mjs', '/node_modules/pngjs/package.json', '/node_modules/three/..%2fpngjs%2fpackage.json', '/node_modules/three/%2e%2e/pngjs/package.json'].map(status));
+  check(hidden.every((s) => s === 404 || s === 403), `server refuses files outside its list, traversal included (${hidden.join(' ')})`);
   let browser;
   try {
     browser = await chromium.launch({
