@@ -67,6 +67,8 @@ def parse_args(argv):
         "  python3 examples/drawn_masks_segment.py --scene out/demo/scene --out out/demo/masks --drawn-global drawn.png\n"
         "  make demo SEGMENT='python3 examples/drawn_masks_segment.py --drawn my-masks/'",
         formatter_class=argparse.RawDescriptionHelpFormatter,
+        # Foreign flags are ignored, so they must never be taken for abbreviations of ours.
+        allow_abbrev=False,
     )
     ap.add_argument("--scene", type=Path, required=True, help="bev-render output folder")
     ap.add_argument("--out", type=Path, help="output folder (replaced atomically)")

@@ -67,6 +67,8 @@ def parse_args(argv):
         "  python3 examples/opencv_inpaint.py --scene out/demo/scene --masks out/demo/masks --out out/demo/inpainted\n"
         "  make demo INPAINT='python3 examples/opencv_inpaint.py'",
         formatter_class=argparse.RawDescriptionHelpFormatter,
+        # Foreign flags are ignored, so they must never be taken for abbreviations of ours.
+        allow_abbrev=False,
     )
     ap.add_argument("--scene", type=Path, required=True, help="bev-render output folder")
     ap.add_argument("--masks", type=Path, required=True, help="segment output folder (kind masks)")
