@@ -261,7 +261,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
             args.merge_distance
         );
     }
-    if !(args.merge_tolerance >= 0.0) {
+    if args.merge_tolerance.is_nan() || args.merge_tolerance < 0.0 {
         bail!(
             "--merge-tolerance must be a non-negative number of metres, got {}",
             args.merge_tolerance
