@@ -61,6 +61,8 @@ SEGMENT_FLAGS  ?=
 INPAINT_FLAGS  ?=
 REMESH_FLAGS   ?=
 BAKE_FLAGS     ?=
+# Extra prerequisites of the segment rule, e.g. the drawings an external segmenter reads.
+SEGMENT_DEPS   ?=
 
 opt = $(if $(strip $(2)),$(1) $(strip $(2)))
 COMMON_FLAGS := $(call opt,--jobs,$(JOBS)) $(if $(QUIET),--quiet)
@@ -85,7 +87,7 @@ export DEOCCLUDE_PYTHON ?= $(VENV)/bin/python
 export GLTF_VALIDATOR_DIR ?= $(CURDIR)/tools
 REPORT ?= $(BIN)/report
 
-.PHONY: help build all demo demo-autzen report view test setup ort venv node bench \
+.PHONY: help build all demo demo-autzen view test setup ort venv node bench \
         bench-deps bench-pipeline lint fmt clean-demo
 
 help:
@@ -106,7 +108,7 @@ define pipeline
 $(1)/scene/manifest.json: $(2) | build
 	$$(BEV_RENDER) --mesh $(2) --out $(1)/scene $$(BEV_ARGS)
 
-$(1)/masks/manifest.json: $(1)/scene/manifest.json | build
+$(1)/masks/manifest.json: $(1)/scene/manifest.json $$(SEGMENT_DEPS) | build
 	$$(SEGMENT) --scene $(1)/scene --out $(1)/masks $$(SEGMENT_ARGS)
 
 $(1)/inpainted/manifest.json: $(1)/scene/manifest.json $(1)/masks/manifest.json \
@@ -155,8 +157,8 @@ $(DEMO_MESH) $(DEMO_CLEAN): $(DEMO)/input/port.json ;
 
 # Truth: the clean mesh rendered with the same flags, plus the generator's occluder and
 # shadow masks on the same patches.
-$(DEMO)/truth/manifest.json: $(DEMO_CLEAN) | build
-	$(BEV_RENDER) --mesh $(DEMO_CLEAN) --out $(DEMO)/truth $(BEV_ARGS)
+$(DEMO)/truth/manifest.json: $(DEMO_CLEAN) $(DEMO)/scene/manifest.json | build
+	$(BEV_RENDER) --mesh $(DEMO_CLEAN) --like $(DEMO)/scene --out $(DEMO)/truth $(COMMON_FLAGS)
 $(DEMO)/truth-masks/manifest.json: $(DEMO)/input/port.json $(DEMO)/scene/manifest.json | build
 	$(GEN_SCENE) truth-masks --port $(DEMO)/input/port.json --scene $(DEMO)/scene \
 	    --out $(DEMO)/truth-masks
@@ -182,10 +184,11 @@ demo: $(DEMO)/baked.glb $(DEMO)/report/index.html
 # Before/after in a browser: make view [BEFORE=a.glb AFTER=b.glb]
 BEFORE ?= $(DEMO_MESH)
 AFTER  ?= $(DEMO)/baked.glb
+VIEWER_PORT ?= 0
 view: viewer/node_modules/.package-lock.json
-	node viewer/serve.mjs $(BEFORE) $(AFTER)
+	node viewer/serve.mjs --before $(BEFORE) --after $(AFTER) --port $(VIEWER_PORT)
 viewer/node_modules/.package-lock.json: viewer/package.json viewer/package-lock.json
-	npm ci --prefix viewer --no-audit --no-fund
+	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix viewer --no-audit --no-fund
 	touch $@
 
 AUTZEN := ../shared/data/autzen-lot-north/lot-north-textured.glb
@@ -220,6 +223,7 @@ tools/node_modules/.package-lock.json: tools/package.json tools/package-lock.jso
 test: setup
 	$(CARGO) build --workspace --bins
 	$(CARGO) test --workspace
+	$(DEOCCLUDE_PYTHON) examples/selfcheck.py
 
 lint:
 	$(CARGO) fmt --all --check
