@@ -119,23 +119,21 @@ pub fn run_with(cli: Cli) -> Result<()> {
     };
     let plan = scene::plan(&mesh, &opts)?;
     let g = plan.grid;
-    if !cli.quiet {
-        let why = match plan.gsd_source {
-            GsdSource::Given => "",
-            GsdSource::Texture => " (derived: about one texel per pixel; set with --gsd)",
-            GsdSource::VertexSpacing => {
-                " (derived from the vertex spacing, no texture; set with --gsd)"
-            }
-        };
-        eprintln!("bev-render: gsd {} m/px{why}", g.gsd);
-    }
+    // Errors stay one line: nothing is printed before the render has succeeded.
+    let why = match plan.gsd_source {
+        GsdSource::Given => "",
+        GsdSource::Texture => " (derived: about one texel per pixel; set with --gsd)",
+        GsdSource::VertexSpacing => {
+            " (derived from the vertex spacing, no texture; set with --gsd)"
+        }
+    };
     let (manifest, stats) =
         pool.install(|| scene::render_plan(&mesh, source, &plan, cli.quiet, &cli.out))?;
     if !cli.quiet {
         let secs = t0.elapsed().as_secs_f64();
         eprintln!(
-            "bev-render: {} patches ({}×{}) of {}² px at {} m/px from {} triangles, height \
-             {:.3}..{:.3} m → {} ({:.1} MB) in {:.2} s, {:.1} Mpx/s",
+            "bev-render: {} patches ({}×{}) of {}² px at {} m/px{why} from {} triangles, \
+             height {:.3}..{:.3} m → {} ({:.1} MB) in {:.2} s, {:.1} Mpx/s",
             manifest.patches.len(),
             g.cols,
             g.rows,

@@ -358,6 +358,13 @@ pub fn render_plan(
     quiet: bool,
     out: &Path,
 ) -> Result<(SceneManifest, RenderStats)> {
+    // Refuse before the work, not at the final swap.
+    if std::fs::symlink_metadata(out).is_ok_and(|m| !m.is_dir()) {
+        return Err(Error::invalid(format!(
+            "{}: exists and is not a folder",
+            out.display()
+        )));
+    }
     let renderer = Renderer::new(mesh)?;
     let bins: Bins = renderer.bin(&plan.grid);
     let manifest = manifest_for(plan, mesh, source);

@@ -222,6 +222,14 @@ fn bad_inputs_fail_cleanly() {
         &out,
         "gsd",
     );
+    // --out names a file: refused before any work, the file left alone.
+    let file_out = write("taken", b"precious");
+    let (ok, err) = run(&["--mesh", &good, "--out", &file_out]);
+    assert!(
+        !ok && err.lines().count() == 1 && err.contains("not a folder"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&file_out).unwrap(), b"precious");
 
     // The whole GLB renders.
     let (ok, err) = run(&[
