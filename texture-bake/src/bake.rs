@@ -346,14 +346,18 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
         if tris.is_empty() {
             continue;
         }
-        // Every triangle drawing from this image, for the gutter's notion of "covered".
+        // The other triangles drawing from this image, for the gutter's notion of
+        // "covered" (the baked ones' texels are known from the bake itself).
         let mut all: Vec<(TexTri, Wrap, Wrap)> = vec![];
         for (pi, p) in out.primitives.iter().enumerate() {
             if let (Some((i, _, ws, wt)), Some(uv)) = (texture_of(&out, pi), &p.uv0)
                 && i == img
             {
                 let (w, h) = out.images[img].image.dimensions();
-                for t in &p.indices {
+                for (ti, t) in p.indices.iter().enumerate() {
+                    if touched[pi][ti] && !skip[pi][ti] {
+                        continue;
+                    }
                     all.push((TexTri::from_uv(t.map(|k| uv[k as usize]), w, h), ws, wt));
                 }
             }
@@ -442,6 +446,7 @@ fn bake_image(
 }
 
 /// Pads up to `rings` rings of uncovered texels around baked texels (`flag == 2`).
+/// Covered: rasterized by the bake (`flag != 0`) or by one of `all`.
 fn pad_gutter(
     px: &mut [[u8; 4]],
     flag: &[u8],
@@ -487,7 +492,7 @@ fn pad_gutter(
         *s = 1
     });
     for (st, &f) in state.iter_mut().zip(flag) {
-        if f == 2 {
+        if f != 0 {
             *st = 1;
         }
     }
