@@ -445,7 +445,7 @@ fn solve(
     }
     let det = det3(&m);
     // Collinear samples leave the map undetermined across the line.
-    if !(det.abs() > 1e-9 * m[0][0].powi(3)) {
+    if det.is_nan() || det.abs() <= 1e-9 * m[0][0].powi(3) {
         return None;
     }
     let mut out = [0f32; 2];
@@ -473,9 +473,10 @@ pub(crate) mod tests {
     /// (west) maps to the atlas's left half as is, chart B (east) is rotated 90° and put
     /// in the right half. Seam vertices exist twice. Returns positions, UVs, triangles and
     /// the (A, B) copies of each seam vertex.
-    pub fn two_chart_grid(
-        n: usize,
-    ) -> (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<[u32; 3]>, Vec<(u32, u32)>) {
+    /// Positions, UVs, triangles, seam pairs.
+    pub type TwoCharts = (Vec<[f32; 3]>, Vec<[f32; 2]>, Vec<[u32; 3]>, Vec<(u32, u32)>);
+
+    pub fn two_chart_grid(n: usize) -> TwoCharts {
         let half = n / 2;
         let mut pos = vec![];
         let mut uv = vec![];

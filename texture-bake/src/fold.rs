@@ -158,7 +158,7 @@ pub fn fold(mesh: &mut Mesh) -> Result<Folded> {
     // Drop atlas materials and images that nothing uses any more, reindexing the rest.
     let used_mats: BTreeSet<usize> = mesh.primitives.iter().filter_map(|p| p.material).collect();
     let keep_mat: Vec<bool> = (0..mesh.materials.len())
-        .map(|mi| !(atlas_mats.contains(&mi) && !used_mats.contains(&mi)))
+        .map(|mi| !atlas_mats.contains(&mi) || used_mats.contains(&mi))
         .collect();
     let mut mat_map = vec![usize::MAX; mesh.materials.len()];
     let mut mats = vec![];

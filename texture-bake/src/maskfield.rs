@@ -216,8 +216,7 @@ impl MaskField {
 /// Separating-axis test of a (possibly degenerate) triangle against the square of half
 /// side `h` centred at `(cx, cy)`.
 fn tri_meets_square(p: &[[f64; 2]; 3], cx: f64, cy: f64, h: f64) -> bool {
-    for k in 0..2 {
-        let c = if k == 0 { cx } else { cy };
+    for (k, c) in [cx, cy].into_iter().enumerate() {
         let lo = p[0][k].min(p[1][k]).min(p[2][k]);
         let hi = p[0][k].max(p[1][k]).max(p[2][k]);
         if lo > c + h || hi < c - h {

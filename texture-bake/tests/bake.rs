@@ -10,7 +10,9 @@ use texture_bake::maskfield::MaskField;
 use texture_bake::{Bev, Params, bake};
 
 /// Global pixels of the mask, and those farther than `far` pixels from it.
-fn regions(grid: &Grid, far: i64) -> (HashSet<(i64, i64)>, HashSet<(i64, i64)>) {
+type Pixels = HashSet<(i64, i64)>;
+
+fn regions(grid: &Grid, far: i64) -> (Pixels, Pixels) {
     let m = masks(grid);
     let gray: Vec<image::RgbImage> = m
         .iter()

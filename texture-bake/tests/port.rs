@@ -365,20 +365,21 @@ fn port_scene_bakes_into_original_and_remeshed_meshes() {
 
     // 2. Into remesh's output (moved/merged vertices, TEXCOORD_1 atlas primitives).
     let remeshed = root.join("remeshed/remeshed.glb");
-    let args = remesh::Args {
-        mesh: s.port_glb.clone(),
-        up: None,
-        scene: s.scene.clone(),
-        masks: s.masks.clone(),
-        inpainted: s.inpainted.clone(),
-        out: remeshed.clone(),
-        merge_distance: 0.4,
-        atlas_max: 8192,
-        atlas_margin: 4,
-        force: false,
-        jobs: None,
-        quiet: true,
-    };
+    // Parsed like the command line, so new remesh flags with defaults need no change here.
+    let args = <remesh::Args as clap::Parser>::parse_from([
+        "remesh".as_ref(),
+        "--mesh".as_ref(),
+        s.port_glb.as_os_str(),
+        "--scene".as_ref(),
+        s.scene.as_os_str(),
+        "--masks".as_ref(),
+        s.masks.as_os_str(),
+        "--inpainted".as_ref(),
+        s.inpainted.as_os_str(),
+        "--out".as_ref(),
+        remeshed.as_os_str(),
+        "--quiet".as_ref(),
+    ]);
     remesh::run_args(&args).unwrap();
     let rm = mesh::load(&remeshed, None, &MeshLimits::default()).unwrap();
     assert!(rm.primitives.iter().any(|p| p.uv1.is_some()));
