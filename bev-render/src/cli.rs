@@ -27,6 +27,7 @@ pub enum Up {
   bev-render --mesh port.glb --out scene
   bev-render --mesh lot.glb --out scene --gsd 0.25 --patch-size 1024 --overlap 0.5
   bev-render --mesh tile.obj --out scene --bounds 0,0,500,300 --up z --jobs 2 --quiet
+  bev-render --mesh cleaned.glb --like scene --out after   # same grid as scene/
 
 The output folder is written only when complete: on error it is left as it was."
 )]
@@ -56,6 +57,15 @@ pub struct Cli {
     /// mesh's XY extent.
     #[arg(long, value_name = "MINX,MINY,MAXX,MAXY", allow_hyphen_values = true)]
     pub bounds: Option<String>,
+    /// Render on the grid of an existing scene folder (its GSD, patch size, overlap and
+    /// bounds), e.g. a cleaned mesh exactly like the original for a before/after
+    /// comparison. The mesh must have the same origin.
+    #[arg(
+        long,
+        value_name = "SCENE_DIR",
+        conflicts_with_all = ["gsd", "patch_size", "overlap", "bounds"]
+    )]
+    pub like: Option<PathBuf>,
     /// Up axis of the input file; default: by format (glTF y, OBJ z).
     #[arg(long, value_enum)]
     pub up: Option<Up>,
@@ -110,15 +120,40 @@ pub fn run_with(cli: Cli) -> Result<()> {
         format,
         up_axis: up_used.as_str().into(),
     };
-    let opts = RenderOptions {
+    let mut opts = RenderOptions {
         gsd: cli.gsd,
         patch_size: cli.patch_size,
         overlap: cli.overlap,
         bounds,
         quiet: cli.quiet,
     };
+    if let Some(like) = &cli.like {
+        let scene = deocclude::manifest::Scene::open(like)?;
+        let m = &scene.manifest;
+        if m.origin != mesh.origin {
+            anyhow::bail!(
+                "{}: origin {:?} differs from the scene's {:?} in {}: --like needs the same frame",
+                cli.mesh.display(),
+                mesh.origin,
+                m.origin,
+                like.display()
+            );
+        }
+        opts.gsd = Some(m.grid.gsd);
+        opts.patch_size = m.grid.patch_size;
+        opts.overlap = m.grid.overlap();
+        opts.bounds = Some(m.bounds);
+    }
     let plan = scene::plan(&mesh, &opts)?;
     let g = plan.grid;
+    if let Some(like) = &cli.like {
+        let want = deocclude::manifest::Scene::open(like)?.manifest.grid;
+        anyhow::ensure!(
+            g == want,
+            "the grid derived from {} does not reproduce it ({g:?} vs {want:?})",
+            like.display()
+        );
+    }
     // Errors stay one line: nothing is printed before the render has succeeded.
     let why = match plan.gsd_source {
         GsdSource::Given => "",

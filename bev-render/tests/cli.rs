@@ -280,3 +280,76 @@ fn failed_run_leaves_the_previous_scene_unchanged() {
     }
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 3);
 }
+
+#[test]
+fn like_reproduces_the_grid_of_an_existing_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("quad.obj");
+    std::fs::write(&obj, GOOD_OBJ).unwrap();
+    // A second mesh on the same frame with a different footprint: default bounds would
+    // give another grid, --like gives the first one.
+    let obj2 = dir.path().join("small.obj");
+    std::fs::write(&obj2, "v 0 0 1\nv 6 1 1\nv 6 5 2\nf 1 2 3\n").unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    let (ok, err) = run(&[
+        "--mesh",
+        &s(&obj),
+        "--out",
+        &s(&a),
+        "--gsd",
+        "0.3",
+        "--patch-size",
+        "24",
+        "--overlap",
+        "0.25",
+        "--bounds",
+        "-1.5,-0.7,11.1,9.3",
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+    let (ok, err) = run(&[
+        "--mesh",
+        &s(&obj2),
+        "--like",
+        &s(&a),
+        "--out",
+        &s(&b),
+        "--quiet",
+    ]);
+    assert!(ok, "{err}");
+    let (ma, mb) = (
+        Scene::open(&a).unwrap().manifest,
+        Scene::open(&b).unwrap().manifest,
+    );
+    assert_eq!(ma.grid, mb.grid);
+    assert_eq!(ma.bounds, mb.bounds);
+    assert_eq!(ma.patches.len(), mb.patches.len());
+    for (pa, pb) in ma.patches.iter().zip(&mb.patches) {
+        assert_eq!(
+            (pa.id.as_str(), pa.x0, pa.y0),
+            (pb.id.as_str(), pb.x0, pb.y0)
+        );
+    }
+    // Another frame (an OBJ's origin is its floored minimum) is refused, not shifted.
+    let obj3 = dir.path().join("moved.obj");
+    std::fs::write(&obj3, "v 1 1 1\nv 6 1 1\nv 6 5 2\nf 1 2 3\n").unwrap();
+    let c = dir.path().join("c");
+    assert_fails(
+        &["--mesh", &s(&obj3), "--like", &s(&a), "--out", &s(&c)],
+        &c,
+        "origin",
+    );
+    // --like excludes the grid flags it replaces.
+    let (ok, _) = run(&[
+        "--mesh",
+        &s(&obj2),
+        "--like",
+        &s(&a),
+        "--out",
+        &s(&b),
+        "--gsd",
+        "1",
+    ]);
+    assert!(!ok);
+}
