@@ -97,8 +97,8 @@ fn port_scene_remesh_meets_the_truth() {
         }
     }
     eprintln!(
-        "{changed} vertices in the mask: max distance to the truth surface {worst:.4} m \
-         (max vertical difference {worst_dz:.3} m)"
+        "{changed} vertices in the mask: max distance to the truth surface {worst:.2e} m \
+         (max vertical difference {worst_dz:.2e} m)"
     );
     assert!(changed > 1000);
     assert!(
@@ -176,8 +176,8 @@ fn port_scene_remesh_meets_the_truth() {
     }
     let psnr = 10.0 * (255.0f64.powi(2) / (se / (3 * n) as f64)).log10();
     eprintln!(
-        "render of the output, {n} masked pixels: max distance to the truth surface {worst_d:.4} m, \
-         vertical difference to the truth render ≤ 0.10 m at {:.2} % (max {worst_v:.3} m), \
+        "render of the output, {n} masked pixels: max distance to the truth surface {worst_d:.2e} m, \
+         vertical difference to the truth render ≤ 0.10 m at {:.2} % (max {worst_v:.2e} m), \
          color PSNR vs inpainted {psnr:.1} dB",
         100.0 * within as f64 / n as f64
     );
@@ -187,4 +187,21 @@ fn port_scene_remesh_meets_the_truth() {
         "rendered surface {worst_d} m off the truth"
     );
     assert!(psnr >= 30.0, "PSNR {psnr}");
+
+    // 7. Deterministic: the same inputs give the same bytes (with another thread count).
+    let mut again = fx.args();
+    again.out = fx.dir.path().join("again").join("remeshed.glb");
+    again.jobs = Some(1);
+    remesh::run_args(&again).unwrap();
+    assert!(std::fs::read(&again.out).unwrap() == std::fs::read(&out_path).unwrap());
+    let json: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out_path.parent().unwrap().join("remesh.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(json["geometry"]["points_merged"], g.points_merged);
+    assert!(
+        json["output"]["atlas_pages"]
+            .as_array()
+            .is_some_and(|p| !p.is_empty())
+    );
 }
