@@ -383,6 +383,22 @@ fn port_scene_bakes_into_original_and_remeshed_meshes() {
     remesh::run_args(&args).unwrap();
     let rm = mesh::load(&remeshed, None, &MeshLimits::default()).unwrap();
     assert!(rm.primitives.iter().any(|p| p.uv1.is_some()));
+    // How many triangles of remesh's output reach across charts (informational).
+    for (pi, p) in rm.primitives.iter().enumerate() {
+        let size = rm.images[0].image.dimensions();
+        let r = texture_bake::charts::repair(
+            &p.positions,
+            p.uv0.as_ref().unwrap(),
+            &p.indices,
+            &vec![false; p.indices.len()],
+            size,
+        );
+        eprintln!(
+            "remeshed primitive {pi}: {} triangles, {} cross-chart",
+            p.indices.len(),
+            r.found_elsewhere
+        );
+    }
     let rrender = render(&remeshed, &root.join("render-remeshed"), &s);
     let remeshed_render = mosaic(&rrender, &s, None);
     let out2 = root.join("baked2/baked.glb");
