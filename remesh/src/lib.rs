@@ -167,8 +167,8 @@ pub fn check_mesh_matches(
             "{}: not the mesh the scene was rendered from (sha256 {}…, the scene records {}… for {}); \
              pass --force to use it anyway",
             mesh_path.display(),
-            &mesh_sha256[..12.min(mesh_sha256.len())],
-            &src.sha256[..12.min(src.sha256.len())],
+            mesh_sha256.chars().take(12).collect::<String>(),
+            src.sha256.chars().take(12).collect::<String>(),
             src.path
         );
     }

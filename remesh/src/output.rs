@@ -254,8 +254,8 @@ pub fn assemble(
     let mut groups: Vec<([f64; 4], Vec<usize>)> = groups.into_values().collect();
     groups.sort_by_key(|g| g.1[0]);
     // Cut groups wider than a page into chunks by triangle centroid.
-    let fit = (params.max_side - 2 * params.margin) as f64;
-    let chunk = (params.max_side / 2) as f64;
+    let fit = params.max_side.saturating_sub(2 * params.margin).max(1) as f64;
+    let chunk = (params.max_side / 2).max(1) as f64;
     let mut crops = vec![];
     let mut crop_of = vec![0usize; atlas_tris.len()];
     for (b, tris) in groups {

@@ -91,9 +91,22 @@ fn inconsistent_inputs_are_refused_without_output() {
     assert_nothing_written(&fx);
     std::fs::write(&hp, saved).unwrap();
 
-    // With everything restored it runs.
-    remesh::run_args(&fx.args()).unwrap();
+    // With everything restored it runs; with small atlas pages the crops are cut into
+    // chunks over several pages, each within the limit, and the GLB stays valid.
+    let mut a = fx.args();
+    a.atlas_max = 128;
+    let r = remesh::run_args(&a).unwrap();
     assert!(fx.out().is_file());
+    let pages = &r.output.atlas_pages;
+    assert!(pages.len() > 1, "{pages:?}");
+    assert!(
+        pages.iter().all(|p| p[0] <= 128 && p[1] <= 128),
+        "{pages:?}"
+    );
+    assert!(r.output.atlas_crops > pages.len());
+    if let Some((ok, text)) = common::validate_gltf(&fx.out()) {
+        assert!(ok, "{text}");
+    }
 }
 
 #[test]
