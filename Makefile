@@ -74,7 +74,8 @@ SEGMENT_ARGS := $(call opt,--backend,$(BACKEND)) $(call opt,--model,$(MODEL)) \
                 $(COMMON_FLAGS) $(SEGMENT_FLAGS)
 INPAINT_ARGS := $(call opt,--color-method,$(COLOR_METHOD)) \
                 $(call opt,--height-method,$(HEIGHT_METHOD)) $(COMMON_FLAGS) $(INPAINT_FLAGS)
-REMESH_ARGS  := $(call opt,--merge-distance,$(MERGE_DISTANCE)) $(COMMON_FLAGS) $(REMESH_FLAGS)
+REMESH_ARGS  := $(call opt,--merge-distance,$(MERGE_DISTANCE)) $(call opt,--up,$(UP)) \
+                $(COMMON_FLAGS) $(REMESH_FLAGS)
 BAKE_ARGS    := $(call opt,--gutter,$(GUTTER)) $(call opt,--feather,$(FEATHER)) \
                 $(COMMON_FLAGS) $(BAKE_FLAGS)
 
