@@ -64,22 +64,6 @@ pub fn stage(name: &str) -> Command {
     c
 }
 
-/// The grid flags that make bev-render reproduce `scene`'s grid on another mesh.
-pub fn same_grid_flags(scene: &Path) -> Vec<String> {
-    let m = deocclude::manifest::Scene::open(scene).unwrap().manifest;
-    let b = m.bounds;
-    vec![
-        "--gsd".into(),
-        m.grid.gsd.to_string(),
-        "--patch-size".into(),
-        m.grid.patch_size.to_string(),
-        "--overlap".into(),
-        m.grid.overlap().to_string(),
-        "--bounds".into(),
-        format!("{},{},{},{}", b.min_x, b.min_y, b.max_x, b.max_y),
-    ]
-}
-
 /// The stage commands the pipeline runs; each may be swapped for an external tool.
 pub struct Stages {
     pub segment: Vec<String>,
@@ -113,18 +97,18 @@ pub fn prepare(d: &Path, patch: u32) -> PathBuf {
             .arg(d.join("scene"))
             .args(["--patch-size", &patch.to_string()]),
     );
-    let grid = same_grid_flags(&d.join("scene"));
     run_ok(
         stage("bev-render")
             .arg("--mesh")
             .arg(d.join("input/port-clean.glb"))
+            .arg("--like")
+            .arg(d.join("scene"))
             .arg("--out")
-            .arg(d.join("truth"))
-            .args(&grid),
+            .arg(d.join("truth")),
     );
     run_ok(
-        stage("gen-scene")
-            .arg("truth-masks")
+        Command::new(bin("gen-scene"))
+            .args(["truth-masks", "--quiet"])
             .arg("--port")
             .arg(d.join("input/port.json"))
             .arg("--scene")
@@ -164,14 +148,14 @@ pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
     c.arg("--mesh").arg(d.join("remeshed.glb")).arg("--out").arg(d.join("baked.glb"));
     common(&mut c);
     run_ok(&mut c);
-    let grid = same_grid_flags(&d.join("scene"));
     run_ok(
         stage("bev-render")
             .arg("--mesh")
             .arg(d.join("baked.glb"))
+            .arg("--like")
+            .arg(d.join("scene"))
             .arg("--out")
-            .arg(d.join("after"))
-            .args(&grid),
+            .arg(d.join("after")),
     );
     let out = run_ok(
         Command::new(bin("report"))
