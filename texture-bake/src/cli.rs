@@ -134,13 +134,14 @@ fn run_inner(cli: &Cli) -> Result<()> {
         Up::Y => UpAxis::Y,
         Up::Z => UpAxis::Z,
     });
-    let mesh = mesh::load(&cli.mesh, up, &MeshLimits::default())?;
-    let inp = inputs::open(&cli.scene, &cli.masks, &cli.inpainted, cli.feather)?;
+    let mesh = mesh::load(&cli.mesh, up, &MeshLimits::default()).map_err(flat)?;
+    let inp = inputs::open(&cli.scene, &cli.masks, &cli.inpainted, cli.feather).map_err(flat)?;
     let params = Params {
         gutter: cli.gutter,
         quiet: cli.quiet,
     };
     let (mut baked, stats) = bake::bake(&mesh, &inp.bev, &params)
+        .map_err(flat)
         .with_context(|| format!("baking into {}", cli.mesh.display()))?;
     let params_json = serde_json::json!({
         "gutter": cli.gutter,
@@ -165,7 +166,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
         }),
     );
     baked.extras = Some(serde_json::Value::Object(root));
-    let bytes = mesh::glb::to_bytes(&baked)?;
+    let bytes = mesh::glb::to_bytes(&baked).map_err(flat)?;
     let seconds = t0.elapsed().as_secs_f64();
     let report = Report {
         tool: deocclude::manifest::ToolInfo::new("texture-bake", env!("CARGO_PKG_VERSION")),
@@ -195,10 +196,10 @@ fn run_inner(cli: &Cli) -> Result<()> {
     };
     let report_path = report_path(&cli.out);
     // Both files or neither: the GLB goes in last, after its report was written.
-    deocclude::fsx::write_json_atomic(&report_path, &report)?;
+    deocclude::fsx::write_json_atomic(&report_path, &report).map_err(flat)?;
     if let Err(e) = deocclude::fsx::write_bytes_atomic(&cli.out, &bytes) {
         let _ = std::fs::remove_file(&report_path);
-        return Err(e.into());
+        return Err(flat(e));
     }
     if !cli.quiet {
         eprintln!(
@@ -226,10 +227,16 @@ pub fn report_path(out: &Path) -> PathBuf {
         .join(REPORT_FILE)
 }
 
+/// A library error as one message: its `Display` already names the file and the cause,
+/// so the source chain `{:#}` would print would repeat the cause.
+fn flat(e: deocclude::Error) -> anyhow::Error {
+    anyhow::anyhow!("{e}")
+}
+
 fn record(role: &'static str, path: &Path) -> Result<InputRecord> {
     Ok(InputRecord {
         role,
         path: path.display().to_string(),
-        sha256: deocclude::fsx::sha256_file(path)?,
+        sha256: deocclude::fsx::sha256_file(path).map_err(flat)?,
     })
 }
