@@ -239,3 +239,28 @@ fn cross_chart_triangles_from_a_merge_are_repaired() {
         "{exact} restored exactly"
     );
 }
+
+#[test]
+fn base_color_factor_is_compensated_in_linear_light() {
+    // A renderer multiplies texture × baseColorFactor: the baked texels are divided by
+    // it, so the rendering still shows the inpainted color.
+    let (mut dirty, _) = mesh(true);
+    dirty.materials[0].base_color_factor = [0.8, 0.9, 0.85, 1.0];
+    let (clean, _) = mesh(false);
+    let g = grid();
+    let b = bev(&g, &clean);
+    let (baked, _) = bake(&dirty, &b, &Params::default()).unwrap();
+    let inp = mosaic_pixels(&g, &b.colors);
+    let after = mosaic_pixels(&g, &render(&baked, &g));
+    let (inside, _) = regions(&g, 4);
+    let p = psnr(&values(&after, &inside), &values(&inp, &inside));
+    // The division matters: the same texels shown without the factor are far off.
+    let mut plain = baked.clone();
+    plain.materials[0].base_color_factor = [1.0; 4];
+    let p_plain = psnr(
+        &values(&mosaic_pixels(&g, &render(&plain, &g)), &inside),
+        &values(&inp, &inside),
+    );
+    eprintln!("factor compensated: {p:.1} dB; texels shown without the factor: {p_plain:.1} dB");
+    assert!(p >= 30.0 && p - p_plain > 10.0, "{p} {p_plain}");
+}
