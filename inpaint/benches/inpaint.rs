@@ -245,8 +245,8 @@ fn bench_color(n: usize, mask: &[bool]) {
     let ours_dt = t.elapsed().as_secs_f64();
     let score = |img: &[[u8; 3]]| {
         (
-            metrics::psnr_in(img, &photo, &mask),
-            metrics::texture_ratio(n, n, img, &photo, &mask),
+            metrics::psnr_in(img, &photo, mask),
+            metrics::texture_ratio(n, n, img, &photo, mask),
         )
     };
     let (op, ot) = score(&m.rgb);

@@ -37,8 +37,8 @@ impl Default for Params {
         Params {
             patch: 7,
             em_coarse: 8,
-            em_fine: 3,
-            pm_iters: 3,
+            em_fine: 2,
+            pm_iters: 2,
             seed: 0x5eed,
             sharpen: true,
         }
@@ -305,7 +305,7 @@ impl<'a> Field<'a> {
             return;
         }
         if sharp {
-            self.vote_best(px);
+            self.vote_best(px, false);
             return;
         }
         let w = self.lv.w;
@@ -350,7 +350,7 @@ impl Field<'_> {
     /// The final vote: each hole pixel takes the value that its best-matching overlapping
     /// patch copies onto it. Averaging many slightly misaligned copies is what blurs EM
     /// completions; a single copy keeps the source's grain.
-    fn vote_best(&self, px: &mut [[f32; 4]]) {
+    fn vote_best(&self, px: &mut [[f32; 4]], correct: bool) {
         let w = self.lv.w;
         let r = self.r as isize;
         // For hole pixels and the known ring around the hole: best distance, copied value.
@@ -383,7 +383,7 @@ impl Field<'_> {
         // harmonically over the hole, removes colour offsets between copy and
         // surroundings without touching the copied detail.
         let mut correction = vec![[0.0f32; 3]; px.len()];
-        for c in 0..3 {
+        for c in (0..3).filter(|_| correct) {
             let mut v: Vec<f64> = (0..px.len())
                 .map(|p| {
                     if ring[p] && best[p].0.is_finite() {
@@ -536,7 +536,9 @@ pub fn complete(
         if l == 0 && params.sharpen {
             field.refresh(&px);
             field.patchmatch(&px, params.pm_iters, &mut rng);
-            field.vote(&mut px, true);
+            if !field.targets.is_empty() {
+                field.vote_best(&mut px, true);
+            }
         }
         levels[l].px = px;
         prev = Some((lv_snapshot.w, field.tmap.clone(), field.nnf.clone()));

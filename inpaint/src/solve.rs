@@ -211,19 +211,23 @@ fn harmonic_system(
     for (i, &(cx, cy)) in coords.iter().enumerate() {
         let p = cy as usize * w + cx as usize;
         let mut diag = 0.0;
-        let mut row: Vec<(u32, f64)> = Vec::with_capacity(5);
+        let mut row = [(0u32, 0.0f64); 5];
+        let mut nr = 0;
         for q in neighbours4(w, h, p) {
             if index[q] != u32::MAX {
                 diag += 1.0;
-                row.push((index[q], -1.0));
+                row[nr] = (index[q], -1.0);
+                nr += 1;
             } else if let Some(v) = known(q) {
                 diag += 1.0;
                 b[i] += v;
             }
         }
-        row.push((i as u32, diag));
-        row.sort_by_key(|e| e.0);
-        for (c, v) in row {
+        row[nr] = (i as u32, diag);
+        nr += 1;
+        let row = &mut row[..nr];
+        row.sort_unstable_by_key(|e| e.0);
+        for &(c, v) in row.iter() {
             col.push(c);
             val.push(v);
         }
@@ -433,21 +437,32 @@ impl Hierarchy {
         }
         z.iter_mut().for_each(|v| *v = 0.0);
         lev.a.gauss_seidel(r, z, true);
-        let nc = self.levels[l + 1].a.n;
-        let gamma = if l + 2 == self.levels.len() { 1 } else { 2 };
+        let coarse = &self.levels[l + 1].a;
+        let nc = coarse.n;
         let mut res = vec![0.0; lev.a.n];
+        lev.a.matvec(z, &mut res);
         let mut rc = vec![0.0; nc];
+        for i in 0..lev.a.n {
+            rc[lev.agg[i] as usize] += r[i] - res[i];
+        }
         let mut zc = vec![0.0; nc];
-        for _ in 0..gamma {
-            lev.a.matvec(z, &mut res);
-            rc.iter_mut().for_each(|v| *v = 0.0);
-            for i in 0..lev.a.n {
-                rc[lev.agg[i] as usize] += r[i] - res[i];
+        self.cycle(l + 1, &rc, &mut zc);
+        // W-cycle: a second coarse iteration on the coarse residual (not on the fine one,
+        // which would cost another fine-level product).
+        if l + 2 < self.levels.len() {
+            let mut t = vec![0.0; nc];
+            coarse.matvec(&zc, &mut t);
+            for (ti, ri) in t.iter_mut().zip(&rc) {
+                *ti = ri - *ti;
             }
-            self.cycle(l + 1, &rc, &mut zc);
-            for i in 0..lev.a.n {
-                z[i] += OVERCORRECT * zc[lev.agg[i] as usize];
+            let mut dz = vec![0.0; nc];
+            self.cycle(l + 1, &t, &mut dz);
+            for (a, b) in zc.iter_mut().zip(&dz) {
+                *a += b;
             }
+        }
+        for i in 0..lev.a.n {
+            z[i] += OVERCORRECT * zc[lev.agg[i] as usize];
         }
         lev.a.gauss_seidel(r, z, false);
     }
