@@ -44,18 +44,34 @@ fn half_height_footprint(comp: &Region, p: &PatchInput<'_>, r: i32) -> Region {
         let i = y as usize * w + x as usize;
         p.height.data[i] - p.ground.data[i]
     };
-    let mut cut = Region::new(comp.x0, comp.y0, comp.w, comp.h);
+    // Local top: separable max filter over the component's box (outside = −inf).
+    let (bw, bh) = (comp.w as usize, comp.h as usize);
+    let r = r as usize;
+    let mut v = vec![f32::NEG_INFINITY; bw * bh];
     for (x, y) in comp.pixels() {
-        let mut top = f32::MIN;
-        for yy in (y - r).max(comp.y0)..(y + r + 1).min(comp.y0 + comp.h as i32) {
-            for xx in (x - r).max(comp.x0)..(x + r + 1).min(comp.x0 + comp.w as i32) {
-                if comp.contains(xx, yy) {
-                    top = top.max(nd(xx, yy));
-                }
-            }
+        v[(y - comp.y0) as usize * bw + (x - comp.x0) as usize] = nd(x, y);
+    }
+    let mut tmp = vec![f32::NEG_INFINITY; bw * bh];
+    for j in 0..bh {
+        let row = &v[j * bw..(j + 1) * bw];
+        for i in 0..bw {
+            let (a, b) = (i.saturating_sub(r), (i + r + 1).min(bw));
+            tmp[j * bw + i] = row[a..b].iter().copied().fold(f32::NEG_INFINITY, f32::max);
         }
-        if nd(x, y) > 0.5 * top {
-            cut.set(x, y, true);
+    }
+    let mut cut = Region::new(comp.x0, comp.y0, comp.w, comp.h);
+    for i in 0..bw {
+        for j in 0..bh {
+            let k = j * bw + i;
+            if !comp.bits[k] {
+                continue;
+            }
+            let (a, b) = (j.saturating_sub(r), (j + r + 1).min(bh));
+            let mut top = f32::NEG_INFINITY;
+            for jj in a..b {
+                top = top.max(tmp[jj * bw + i]);
+            }
+            cut.bits[k] = v[k] > 0.5 * top;
         }
     }
     // Fill holes: background of the box not reachable from the box border.

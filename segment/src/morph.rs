@@ -38,29 +38,19 @@ impl Op {
 fn herk_1d(x: &[f32], r: usize, op: Op, g: &mut Vec<f32>, h: &mut Vec<f32>, out: &mut [f32]) {
     let n = x.len();
     let k = 2 * r + 1;
-    let m = n + 2 * r;
-    let m = m.div_ceil(k) * k;
+    let m = (n + 2 * r).div_ceil(k) * k;
+    // g holds the extended row first, then its block-wise prefix; h the suffix.
     g.clear();
     g.resize(m, op.neutral());
+    g[r..r + n].copy_from_slice(x);
     h.clear();
-    h.resize(m, op.neutral());
-    let e = |i: usize| -> f32 {
-        if i >= r && i - r < n {
-            x[i - r]
-        } else {
-            op.neutral()
-        }
-    };
+    h.extend_from_slice(g);
     for b in (0..m).step_by(k) {
-        let mut acc = op.neutral();
-        for i in b..b + k {
-            acc = op.f(acc, e(i));
-            g[i] = acc;
+        for i in b + 1..b + k {
+            g[i] = op.f(g[i - 1], g[i]);
         }
-        let mut acc = op.neutral();
-        for i in (b..b + k).rev() {
-            acc = op.f(acc, e(i));
-            h[i] = acc;
+        for i in (b..b + k - 1).rev() {
+            h[i] = op.f(h[i + 1], h[i]);
         }
     }
     // Window of output i in the extended array is [i, i + 2r].
