@@ -42,7 +42,10 @@ fn time<T>(what: &str, reps: usize, mut f: impl FnMut() -> T) -> f64 {
 }
 
 fn main() {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     pool.install(|| {
         let hm = patch(0);
         let color = RgbImage::new(N, N);

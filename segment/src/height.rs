@@ -97,9 +97,9 @@ fn half_height_footprint(comp: &Region, p: &PatchInput<'_>, r: i32) -> Region {
         outside[k] = true;
         stack.extend([(i + 1, j), (i - 1, j), (i, j + 1), (i, j - 1)]);
     }
-    for k in 0..cut.bits.len() {
-        if !outside[k] && comp.bits[k] {
-            cut.bits[k] = true;
+    for ((c, o), b) in cut.bits.iter_mut().zip(&outside).zip(&comp.bits) {
+        if !*o && *b {
+            *c = true;
         }
     }
     if cut.is_empty() {

@@ -214,7 +214,7 @@ impl Params {
         if !(a.grow_max >= 0.0 && a.grow_tol >= 0.0) {
             return Err(Error::invalid("--grow-max and --grow-tol must be ≥ 0"));
         }
-        if !(a.min_score >= 0.0 && a.min_score < 1.0) || !(a.iou > 0.0 && a.iou <= 1.0) {
+        if !(a.min_score >= 0.0 && a.min_score < 1.0 && a.iou > 0.0 && a.iou <= 1.0) {
             return Err(Error::invalid(
                 "--min-score must be in [0, 1) and --iou in (0, 1]",
             ));
@@ -277,6 +277,9 @@ fn load(scene: &Scene, p: &PatchEntry, ground_radius: usize) -> Result<Loaded> {
     })
 }
 
+/// Per patch after pass 1: grown detections, sun evidence, shadows (when the sun was given).
+type FirstPass = (Vec<Grown>, Vec<ShadowEvidence>, Option<Vec<Region>>);
+
 /// One detection after grow-to-ground, with its height.
 #[derive(Debug, Clone)]
 struct Grown {
@@ -330,7 +333,7 @@ pub fn segment_scene(
     let pb = deocclude::progress::bar((n * passes) as u64, "patches", quiet);
     // Pass 1: detect and grow; collect shadow evidence when the sun must be estimated.
     let estimate = params.shadow.is_some() && params.sun.is_none();
-    let first: Vec<(Vec<Grown>, Vec<ShadowEvidence>, Option<Vec<Region>>)> = scene
+    let first: Vec<FirstPass> = scene
         .manifest
         .patches
         .par_iter()

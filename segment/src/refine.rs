@@ -147,7 +147,7 @@ impl ShadowCtx<'_> {
     }
     fn is_ground(&self, x: i32, y: i32, tol: f32) -> bool {
         let v = ndsm(self.height, self.ground, x, y);
-        !self.objects[self.idx(x, y)] && !(v > tol)
+        !self.objects[self.idx(x, y)] && (v <= tol || v.is_nan())
     }
 }
 
@@ -463,7 +463,7 @@ pub fn extend_shadow(
     for (x, y) in core.pixels() {
         let i = y as usize * w + x as usize;
         let z = (ctx.height.data[i] - ctx.ground.data[i]) as f64;
-        if !(z > p.tol as f64) {
+        if z.is_nan() || z <= p.tol as f64 {
             continue;
         }
         let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.25 + 1.0;

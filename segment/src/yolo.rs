@@ -56,6 +56,7 @@ pub struct Letterbox {
 }
 
 impl Letterbox {
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         wx0: i32,
         wy0: i32,
@@ -88,10 +89,10 @@ impl Letterbox {
     }
 
     /// Input-pixel x of a patch-pixel edge coordinate, and back.
-    fn to_patch_x(&self, u: f64) -> f64 {
+    fn patch_x(&self, u: f64) -> f64 {
         (u - self.pad_x as f64) / self.gain + self.wx0 as f64
     }
-    fn to_patch_y(&self, v: f64) -> f64 {
+    fn patch_y(&self, v: f64) -> f64 {
         (v - self.pad_y as f64) / self.gain + self.wy0 as f64
     }
 
@@ -208,7 +209,7 @@ pub fn decode_window(
                 bc = k;
             }
         }
-        if !(best > p.min_score) {
+        if best.is_nan() || best <= p.min_score {
             continue;
         }
         if let Some(cl) = &p.classes
@@ -237,10 +238,10 @@ pub fn decode_window(
         let coef: Vec<f32> = (0..nm).map(|k| at(4 + nc + k, j)).collect();
         // Patch-pixel box and the pixels whose centres fall inside it.
         let pb = [
-            lb.to_patch_x(bx0),
-            lb.to_patch_y(by0),
-            lb.to_patch_x(bx1),
-            lb.to_patch_y(by1),
+            lb.patch_x(bx0),
+            lb.patch_y(by0),
+            lb.patch_x(bx1),
+            lb.patch_y(by1),
         ];
         let px0 = (pb[0] - 0.5).ceil() as i32;
         let py0 = (pb[1] - 0.5).ceil() as i32;
