@@ -342,6 +342,8 @@ pub fn assemble(
     }
     let mut atlas_materials: Vec<((usize, bool), usize)> = vec![];
     let mut atlas_prims = vec![];
+    // The original material of each atlas primitive, so texture-bake can fold it back.
+    let mut source_materials: Vec<Option<usize>> = vec![];
     // Atlas triangles grouped by (primitive, page), in a fixed order.
     let mut by_key: std::collections::BTreeMap<(usize, usize), Vec<(usize, usize)>> =
         Default::default();
@@ -383,7 +385,8 @@ pub fn assemble(
         let crop_list: Vec<usize> = list.iter().map(|&(_, k)| crop_of[k]).collect();
         let mut p = subset(prim, g, pi, &tris, Some(&crop_list), &atlas, s);
         p.material = Some(mat);
-        atlas_prims.push(out.primitives.len() + atlas_prims.len());
+        source_materials.push(prim.material);
+        atlas_prims.push(out.primitives.len());
         out.primitives.push(p);
     }
     stats.vertices_out = out.vertex_count();
@@ -405,6 +408,7 @@ pub fn assemble(
             })).collect::<Vec<_>>(),
             "atlas_materials": atlas_materials.iter().map(|&(_, m)| m).collect::<Vec<_>>(),
             "atlas_primitives": atlas_prims,
+            "source_materials": source_materials,
         });
         let mut root = match out.extras.take() {
             Some(serde_json::Value::Object(m)) => m,

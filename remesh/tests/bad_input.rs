@@ -104,6 +104,30 @@ fn inconsistent_inputs_are_refused_without_output() {
         "{pages:?}"
     );
     assert!(r.output.atlas_crops > pages.len());
+    // The extras name exactly the atlas primitives (those sampling TEXCOORD_1), each with
+    // the original material texture-bake needs to fold it back.
+    let m = deocclude::mesh::load(&fx.out(), None, &Default::default()).unwrap();
+    let desc = &m.extras.as_ref().unwrap()["deocclude_blend_mask"];
+    let listed: Vec<usize> = desc["atlas_primitives"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap() as usize)
+        .collect();
+    let atlas: Vec<usize> = (0..m.primitives.len())
+        .filter(|&i| {
+            m.primitives[i]
+                .material
+                .and_then(|k| m.materials[k].base_color_texture.as_ref())
+                .is_some_and(|t| t.tex_coord == 1)
+        })
+        .collect();
+    assert!(listed.len() > 1, "{listed:?}");
+    assert_eq!(listed, atlas);
+    assert_eq!(
+        desc["source_materials"].as_array().unwrap().len(),
+        listed.len()
+    );
     if let Some((ok, text)) = common::validate_gltf(&fx.out()) {
         assert!(ok, "{text}");
     }

@@ -61,7 +61,13 @@ pub fn fold(mesh: &mut Mesh) -> Result<Folded> {
         index_list(desc.as_ref().and_then(|d| d.get("atlas_materials")))
             .into_iter()
             .collect();
-    let source_mats = index_list(desc.as_ref().and_then(|d| d.get("source_materials")));
+    // Positional: entry k belongs to atlas_primitives[k] (null = no original material).
+    let source_mats: Vec<Option<usize>> = desc
+        .as_ref()
+        .and_then(|d| d.get("source_materials"))
+        .and_then(|v| v.as_array())
+        .map(|a| a.iter().map(|x| x.as_u64().map(|x| x as usize)).collect())
+        .unwrap_or_default();
     let listed: Vec<usize> = atlas_prims.iter().copied().collect();
     let mut atlas_images: BTreeSet<usize> = BTreeSet::new();
     if let Some(pages) = desc
@@ -121,7 +127,7 @@ pub fn fold(mesh: &mut Mesh) -> Result<Folded> {
         let source = listed
             .iter()
             .position(|&l| l == pi)
-            .and_then(|k| source_mats.get(k).copied());
+            .and_then(|k| source_mats.get(k).copied().flatten());
         let orig = match source {
             Some(m) if m < mesh.materials.len() && !atlas_mats.contains(&m) => m,
             Some(m) => {
