@@ -125,13 +125,25 @@ fn filter_cols(data: &mut [f32], w: usize, hgt: usize, r: usize, op: Op) {
     }
 }
 
-/// Min (`erode`) or max filter over a `(2r+1)²` square, clipped at the borders.
+/// Min (`erode`) or max filter over a `(2r+1)²` square, clipped at the borders. The
+/// column pass runs on strips of 128 columns so its block recurrences stay in cache.
 fn filter2d(data: &mut [f32], w: usize, h: usize, r: usize, op: Op) {
     if r == 0 || w == 0 || h == 0 {
         return;
     }
     filter_rows(data, w, r, op);
-    filter_cols(data, w, h, r, op);
+    const STRIP: usize = 128;
+    let mut strip = vec![0.0f32; STRIP * h];
+    for x0 in (0..w).step_by(STRIP) {
+        let sw = STRIP.min(w - x0);
+        for y in 0..h {
+            strip[y * sw..(y + 1) * sw].copy_from_slice(&data[y * w + x0..y * w + x0 + sw]);
+        }
+        filter_cols(&mut strip[..sw * h], sw, h, r, op);
+        for y in 0..h {
+            data[y * w + x0..y * w + x0 + sw].copy_from_slice(&strip[y * sw..(y + 1) * sw]);
+        }
+    }
 }
 
 /// Odd reflection (`f(−x) = 2·f(0) − f(x)`) of a `w`×`h` raster by `px`/`py` pixels:
