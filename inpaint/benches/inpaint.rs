@@ -114,16 +114,35 @@ fn photo(n: usize) -> Vec<[u8; 3]> {
     });
     match src {
         Some((w, h, c, v)) => {
-            println!("colour: NAIP ortho of autzen-lot-north, mirrored to {n}²");
-            let m = |i: usize, len: usize| {
-                let k = i % (2 * len);
-                if k < len { k } else { 2 * len - 1 - k }
+            // Upsampled to the patch width (bilinear) and continued downwards by mirror
+            // images only: a periodic tiling would contain exact translated copies of every
+            // hole, which a whole-image search (PyPatchMatch) finds and a context-window
+            // search cannot, and no real map has.
+            println!(
+                "colour: NAIP ortho of autzen-lot-north, upsampled to {n} wide, mirrored to {n}²"
+            );
+            let s = w as f64 / n as f64;
+            let rows = ((h as f64 / s).floor() as usize).max(1);
+            let px = |x: f64, y: f64, k: usize| -> f32 {
+                let x = x.clamp(0.0, (w - 1) as f64);
+                let y = y.clamp(0.0, (h - 1) as f64);
+                let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+                let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+                let (fx, fy) = ((x - x0 as f64) as f32, (y - y0 as f64) as f32);
+                let g = |xx: usize, yy: usize| v[(yy * w + xx) * c + k] as f32;
+                (g(x0, y0) * (1.0 - fx) + g(x1, y0) * fx) * (1.0 - fy)
+                    + (g(x0, y1) * (1.0 - fx) + g(x1, y1) * fx) * fy
             };
             (0..n * n)
                 .map(|p| {
-                    let (x, y) = (m(p % n, w), m(p / n, h));
-                    let i = (y * w + x) * c;
-                    [v[i], v[i + 1], v[i + 2]]
+                    let (x, y) = (p % n, p / n);
+                    let band = y / rows;
+                    let r = y % rows;
+                    // Bands alternate flipped vertically, odd pairs also flipped horizontally.
+                    let ry = if band % 2 == 1 { rows - 1 - r } else { r };
+                    let rx = if (band / 2) % 2 == 1 { n - 1 - x } else { x };
+                    let (sx, sy) = ((rx as f64 + 0.5) * s - 0.5, (ry as f64 + 0.5) * s - 0.5);
+                    [0, 1, 2].map(|k| px(sx, sy, k).round().clamp(0.0, 255.0) as u8)
                 })
                 .collect()
         }
@@ -217,6 +236,11 @@ fn bench_height(n: usize, mask: &[bool]) {
             "  => harmonic is {:.1}× faster than GDAL at {:.2}× its RMSE (target ≥ 2× faster, lower RMSE)",
             dt / ours_h[0].0,
             ours_h[0].1 / r
+        );
+        println!(
+            "  => biharmonic is {:.2}× GDAL's speed at {:.2}× its RMSE",
+            dt / ours_h[1].0,
+            ours_h[1].1 / r
         );
     }
 }

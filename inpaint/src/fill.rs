@@ -70,6 +70,8 @@ pub struct Options<'a> {
     /// Fill colour (true) and height (true); a pass that is off leaves its layer unchanged.
     pub do_color: bool,
     pub do_height: bool,
+    /// Advanced once per component and pass; its length is set here.
+    pub progress: Option<indicatif::ProgressBar>,
 }
 
 impl Default for Options<'_> {
@@ -84,6 +86,7 @@ impl Default for Options<'_> {
             color_model: None,
             do_color: true,
             do_height: true,
+            progress: None,
         }
     }
 }
@@ -234,6 +237,14 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
     if comps.is_empty() {
         return Ok(stats);
     }
+    let tick = || {
+        if let Some(pb) = &opts.progress {
+            pb.inc(1);
+        }
+    };
+    if let Some(pb) = &opts.progress {
+        pb.set_length((comps.len() * (opts.do_height as usize + opts.do_color as usize)) as u64);
+    }
     let labels = {
         let mut l = vec![u32::MAX; m.w * m.h];
         for (i, c) in comps.iter().enumerate() {
@@ -247,7 +258,11 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
         let results: Vec<Result<(Vec<f32>, usize), FillError>> = comps
             .par_iter()
             .enumerate()
-            .map(|(i, c)| fill_height(m, &labels, i as u32, c, opts))
+            .map(|(i, c)| {
+                let r = fill_height(m, &labels, i as u32, c, opts);
+                tick();
+                r
+            })
             .collect();
         for (c, r) in comps.iter().zip(results) {
             let (vals, iters) = r?;

@@ -291,6 +291,7 @@ fn run_with(args: &Args) -> Result<()> {
         color_model: color_model.as_ref(),
         do_color: true,
         do_height: true,
+        progress: Some(deocclude::progress::bar(0, "filling", args.quiet)),
     };
     if !args.quiet {
         eprintln!(
@@ -301,7 +302,11 @@ fn run_with(args: &Args) -> Result<()> {
             mos.mask.iter().filter(|&&b| b).count()
         );
     }
-    let stats = fill::inpaint_mosaic(&mut mos, &opts).map_err(|e| {
+    let filled = fill::inpaint_mosaic(&mut mos, &opts);
+    if let Some(pb) = &opts.progress {
+        pb.finish_and_clear();
+    }
+    let stats = filled.map_err(|e| {
         let loc = mosaic::locate(&grid, e.gx as i64, e.gy as i64)
             .map(|(i, x, y)| format!("patch {} pixel ({x}, {y})", patches[i].id))
             .unwrap_or_default();
