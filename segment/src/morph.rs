@@ -174,6 +174,38 @@ fn pad_odd(d: &[f32], w: usize, h: usize, px: usize, py: usize) -> Vec<f32> {
     out
 }
 
+/// Block side of the coarse erosion.
+const COARSE: usize = 4;
+
+/// Erosion with a `(2r+1)²` square. For large windows it runs on 4×4 block minima (16×
+/// fewer pixels) and is expanded back by nearest neighbour: the window then snaps to block
+/// edges, so the erosion is off by at most the ground's rise across one block (2 mm on a
+/// 1 % slope at 5 cm/px). The dilation that follows runs at full resolution and restores
+/// sharp plateau edges (a quay) exactly.
+fn erode_coarse(d: &mut [f32], w: usize, h: usize, r: usize) {
+    if r < 8 * COARSE {
+        filter2d(d, w, h, r, Op::Min);
+        return;
+    }
+    let (cw, ch) = (w.div_ceil(COARSE), h.div_ceil(COARSE));
+    let mut c = vec![f32::INFINITY; cw * ch];
+    for y in 0..h {
+        let row = &d[y * w..(y + 1) * w];
+        let crow = &mut c[(y / COARSE) * cw..(y / COARSE + 1) * cw];
+        for (x, &v) in row.iter().enumerate() {
+            let k = x / COARSE;
+            crow[k] = crow[k].min(v);
+        }
+    }
+    filter2d(&mut c, cw, ch, r / COARSE, Op::Min);
+    for y in 0..h {
+        let crow = &c[(y / COARSE) * cw..(y / COARSE + 1) * cw];
+        for (x, v) in d[y * w..(y + 1) * w].iter_mut().enumerate() {
+            *v = crow[x / COARSE];
+        }
+    }
+}
+
 /// Grey-scale opening of a height map with a `(2r+1)²` square: the ground estimate.
 /// The raster is first extended by odd reflection (up to `r`, at most its own size), so
 /// planes are reproduced exactly up to the border. No-surface pixels (NaN) take no part:
@@ -189,14 +221,18 @@ pub fn opening(hm: &HeightMap, r: usize) -> HeightMap {
             *v = f32::INFINITY;
         }
     }
-    filter2d(&mut d, pw, ph, r, Op::Min);
+    erode_coarse(&mut d, pw, ph, r);
     // A window without surface eroded to +inf; it must not win the max that follows.
     for v in d.iter_mut() {
         if *v == f32::INFINITY {
             *v = f32::NEG_INFINITY;
         }
     }
-    filter2d(&mut d, pw, ph, r, Op::Max);
+    // The coarse erosion's window reaches up to COARSE − 1 px further on one side: the
+    // dilation matches it, so plateaus wider than the window come back whole (their edges
+    // may spread by up to 3 px onto lower ground, which only lowers the nDSM there).
+    let rd = if r >= 8 * COARSE { r + COARSE - 1 } else { r };
+    filter2d(&mut d, pw, ph, rd, Op::Max);
     let mut data = Vec::with_capacity(w * h);
     for y in 0..h {
         data.extend(
@@ -360,6 +396,35 @@ mod tests {
         assert!(!g.get(5, 5).is_nan());
         let all_nan = HeightMap::new(8, 8, f32::NAN);
         assert!(opening(&all_nan, 2).data.iter().all(|v| v.is_nan()));
+    }
+
+    #[test]
+    fn coarse_opening_is_close_on_slopes_and_exact_at_steps() {
+        let (w, h) = (300u32, 260u32);
+        let mut hm = HeightMap::new(w, h, 0.0);
+        for y in 0..h {
+            for x in 0..w {
+                // A 1 %-per-pixel·0.05 slope, a quay step at y = 130, one 20×10 box.
+                let mut z = 0.0005 * x as f32 + if y < 130 { 2.5 } else { 0.0 };
+                if (100..120).contains(&x) && (60..70).contains(&y) {
+                    z += 1.5;
+                }
+                hm.set(x, y, z);
+            }
+        }
+        let g = opening(&hm, 60);
+        for y in 0..h {
+            for x in 0..w {
+                let truth = 0.0005 * x as f32 + if y < 130 { 2.5 } else { 0.0 };
+                let e = g.get(x, y) - truth;
+                if (130..133).contains(&y) {
+                    // The quay may spread up to 3 px onto the water: never lower.
+                    assert!(e > -0.01, "{x},{y}: {e}");
+                } else {
+                    assert!(e.abs() < 0.01, "{x},{y}: {e}");
+                }
+            }
+        }
     }
 
     #[test]
