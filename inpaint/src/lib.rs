@@ -100,8 +100,9 @@ pub struct Args {
     /// PatchMatch patch side in pixels (odd, 3-15).
     #[arg(long, default_value_t = 7, value_name = "PX")]
     pub patch_size: usize,
-    /// What a height without surface (NaN) next to a masked region means.
-    #[arg(long, value_enum, default_value_t = NanBorderArg::Error)]
+    /// What a height without surface (NaN) next to a masked region means. Real meshes
+    /// have holes and ragged edges, so the default fills from the surface that is there.
+    #[arg(long, value_enum, default_value_t = NanBorderArg::Ignore)]
     pub nan_border: NanBorderArg,
     /// Clean scene rendered with identical flags: adds RMSE/MAE, PSNR/SSIM and texture ratio.
     #[arg(long, value_name = "DIR")]

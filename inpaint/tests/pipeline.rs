@@ -186,7 +186,8 @@ fn bad_input_is_a_clear_error_and_leaves_nothing() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert_eq!(leftovers(), 0);
 
-    // NaN height on the mask border: an error naming the patch, or zero-flux on request.
+    // NaN height on the mask border: an error naming the patch on request, zero-flux by
+    // default.
     let nan_ring = |x: u32, y: u32| {
         let d = (x as i64 - 40).pow(2) + (y as i64 - 40).pow(2);
         if (64..100).contains(&d) && x < 40 {
@@ -197,14 +198,15 @@ fn bad_input_is_a_clear_error_and_leaves_nothing() {
     };
     let d2 = tempfile::tempdir().unwrap();
     let (sc2, mk2) = scene(&blob, &nan_ring).write(d2.path());
-    let mut a = base_args(sc2.to_str().unwrap(), mk2.to_str().unwrap(), &outs);
-    let (ok, err) = inpaint(&a);
+    let a = base_args(sc2.to_str().unwrap(), mk2.to_str().unwrap(), &outs);
+    let mut strict = a.clone();
+    strict.extend(["--nan-border", "error"]);
+    let (ok, err) = inpaint(&strict);
     assert!(
         !ok && err.contains("NaN") && err.contains("patch r00"),
         "{err}"
     );
     assert_eq!(leftovers(), 0);
-    a.extend(["--nan-border", "ignore"]);
     let (ok, err) = inpaint(&a);
     assert!(ok, "{err}");
     std::fs::remove_dir_all(&out).unwrap();
