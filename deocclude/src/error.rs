@@ -10,7 +10,10 @@ pub enum Error {
     // The cause is part of the message and deliberately not a `#[source]`: binaries print
     // `{:#}`, which would repeat it.
     #[error("{}: {cause}", path.display())]
-    Io { path: PathBuf, cause: std::io::Error },
+    Io {
+        path: PathBuf,
+        cause: std::io::Error,
+    },
     /// A file exists but its content is not what the contract says.
     #[error("{}: {msg}", path.display())]
     Format { path: PathBuf, msg: String },

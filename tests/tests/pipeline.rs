@@ -17,20 +17,35 @@ fn pipeline_removes_occluders_from_the_port() {
     let h_final = num(&s, "final_mesh.occluders.height_rmse_m");
     let h_inp = num(&s, "inpainted.occluders.height_rmse_m");
     let h_before = num(&s, "before.occluders.height_rmse_m");
-    assert!(h_before > 0.5, "the occluders should stand out before: {h_before}");
+    assert!(
+        h_before > 0.5,
+        "the occluders should stand out before: {h_before}"
+    );
     assert!(h_inp <= 0.05, "inpainted height RMSE {h_inp} m > 0.05 m");
-    assert!(h_final <= 0.10, "final mesh height RMSE {h_final} m > 0.10 m");
+    assert!(
+        h_final <= 0.10,
+        "final mesh height RMSE {h_final} m > 0.10 m"
+    );
 
     // Color: better than before, and texture kept (not a blur).
     let p_before = num(&s, "before.occluders.color_psnr_db");
     let p_inp = num(&s, "inpainted.occluders.color_psnr_db");
-    assert!(p_inp > p_before + 3.0, "PSNR {p_inp} dB not clearly above before ({p_before} dB)");
+    assert!(
+        p_inp > p_before + 3.0,
+        "PSNR {p_inp} dB not clearly above before ({p_before} dB)"
+    );
     let tex = num(&s, "inpainted.occluders.texture_ratio");
-    assert!((0.7..=1.4).contains(&tex), "texture ratio {tex} outside 0.7-1.4");
+    assert!(
+        (0.7..=1.4).contains(&tex),
+        "texture ratio {tex} outside 0.7-1.4"
+    );
     // Shadows: over occluders ∪ their cast shadows, the result beats the input clearly.
     let ps_before = num(&s, "before.occluders_and_shadows.color_psnr_db");
     let ps_inp = num(&s, "inpainted.occluders_and_shadows.color_psnr_db");
-    assert!(ps_inp > ps_before + 3.0, "shadow region PSNR {ps_inp} vs before {ps_before}");
+    assert!(
+        ps_inp > ps_before + 3.0,
+        "shadow region PSNR {ps_inp} vs before {ps_before}"
+    );
 
     // Both output meshes are valid glTF.
     for glb in ["remeshed.glb", "baked.glb"] {
@@ -39,7 +54,13 @@ fn pipeline_removes_occluders_from_the_port() {
         }
     }
     // The report has its pictures.
-    for f in ["collage.png", "height-change.png", "masks.png", "wireframe.png", "index.html"] {
+    for f in [
+        "collage.png",
+        "height-change.png",
+        "masks.png",
+        "wireframe.png",
+        "index.html",
+    ] {
         assert!(d.join("report").join(f).is_file(), "report/{f} missing");
     }
 }

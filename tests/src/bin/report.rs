@@ -64,7 +64,12 @@ fn load_scene_layers(scene: &Scene) -> Result<Layers> {
     Ok(Layers { color, height })
 }
 
-fn load_stage_rgb(dir: &Path, m: &StageManifest, scene: &Scene, key: &str) -> Result<Vec<RgbImage>> {
+fn load_stage_rgb(
+    dir: &Path,
+    m: &StageManifest,
+    scene: &Scene,
+    key: &str,
+) -> Result<Vec<RgbImage>> {
     scene
         .manifest
         .patches
@@ -73,7 +78,12 @@ fn load_stage_rgb(dir: &Path, m: &StageManifest, scene: &Scene, key: &str) -> Re
         .collect()
 }
 
-fn load_stage_gray(dir: &Path, m: &StageManifest, scene: &Scene, key: &str) -> Result<Vec<GrayImage>> {
+fn load_stage_gray(
+    dir: &Path,
+    m: &StageManifest,
+    scene: &Scene,
+    key: &str,
+) -> Result<Vec<GrayImage>> {
     scene
         .manifest
         .patches
@@ -117,7 +127,9 @@ impl Lattice {
 
 fn picture(l: &Lattice, f: u32, mut px: impl FnMut(u32, u32) -> [u8; 3]) -> RgbImage {
     let (w, h) = (l.w / f, l.h / f);
-    RgbImage::from_fn(w.max(1), h.max(1), |x, y| Rgb(px(x * f + f / 2, y * f + f / 2)))
+    RgbImage::from_fn(w.max(1), h.max(1), |x, y| {
+        Rgb(px(x * f + f / 2, y * f + f / 2))
+    })
 }
 
 fn rgb_at(l: &Lattice, imgs: &[RgbImage], gc: u32, gr: u32) -> [u8; 3] {
@@ -138,7 +150,9 @@ fn h_at(l: &Lattice, maps: &[HeightMap], gc: u32, gr: u32) -> f32 {
 fn blend(a: [u8; 3], b: [u8; 3], t: f32) -> [u8; 3] {
     let mut o = [0u8; 3];
     for k in 0..3 {
-        o[k] = (a[k] as f32 * (1.0 - t) + b[k] as f32 * t).round().clamp(0.0, 255.0) as u8;
+        o[k] = (a[k] as f32 * (1.0 - t) + b[k] as f32 * t)
+            .round()
+            .clamp(0.0, 255.0) as u8;
     }
     o
 }
@@ -217,7 +231,13 @@ fn largest_component(l: &Lattice, masks: &[GrayImage]) -> Option<(u32, u32, u32,
 
 /// Top-down wireframe of `mesh` over `base`, for the global pixel window `win`
 /// (x0, y0, x1, y1), scaled by `zoom`.
-fn wireframe(l: &Lattice, m: &mesh::Mesh, base: &RgbImage, win: (u32, u32, u32, u32), zoom: u32) -> RgbImage {
+fn wireframe(
+    l: &Lattice,
+    m: &mesh::Mesh,
+    base: &RgbImage,
+    win: (u32, u32, u32, u32),
+    zoom: u32,
+) -> RgbImage {
     let mut img = image::imageops::resize(
         base,
         base.width() * zoom,
@@ -238,11 +258,13 @@ fn wireframe(l: &Lattice, m: &mesh::Mesh, base: &RgbImage, win: (u32, u32, u32, 
             for e in 0..3 {
                 let a = to_px(prim.positions[t[e] as usize]);
                 let b = to_px(prim.positions[t[(e + 1) % 3] as usize]);
-                let outside = |p: (f64, f64)| p.0 < -1.0 || p.1 < -1.0 || p.0 > w + 1.0 || p.1 > h + 1.0;
+                let outside =
+                    |p: (f64, f64)| p.0 < -1.0 || p.1 < -1.0 || p.0 > w + 1.0 || p.1 > h + 1.0;
                 if outside(a) && outside(b) {
                     continue;
                 }
-                let steps = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 4096);
+                let steps =
+                    ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).clamp(1, 4096);
                 for s in 0..=steps {
                     let t = s as f64 / steps as f64;
                     let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
@@ -290,7 +312,14 @@ fn sobel(l: &Lattice, imgs: &[RgbImage], gc: u32, gr: u32) -> f64 {
     if gc == 0 || gr == 0 || gc + 1 >= l.w || gr + 1 >= l.h {
         return 0.0;
     }
-    let g = |dx: i32, dy: i32| gray(rgb_at(l, imgs, (gc as i32 + dx) as u32, (gr as i32 + dy) as u32));
+    let g = |dx: i32, dy: i32| {
+        gray(rgb_at(
+            l,
+            imgs,
+            (gc as i32 + dx) as u32,
+            (gr as i32 + dy) as u32,
+        ))
+    };
     let sx = g(1, -1) + 2.0 * g(1, 0) + g(1, 1) - g(-1, -1) - 2.0 * g(-1, 0) - g(-1, 1);
     let sy = g(-1, 1) + 2.0 * g(0, 1) + g(1, 1) - g(-1, -1) - 2.0 * g(0, -1) - g(1, -1);
     (sx * sx + sy * sy).sqrt()
@@ -332,7 +361,9 @@ fn score(
 }
 
 fn read_json_opt(p: &Path) -> Option<Value> {
-    std::fs::read(p).ok().and_then(|b| serde_json::from_slice(&b).ok())
+    std::fs::read(p)
+        .ok()
+        .and_then(|b| serde_json::from_slice(&b).ok())
 }
 
 fn html_table(title: &str, v: &Value) -> String {
@@ -341,12 +372,20 @@ fn html_table(title: &str, v: &Value) -> String {
         match v {
             Value::Object(m) => {
                 for (k, x) in m {
-                    let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+                    let p = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
                     walk(&p, x, rows);
                 }
             }
             Value::Array(a) if a.len() > 12 => {
-                let _ = writeln!(rows, "<tr><td>{prefix}</td><td>[{} entries]</td></tr>", a.len());
+                let _ = writeln!(
+                    rows,
+                    "<tr><td>{prefix}</td><td>[{} entries]</td></tr>",
+                    a.len()
+                );
             }
             Value::Array(a) => {
                 for (i, x) in a.iter().enumerate() {
@@ -380,7 +419,11 @@ fn run(args: Args) -> Result<()> {
     let inp_m = StageManifest::open(&inp_dir, "inpainted", Some(&scene.manifest))?;
     let before = load_scene_layers(&scene)?;
     let masks = load_stage_gray(&masks_dir, &masks_m, &scene, keys::MASK)?;
-    let shadow = if masks_m.patches.iter().all(|p| p.files.contains_key(keys::SHADOW)) {
+    let shadow = if masks_m
+        .patches
+        .iter()
+        .all(|p| p.files.contains_key(keys::SHADOW))
+    {
         Some(load_stage_gray(&masks_dir, &masks_m, &scene, keys::SHADOW)?)
     } else {
         None
@@ -400,17 +443,26 @@ fn run(args: Args) -> Result<()> {
 
     // Fig. 2: before / after BEV.
     let pic_before = picture(&l, f, |x, y| rgb_at(&l, &before.color, x, y));
-    let after_scene_dir = args.after_scene.clone().unwrap_or_else(|| run.join("after"));
+    let after_scene_dir = args
+        .after_scene
+        .clone()
+        .unwrap_or_else(|| run.join("after"));
     let after = if after_scene_dir.join("manifest.json").is_file() {
         let s = Scene::open(&after_scene_dir)?;
         if s.manifest.grid != scene.manifest.grid {
-            bail!("{}: its grid differs from the scene's", after_scene_dir.display());
+            bail!(
+                "{}: its grid differs from the scene's",
+                after_scene_dir.display()
+            );
         }
         Some(load_scene_layers(&s)?)
     } else {
         None
     };
-    let after_color = after.as_ref().map(|a| &a.color[..]).unwrap_or(&inp_color[..]);
+    let after_color = after
+        .as_ref()
+        .map(|a| &a.color[..])
+        .unwrap_or(&inp_color[..]);
     let pic_after = picture(&l, f, |x, y| rgb_at(&l, after_color, x, y));
     save(
         "collage.png",
@@ -426,7 +478,10 @@ fn run(args: Args) -> Result<()> {
     let mut max_dh = 0.0f32;
     for gr in (0..l.h).step_by(f as usize) {
         for gc in (0..l.w).step_by(f as usize) {
-            let (a, b) = (h_at(&l, &before.height, gc, gr), h_at(&l, &inp_height, gc, gr));
+            let (a, b) = (
+                h_at(&l, &before.height, gc, gr),
+                h_at(&l, &inp_height, gc, gr),
+            );
             if a.is_finite() && b.is_finite() {
                 max_dh = max_dh.max((a - b).abs());
             }
@@ -460,11 +515,19 @@ fn run(args: Args) -> Result<()> {
             c
         }
     });
-    save("masks.png", "Masks over the color: red = occluders, orange = their shadows.", &overlay)?;
+    save(
+        "masks.png",
+        "Masks over the color: red = occluders, orange = their shadows.",
+        &overlay,
+    )?;
 
     // Fig. 4: wireframe before / after of the largest masked region.
     let remeshed = run.join("remeshed.glb");
-    if let (Some(mesh_path), true, Some(bb)) = (&args.mesh, remeshed.is_file(), largest_component(&l, &masks)) {
+    if let (Some(mesh_path), true, Some(bb)) = (
+        &args.mesh,
+        remeshed.is_file(),
+        largest_component(&l, &masks),
+    ) {
         let margin = 12;
         let win = (
             bb.0.saturating_sub(margin),
@@ -535,7 +598,10 @@ fn run(args: Args) -> Result<()> {
     );
     let _ = writeln!(html, "<p>Run folder: <code>{}</code></p>", run.display());
     for (name, caption) in &figures {
-        let _ = writeln!(html, "<figure><img src=\"{name}\"><figcaption>{caption}</figcaption></figure>");
+        let _ = writeln!(
+            html,
+            "<figure><img src=\"{name}\"><figcaption>{caption}</figcaption></figure>"
+        );
     }
     if !scores.as_object().is_some_and(|m| m.is_empty()) {
         html += &html_table("Against the ground truth", &scores);
@@ -552,7 +618,11 @@ fn run(args: Args) -> Result<()> {
     fsx::write_bytes_atomic(&st.file("index.html")?, html.as_bytes())?;
     fsx::write_json_atomic(&st.file("scores.json")?, &scores)?;
     let out = st.commit()?;
-    eprintln!("report: {} pictures and index.html in {}", figures.len(), out.display());
+    eprintln!(
+        "report: {} pictures and index.html in {}",
+        figures.len(),
+        out.display()
+    );
     if !scores.as_object().is_some_and(|m| m.is_empty()) {
         println!("{}", serde_json::to_string_pretty(&scores)?);
     }

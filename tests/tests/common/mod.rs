@@ -7,7 +7,10 @@ use std::process::{Command, Output};
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// Folder of the binaries cargo built for this test run (`target/<profile>`).
@@ -32,13 +35,21 @@ pub fn bin(name: &str) -> PathBuf {
 pub fn python() -> String {
     std::env::var("DEOCCLUDE_PYTHON").unwrap_or_else(|_| {
         let venv = root().join(".venv/bin/python");
-        if venv.is_file() { venv.display().to_string() } else { "python3".into() }
+        if venv.is_file() {
+            venv.display().to_string()
+        } else {
+            "python3".into()
+        }
     })
 }
 
 /// True when `python` can import every module in `mods`.
 pub fn python_has(mods: &[&str]) -> bool {
-    let code = mods.iter().map(|m| format!("import {m}")).collect::<Vec<_>>().join("; ");
+    let code = mods
+        .iter()
+        .map(|m| format!("import {m}"))
+        .collect::<Vec<_>>()
+        .join("; ");
     Command::new(python())
         .args(["-c", &code])
         .env("OPENCV_IO_ENABLE_OPENEXR", "1")
@@ -48,7 +59,9 @@ pub fn python_has(mods: &[&str]) -> bool {
 
 /// Runs a command, panicking with its stderr when it fails.
 pub fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
     assert!(
         out.status.success(),
         "{cmd:?} failed ({}):\n{}",
@@ -88,7 +101,11 @@ fn cmd(argv: &[String]) -> Command {
 /// Generates the test port into `d/input` and its truth, renders it with `patch` px
 /// patches, and returns the scene folder.
 pub fn prepare(d: &Path, patch: u32) -> PathBuf {
-    run_ok(stage("gen-scene").args(["--preset", "test", "--out"]).arg(d.join("input")));
+    run_ok(
+        stage("gen-scene")
+            .args(["--preset", "test", "--out"])
+            .arg(d.join("input")),
+    );
     run_ok(
         stage("bev-render")
             .arg("--mesh")
@@ -122,7 +139,13 @@ pub fn prepare(d: &Path, patch: u32) -> PathBuf {
 /// Runs segment → inpaint → remesh → texture-bake on a prepared folder, renders the baked
 /// mesh on the same grid into `d/after`, and writes the report; returns its scores.
 pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
-    run_ok(cmd(&stages.segment).arg("--scene").arg(d.join("scene")).arg("--out").arg(d.join("masks")));
+    run_ok(
+        cmd(&stages.segment)
+            .arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--out")
+            .arg(d.join("masks")),
+    );
     run_ok(
         cmd(&stages.inpaint)
             .arg("--scene")
@@ -141,11 +164,17 @@ pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
             .arg(d.join("inpainted"));
     };
     let mut c = Command::new(bin("remesh"));
-    c.arg("--mesh").arg(d.join("input/port.glb")).arg("--out").arg(d.join("remeshed.glb"));
+    c.arg("--mesh")
+        .arg(d.join("input/port.glb"))
+        .arg("--out")
+        .arg(d.join("remeshed.glb"));
     common(&mut c);
     run_ok(&mut c);
     let mut c = Command::new(bin("texture-bake"));
-    c.arg("--mesh").arg(d.join("remeshed.glb")).arg("--out").arg(d.join("baked.glb"));
+    c.arg("--mesh")
+        .arg(d.join("remeshed.glb"))
+        .arg("--out")
+        .arg(d.join("baked.glb"));
     common(&mut c);
     run_ok(&mut c);
     run_ok(
@@ -172,7 +201,9 @@ pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
 pub fn validate_gltf(glb: &Path) -> Option<serde_json::Value> {
     let script = root().join("tools/validate-gltf.mjs");
     if !root().join("tools/node_modules/gltf-validator").is_dir() {
-        eprintln!("skipping glTF validation: tools/node_modules/gltf-validator missing (make setup)");
+        eprintln!(
+            "skipping glTF validation: tools/node_modules/gltf-validator missing (make setup)"
+        );
         return None;
     }
     let out = Command::new("node")
@@ -192,5 +223,6 @@ pub fn num(v: &serde_json::Value, path: &str) -> f64 {
     for k in path.split('.') {
         x = &x[k];
     }
-    x.as_f64().unwrap_or_else(|| panic!("{path} missing in {v:#}"))
+    x.as_f64()
+        .unwrap_or_else(|| panic!("{path} missing in {v:#}"))
 }
