@@ -170,6 +170,8 @@ $(DEMO)/telea/manifest.json: $(DEMO)/scene/manifest.json $(DEMO)/masks/manifest.
 	    --out $(DEMO)/telea
 
 ifeq ($(strip $(MESH)),)
+# A port has quay walls: fill under a berthed vessel from the water, not up the wall.
+INPAINT_FLAGS += --step-split 1.5
 $(eval $(call pipeline,$(DEMO),$(DEMO_MESH)))
 endif
 $(DEMO)/inpainted/manifest.json: $(DEMO)/truth/manifest.json

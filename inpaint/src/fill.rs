@@ -65,6 +65,10 @@ pub struct Options<'a> {
     /// metre; `None` = unguided.
     pub guide_height: Option<f32>,
     pub nan_border: NanBorder,
+    /// Step-aware boundary: when a component's border heights split into a lower and a
+    /// higher level at least this far apart (metres), only the lower level is a boundary
+    /// value (see [`step_threshold`]); `None` = every border height is one.
+    pub step_split: Option<f64>,
     pub height_model: Option<&'a Mutex<OnnxFiller>>,
     pub color_model: Option<&'a Mutex<OnnxFiller>>,
     /// Fill colour (true) and height (true); a pass that is off leaves its layer unchanged.
@@ -82,6 +86,7 @@ impl Default for Options<'_> {
             patchmatch: patchmatch::Params::default(),
             guide_height: None,
             nan_border: NanBorder::Error,
+            step_split: None,
             height_model: None,
             color_model: None,
             do_color: true,
@@ -300,6 +305,7 @@ fn fill_height(
     };
     // The mask border: known pixels 4-adjacent to the component.
     let mut border_ok = false;
+    let mut border: Vec<f64> = vec![];
     for &p in &c.pixels {
         let (x, y) = (p % m.w, p / m.w);
         for (nx, ny) in [
@@ -324,6 +330,7 @@ fn fill_height(
                 }
             } else {
                 border_ok = true;
+                border.push(m.height[q] as f64);
             }
         }
     }
@@ -345,28 +352,81 @@ fn fill_height(
     }
     let win = Window::around(c, 3, m.w, m.h);
     let (cw, ch) = (win.w(), win.h());
-    let mut vals = vec![f64::NAN; cw * ch];
-    let mut unknown = vec![false; cw * ch];
-    for (i, (v, u)) in vals.iter_mut().zip(unknown.iter_mut()).enumerate() {
-        let p = win.global(i, m.w);
-        if labels[p] == id {
-            *u = true;
-            *v = 0.0;
-        } else if !m.mask[p] {
-            *v = m.height[p] as f64;
-        }
-    }
     let order = match opts.height {
         HeightMethod::Biharmonic => solve::Order::Biharmonic,
         _ => solve::Order::Harmonic,
     };
-    let s = solve::fill(cw, ch, &mut vals, &unknown, order).map_err(|e| err(e.to_string()))?;
+    let solve_with = |upper: Option<f64>| {
+        let mut vals = vec![f64::NAN; cw * ch];
+        let mut unknown = vec![false; cw * ch];
+        for (i, (v, u)) in vals.iter_mut().zip(unknown.iter_mut()).enumerate() {
+            let p = win.global(i, m.w);
+            if labels[p] == id {
+                *u = true;
+                *v = 0.0;
+            } else if !m.mask[p] && upper.is_none_or(|t| (m.height[p] as f64) <= t) {
+                // Above the threshold a border pixel is left out (zero flux), as NaN is.
+                *v = m.height[p] as f64;
+            }
+        }
+        solve::fill(cw, ch, &mut vals, &unknown, order).map(|s| (vals, s))
+    };
+    let upper = opts.step_split.and_then(|d| step_threshold(&mut border, d));
+    // A part of the region that touches only the upper level has nothing left to fill
+    // from: then the plain boundary it is.
+    let (vals, s) = match upper.map(|t| solve_with(Some(t))) {
+        Some(Ok(r)) => r,
+        _ => solve_with(None).map_err(|e| err(e.to_string()))?,
+    };
     let out = c
         .pixels
         .iter()
         .map(|&p| vals[win.local(p, m.w)] as f32)
         .collect();
     Ok((out, s.iterations))
+}
+
+/// The step-aware boundary rule. An occluder stands on the lower of two levels that meet
+/// under it — a vessel on the water beside a quay wall, a container against a building —
+/// and the higher level is a wall, not ground that continues under the object. A harmonic
+/// fill between both levels would build a ramp where the truth is a step. So when the
+/// border heights fall into two clusters (the split of largest between-class variance)
+/// whose means differ by at least `min_step` metres, and the lower one holds at least 5 %
+/// of the border, this returns the height above which border pixels are left out: a
+/// quarter of the way from the lower mean to the upper one, which also drops the wall's
+/// one-cell ramp. `None` for a border on one level (flat or sloped ground).
+pub fn step_threshold(border: &mut [f64], min_step: f64) -> Option<f64> {
+    let n = border.len();
+    if n < 8 || !(min_step > 0.0) {
+        return None;
+    }
+    border.sort_by(f64::total_cmp);
+    let total: f64 = border.iter().sum();
+    let (mut best, mut split) = (0.0f64, 0usize);
+    let mut lo_sum = 0.0;
+    for k in 1..n {
+        lo_sum += border[k - 1];
+        let (w0, w1) = (k as f64, (n - k) as f64);
+        let (m0, m1) = (lo_sum / w0, (total - lo_sum) / w1);
+        let between = w0 * w1 * (m1 - m0) * (m1 - m0);
+        if between > best {
+            best = between;
+            split = k;
+        }
+    }
+    if split == 0 {
+        return None;
+    }
+    let stats = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64;
+        (m, var.sqrt())
+    };
+    let ((lo, s_lo), (hi, s_hi)) = (stats(&border[..split]), stats(&border[split..]));
+    // Two *levels*, not one slope: a uniform spread split in half has its means only
+    // 1.7 (sum of standard deviations) apart; demand well separated, tight clusters.
+    let levels = hi - lo >= 2.5 * (s_lo + s_hi);
+    (levels && hi - lo >= min_step && split * 20 >= n).then(|| lo + 0.25 * (hi - lo))
 }
 
 fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>, FillError> {
@@ -418,4 +478,28 @@ fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>,
             [0, 1, 2].map(|k| rgb[3 * i + k].round().clamp(0.0, 255.0) as u8)
         })
         .collect())
+}
+
+#[cfg(test)]
+mod step_tests {
+    use super::step_threshold;
+
+    #[test]
+    fn two_levels_split_one_level_does_not() {
+        // A vessel's border: 70 % water at 0 m, 25 % quay at 2.5 m, a few ramp samples.
+        let mut b: Vec<f64> = (0..70).map(|i| 0.01 * (i % 3) as f64).collect();
+        b.extend((0..25).map(|_| 2.5));
+        b.extend([0.6, 1.2, 1.9, 2.2, 0.3]);
+        let t = step_threshold(&mut b, 1.0).expect("two levels");
+        assert!(t > 0.3 && t < 1.0, "{t}");
+        // Sloped ground, even 0..10 m across the border: one level.
+        for range in [0.8, 10.0] {
+            let mut s: Vec<f64> = (0..100).map(|i| range * i as f64 / 100.0).collect();
+            assert_eq!(step_threshold(&mut s, 1.0), None, "{range}");
+        }
+        // A lower level of under 5 % (a few noisy pixels) is not a level.
+        let mut n: Vec<f64> = (0..98).map(|_| 2.5).collect();
+        n.extend([0.0, 0.0]);
+        assert_eq!(step_threshold(&mut n, 1.0), None);
+    }
 }

@@ -100,6 +100,12 @@ pub struct Args {
     /// PatchMatch patch side in pixels (odd, 3-15).
     #[arg(long, default_value_t = 7, value_name = "PX")]
     pub patch_size: usize,
+    /// Step-aware height boundary for built steps: where a masked region's border heights
+    /// form two levels at least this many metres apart (a vessel beside a quay wall), fill
+    /// from the lower level only. 0 (the default) is off: on natural terrain it costs a
+    /// little (autzen-trim RMSE 1.477 ft with it at 1.5, 1.427 ft without).
+    #[arg(long, default_value_t = 0.0, value_name = "M")]
+    pub step_split: f64,
     /// What a height without surface (NaN) next to a masked region means. Real meshes
     /// have holes and ragged edges, so the default fills from the surface that is there.
     #[arg(long, value_enum, default_value_t = NanBorderArg::Ignore)]
@@ -288,6 +294,7 @@ fn run_with(args: &Args) -> Result<()> {
             NanBorderArg::Error => NanBorder::Error,
             NanBorderArg::Ignore => NanBorder::Ignore,
         },
+        step_split: (args.step_split > 0.0).then_some(args.step_split),
         height_model: height_model.as_ref(),
         color_model: color_model.as_ref(),
         do_color: true,
@@ -418,6 +425,7 @@ fn run_with(args: &Args) -> Result<()> {
         "guide_height": args.guide_height.then_some(args.guide_weight),
         "patch_size": args.patch_size,
         "nan_border": format!("{:?}", args.nan_border).to_lowercase(),
+        "step_split": args.step_split,
     });
     man.patches = entries;
     man.summary = serde_json::json!({
