@@ -86,8 +86,20 @@ pub struct Stages {
 impl Default for Stages {
     fn default() -> Self {
         Stages {
-            segment: vec![bin("segment").display().to_string(), "--quiet".into()],
-            inpaint: vec![bin("inpaint").display().to_string(), "--quiet".into()],
+            // The test port is 60×40 m: a 50 m ground window (the default, for 2048 px
+            // patches) would take its narrow quay strip for an object.
+            segment: vec![
+                bin("segment").display().to_string(),
+                "--quiet".into(),
+                "--ground-window".into(),
+                "12".into(),
+            ],
+            inpaint: vec![
+                bin("inpaint").display().to_string(),
+                "--quiet".into(),
+                "--step-split".into(),
+                "1.5".into(),
+            ],
         }
     }
 }
