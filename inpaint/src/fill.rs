@@ -397,7 +397,7 @@ fn fill_height(
 /// one-cell ramp. `None` for a border on one level (flat or sloped ground).
 pub fn step_threshold(border: &mut [f64], min_step: f64) -> Option<f64> {
     let n = border.len();
-    if n < 8 || !(min_step > 0.0) {
+    if n < 8 || min_step.is_nan() || min_step <= 0.0 {
         return None;
     }
     border.sort_by(f64::total_cmp);
@@ -426,7 +426,7 @@ pub fn step_threshold(border: &mut [f64], min_step: f64) -> Option<f64> {
     // Two *levels*, not one slope: a uniform spread split in half has its means only
     // 1.7 (sum of standard deviations) apart; demand well separated, tight clusters.
     let levels = hi - lo >= 2.5 * (s_lo + s_hi);
-    (levels && hi - lo >= min_step && split * 20 >= n).then(|| lo + 0.25 * (hi - lo))
+    (levels && hi - lo >= min_step && split * 20 >= n).then_some(lo + 0.25 * (hi - lo))
 }
 
 fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>, FillError> {
