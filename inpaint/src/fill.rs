@@ -65,10 +65,13 @@ pub struct Options<'a> {
     /// metre; `None` = unguided.
     pub guide_height: Option<f32>,
     pub nan_border: NanBorder,
-    /// Step-aware boundary: when a component's border heights split into a lower and a
-    /// higher level at least this far apart (metres), only the lower level is a boundary
-    /// value (see [`step_threshold`]); `None` = every border height is one.
+    /// Step-aware boundary: when a component's border heights split into two levels at
+    /// least this far apart (metres), only the level holding most of the border is a
+    /// boundary value (see [`step_levels`]); `None` = every border height is one.
     pub step_split: Option<f64>,
+    /// Region ids per mosaic pixel that split the mask into separately filled regions
+    /// ([`components_by`]); `None` = connected components of the mask.
+    pub regions: Option<&'a [u16]>,
     pub height_model: Option<&'a Mutex<OnnxFiller>>,
     pub color_model: Option<&'a Mutex<OnnxFiller>>,
     /// Fill colour (true) and height (true); a pass that is off leaves its layer unchanged.
@@ -87,6 +90,7 @@ impl Default for Options<'_> {
             guide_height: None,
             nan_border: NanBorder::Error,
             step_split: None,
+            regions: None,
             height_model: None,
             color_model: None,
             do_color: true,
@@ -139,6 +143,62 @@ impl Component {
 
 /// 8-connected components of `mask`, ordered by their first pixel.
 pub fn components(w: usize, h: usize, mask: &[bool]) -> Vec<Component> {
+    components_by(w, h, mask, None)
+}
+
+/// Like [`components`], but with `regions` (one id per pixel, e.g. segment's instance
+/// ids) a component is split where the ids differ: touching occluders — a car on the
+/// quay edge and the vessel berthed below it — are filled as separate regions, each from
+/// its own surroundings, the other one left out. A component is kept whole when one of
+/// its parts would touch no unmasked pixel (enclosed by the others: nothing to fill from).
+pub fn components_by(w: usize, h: usize, mask: &[bool], regions: Option<&[u16]>) -> Vec<Component> {
+    let plain = flood(w, h, mask, |_, _| true);
+    let Some(r) = regions else {
+        return plain;
+    };
+    let parts = flood(w, h, mask, |a, b| r[a] == r[b]);
+    let mut owner = vec![usize::MAX; w * h];
+    for (k, c) in plain.iter().enumerate() {
+        for &p in &c.pixels {
+            owner[p] = k;
+        }
+    }
+    let touches_ground = |c: &Component| {
+        c.pixels.iter().any(|&p| {
+            let (x, y) = (p % w, p / w);
+            [
+                (x.wrapping_sub(1), y),
+                (x + 1, y),
+                (x, y.wrapping_sub(1)),
+                (x, y + 1),
+            ]
+            .iter()
+            .any(|&(nx, ny)| nx < w && ny < h && !mask[ny * w + nx])
+        })
+    };
+    let mut split_ok = vec![true; plain.len()];
+    for c in &parts {
+        if !touches_ground(c) {
+            split_ok[owner[c.pixels[0]]] = false;
+        }
+    }
+    let mut out: Vec<Component> = parts
+        .into_iter()
+        .filter(|c| split_ok[owner[c.pixels[0]]])
+        .collect();
+    out.extend(
+        plain
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| !split_ok[*k])
+            .map(|(_, c)| c),
+    );
+    out.sort_by_key(|c| c.pixels[0]);
+    out
+}
+
+/// 8-connected flood fill of `mask` where `same(p, q)` allows the step between pixels.
+fn flood(w: usize, h: usize, mask: &[bool], same: impl Fn(usize, usize) -> bool) -> Vec<Component> {
     let mut seen = vec![false; w * h];
     let mut out = Vec::new();
     let mut stack = Vec::new();
@@ -159,7 +219,7 @@ pub fn components(w: usize, h: usize, mask: &[bool]) -> Vec<Component> {
                         continue;
                     }
                     let q = ny as usize * w + nx as usize;
-                    if mask[q] && !seen[q] {
+                    if mask[q] && !seen[q] && same(p, q) {
                         seen[q] = true;
                         stack.push(q);
                     }
@@ -233,7 +293,7 @@ pub struct FillStats {
 
 /// Fills every masked pixel of `m` in place (see the module doc).
 pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillError> {
-    let comps = components(m.w, m.h, &m.mask);
+    let comps = components_by(m.w, m.h, &m.mask, opts.regions);
     let mut stats = FillStats {
         components: comps.len(),
         pixels: comps.iter().map(|c| c.pixels.len()).sum(),
@@ -306,6 +366,7 @@ fn fill_height(
     // The mask border: known pixels 4-adjacent to the component.
     let mut border_ok = false;
     let mut border: Vec<f64> = vec![];
+    let mut border_at: Vec<(usize, usize)> = vec![];
     for &p in &c.pixels {
         let (x, y) = (p % m.w, p / m.w);
         for (nx, ny) in [
@@ -331,6 +392,7 @@ fn fill_height(
             } else {
                 border_ok = true;
                 border.push(m.height[q] as f64);
+                border_at.push((nx, ny));
             }
         }
     }
@@ -356,7 +418,7 @@ fn fill_height(
         HeightMethod::Biharmonic => solve::Order::Biharmonic,
         _ => solve::Order::Harmonic,
     };
-    let solve_with = |upper: Option<f64>| {
+    let solve_with = |keep: Option<(f64, f64)>| {
         let mut vals = vec![f64::NAN; cw * ch];
         let mut unknown = vec![false; cw * ch];
         for (i, (v, u)) in vals.iter_mut().zip(unknown.iter_mut()).enumerate() {
@@ -364,17 +426,33 @@ fn fill_height(
             if labels[p] == id {
                 *u = true;
                 *v = 0.0;
-            } else if !m.mask[p] && upper.is_none_or(|t| (m.height[p] as f64) <= t) {
-                // Above the threshold a border pixel is left out (zero flux), as NaN is.
+            } else if !m.mask[p]
+                && keep.is_none_or(|(lo, hi)| (lo..=hi).contains(&(m.height[p] as f64)))
+            {
+                // Off the kept level a border pixel is left out (zero flux), as NaN is.
                 *v = m.height[p] as f64;
             }
         }
         solve::fill(cw, ch, &mut vals, &unknown, order).map(|s| (vals, s))
     };
-    let upper = opts.step_split.and_then(|d| step_threshold(&mut border, d));
-    // A part of the region that touches only the upper level has nothing left to fill
+    let keep = opts.step_split.and_then(|d| {
+        // Seen from the region's centre, each border direction (5° sector) belongs to the
+        // level most of its border pixels are on.
+        let n = c.pixels.len() as f64;
+        let cx = c.pixels.iter().map(|&p| (p % m.w) as f64).sum::<f64>() / n;
+        let cy = c.pixels.iter().map(|&p| (p / m.w) as f64).sum::<f64>() / n;
+        let sectors: Vec<u8> = border_at
+            .iter()
+            .map(|&(x, y)| {
+                let a = (y as f64 - cy).atan2(x as f64 - cx);
+                (((a + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * 72.0) as u8).min(71)
+            })
+            .collect();
+        step_levels(&border, &sectors, d)
+    });
+    // A part of the region that touches only the other level has nothing left to fill
     // from: then the plain boundary it is.
-    let (vals, s) = match upper.map(|t| solve_with(Some(t))) {
+    let (vals, s) = match keep.map(|k| solve_with(Some(k))) {
         Some(Ok(r)) => r,
         _ => solve_with(None).map_err(|e| err(e.to_string()))?,
     };
@@ -386,20 +464,22 @@ fn fill_height(
     Ok((out, s.iterations))
 }
 
-/// The step-aware boundary rule. An occluder stands on the lower of two levels that meet
-/// under it — a vessel on the water beside a quay wall, a container against a building —
-/// and the higher level is a wall, not ground that continues under the object. A harmonic
-/// fill between both levels would build a ramp where the truth is a step. So when the
-/// border heights fall into two clusters (the split of largest between-class variance)
-/// whose means differ by at least `min_step` metres, and the lower one holds at least 5 %
-/// of the border, this returns the height above which border pixels are left out: a
-/// quarter of the way from the lower mean to the upper one, which also drops the wall's
-/// one-cell ramp. `None` for a border on one level (flat or sloped ground).
-pub fn step_threshold(border: &mut [f64], min_step: f64) -> Option<f64> {
-    let n = border.len();
+/// The step-aware boundary rule. An occluder stands on one of two levels that meet under
+/// or beside it — a vessel on the water along a quay wall, a car on the quay whose shadow
+/// hangs over the edge — and the other level is a wall, not ground that continues under
+/// the object. A harmonic fill between both levels would build a ramp where the truth is
+/// a step. So when the border heights fall into two clusters (the split of largest
+/// between-class variance) whose means differ by at least `min_step` metres and by more
+/// than 2.5 × the sum of their standard deviations (a slope never does), and the smaller
+/// one holds at least 5 % of the border, this returns the range of border heights to keep:
+/// the level holding most of the border (the vessel's water, the car's quay), widened by
+/// a quarter of the step, which drops the wall's one-cell ramp. `None` for one level.
+pub fn step_levels(heights: &[f64], sectors: &[u8], min_step: f64) -> Option<(f64, f64)> {
+    let n = heights.len();
     if n < 8 || min_step.is_nan() || min_step <= 0.0 {
         return None;
     }
+    let mut border = heights.to_vec();
     border.sort_by(f64::total_cmp);
     let total: f64 = border.iter().sum();
     let (mut best, mut split) = (0.0f64, 0usize);
@@ -426,7 +506,31 @@ pub fn step_threshold(border: &mut [f64], min_step: f64) -> Option<f64> {
     // Two *levels*, not one slope: a uniform spread split in half has its means only
     // 1.7 (sum of standard deviations) apart; demand well separated, tight clusters.
     let levels = hi - lo >= 2.5 * (s_lo + s_hi);
-    (levels && hi - lo >= min_step && split * 20 >= n).then_some(lo + 0.25 * (hi - lo))
+    let minority = split.min(n - split);
+    if !(levels && hi - lo >= min_step && minority * 20 >= n) {
+        return None;
+    }
+    let q = 0.25 * (hi - lo);
+    // Which level surrounds the region: count the directions each one holds.
+    let cut = border[split - 1];
+    let mut votes = [[0u32; 2]; 72];
+    for (&h, &s) in heights.iter().zip(sectors) {
+        votes[s as usize % 72][(h > cut) as usize] += 1;
+    }
+    let (low_dirs, high_dirs) = votes.iter().fold((0, 0), |(l, u), v| {
+        if v[0] + v[1] == 0 {
+            (l, u)
+        } else if v[0] >= v[1] {
+            (l + 1, u)
+        } else {
+            (l, u + 1)
+        }
+    });
+    Some(if low_dirs >= high_dirs {
+        (f64::NEG_INFINITY, lo + q)
+    } else {
+        (hi - q, f64::INFINITY)
+    })
 }
 
 fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>, FillError> {
@@ -482,24 +586,51 @@ fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>,
 
 #[cfg(test)]
 mod step_tests {
-    use super::step_threshold;
+    use super::step_levels;
 
     #[test]
-    fn two_levels_split_one_level_does_not() {
+    fn two_levels_keep_the_majority_one_level_does_not_split() {
         // A vessel's border: 70 % water at 0 m, 25 % quay at 2.5 m, a few ramp samples.
         let mut b: Vec<f64> = (0..70).map(|i| 0.01 * (i % 3) as f64).collect();
         b.extend((0..25).map(|_| 2.5));
         b.extend([0.6, 1.2, 1.9, 2.2, 0.3]);
-        let t = step_threshold(&mut b, 1.0).expect("two levels");
-        assert!(t > 0.3 && t < 1.0, "{t}");
+        // Water on three sides (sectors 0..54), the quay on one (54..72).
+        let sec = |k: usize, n: usize, from: usize, to: usize| (from + k * (to - from) / n) as u8;
+        let bs: Vec<u8> = (0..b.len())
+            .map(|k| {
+                if b[k] < 1.25 {
+                    sec(k, 75, 0, 54)
+                } else {
+                    sec(k, 25, 54, 72)
+                }
+            })
+            .collect();
+        let (lo, hi) = step_levels(&b, &bs, 1.0).expect("two levels");
+        assert!(lo == f64::NEG_INFINITY && hi > 0.3 && hi < 1.0, "{hi}");
+        // A car on the quay whose shadow reaches over the edge: keep the quay.
+        let mut c: Vec<f64> = (0..80).map(|_| 2.5).collect();
+        c.extend((0..20).map(|i| 0.01 * i as f64));
+        let cs: Vec<u8> = (0..100)
+            .map(|k| {
+                if k < 80 {
+                    sec(k, 80, 0, 62)
+                } else {
+                    sec(k - 80, 20, 62, 72)
+                }
+            })
+            .collect();
+        let (lo, hi) = step_levels(&c, &cs, 1.0).expect("two levels");
+        assert!(hi == f64::INFINITY && lo > 1.5 && lo < 2.5, "{lo}");
         // Sloped ground, even 0..10 m across the border: one level.
         for range in [0.8, 10.0] {
-            let mut s: Vec<f64> = (0..100).map(|i| range * i as f64 / 100.0).collect();
-            assert_eq!(step_threshold(&mut s, 1.0), None, "{range}");
+            let s: Vec<f64> = (0..100).map(|i| range * i as f64 / 100.0).collect();
+            let ss: Vec<u8> = (0..100).map(|k| (k * 72 / 100) as u8).collect();
+            assert_eq!(step_levels(&s, &ss, 1.0), None, "{range}");
         }
-        // A lower level of under 5 % (a few noisy pixels) is not a level.
+        // A level of under 5 % (a few noisy pixels) is not a level.
         let mut n: Vec<f64> = (0..98).map(|_| 2.5).collect();
         n.extend([0.0, 0.0]);
-        assert_eq!(step_threshold(&mut n, 1.0), None);
+        let ns: Vec<u8> = (0..100).map(|k| (k * 72 / 100) as u8).collect();
+        assert_eq!(step_levels(&n, &ns, 1.0), None);
     }
 }

@@ -136,6 +136,8 @@ struct PatchIn {
     rgb: RgbImage,
     height: HeightMap,
     mask: GrayImage,
+    /// segment's instance ids, when the masks folder has them for every patch.
+    instances: Option<deocclude::raster::Gray16Image>,
 }
 
 fn load_patches(
@@ -145,6 +147,10 @@ fn load_patches(
     quiet: bool,
 ) -> Result<Vec<PatchIn>> {
     let n = scene.manifest.grid.patch_size;
+    let with_instances = masks
+        .patches
+        .iter()
+        .all(|p| p.files.contains_key(keys::INSTANCES));
     let pb = deocclude::progress::bar(scene.manifest.patches.len() as u64, "reading", quiet);
     let out = scene
         .manifest
@@ -157,6 +163,24 @@ fn load_patches(
             let rgb = raster::read_rgb(&cpath)?;
             let height = raster::read_exr(&hpath)?;
             let mask = raster::read_gray8(&mpath)?;
+            let instances = if with_instances {
+                let ipath = masks.file(masks_dir, &p.id, keys::INSTANCES)?;
+                let ids = raster::read_gray16(&ipath)?;
+                if ids.dimensions() != mask.dimensions() {
+                    bail!(
+                        "{}: instances of patch {} are {}×{}, its mask is {}×{}",
+                        ipath.display(),
+                        p.id,
+                        ids.width(),
+                        ids.height(),
+                        mask.width(),
+                        mask.height()
+                    );
+                }
+                Some(ids)
+            } else {
+                None
+            };
             for (what, path, w, h) in [
                 ("color", &cpath, rgb.width(), rgb.height()),
                 ("height", &hpath, height.width, height.height),
@@ -176,6 +200,7 @@ fn load_patches(
                 rgb,
                 height,
                 mask,
+                instances,
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -184,6 +209,22 @@ fn load_patches(
 }
 
 /// The owner-rule mosaic of the scene's patches (patches in grid row-major order).
+/// segment's instance ids on the global lattice (owner rule), when every patch has them.
+fn instance_mosaic(grid: &Grid, patches: &[PatchIn]) -> Option<Vec<u16>> {
+    if patches.iter().any(|p| p.instances.is_none()) {
+        return None;
+    }
+    let (gw, gh) = grid.global_size();
+    let mut out = Vec::with_capacity((gw * gh) as usize);
+    for gy in 0..gh as i64 {
+        for gx in 0..gw as i64 {
+            let (i, x, y) = mosaic::locate(grid, gx, gy).expect("inside lattice");
+            out.push(patches[i].instances.as_ref()?.get_pixel(x, y).0[0]);
+        }
+    }
+    Some(out)
+}
+
 fn build_mosaic(grid: &Grid, patches: &[PatchIn]) -> Mosaic {
     let (gw, gh) = grid.global_size();
     let (gw, gh) = (gw as usize, gh as usize);
@@ -275,6 +316,7 @@ fn run_with(args: &Args) -> Result<()> {
     };
     let patches = load_patches(&ordered, &masks, &args.masks, args.quiet)?;
     let mut mos = build_mosaic(&grid, &patches);
+    let regions = instance_mosaic(&grid, &patches);
     let opts = Options {
         height: match args.height_method {
             HeightArg::Harmonic => HeightMethod::Harmonic,
@@ -295,6 +337,7 @@ fn run_with(args: &Args) -> Result<()> {
             NanBorderArg::Ignore => NanBorder::Ignore,
         },
         step_split: (args.step_split > 0.0).then_some(args.step_split),
+        regions: regions.as_deref(),
         height_model: height_model.as_ref(),
         color_model: color_model.as_ref(),
         do_color: true,
