@@ -65,18 +65,18 @@ BAKE_FLAGS     ?=
 SEGMENT_DEPS   ?=
 
 opt = $(if $(strip $(2)),$(1) $(strip $(2)))
-COMMON_FLAGS := $(call opt,--jobs,$(JOBS)) $(if $(QUIET),--quiet)
-BEV_ARGS     := $(call opt,--gsd,$(GSD)) $(call opt,--patch-size,$(PATCH_SIZE)) \
+COMMON_FLAGS = $(call opt,--jobs,$(JOBS)) $(if $(QUIET),--quiet)
+BEV_ARGS     = $(call opt,--gsd,$(GSD)) $(call opt,--patch-size,$(PATCH_SIZE)) \
                 $(call opt,--overlap,$(OVERLAP)) $(call opt,--bounds,$(BOUNDS)) \
                 $(call opt,--up,$(UP)) $(COMMON_FLAGS) $(BEV_FLAGS)
-SEGMENT_ARGS := $(call opt,--backend,$(BACKEND)) $(call opt,--model,$(MODEL)) \
+SEGMENT_ARGS = $(call opt,--backend,$(BACKEND)) $(call opt,--model,$(MODEL)) \
                 $(call opt,--dilate,$(DILATE)) $(call opt,--min-height,$(MIN_HEIGHT)) \
                 $(COMMON_FLAGS) $(SEGMENT_FLAGS)
-INPAINT_ARGS := $(call opt,--color-method,$(COLOR_METHOD)) \
+INPAINT_ARGS = $(call opt,--color-method,$(COLOR_METHOD)) \
                 $(call opt,--height-method,$(HEIGHT_METHOD)) $(COMMON_FLAGS) $(INPAINT_FLAGS)
-REMESH_ARGS  := $(call opt,--merge-distance,$(MERGE_DISTANCE)) $(call opt,--up,$(UP)) \
+REMESH_ARGS  = $(call opt,--merge-distance,$(MERGE_DISTANCE)) $(call opt,--up,$(UP)) \
                 $(COMMON_FLAGS) $(REMESH_FLAGS)
-BAKE_ARGS    := $(call opt,--gutter,$(GUTTER)) $(call opt,--feather,$(FEATHER)) \
+BAKE_ARGS    = $(call opt,--gutter,$(GUTTER)) $(call opt,--feather,$(FEATHER)) \
                 $(COMMON_FLAGS) $(BAKE_FLAGS)
 
 # ONNX Runtime comes from PyPI's wheel (no download at build or run time beyond PyPI).
