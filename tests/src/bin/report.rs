@@ -282,6 +282,8 @@ fn wireframe(
 #[derive(Default)]
 struct Score {
     n: u64,
+    /// Whether heights were scored (an external color-only result has none).
+    heights: bool,
     h_se: f64,
     c_se: f64,
     grad_out: f64,
@@ -295,12 +297,15 @@ impl Score {
         }
         let n = self.n as f64;
         let mse = self.c_se / (n * 3.0);
-        json!({
+        let mut v = json!({
             "pixels": self.n,
-            "height_rmse_m": (self.h_se / n).sqrt(),
             "color_psnr_db": if mse > 0.0 { 10.0 * (255.0f64 * 255.0 / mse).log10() } else { 99.0 },
             "texture_ratio": if self.grad_truth > 0.0 { self.grad_out / self.grad_truth } else { 0.0 },
-        })
+        });
+        if self.heights {
+            v["height_rmse_m"] = json!((self.h_se / n).sqrt());
+        }
+        v
     }
 }
 
@@ -332,7 +337,10 @@ fn score(
     height: Option<&[HeightMap]>,
     truth: &Layers,
 ) -> Score {
-    let mut s = Score::default();
+    let mut s = Score {
+        heights: height.is_some(),
+        ..Score::default()
+    };
     for gr in 0..l.h {
         for gc in 0..l.w {
             if !region(gc, gr) {
