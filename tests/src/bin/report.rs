@@ -536,12 +536,14 @@ fn run(args: Args) -> Result<()> {
         remeshed.is_file(),
         largest_component(&l, &masks),
     ) {
-        let margin = 12;
+        // At most 8 m of the region around its centre, so the mesh cells stay visible.
+        let half = ((8.0 / l.grid.gsd) as u32 / 2).clamp(16, 200);
+        let (cx, cy) = ((bb.0 + bb.2) / 2, (bb.1 + bb.3) / 2);
         let win = (
-            bb.0.saturating_sub(margin),
-            bb.1.saturating_sub(margin),
-            (bb.2 + margin).min(l.w - 1),
-            (bb.3 + margin).min(l.h - 1),
+            cx.saturating_sub(half),
+            cy.saturating_sub(half),
+            (cx + half).min(l.w - 1),
+            (cy + half).min(l.h - 1),
         );
         let (ww, wh) = (win.2 - win.0 + 1, win.3 - win.1 + 1);
         let zoom = (900 / ww.max(wh)).clamp(1, 8);
@@ -555,7 +557,7 @@ fn run(args: Args) -> Result<()> {
         let b = wireframe(&l, &m1, &crop(after_color), win, zoom);
         save(
             "wireframe.png",
-            "Wireframe of the largest masked region: original mesh (left), remeshed (right).",
+            "Wireframe at the centre of the largest masked region: original mesh (left), remeshed (right).",
             &hstack(&a, &b, 8),
         )?;
     }
