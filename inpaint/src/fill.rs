@@ -13,8 +13,8 @@
 //! Boundary rules of the height fill, per component: known heights 4-adjacent to the
 //! component are its Dirichlet boundary. Pixels of *other* masked components inside the
 //! crop are never used as boundary values (they are occluders). A NaN height (no surface)
-//! on the boundary is an error by default ([`NanBorder::Error`]); with
-//! [`NanBorder::Ignore`] such pixels are left out of the stencil (zero-flux boundary) and
+//! on the boundary is left out of the stencil by default ([`NanBorder::Ignore`]: zero-flux
+//! boundary) or refused with [`NanBorder::Error`]; ignored pixels
 //! keep their NaN, since pixels outside the mask are never changed.
 
 use crate::onnx_fill::OnnxFiller;
@@ -88,7 +88,7 @@ impl Default for Options<'_> {
             color: ColorMethod::PatchMatch,
             patchmatch: patchmatch::Params::default(),
             guide_height: None,
-            nan_border: NanBorder::Error,
+            nan_border: NanBorder::Ignore,
             step_split: None,
             regions: None,
             height_model: None,
@@ -557,7 +557,9 @@ fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>,
         rgb[3 * i] = v[0] as f32;
         rgb[3 * i + 1] = v[1] as f32;
         rgb[3 * i + 2] = v[2] as f32;
-        hole[i] = m.mask[p];
+        // No surface (the black background around a mesh) is no source of texture: it is
+        // completed along with the hole and never copied back.
+        hole[i] = m.mask[p] || m.height[p].is_nan();
     }
     let guide = opts.guide_height.map(|k| {
         let g: Vec<f32> = (0..cw * ch).map(|i| m.height[win.global(i, m.w)]).collect();

@@ -265,3 +265,42 @@ fn an_all_masked_patch_is_filled_from_its_neighbours() {
     let (x, y) = (30u32, 30u32);
     assert!((hm.get(x, y) - plane(32 + x, 32 + y)).abs() < 1e-3);
 }
+
+#[test]
+fn no_surface_background_is_no_source_of_color() {
+    // Ground (gray noise) on the left, the black no-surface background of a mesh's
+    // surroundings on the right, and a hole on the edge between them.
+    let (w, h) = (120usize, 80usize);
+    let mut rgb = vec![[0u8; 3]; w * h];
+    let mut height = vec![f32::NAN; w * h];
+    for y in 0..h {
+        for x in 0..70 {
+            let n = ((x * 7919 + y * 104_729) % 41) as u8;
+            rgb[y * w + x] = [110 + n, 112 + n, 108 + n];
+            height[y * w + x] = 1.0;
+        }
+    }
+    let mask: Vec<bool> = (0..w * h)
+        .map(|p| {
+            let (x, y) = ((p % w) as i64, (p / w) as i64);
+            (x - 66).pow(2) + (y - 40).pow(2) < 100 && x < 70
+        })
+        .collect();
+    let mut m = fill::Mosaic {
+        w,
+        h,
+        rgb,
+        height,
+        mask: mask.clone(),
+    };
+    fill::inpaint_mosaic(&mut m, &fill::Options::default()).unwrap();
+    let darkest = (0..w * h)
+        .filter(|&p| mask[p])
+        .map(|p| m.rgb[p].iter().copied().min().unwrap())
+        .min()
+        .unwrap();
+    assert!(
+        darkest >= 100,
+        "a filled pixel is {darkest}: copied from the background"
+    );
+}
