@@ -64,40 +64,20 @@ fn load_scene_layers(scene: &Scene) -> Result<Layers> {
     Ok(Layers { color, height })
 }
 
-fn load_stage_rgb(
+/// File `key` of every scene patch in a stage folder, in the scene's patch order, read
+/// with `read` (one of the `raster::read_*` functions).
+fn load_stage<T>(
     dir: &Path,
     m: &StageManifest,
     scene: &Scene,
     key: &str,
-) -> Result<Vec<RgbImage>> {
+    read: fn(&Path) -> deocclude::Result<T>,
+) -> Result<Vec<T>> {
     scene
         .manifest
         .patches
         .iter()
-        .map(|p| Ok(raster::read_rgb(&m.file(dir, &p.id, key)?)?))
-        .collect()
-}
-
-fn load_stage_gray(
-    dir: &Path,
-    m: &StageManifest,
-    scene: &Scene,
-    key: &str,
-) -> Result<Vec<GrayImage>> {
-    scene
-        .manifest
-        .patches
-        .iter()
-        .map(|p| Ok(raster::read_gray8(&m.file(dir, &p.id, key)?)?))
-        .collect()
-}
-
-fn load_stage_height(dir: &Path, m: &StageManifest, scene: &Scene) -> Result<Vec<HeightMap>> {
-    scene
-        .manifest
-        .patches
-        .iter()
-        .map(|p| Ok(raster::read_exr(&m.file(dir, &p.id, keys::HEIGHT)?)?))
+        .map(|p| Ok(read(&m.file(dir, &p.id, key)?)?))
         .collect()
 }
 
@@ -426,18 +406,24 @@ fn run(args: Args) -> Result<()> {
     let masks_m = StageManifest::open(&masks_dir, "masks", Some(&scene.manifest))?;
     let inp_m = StageManifest::open(&inp_dir, "inpainted", Some(&scene.manifest))?;
     let before = load_scene_layers(&scene)?;
-    let masks = load_stage_gray(&masks_dir, &masks_m, &scene, keys::MASK)?;
+    let masks = load_stage(&masks_dir, &masks_m, &scene, keys::MASK, raster::read_gray8)?;
     let shadow = if masks_m
         .patches
         .iter()
         .all(|p| p.files.contains_key(keys::SHADOW))
     {
-        Some(load_stage_gray(&masks_dir, &masks_m, &scene, keys::SHADOW)?)
+        Some(load_stage(
+            &masks_dir,
+            &masks_m,
+            &scene,
+            keys::SHADOW,
+            raster::read_gray8,
+        )?)
     } else {
         None
     };
-    let inp_color = load_stage_rgb(&inp_dir, &inp_m, &scene, keys::COLOR)?;
-    let inp_height = load_stage_height(&inp_dir, &inp_m, &scene)?;
+    let inp_color = load_stage(&inp_dir, &inp_m, &scene, keys::COLOR, raster::read_rgb)?;
+    let inp_height = load_stage(&inp_dir, &inp_m, &scene, keys::HEIGHT, raster::read_exr)?;
     let l = Lattice::new(&scene);
     let f = l.factor(args.max_width);
 
@@ -573,8 +559,8 @@ fn run(args: Args) -> Result<()> {
         }
         let truth = load_scene_layers(&ts)?;
         let tm = StageManifest::open(&tm_dir, "truth", Some(&scene.manifest))?;
-        let occ = load_stage_gray(&tm_dir, &tm, &scene, "occluders")?;
-        let shd = load_stage_gray(&tm_dir, &tm, &scene, "shadow")?;
+        let occ = load_stage(&tm_dir, &tm, &scene, "occluders", raster::read_gray8)?;
+        let shd = load_stage(&tm_dir, &tm, &scene, "shadow", raster::read_gray8)?;
         let in_occ = |x: u32, y: u32| gray_at(&l, &occ, x, y);
         let in_occ_shd = |x: u32, y: u32| gray_at(&l, &occ, x, y) || gray_at(&l, &shd, x, y);
         let mut add = |name: &str, color: &[RgbImage], height: Option<&[HeightMap]>| {
@@ -594,7 +580,7 @@ fn run(args: Args) -> Result<()> {
         let telea_dir = run.join("telea");
         if telea_dir.join("manifest.json").is_file() {
             let tl = StageManifest::open(&telea_dir, "inpainted", Some(&scene.manifest))?;
-            let c = load_stage_rgb(&telea_dir, &tl, &scene, keys::COLOR)?;
+            let c = load_stage(&telea_dir, &tl, &scene, keys::COLOR, raster::read_rgb)?;
             add("opencv_telea", &c, None);
         }
     }
