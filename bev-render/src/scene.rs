@@ -286,6 +286,7 @@ pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManife
         source,
         origin: mesh.origin,
         crs: None,
+        georef: None,
         bounds: plan.bounds,
         grid: *g,
         height_min: plan.height_min,

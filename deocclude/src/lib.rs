@@ -9,6 +9,7 @@
 
 pub mod error;
 pub mod fsx;
+pub mod geotiff;
 pub mod grid;
 pub mod manifest;
 pub mod mesh;
@@ -16,6 +17,7 @@ pub mod mosaic;
 pub mod onnx;
 pub mod progress;
 pub mod raster;
+pub mod tiles;
 
 pub use error::{Error, Result};
 

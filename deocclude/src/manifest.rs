@@ -107,6 +107,10 @@ pub struct SceneManifest {
     /// Coordinate reference system of the world frame (WKT or `EPSG:n`), when known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub crs: Option<String>,
+    /// Set when the scene was rendered from a GeoTIFF DSM: its transform, size, units and
+    /// nodata ([`crate::geotiff::SceneGeoRef`]), so results can be written back in place.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub georef: Option<crate::geotiff::SceneGeoRef>,
     /// Scene-frame rectangle the user asked for (or the mesh's extent).
     pub bounds: Bounds,
     pub grid: Grid,

@@ -97,6 +97,7 @@ fn write_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, patch: u32) ->
         },
         origin: [0.0; 3],
         crs: None,
+        georef: None,
         bounds,
         grid,
         height_min: 0.0,

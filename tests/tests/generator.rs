@@ -514,6 +514,7 @@ fn fake_scene(dir: &std::path::Path, origin: [f64; 3], b: Bounds, gsd: f64, size
         },
         origin,
         crs: None,
+        georef: None,
         bounds: b,
         grid,
         height_min: 0.0,

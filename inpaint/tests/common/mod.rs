@@ -109,6 +109,7 @@ impl Synthetic<'_> {
             },
             origin: [0.0; 3],
             crs: None,
+            georef: None,
             bounds: Bounds {
                 min_x: 0.0,
                 min_y: 0.0,

@@ -198,6 +198,7 @@ impl Synth {
             },
             origin: [0.0; 3],
             crs: None,
+            georef: None,
             bounds,
             grid,
             height_min: hmin,
