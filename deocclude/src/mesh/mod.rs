@@ -16,6 +16,8 @@
 pub mod glb;
 pub mod gltf_read;
 pub mod obj_read;
+pub mod ply_read;
+pub mod ply_write;
 
 use crate::error::{Error, Result};
 use image::RgbaImage;
@@ -241,25 +243,40 @@ impl Mesh {
     }
 }
 
-/// Reads a mesh by its extension (`.glb`, `.gltf`, `.obj`), applying `up` instead of the
-/// format's default up axis when given, and validates it.
+/// Reads a mesh by its extension (`.glb`, `.gltf`, `.obj`, `.ply`), applying `up`
+/// instead of the format's default up axis ([`default_up`]) when given, and validates it.
 pub fn load(path: &Path, up: Option<UpAxis>, limits: &MeshLimits) -> Result<Mesh> {
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
     let mesh = match ext.as_str() {
+        // A 3D Tiles tileset (`tileset.json` or its folder): its finest level of detail.
+        _ if crate::tiles::is_tileset(path) => crate::tiles::load_finest(path, up, limits)?,
         "glb" | "gltf" => gltf_read::load(path, up.unwrap_or(UpAxis::Y), limits)?,
         "obj" => obj_read::load(path, up.unwrap_or(UpAxis::Z), limits)?,
+        "ply" => ply_read::load(path, up.unwrap_or(UpAxis::Z), limits)?,
         _ => {
             return Err(Error::invalid(format!(
-                "{}: unknown mesh format (expected .glb, .gltf or .obj)",
+                "{}: unknown mesh format (expected .glb, .gltf, .obj or .ply)",
                 path.display()
             )));
         }
     };
     mesh.validate(path)?;
     Ok(mesh)
+}
+
+/// The up axis a mesh file is read with when none is given, by extension: Y for glTF,
+/// Z for OBJ and PLY (and anything else).
+pub fn default_up(path: &Path) -> UpAxis {
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("glb" | "gltf") => UpAxis::Y,
+        _ => UpAxis::Z,
+    }
 }
 
 /// Converts a point from a file's axes to the scene frame (Z up).
