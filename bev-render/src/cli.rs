@@ -1,8 +1,10 @@
 //! The command line.
 
+use crate::dsm::{self, DsmOptions};
 use crate::scene::{self, GsdSource, RenderOptions};
 use anyhow::{Context, Result};
-use clap::{Parser, ValueEnum};
+use clap::{ArgGroup, Parser, ValueEnum};
+use deocclude::geotiff::Unit;
 use deocclude::grid::Bounds;
 use deocclude::manifest::SourceInfo;
 use deocclude::mesh::{self, MeshLimits, UpAxis};
@@ -17,24 +19,68 @@ pub enum Up {
     Z,
 }
 
+/// A length unit of a GeoTIFF's CRS axes or values.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum UnitArg {
+    /// Metre.
+    M,
+    /// International foot (0.3048 m).
+    Ft,
+    /// US survey foot (1200/3937 m).
+    UsFt,
+}
+
+impl From<UnitArg> for Unit {
+    fn from(u: UnitArg) -> Unit {
+        match u {
+            UnitArg::M => Unit::M,
+            UnitArg::Ft => Unit::Ft,
+            UnitArg::UsFt => Unit::UsFt,
+        }
+    }
+}
+
 /// Render a textured mesh top-down (orthographic) into overlapping BEV patches: color,
 /// exact height (EXR f32 and 16-bit TIFF) and coverage per patch, plus manifest.json.
+/// Or, with --dsm, a GeoTIFF DSM (and --ortho orthophoto) on a grid aligned with the DSM's
+/// pixels, so the height patches are the DSM's values in metres (docs/geotiff.md).
 #[derive(Debug, Parser)]
 #[command(
     name = "bev-render",
     version,
+    group(ArgGroup::new("input").required(true).args(["mesh", "dsm"])),
     after_help = "Examples:
   bev-render --mesh port.glb --out scene
   bev-render --mesh lot.glb --out scene --gsd 0.25 --patch-size 1024 --overlap 0.5
   bev-render --mesh tile.obj --out scene --bounds 0,0,500,300 --up z --jobs 2 --quiet
   bev-render --mesh cleaned.glb --like scene --out after   # same grid as scene/
+  bev-render --dsm dsm.tif --ortho ortho.tif --out scene --patch-size 512
+  bev-render --dsm dsm.tif --out scene --z-unit ft --crs-wkt dsm-srs.wkt
 
 The output folder is written only when complete: on error it is left as it was."
 )]
 pub struct Cli {
     /// Input mesh: .glb, .gltf (external or embedded buffers/images) or .obj (+ .mtl).
     #[arg(long, value_name = "FILE")]
-    pub mesh: PathBuf,
+    pub mesh: Option<PathBuf>,
+    /// Input DSM instead of a mesh: a one-band GeoTIFF (int or float; none, LZW, Deflate
+    /// or PackBits; strips or tiles). The grid follows its pixels; --gsd resamples.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["like", "up"])]
+    pub dsm: Option<PathBuf>,
+    /// Orthophoto GeoTIFF (RGB, 8/16-bit) for the color patches of a --dsm scene, resampled
+    /// bilinearly in its own georeferencing; default: a hillshade of the DSM.
+    #[arg(long, value_name = "FILE", requires = "dsm")]
+    pub ortho: Option<PathBuf>,
+    /// Horizontal unit of the DSM's CRS, when its GeoKeys do not say (or say wrong).
+    #[arg(long, value_enum, requires = "dsm")]
+    pub xy_unit: Option<UnitArg>,
+    /// Unit of the DSM's values; default VerticalUnitsGeoKey, else the horizontal unit.
+    #[arg(long, value_enum, requires = "dsm")]
+    pub z_unit: Option<UnitArg>,
+    /// The DSM's CRS as WKT (.wkt/.prj file) for the manifest, when the GeoKeys name no
+    /// EPSG code; `<dsm>.prj`/`<dsm>.wkt` beside the DSM are read by default.
+    #[arg(long, value_name = "FILE", requires = "dsm")]
+    pub crs_wkt: Option<PathBuf>,
     /// Output scene folder (replaced as a whole when the render succeeds).
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -103,20 +149,26 @@ pub fn run_with(cli: Cli) -> Result<()> {
         pool = pool.num_threads(j);
     }
     let pool = pool.build().context("cannot start the worker threads")?;
+    if let Some(dsm) = &cli.dsm {
+        return pool.install(|| run_dsm(&cli, dsm, bounds, t0));
+    }
+    let Some(mesh_path) = cli.mesh.clone() else {
+        anyhow::bail!("pass --mesh FILE or --dsm FILE");
+    };
     let up = cli.up.map(|u| match u {
         Up::Y => UpAxis::Y,
         Up::Z => UpAxis::Z,
     });
-    let format = format_of(&cli.mesh);
-    let mesh = pool.install(|| mesh::load(&cli.mesh, up, &MeshLimits::default()))?;
+    let format = format_of(&mesh_path);
+    let mesh = pool.install(|| mesh::load(&mesh_path, up, &MeshLimits::default()))?;
     let up_used = up.unwrap_or(if format == "obj" {
         UpAxis::Z
     } else {
         UpAxis::Y
     });
     let source = SourceInfo {
-        path: cli.mesh.display().to_string(),
-        sha256: deocclude::fsx::sha256_file(&cli.mesh)?,
+        path: mesh_path.display().to_string(),
+        sha256: deocclude::fsx::sha256_file(&mesh_path)?,
         format,
         up_axis: up_used.as_str().into(),
     };
@@ -133,7 +185,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
         if m.origin != mesh.origin {
             anyhow::bail!(
                 "{}: origin {:?} differs from the scene's {:?} in {}: --like needs the same frame",
-                cli.mesh.display(),
+                mesh_path.display(),
                 mesh.origin,
                 m.origin,
                 like.display()
@@ -181,6 +233,65 @@ pub fn run_with(cli: Cli) -> Result<()> {
             stats.bytes_written as f64 / 1e6,
             secs,
             stats.pixels as f64 / 1e6 / secs
+        );
+    }
+    Ok(())
+}
+
+fn run_dsm(cli: &Cli, dsm: &Path, bounds: Option<Bounds>, t0: Instant) -> Result<()> {
+    let crs_wkt = cli
+        .crs_wkt
+        .as_deref()
+        .map(|p| {
+            std::fs::read_to_string(p)
+                .map(|s| s.trim().to_string())
+                .with_context(|| format!("{}: cannot read the WKT", p.display()))
+        })
+        .transpose()?;
+    let opts = DsmOptions {
+        dsm: dsm.to_path_buf(),
+        ortho: cli.ortho.clone(),
+        gsd: cli.gsd,
+        patch_size: cli.patch_size,
+        overlap: cli.overlap,
+        bounds,
+        xy_unit: cli.xy_unit.map(Unit::from),
+        z_unit: cli.z_unit.map(Unit::from),
+        crs_wkt,
+        quiet: cli.quiet,
+    };
+    let (m, st) = dsm::render_dsm(&opts, &cli.out)?;
+    if !cli.quiet {
+        let g = &m.grid;
+        let r = m.georef.as_ref().expect("a DSM scene has a georef");
+        eprintln!(
+            "bev-render: DSM {}×{} ({} nodata px; units xy {} [{}], z {} [{}]{}) → {} patches \
+             ({}×{}) of {}² px at {} m/px ({}), height {:.3}..{:.3} m → {} ({:.1} MB) in {:.2} s",
+            st.dsm_size.0,
+            st.dsm_size.1,
+            st.nodata_pixels,
+            r.xy_unit.as_str(),
+            r.xy_unit_source,
+            r.z_unit.as_str(),
+            r.z_unit_source,
+            st.ortho_size
+                .map(|(w, h)| format!("; ortho {w}×{h}"))
+                .unwrap_or_else(|| "; hillshade color".into()),
+            m.patches.len(),
+            g.cols,
+            g.rows,
+            g.patch_size,
+            g.gsd,
+            if st.aligned {
+                "aligned with the DSM pixels"
+            } else {
+                "resampled"
+            },
+            m.height_min,
+            m.height_max,
+            cli.out.display(),
+            st.bytes_written as f64 / 1e6,
+            t0.elapsed().as_secs_f64()
         );
     }
     Ok(())

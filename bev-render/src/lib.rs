@@ -17,11 +17,13 @@
 //! [`render_scene`] does the whole folder exactly as the command line does.
 
 mod cli;
+pub mod dsm;
 pub mod raster;
 pub mod scene;
 pub mod texture;
 
 pub use cli::{Cli, run, run_with};
+pub use dsm::{DsmOptions, DsmStats, render_dsm};
 pub use raster::{Bins, DrawOptions, PatchRaster, Renderer};
 pub use scene::{
     GsdSource, Plan, RenderOptions, RenderStats, derive_gsd, plan, render_plan, render_scene,

@@ -648,7 +648,7 @@ fn georef(path: &Path, tags: &[(u16, TagValue)]) -> Result<Option<GeoRef>> {
     } else {
         return Ok(None);
     };
-    if !t.iter().all(|v| v.is_finite()) || !(t[1] > 0.0) || !(t[5] < 0.0) {
+    if !t.iter().all(|v| v.is_finite()) || t[1] <= 0.0 || t[5] >= 0.0 {
         return Err(bad(format!(
             "pixel size {} × {} is not a north-up raster (x must grow east, y south, both non-zero)",
             t[1], -t[5]
