@@ -11,6 +11,7 @@
 //!    in the root `extras` (`docs/remesh.md`).
 
 pub mod atlas;
+pub mod dsm;
 pub mod fxhash;
 pub mod geometry;
 pub mod inputs;
@@ -53,8 +54,18 @@ pub enum Up {
 #[command(name = "remesh", version, after_help = EXAMPLES)]
 pub struct Args {
     /// The mesh the scene was rendered from (.glb, .gltf or .obj).
-    #[arg(long)]
+    #[arg(
+        long,
+        required_unless_present = "dsm",
+        default_value = "-",
+        hide_default_value = true
+    )]
     pub mesh: PathBuf,
+    /// Instead of a mesh: the GeoTIFF DSM the scene was rendered from (bev-render --dsm).
+    /// Writes the cleaned DSM to --out (.tif): inpainted heights inside the mask, the
+    /// input's samples bit for bit outside, same georeferencing (docs/geotiff.md).
+    #[arg(long, value_name = "FILE", conflicts_with = "mesh")]
+    pub dsm: Option<PathBuf>,
     /// Up axis of the mesh file (default: y for glTF, z for OBJ), as given to bev-render.
     #[arg(long, value_enum)]
     pub up: Option<Up>,
@@ -254,6 +265,12 @@ fn summary(r: &Report, out: &Path) -> String {
 
 /// Runs the stage with parsed arguments; returns the report it wrote.
 pub fn run_args(args: &Args) -> anyhow::Result<Report> {
+    if let Some(d) = &args.dsm {
+        bail!(
+            "--dsm {}: a DSM remesh has no mesh report; call remesh::dsm::run",
+            d.display()
+        );
+    }
     let t_all = Instant::now();
     if !(args.merge_distance.is_finite() && args.merge_distance > 0.0) {
         bail!(
@@ -367,5 +384,20 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
 /// Entry point of the binary.
 pub fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    if let Some(d) = &args.dsm {
+        let pool = dsm::pool(args.jobs)?;
+        return pool.install(|| {
+            dsm::run(
+                d,
+                &args.scene,
+                &args.masks,
+                &args.inpainted,
+                &args.out,
+                args.force,
+                args.quiet,
+            )
+            .map(|_| ())
+        });
+    }
     run_args(&args).map(|_| ())
 }

@@ -39,6 +39,7 @@ impl Fixture {
     pub fn args(&self) -> remesh::Args {
         remesh::Args {
             mesh: self.mesh_path.clone(),
+            dsm: None,
             up: None,
             scene: self.scene.clone(),
             masks: self.masks.clone(),
