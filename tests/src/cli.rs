@@ -87,6 +87,39 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Writes the port as a 3D Tiles 1.1 tileset in OUT (replaced as a whole): a coarse
+    /// root tile over four full-resolution quadrant tiles, GLB content (or --b3dm), an ENU
+    /// root transform at --at. Example: gen-scene tileset --preset test --out out/tiles
+    Tileset {
+        /// Output folder (tileset.json, content/*.glb).
+        #[arg(long)]
+        out: PathBuf,
+        /// Parameter set, as for the meshes.
+        #[arg(long, value_enum, default_value_t = PresetArg::Demo)]
+        preset: PresetArg,
+        /// Random seed of the layout and the textures.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Scene centre as LAT,LON,HEIGHT (degrees, degrees, metres above the WGS84
+        /// ellipsoid; default 53.5407,9.9190,40: the port of Hamburg).
+        #[arg(long, value_parser = parse_at)]
+        at: Option<[f64; 3]>,
+        /// Grid posts skipped by the coarse root tile.
+        #[arg(long, default_value_t = 4)]
+        coarse_step: usize,
+        /// Write legacy b3dm content (with RTC_CENTER) instead of GLB.
+        #[arg(long)]
+        b3dm: bool,
+    },
+}
+
+fn parse_at(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{s:?}: expected LAT,LON,HEIGHT"))?;
+    <[f64; 3]>::try_from(v).map_err(|_| format!("{s:?}: expected LAT,LON,HEIGHT"))
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -189,6 +222,43 @@ pub fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         None => generate(cli.generation),
+        Some(Command::Tileset {
+            out,
+            preset,
+            seed,
+            at,
+            coarse_step,
+            b3dm,
+        }) => {
+            let preset = match preset {
+                PresetArg::Test => Preset::Test,
+                PresetArg::Demo => Preset::Demo,
+                PresetArg::Bench => Preset::Bench,
+            };
+            let t0 = Instant::now();
+            let scene = port::generate(&PortParams::preset(preset, seed))?;
+            let mut p = crate::tiles::TilesetParams {
+                coarse_step,
+                b3dm,
+                ..Default::default()
+            };
+            if let Some([lat, lon, h]) = at {
+                (p.lat_deg, p.lon_deg, p.height) = (lat, lon, h);
+            }
+            let s = crate::tiles::write_tileset(&scene, &out, &p)?;
+            eprintln!(
+                "gen-scene tileset: {} seed {seed}: {} tiles on {} levels, vertices {:?}, \
+                 root geometric error {:.2} m → {} ({:.2} s)",
+                preset.as_str(),
+                s.tiles,
+                s.levels,
+                s.vertices,
+                s.root_geometric_error,
+                out.join("tileset.json").display(),
+                t0.elapsed().as_secs_f64()
+            );
+            Ok(())
+        }
         Some(Command::TruthMasks {
             port,
             scene,

@@ -4,3 +4,4 @@
 pub mod cli;
 pub mod noise;
 pub mod port;
+pub mod tiles;
