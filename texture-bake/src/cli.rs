@@ -46,8 +46,19 @@ to texture-bake.json beside the output GLB."
 )]
 pub struct Cli {
     /// Mesh to bake into (.glb, .gltf, .obj): the original or remesh's output.
-    #[arg(long, value_name = "FILE")]
+    #[arg(
+        long,
+        value_name = "FILE",
+        required_unless_present = "ortho",
+        default_value = "-",
+        hide_default_value = true
+    )]
     pub mesh: PathBuf,
+    /// Instead of a mesh: the orthophoto GeoTIFF of a `bev-render --dsm --ortho` scene.
+    /// Writes the cleaned orthophoto to --out (.tif): inpainted color inside the mask
+    /// (feathered), the input's pixels bit for bit outside, same georeferencing.
+    #[arg(long, value_name = "FILE", conflicts_with = "mesh")]
+    pub ortho: Option<PathBuf>,
     /// Scene folder written by bev-render (manifest.json).
     #[arg(long, value_name = "DIR")]
     pub scene: PathBuf,
@@ -106,6 +117,21 @@ pub fn run() -> Result<()> {
 pub fn run_with(cli: Cli) -> Result<()> {
     if !(cli.feather.is_finite() && cli.feather >= 0.0) {
         bail!("--feather must be a number ≥ 0, got {}", cli.feather);
+    }
+    if let Some(ortho) = &cli.ortho {
+        let pool = pool(cli.jobs)?;
+        return pool.install(|| {
+            crate::ortho::run(
+                ortho,
+                &cli.scene,
+                &cli.masks,
+                &cli.inpainted,
+                &cli.out,
+                cli.feather,
+                cli.quiet,
+            )
+            .map(|_| ())
+        });
     }
     if cli.gutter > 64 {
         bail!("--gutter {} is absurd (at most 64 texels)", cli.gutter);
@@ -239,4 +265,15 @@ fn record(role: &'static str, path: &Path) -> Result<InputRecord> {
         path: path.display().to_string(),
         sha256: deocclude::fsx::sha256_file(path).map_err(flat)?,
     })
+}
+
+fn pool(jobs: Option<usize>) -> Result<rayon::ThreadPool> {
+    let mut pool = rayon::ThreadPoolBuilder::new();
+    if let Some(j) = jobs {
+        if j == 0 {
+            bail!("--jobs must be at least 1");
+        }
+        pool = pool.num_threads(j);
+    }
+    pool.build().context("cannot start the worker threads")
 }

@@ -16,6 +16,7 @@ pub mod cli;
 pub mod fold;
 pub mod inputs;
 pub mod maskfield;
+pub mod ortho;
 pub mod uvraster;
 
 pub use bake::{Bev, Params, Stats, bake};
