@@ -458,7 +458,7 @@ impl Builder {
             let path = fsx::safe_join(&file_dir, uri_path, file_path)?;
             let rel = format!("{file_rel_dir}{}", uri_path.trim_start_matches("./"));
             let cv = match c.get("boundingVolume") {
-                Some(b) => Some(parse_volume(Some(b), file_path, &format!("{cptr}"))?),
+                Some(b) => Some(parse_volume(Some(b), file_path, &cptr)?),
                 None => None,
             };
             let kind = sniff(&path)?;

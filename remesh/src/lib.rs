@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod inputs;
 pub mod merge;
 pub mod output;
+pub mod tiles;
 pub mod topology;
 
 use anyhow::{Context, bail};
@@ -384,6 +385,9 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
 /// Entry point of the binary.
 pub fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    if deocclude::tiles::is_tileset(&args.mesh) {
+        return tiles::run(&args).map(|_| ());
+    }
     if let Some(d) = &args.dsm {
         let pool = dsm::pool(args.jobs)?;
         return pool.install(|| {
