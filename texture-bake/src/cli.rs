@@ -136,6 +136,9 @@ pub fn run_with(cli: Cli) -> Result<()> {
     if cli.gutter > 64 {
         bail!("--gutter {} is absurd (at most 64 texels)", cli.gutter);
     }
+    if deocclude::tiles::is_tileset(&cli.mesh) {
+        return pool(cli.jobs)?.install(|| crate::tiles::run(&cli).map(|_| ()));
+    }
     let ext_ok = cli
         .out
         .extension()

@@ -17,6 +17,7 @@ pub mod fold;
 pub mod inputs;
 pub mod maskfield;
 pub mod ortho;
+pub mod tiles;
 pub mod uvraster;
 
 pub use bake::{Bev, Params, Stats, bake};
