@@ -1174,7 +1174,8 @@ fn transform_mesh(mesh: &Mesh, m: &DMat4, origin: [f64; 3]) -> Mesh {
     out
 }
 
-/// Concatenates meshes that share a frame into one (materials and images renumbered).
+/// Concatenates meshes that share a frame into one (identical images and materials kept
+/// once, the rest renumbered).
 /// Meshes with another origin than the first are re-expressed relative to it.
 pub fn merge(meshes: Vec<Mesh>) -> Mesh {
     let mut out = Mesh::default();
@@ -1186,16 +1187,36 @@ pub fn merge(meshes: Vec<Mesh>) -> Mesh {
         if m.origin != out.origin {
             m = transform_mesh(&m, &DMat4::IDENTITY, out.origin);
         }
-        let (mbase, ibase) = (out.materials.len(), out.images.len());
-        for mut mat in m.materials {
-            if let Some(t) = &mut mat.base_color_texture {
-                t.image += ibase;
-            }
-            out.materials.push(mat);
-        }
-        out.images.extend(m.images);
+        // Tiles often share textures and materials: keep one copy of each.
+        let images: Vec<usize> = m
+            .images
+            .into_iter()
+            .map(|img| match out.images.iter().position(|o| *o == img) {
+                Some(i) => i,
+                None => {
+                    out.images.push(img);
+                    out.images.len() - 1
+                }
+            })
+            .collect();
+        let materials: Vec<usize> = m
+            .materials
+            .into_iter()
+            .map(|mut mat| {
+                if let Some(t) = &mut mat.base_color_texture {
+                    t.image = images[t.image];
+                }
+                match out.materials.iter().position(|o| *o == mat) {
+                    Some(i) => i,
+                    None => {
+                        out.materials.push(mat);
+                        out.materials.len() - 1
+                    }
+                }
+            })
+            .collect();
         for mut p in m.primitives {
-            p.material = p.material.map(|i| i + mbase);
+            p.material = p.material.map(|i| materials[i]);
             out.primitives.push(p);
         }
     }
