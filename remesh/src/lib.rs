@@ -54,7 +54,9 @@ pub enum Up {
 #[derive(Debug, Clone, Parser)]
 #[command(name = "remesh", version, after_help = EXAMPLES)]
 pub struct Args {
-    /// The mesh the scene was rendered from (.glb, .gltf or .obj).
+    /// The mesh the scene was rendered from (.glb, .gltf, .obj or .ply). Vertex-colored
+    /// meshes without a texture keep COLOR_0: vertices inside the mask take the
+    /// inpainted color.
     #[arg(
         long,
         required_unless_present = "dsm",
@@ -67,7 +69,8 @@ pub struct Args {
     /// input's samples bit for bit outside, same georeferencing (docs/geotiff.md).
     #[arg(long, value_name = "FILE", conflicts_with = "mesh")]
     pub dsm: Option<PathBuf>,
-    /// Up axis of the mesh file (default: y for glTF, z for OBJ), as given to bev-render.
+    /// Up axis of the mesh file (default: y for glTF, z for OBJ and PLY), as given to
+    /// bev-render.
     #[arg(long, value_enum)]
     pub up: Option<Up>,
     /// Scene folder written by bev-render (manifest.json, color/, height/ …).
@@ -249,7 +252,7 @@ fn summary(r: &Report, out: &Path) -> String {
         .collect();
     format!(
         "remesh: {} vertices moved, {} merged, {} triangles removed ({} → {} touching the mask), \
-         boundary edges {} → {}, atlas {} crop(s) on [{}], {:.2} s → {}",
+         boundary edges {} → {}, atlas {} crop(s) on [{}]{}, {:.2} s → {}",
         g.points_moved,
         g.points_merged,
         r.triangles_removed,
@@ -259,6 +262,14 @@ fn summary(r: &Report, out: &Path) -> String {
         g.boundary_edges_after,
         r.output.atlas_crops,
         pages.join(", "),
+        if r.output.vertex_color_primitives > 0 {
+            format!(
+                ", {} vertex color(s) inpainted in {} COLOR_0 primitive(s)",
+                r.output.vertices_recolored, r.output.vertex_color_primitives
+            )
+        } else {
+            String::new()
+        },
         r.timing.total_s,
         out.display()
     )

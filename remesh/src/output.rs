@@ -2,6 +2,13 @@
 //! primitives whose material shows the inpainted orthophoto atlas through `TEXCOORD_1`,
 //! the others stay in their primitive with their material, and the blend mask is stored
 //! as a texture described in the root `extras` (see `docs/remesh.md`).
+//!
+//! Primitives colored by `COLOR_0` without a base color texture (PLY meshes from COLMAP
+//! and OpenMVS, OBJ with vertex colors) get no atlas: the paper's color write-back is
+//! texture-based, and its equivalent for a colored mesh is the vertex color. Every vertex
+//! inside the mask takes the inpainted color at its (new) position, sRGB → linear, alpha
+//! kept; every other vertex keeps its color bit for bit, and the triangles stay in their
+//! primitive with their material.
 
 use crate::atlas::{self, Atlas};
 use crate::geometry::GeometryOutput;
@@ -39,6 +46,64 @@ pub struct OutputStats {
     pub atlas_coarse_crops: usize,
     pub vertices_out: usize,
     pub triangles_out: usize,
+    /// Primitives colored by `COLOR_0` without a texture (kept out of the atlas).
+    pub vertex_color_primitives: usize,
+    /// Their vertices inside the mask that took the inpainted color.
+    pub vertices_recolored: usize,
+}
+
+/// Is `prim` colored by `COLOR_0` alone (no base color texture)?
+pub fn vertex_colored(mesh: &Mesh, prim: &Primitive) -> bool {
+    prim.colors.is_some()
+        && prim
+            .material
+            .and_then(|m| mesh.materials.get(m))
+            .is_none_or(|m| m.base_color_texture.is_none())
+}
+
+/// sRGB byte value (as f32, 0-255) → linear.
+fn srgb_to_linear(c: f32) -> f32 {
+    let c = (c / 255.0).clamp(0.0, 1.0);
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// `COLOR_0` of a vertex-colored primitive with the inpainted color on the vertices
+/// inside the mask; returns the colors and how many changed.
+fn recolor(
+    prim: &Primitive,
+    g: &GeometryOutput,
+    pi: usize,
+    s: &Sampler<'_>,
+) -> (Vec<[f32; 4]>, usize) {
+    let cs = prim.colors.as_ref().expect("vertex-colored primitive");
+    let out: Vec<([f32; 4], bool)> = cs
+        .par_iter()
+        .enumerate()
+        .map(|(v, &c)| {
+            if !g.in_mask[pi][v] {
+                return (c, false);
+            }
+            let p = g.positions[pi][v];
+            match s.rgb(p[0] as f64, p[1] as f64) {
+                Some(rgb) => (
+                    [
+                        srgb_to_linear(rgb[0]),
+                        srgb_to_linear(rgb[1]),
+                        srgb_to_linear(rgb[2]),
+                        c[3],
+                    ],
+                    true,
+                ),
+                None => (c, false),
+            }
+        })
+        .collect();
+    let n = out.iter().filter(|x| x.1).count();
+    (out.into_iter().map(|x| x.0).collect(), n)
 }
 
 /// Tiles of `TILE`² global pixels that hold at least one masked pixel: lets the footprint
@@ -176,8 +241,19 @@ pub fn assemble(
     s: &Sampler<'_>,
     params: &AtlasParams,
 ) -> (Mesh, OutputStats) {
-    let touch = touching(mesh, g, s);
+    let mut touch = touching(mesh, g, s);
     let mut stats = OutputStats::default();
+    // Vertex-colored primitives: no atlas, the inpainted color goes into COLOR_0.
+    let mut colors: Vec<Option<Vec<[f32; 4]>>> = vec![None; mesh.primitives.len()];
+    for (pi, prim) in mesh.primitives.iter().enumerate() {
+        if vertex_colored(mesh, prim) {
+            let (c, n) = recolor(prim, g, pi, s);
+            colors[pi] = Some(c);
+            stats.vertex_color_primitives += 1;
+            stats.vertices_recolored += n;
+            touch[pi].iter_mut().for_each(|t| *t = false);
+        }
+    }
 
     // Groups of atlas triangles connected through final points.
     let npoints = g
@@ -322,8 +398,9 @@ pub fn assemble(
             .filter(|&t| g.alive[pi][t] && !touch[pi][t])
             .collect();
         if !tris.is_empty() {
+            let cs = colors[pi].as_deref().or(prim.colors.as_deref());
             out.primitives
-                .push(subset(prim, g, pi, &tris, None, &atlas, s));
+                .push(subset(prim, cs, g, pi, &tris, None, &atlas, s));
         }
     }
     let mut page_images = vec![];
@@ -383,7 +460,16 @@ pub fn assemble(
         };
         let tris: Vec<usize> = list.iter().map(|&(t, _)| t).collect();
         let crop_list: Vec<usize> = list.iter().map(|&(_, k)| crop_of[k]).collect();
-        let mut p = subset(prim, g, pi, &tris, Some(&crop_list), &atlas, s);
+        let mut p = subset(
+            prim,
+            prim.colors.as_deref(),
+            g,
+            pi,
+            &tris,
+            Some(&crop_list),
+            &atlas,
+            s,
+        );
         p.material = Some(mat);
         source_materials.push(prim.material);
         atlas_prims.push(out.primitives.len());
@@ -429,9 +515,12 @@ pub fn assemble(
 /// used vertices in their original order. Unchanged vertices are copied bit for bit;
 /// changed vertices with identical attributes (merged points) become one. With `crops`
 /// (one per triangle), `TEXCOORD_1` points into the atlas, vertices are split per crop and
-/// `COLOR_0` is dropped (glTF would multiply the atlas by it).
+/// `COLOR_0` is dropped (glTF would multiply the atlas by it); without, `colors` (the
+/// primitive's, or its recolored `COLOR_0`) is used.
+#[allow(clippy::too_many_arguments)]
 fn subset(
     prim: &Primitive,
+    colors: Option<&[[f32; 4]]>,
     g: &GeometryOutput,
     pi: usize,
     tris: &[usize],
@@ -449,7 +538,7 @@ fn subset(
             return i;
         }
         let i = if g.changed[pi][v as usize] {
-            let key = attr_key(prim, g, pi, v, c);
+            let key = attr_key(prim, colors, g, pi, v, c);
             *dedup.entry(key).or_insert_with(|| {
                 order.push((v, c));
                 order.len() as u32 - 1
@@ -523,10 +612,7 @@ fn subset(
                 .uv1
                 .as_ref()
                 .map(|uv| order.iter().map(|&(v, _)| uv[v as usize]).collect()),
-            colors: prim
-                .colors
-                .as_ref()
-                .map(|cs| order.iter().map(|&(v, _)| cs[v as usize]).collect()),
+            colors: colors.map(|cs| order.iter().map(|&(v, _)| cs[v as usize]).collect()),
             indices,
             material: prim.material,
         },
@@ -534,7 +620,14 @@ fn subset(
 }
 
 /// Every attribute's bits, for merging changed vertices that became identical.
-fn attr_key(prim: &Primitive, g: &GeometryOutput, pi: usize, v: u32, c: u32) -> Vec<u32> {
+fn attr_key(
+    prim: &Primitive,
+    colors: Option<&[[f32; 4]]>,
+    g: &GeometryOutput,
+    pi: usize,
+    v: u32,
+    c: u32,
+) -> Vec<u32> {
     let i = v as usize;
     let mut k = Vec::with_capacity(16);
     k.push(c);
@@ -548,7 +641,7 @@ fn attr_key(prim: &Primitive, g: &GeometryOutput, pi: usize, v: u32, c: u32) -> 
     if let Some(uv) = &prim.uv1 {
         k.extend(uv[i].map(f32::to_bits));
     }
-    if let Some(cs) = &prim.colors {
+    if let Some(cs) = colors {
         k.extend(cs[i].map(f32::to_bits));
     }
     k
