@@ -89,6 +89,11 @@ pub struct Stats {
     /// `remesh` atlas primitives folded back to their original material.
     pub atlas_primitives_folded: usize,
     pub masked_bev_pixels: u64,
+    /// Primitives colored by `COLOR_0` without a texture: the inpainted color is blended
+    /// into their vertex colors instead.
+    pub vertex_color_primitives: usize,
+    /// Their vertices inside the mask that took (some of) the inpainted color.
+    pub vertices_recolored: usize,
 }
 
 /// A triangle to bake into one image.
@@ -214,13 +219,24 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
             t.wrap_t,
         ))
     };
-    if out.primitives.iter().all(|p| p.uv0.is_none()) {
+    // Colored by COLOR_0 alone: no texture to bake into, the vertex colors take the
+    // inpainted color instead (what remesh writes too, so baking remesh output again
+    // changes nothing).
+    let vertex_colored = |m: &Mesh, pi: usize| {
+        let p = &m.primitives[pi];
+        p.colors.is_some()
+            && p.material
+                .and_then(|mi| m.materials.get(mi))
+                .is_none_or(|mat| mat.base_color_texture.is_none())
+    };
+    let any_vertex_colored = (0..out.primitives.len()).any(|pi| vertex_colored(&out, pi));
+    if !any_vertex_colored && out.primitives.iter().all(|p| p.uv0.is_none()) {
         return Err(Error::invalid(
             "the mesh has no texture coordinates (TEXCOORD_0): texture-bake needs a UV-mapped, \
              textured mesh",
         ));
     }
-    if (0..out.primitives.len()).all(|pi| texture_of(&out, pi).is_none()) {
+    if !any_vertex_colored && (0..out.primitives.len()).all(|pi| texture_of(&out, pi).is_none()) {
         return Err(Error::invalid(
             "the mesh has no base color texture on its UV-mapped primitives: there is no \
              texture to bake into",
@@ -258,7 +274,7 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
         .collect();
     for (pi, t) in touched.iter().enumerate() {
         let n = t.iter().filter(|&&x| x).count();
-        if n > 0 && texture_of(&out, pi).is_none() {
+        if n > 0 && texture_of(&out, pi).is_none() && !vertex_colored(&out, pi) {
             let p = &out.primitives[pi];
             let why = if p.uv0.is_none() {
                 "has no TEXCOORD_0"
@@ -269,6 +285,37 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
                 "primitive {pi} {why}, but {n} of its triangles touch the mask: cannot bake \
                  the inpainted color into it"
             )));
+        }
+    }
+
+    for pi in 0..out.primitives.len() {
+        if vertex_colored(&out, pi) {
+            stats.vertex_color_primitives += 1;
+            let p = &mut out.primitives[pi];
+            let cs = p.colors.as_mut().expect("vertex-colored primitive");
+            stats.vertices_recolored += cs
+                .par_iter_mut()
+                .zip(&p.positions)
+                .map(|(c, &pos)| {
+                    let q = world(pos);
+                    let w = bev.mask.weight(q[0], q[1]);
+                    if w <= 0.0 {
+                        return 0;
+                    }
+                    let Some(rgb) = mosaic::sample_rgb(bev.grid(), &bev.colors, q[0], q[1]) else {
+                        return 0;
+                    };
+                    for k in 0..3 {
+                        let target = srgb_to_linear(rgb[k]);
+                        c[k] = if w >= 1.0 {
+                            target
+                        } else {
+                            c[k] + w * (target - c[k])
+                        };
+                    }
+                    1
+                })
+                .sum::<usize>();
         }
     }
 

@@ -45,7 +45,9 @@ The report (texels and triangles baked, cross-chart triangles, time) goes to std
 to texture-bake.json beside the output GLB."
 )]
 pub struct Cli {
-    /// Mesh to bake into (.glb, .gltf, .obj): the original or remesh's output.
+    /// Mesh to bake into (.glb, .gltf, .obj, .ply): the original or remesh's output. A
+    /// primitive colored by COLOR_0 without a texture gets the inpainted color in the
+    /// vertex colors of its vertices inside the mask (feathered like the texels).
     #[arg(
         long,
         value_name = "FILE",
@@ -78,7 +80,7 @@ pub struct Cli {
     /// this distance inside the mask (≤ 1: hard edge).
     #[arg(long, default_value_t = 2.0, value_name = "PX")]
     pub feather: f64,
-    /// Up axis of the mesh file (default: y for glTF, z for OBJ).
+    /// Up axis of the mesh file (default: y for glTF, z for OBJ and PLY).
     #[arg(long, value_enum)]
     pub up: Option<Up>,
     /// Worker threads (default: all cores).
@@ -192,6 +194,8 @@ fn run_inner(cli: &Cli) -> Result<()> {
                 deocclude texture-bake; only TEXCOORD_0 is used.",
             "params": params_json,
             "images_baked": stats.images_baked,
+            "vertex_color_primitives": stats.vertex_color_primitives,
+            "vertices_recolored": stats.vertices_recolored,
         }),
     );
     baked.extras = Some(serde_json::Value::Object(root));
@@ -233,7 +237,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
     if !cli.quiet {
         eprintln!(
             "texture-bake: {} texels of {} triangles baked into {} texture(s), {} gutter texels, \
-             cross-chart triangles {} found / {} fixed ({} outside the mask), {:.2} s → {}",
+             cross-chart triangles {} found / {} fixed ({} outside the mask){}, {:.2} s → {}",
             stats.texels_baked,
             stats.triangles_baked,
             stats.images_baked.len(),
@@ -241,6 +245,14 @@ fn run_inner(cli: &Cli) -> Result<()> {
             stats.cross_chart_found,
             stats.cross_chart_fixed,
             stats.cross_chart_outside_mask,
+            if stats.vertex_color_primitives > 0 {
+                format!(
+                    ", no texture in {} COLOR_0 primitive(s): {} vertex color(s) inpainted",
+                    stats.vertex_color_primitives, stats.vertices_recolored
+                )
+            } else {
+                String::new()
+            },
             seconds,
             cli.out.display()
         );
