@@ -25,6 +25,10 @@ pub use ort;
 /// Environment variable naming the ONNX Runtime shared library.
 pub const DYLIB_ENV: &str = "ORT_DYLIB_PATH";
 
+/// Largest fixed-size model input [`Model::open`] accepts (elements): three channels of
+/// the largest raster any reader accepts ([`crate::raster::MAX_PIXELS`]).
+pub const MAX_INPUT_ELEMENTS: u64 = 3 * crate::raster::MAX_PIXELS;
+
 /// Where `pip install --no-deps --target .ort onnxruntime` puts the library.
 const LOCAL_DIR: &str = ".ort/onnxruntime/capi";
 
@@ -198,10 +202,28 @@ impl Model {
                 format!("not an ONNX model ONNX Runtime can load: {e}"),
             )
         })?;
-        Ok(Model {
+        let model = Model {
             path: path.to_path_buf(),
             session,
-        })
+        };
+        // A stage allocates a model's input before it runs it: a forged fixed shape
+        // ([1, 3, 102400, 102400]) must be refused here, not end in an abort.
+        for t in model.inputs() {
+            let n = t
+                .shape
+                .iter()
+                .filter(|&&d| d > 0)
+                .fold(1u64, |n, &d| n.saturating_mul(d as u64));
+            if n > MAX_INPUT_ELEMENTS {
+                return Err(Error::Limit {
+                    path: path.to_path_buf(),
+                    what: "model input element count",
+                    value: n,
+                    limit: MAX_INPUT_ELEMENTS,
+                });
+            }
+        }
+        Ok(model)
     }
 
     pub fn path(&self) -> &Path {

@@ -128,8 +128,15 @@ where
     use image::ImageEncoder;
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
     // Fast compression: encoding, not rasterizing, dominates bev-render otherwise
-    // (2048² RGB: ~26 ms fast vs ~400 ms best).
-    let enc = PngEncoder::new_with_quality(w, CompressionType::Fast, FilterType::Adaptive);
+    // (2048² RGB: ~26 ms fast vs ~400 ms best). Gray8 layers are masks and coverage
+    // (large flat areas): "up" zeroes them as well as trying all five filters per row
+    // does, at a fraction of the work.
+    let filter = if P::COLOR_TYPE == image::ExtendedColorType::L8 {
+        FilterType::Up
+    } else {
+        FilterType::Adaptive
+    };
+    let enc = PngEncoder::new_with_quality(w, CompressionType::Fast, filter);
     enc.write_image(
         image::EncodableLayout::as_bytes(&**img.as_raw()),
         img.width(),
@@ -147,6 +154,39 @@ where
     C: std::ops::Deref<Target = [P::Subpixel]>,
 {
     fsx::write_atomic(path, |w| encode_png(img, w))
+}
+
+/// The bytes [`write_png`] writes, for a caller that writes them itself (e.g. on an I/O
+/// thread); `path` only names the file in errors.
+pub fn png_bytes<P, C>(path: &Path, img: &ImageBuffer<P, C>) -> Result<Vec<u8>>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    let mut out = Vec::with_capacity(img.as_raw().len() / 2 + 1024);
+    encode_png(img, &mut out).map_err(|e| Error::format(path, format!("PNG encode: {e}")))?;
+    Ok(out)
+}
+
+/// The bytes [`write_exr`] writes; `path` only names the file in errors.
+pub fn exr_bytes(path: &Path, hm: &HeightMap) -> Result<Vec<u8>> {
+    encode_exr(hm).map_err(|e| Error::format(path, format!("EXR encode: {e}")))
+}
+
+/// The bytes [`write_tiff16`] writes; `path` only names the file in errors.
+pub fn tiff16_bytes(path: &Path, img: &Gray16Image) -> Result<Vec<u8>> {
+    let mut buf = Cursor::new(Vec::with_capacity(img.as_raw().len() * 2 + 1024));
+    tiff::encoder::TiffEncoder::new(&mut buf)
+        .and_then(|mut enc| {
+            enc.write_image::<tiff::encoder::colortype::Gray16>(
+                img.width(),
+                img.height(),
+                img.as_raw(),
+            )
+        })
+        .map_err(|e| Error::format(path, format!("TIFF encode: {e}")))?;
+    Ok(buf.into_inner())
 }
 
 /// Writes a height map as a one-channel (`Y`) f32 OpenEXR, uncompressed (fast; heights
@@ -172,7 +212,7 @@ fn encode_exr(hm: &HeightMap) -> std::result::Result<Vec<u8>, exr::error::Error>
 }
 
 /// Reads a one-channel f32 (or f16/u32) OpenEXR height map. The channel must be named
-/// `Y`, `Z`, `R` or be the only channel.
+/// `Y`, `Z`, `R` or be the only channel; ±Inf samples are refused.
 pub fn read_exr(path: &Path) -> Result<HeightMap> {
     use exr::prelude::{FlatSamples, ReadChannels, ReadLayers, read};
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
@@ -218,6 +258,17 @@ pub fn read_exr(path: &Path) -> Result<HeightMap> {
             "EXR channel size does not match the image size",
         ));
     }
+    // ±Inf is no height and no "no surface" either; stages use infinities as sentinels
+    // (min/max filters), so one in the input would silently become a wrong answer.
+    let infinite = data.iter().filter(|v| v.is_infinite()).count();
+    if infinite > 0 {
+        return Err(Error::format(
+            path,
+            format!(
+                "{infinite} infinite heights (a height map holds finite metres, NaN = no surface)"
+            ),
+        ));
+    }
     Ok(HeightMap {
         width: w,
         height: h,
@@ -236,7 +287,11 @@ pub fn normalize16(hm: &HeightMap, min: f64, max: f64) -> Gray16Image {
             if h.is_nan() {
                 0
             } else {
-                (((h as f64 - min) / range).clamp(0.0, 1.0) * 65535.0).round() as u16
+                // `round()` without the libm call: for 0 ≤ v ≤ 65535 the fraction
+                // `v − trunc(v)` is exact, so this is round-half-away-from-zero exactly.
+                let v = ((h as f64 - min) / range).clamp(0.0, 1.0) * 65535.0;
+                let t = v as u32;
+                (t + (v - t as f64 >= 0.5) as u32) as u16
             }
         })
         .collect();
@@ -327,6 +382,18 @@ mod tests {
         };
         let n = normalize16(&hm, 10.0, 20.0);
         assert_eq!(n.as_raw(), &vec![0, 32768, 0]);
+        // Against f64::round, densely and at every half step.
+        let data: Vec<f32> = (0..200_000).map(|i| 10.0 + i as f32 * 5e-5).collect();
+        let hm = HeightMap {
+            width: data.len() as u32,
+            height: 1,
+            data,
+        };
+        let n = normalize16(&hm, 10.0, 20.0);
+        for (h, v) in hm.data.iter().zip(n.as_raw()) {
+            let want = (((*h as f64 - 10.0) / 10.0).clamp(0.0, 1.0) * 65535.0).round() as u16;
+            assert_eq!(*v, want, "{h}");
+        }
     }
 
     #[test]
@@ -348,6 +415,21 @@ mod tests {
         std::fs::write(&png, b"not a png at all").unwrap();
         assert!(read_rgb(&png).is_err());
         assert!(read_tiff16(&png).is_err());
+    }
+
+    #[test]
+    fn infinite_heights_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("h.exr");
+        let mut hm = HeightMap::new(8, 8, f32::NAN);
+        hm.data[3] = f32::NEG_INFINITY;
+        write_exr(&p, &hm).unwrap();
+        let e = read_exr(&p).unwrap_err().to_string();
+        assert!(e.contains("1 infinite heights"), "{e}");
+        hm.data[3] = 2.5;
+        assert!(read_exr(&p).is_err(), "not written yet");
+        write_exr(&p, &hm).unwrap();
+        assert_eq!(read_exr(&p).unwrap().data[3], 2.5);
     }
 
     #[test]

@@ -453,28 +453,36 @@ impl<'a> Reader<'a> {
                 limit: MAX_VIEWLESS_BYTES,
             });
         }
-        let mut out = vec![T::default(); n * comps];
-        if let Some(view) = acc.view() {
-            let data = self.view_bytes(&view)?;
-            let stride = view.stride().unwrap_or(elem);
-            if stride < elem {
-                return Err(bad(format!(
-                    "byteStride {stride} is smaller than an element ({elem} bytes)"
-                )));
-            }
-            let off = acc.offset();
-            if n > 0 {
-                let need = (n as u64 - 1)
-                    .checked_mul(stride as u64)
-                    .and_then(|x| x.checked_add(off as u64 + elem as u64));
-                if need.is_none_or(|need| need > data.len() as u64) {
+        // Every range is checked before the output is allocated: a count the file's bytes
+        // cannot back must not cost memory (a 1 KB file may claim 3.6 GB of positions).
+        let dense = match acc.view() {
+            Some(view) => {
+                let data = self.view_bytes(&view)?;
+                let stride = view.stride().unwrap_or(elem);
+                if stride < elem {
                     return Err(bad(format!(
-                        "{n} elements at offset {off} with stride {stride} read past bufferView {} ({} bytes)",
-                        view.index(),
-                        data.len()
+                        "byteStride {stride} is smaller than an element ({elem} bytes)"
                     )));
                 }
+                let off = acc.offset();
+                if n > 0 {
+                    let need = (n as u64 - 1)
+                        .checked_mul(stride as u64)
+                        .and_then(|x| x.checked_add(off as u64 + elem as u64));
+                    if need.is_none_or(|need| need > data.len() as u64) {
+                        return Err(bad(format!(
+                            "{n} elements at offset {off} with stride {stride} read past bufferView {} ({} bytes)",
+                            view.index(),
+                            data.len()
+                        )));
+                    }
+                }
+                Some((data, stride, off))
             }
+            None => None,
+        };
+        let mut out = vec![T::default(); n * comps];
+        if let Some((data, stride, off)) = dense {
             if stride == elem {
                 let dense = &data[off..off + n * elem];
                 for (v, b) in out.iter_mut().zip(dense.chunks_exact(csize)) {
