@@ -13,7 +13,7 @@
 //!
 //! Triangles are binned to patches by their XY bounding box ([`Bins`]) once per scene.
 
-use crate::texture::{DECODE, ENCODE, LodChoice, MipChain, choose_lod, floor};
+use crate::texture::{DECODE, ENCODE, LodChoice, MipChain, choose_lod, floor_i64, to_fixed};
 use deocclude::error::{Error, Result};
 use deocclude::grid::Grid;
 use deocclude::mesh::{Mesh, Primitive, Wrap};
@@ -260,6 +260,8 @@ impl<'a> Renderer<'a> {
             size: size as i64,
             origin_px: (gc as f64, gr as f64),
             origin_sub: (gc as i64 * SUB, gr as i64 * SUB),
+            origin_col: gc as i64,
+            origin_row: gr as i64,
             height: vec![f32::NEG_INFINITY; n],
             color: vec![0u8; n * 3],
             hits: opts.count_hits.then(|| vec![0u16; n]),
@@ -300,6 +302,8 @@ struct Target {
     /// Global pixel of the patch's top-left pixel, as f64 and in sub-pixel units.
     origin_px: (f64, f64),
     origin_sub: (i64, i64),
+    origin_col: i64,
+    origin_row: i64,
     /// −∞ = not hit yet.
     height: Vec<f32>,
     color: Vec<u8>,
@@ -331,10 +335,6 @@ impl Plane {
             x0: p[0][0],
             y0: p[0][1],
         }
-    }
-    #[inline]
-    fn at(&self, x: f64, y: f64) -> f64 {
-        self.c + self.a * (x - self.x0) + self.b * (y - self.y0)
     }
 }
 
@@ -417,8 +417,8 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
         // Round to the sub-pixel grid (half up; any fixed rule will do, as long as every
         // patch applies the same one to the same global coordinate).
         sp[k] = [
-            floor(gx * SUB as f64 + 0.5) as i64 - t.origin_sub.0,
-            floor(gy * SUB as f64 + 0.5) as i64 - t.origin_sub.1,
+            floor_i64(gx * SUB as f64 + 0.5) - t.origin_sub.0,
+            floor_i64(gy * SUB as f64 + 0.5) - t.origin_sub.1,
         ];
         z[k] = v[2] as f64;
     }
@@ -473,7 +473,7 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
     let zmin = z[0].min(z[1]).min(z[2]);
     let zmax = z[0].max(z[1]).max(z[2]);
 
-    let mut sampler = Sampler::new(prim, shade, &fp, idx, inv_det);
+    let sampler = Sampler::new(prim, shade, &fp, idx, inv_det);
 
     let w = size as usize;
     let width = x1 - x0;
@@ -509,20 +509,30 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
         if lo <= hi {
             let cy = t.origin_px.1 + y as f64 + 0.5;
             let row = y as usize * w;
-            let zrow = zp.c + zp.b * (cy - zp.y0);
-            for x in (x0 + lo)..(x0 + hi + 1) {
-                let i = row + x as usize;
-                if let Some(h) = t.hits.as_mut() {
-                    h[i] = h[i].saturating_add(1);
-                }
-                let cx = t.origin_px.0 + x as f64 + 0.5;
-                let zz = (zrow + zp.a * (cx - zp.x0)).clamp(zmin, zmax) as f32;
-                if zz > t.height[i] {
-                    t.height[i] = zz;
-                    let c = sampler.color(cx, cy);
-                    t.color[3 * i..3 * i + 3].copy_from_slice(&c);
+            let (xa, xb) = (row + (x0 + lo) as usize, row + (x0 + hi) as usize + 1);
+            if let Some(h) = t.hits.as_mut() {
+                for v in &mut h[xa..xb] {
+                    *v = v.saturating_add(1);
                 }
             }
+            let z = ZRow {
+                c: zp.c + zp.b * (cy - zp.y0),
+                a: zp.a,
+                x0: zp.x0,
+                min: zmin,
+                max: zmax,
+            };
+            let cx = t.origin_px.0 + (x0 + lo) as f64 + 0.5;
+            let (gx, gy) = (t.origin_col + x0 + lo, t.origin_row + y);
+            sampler.row(
+                gx,
+                gy,
+                cx,
+                cy,
+                &z,
+                &mut t.height[xa..xb],
+                &mut t.color[3 * xa..3 * xb],
+            );
         }
         for e in [&mut e0, &mut e1, &mut e2] {
             e.e_row += e.dy;
@@ -530,29 +540,87 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
     }
 }
 
-/// A texture level with the triangle's texel-coordinate planes on it.
+/// The height plane along one pixel row: `c + a·(cx − x0)`, kept within the triangle's
+/// vertex range.
+struct ZRow {
+    c: f64,
+    a: f64,
+    x0: f64,
+    min: f64,
+    max: f64,
+}
+
+/// Height test and shading along one span of a row, starting at pixel centre `cx`;
+/// `shade` gets `cx − x0` (the offset every attribute plane of the triangle shares) and
+/// the pixel's index in the span. Generic so that each shading case compiles to its own
+/// tight loop.
+#[inline(always)]
+fn fill_row(
+    z: &ZRow,
+    mut cx: f64,
+    hrow: &mut [f32],
+    crow: &mut [u8],
+    mut shade: impl FnMut(f64, i64) -> [u8; 3],
+) {
+    for (k, (h, c)) in hrow.iter_mut().zip(crow.chunks_exact_mut(3)).enumerate() {
+        let dx = cx - z.x0;
+        let zz = (z.c + z.a * dx).clamp(z.min, z.max) as f32;
+        if zz > *h {
+            *h = zz;
+            c.copy_from_slice(&shade(dx, k as i64));
+        }
+        // Pixel centres are integers + ½, far below 2^52: stepping is exact.
+        cx += 1.0;
+    }
+}
+
+/// A texture level with the triangle's texel coordinates on it (texel centres on
+/// integers: `u·w − ½`) in the fixed point of [`Level::sample_fixed`]: their value at the
+/// triangle's anchor pixel and their steps per pixel east and south. Every pixel's
+/// coordinates follow by integer arithmetic, exact, so overlapping patches agree.
 struct LevelPlanes<'s> {
     level: &'s crate::texture::Level,
-    x: Plane,
-    y: Plane,
+    at: [i64; 2],
+    dx: [i64; 2],
+    dy: [i64; 2],
 }
 
 impl<'s> LevelPlanes<'s> {
-    fn new(mip: &'s MipChain, level: usize, up: &Plane, vp: &Plane) -> Self {
+    fn new(mip: &'s MipChain, level: usize, up: &Plane, vp: &Plane, anchor: (i64, i64)) -> Self {
         let l = &mip.levels[level];
-        // Texel coordinates with texel centres on integers: u·w − ½.
-        let scale = |p: &Plane, n: u32| Plane {
-            a: p.a * n as f64,
-            b: p.b * n as f64,
-            c: p.c * n as f64 - 0.5,
-            x0: p.x0,
-            y0: p.y0,
+        let (ax, ay) = (anchor.0 as f64 + 0.5, anchor.1 as f64 + 0.5);
+        let texel = |p: &Plane, n: u32| {
+            let n = n as f64;
+            let v = (p.c + p.a * (ax - p.x0) + p.b * (ay - p.y0)) * n - 0.5;
+            (to_fixed(v), to_fixed(p.a * n), to_fixed(p.b * n))
         };
+        let (x, y) = (texel(up, l.w), texel(vp, l.h));
         LevelPlanes {
             level: l,
-            x: scale(up, l.w),
-            y: scale(vp, l.h),
+            at: [x.0, y.0],
+            dx: [x.1, y.1],
+            dy: [x.2, y.2],
         }
+    }
+
+    /// Coordinates `kx` pixels east and `ky` south of the anchor. Wrapping: absurd
+    /// coordinates stay absurd (and wrap in `sample_fixed`'s slow path) instead of
+    /// overflowing.
+    #[inline(always)]
+    fn at(&self, kx: i64, ky: i64) -> [i64; 2] {
+        [0, 1].map(|i| {
+            self.at[i]
+                .wrapping_add(self.dx[i].wrapping_mul(kx))
+                .wrapping_add(self.dy[i].wrapping_mul(ky))
+        })
+    }
+
+    /// Sample `k` pixels east of the pixel whose coordinates are `r`.
+    #[inline(always)]
+    fn sample(&self, dec: &[f32; 256], r: [i64; 2], k: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+        let tx = r[0].wrapping_add(self.dx[0].wrapping_mul(k));
+        let ty = r[1].wrapping_add(self.dx[1].wrapping_mul(k));
+        self.level.sample_fixed(dec, tx, ty, ws, wt)
     }
 }
 
@@ -572,6 +640,8 @@ struct Sampler<'s> {
     tex: Option<TexSampler<'s>>,
     vc: Option<[Plane; 3]>,
     factor: [f32; 3],
+    /// Global pixel (column, row) texture coordinates are stepped from.
+    anchor: (i64, i64),
 }
 
 impl<'s> Sampler<'s> {
@@ -582,6 +652,8 @@ impl<'s> Sampler<'s> {
         idx: [u32; 3],
         inv_det: f64,
     ) -> Self {
+        // The pixel of the first vertex: every patch agrees on it.
+        let anchor = (floor_i64(fp[0][0]), floor_i64(fp[0][1]));
         let tex = shade.tex.as_ref().and_then(|tb| {
             let uvs = if tb.uv_set == 0 {
                 prim.uv0.as_ref()
@@ -598,9 +670,13 @@ impl<'s> Sampler<'s> {
                 tb.mip.levels.len(),
             );
             Some(TexSampler {
-                l0: LevelPlanes::new(&tb.mip, lod.level, &up, &vp),
-                l1: (lod.frac > 0.0)
-                    .then(|| (LevelPlanes::new(&tb.mip, lod.level + 1, &up, &vp), lod.frac)),
+                l0: LevelPlanes::new(&tb.mip, lod.level, &up, &vp, anchor),
+                l1: (lod.frac > 0.0).then(|| {
+                    (
+                        LevelPlanes::new(&tb.mip, lod.level + 1, &up, &vp, anchor),
+                        lod.frac,
+                    )
+                }),
                 ws: tb.wrap_s,
                 wt: tb.wrap_t,
             })
@@ -619,40 +695,74 @@ impl<'s> Sampler<'s> {
             tex,
             vc,
             factor: shade.factor,
+            anchor,
         }
     }
 
-    #[inline]
-    fn color(&mut self, x: f64, y: f64) -> [u8; 3] {
-        let mut c = match &self.tex {
-            Some(t) => {
-                let l = &t.l0;
-                let a = l
-                    .level
-                    .sample_with(self.dec, l.x.at(x, y), l.y.at(x, y), t.ws, t.wt);
-                match &t.l1 {
-                    Some((l, f)) => {
-                        let b =
-                            l.level
-                                .sample_with(self.dec, l.x.at(x, y), l.y.at(x, y), t.ws, t.wt);
-                        [0, 1, 2].map(|k| a[k] + f * (b[k] - a[k]))
-                    }
-                    None => a,
-                }
+    /// Draws one span of global pixel row `gy` (centre `cy`), from global column `gx`
+    /// (centre `cx`) on.
+    #[allow(clippy::too_many_arguments)]
+    fn row(&self, gx: i64, gy: i64, cx: f64, cy: f64, z: &ZRow, hrow: &mut [f32], crow: &mut [u8]) {
+        let (dec, enc, f) = (self.dec, self.enc, self.factor);
+        let (kx, ky) = (gx - self.anchor.0, gy - self.anchor.1);
+        match (&self.tex, &self.vc) {
+            (None, None) => {
+                let c = [enc.encode(f[0]), enc.encode(f[1]), enc.encode(f[2])];
+                fill_row(z, cx, hrow, crow, |_, _| c);
             }
-            None => [1.0; 3],
-        };
-        if let Some(vc) = &self.vc {
-            for k in 0..3 {
-                c[k] *= vc[k].at(x, y).max(0.0) as f32;
+            // The common case: one texture level, nothing multiplied in.
+            (
+                Some(TexSampler {
+                    l0,
+                    l1: None,
+                    ws,
+                    wt,
+                }),
+                None,
+            ) if f == [1.0; 3] => {
+                let (r, ws, wt) = (l0.at(kx, ky), *ws, *wt);
+                fill_row(z, cx, hrow, crow, |_, k| {
+                    // A bilinear mix of decoded texels lies in [0, 1].
+                    let c = l0.sample(dec, r, k, ws, wt);
+                    [
+                        enc.encode_unit(c[0]),
+                        enc.encode_unit(c[1]),
+                        enc.encode_unit(c[2]),
+                    ]
+                });
+            }
+            (tex, vc) => {
+                let tr = tex
+                    .as_ref()
+                    .map(|t| (t.l0.at(kx, ky), t.l1.as_ref().map(|(l, _)| l.at(kx, ky))));
+                let vr = vc.as_ref().map(|p| p.map(|p| p.c + p.b * (cy - p.y0)));
+                fill_row(z, cx, hrow, crow, |dx, k| {
+                    let mut c = match (tex, &tr) {
+                        (Some(t), Some((r0, r1))) => {
+                            let a = t.l0.sample(dec, *r0, k, t.ws, t.wt);
+                            match (&t.l1, r1) {
+                                (Some((l, fr)), Some(r1)) => {
+                                    let b = l.sample(dec, *r1, k, t.ws, t.wt);
+                                    [0, 1, 2].map(|i| a[i] + fr * (b[i] - a[i]))
+                                }
+                                _ => a,
+                            }
+                        }
+                        _ => [1.0; 3],
+                    };
+                    if let (Some(vc), Some(vr)) = (vc, &vr) {
+                        for i in 0..3 {
+                            c[i] *= (vr[i] + vc[i].a * dx).max(0.0) as f32;
+                        }
+                    }
+                    [
+                        enc.encode(c[0] * f[0]),
+                        enc.encode(c[1] * f[1]),
+                        enc.encode(c[2] * f[2]),
+                    ]
+                });
             }
         }
-        let enc = self.enc;
-        [
-            enc.encode(c[0] * self.factor[0]),
-            enc.encode(c[1] * self.factor[1]),
-            enc.encode(c[2] * self.factor[2]),
-        ]
     }
 }
 

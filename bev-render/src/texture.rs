@@ -30,6 +30,16 @@ pub static DECODE: LazyLock<[f32; 256]> = LazyLock::new(|| {
 });
 
 const BUCKET_BITS: u32 = 16;
+const BUCKET_MASK: u32 = (1 << BUCKET_BITS) - 1;
+
+/// The bucket of `l` in `[0, 1]`: `l·(2^16 − 1)` rounded to the nearest integer by
+/// adding 1.5·2^23, which leaves that integer in the low mantissa bits (cheaper than a
+/// saturating float-to-int cast). Monotonic in `l`, so every bucket is an interval; up
+/// to 1 + 2^-17 still lands in the last bucket.
+#[inline(always)]
+fn bucket(l: f32) -> usize {
+    ((l * BUCKET_MASK as f32 + 12_582_912.0).to_bits() & BUCKET_MASK) as usize
+}
 
 /// Exact linear → sRGB byte encoder: `thresholds[k]` is the linear value halfway (in sRGB
 /// space) between codes `k` and `k + 1`. A 2^16-bucket table gives the code at each
@@ -46,15 +56,19 @@ pub static ENCODE: LazyLock<Encoder> = LazyLock::new(|| {
     for (k, t) in thresholds.iter_mut().take(255).enumerate() {
         *t = eotf((k as f64 + 0.5) / 255.0) as f32;
     }
-    let n = 1usize << BUCKET_BITS;
-    let scale = (n - 1) as f32;
-    let base: Vec<u8> = (0..n)
+    let base: Vec<u8> = (0..1usize << BUCKET_BITS)
         .map(|i| {
-            // The smallest l that maps to bucket i.
-            let mut l = i as f32 / scale;
-            while l > 0.0 && ((l.next_down() * scale) as usize) == i {
-                l = l.next_down();
+            // The smallest l ≥ 0 in bucket i: non-negative floats order like their bits.
+            let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if bucket(f32::from_bits(mid)) >= i {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
             }
+            let l = f32::from_bits(lo);
             thresholds[..255].partition_point(|&t| l >= t) as u8
         })
         .collect();
@@ -67,7 +81,14 @@ impl Encoder {
     pub fn encode(&self, l: f32) -> u8 {
         // NaN fails the comparison and ends up as 0.
         let l = if l > 0.0 { l.min(1.0) } else { 0.0 };
-        let b = self.base[(l * ((1u32 << BUCKET_BITS) - 1) as f32) as u16 as usize];
+        self.encode_unit(l)
+    }
+
+    /// [`Encoder::encode`] for a value known to lie in `[0, 1]` up to rounding, such as
+    /// a bilinear mix of decoded texels: the same byte, without the clamp.
+    #[inline(always)]
+    pub fn encode_unit(&self, l: f32) -> u8 {
+        let b = self.base[bucket(l)];
         b + (l >= self.thresholds[b as usize]) as u8
     }
 }
@@ -80,6 +101,15 @@ pub fn floor(x: f64) -> f64 {
     }
     let t = x as i64 as f64;
     if t > x { t - 1.0 } else { t }
+}
+
+/// `floor(x) as i64`, exactly (NaN gives 0, beyond ±2^63 saturates), in a few
+/// instructions: truncate, then step down where truncation went up.
+#[inline(always)]
+pub fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    // Saturating: below −2^63 truncation already gave i64::MIN.
+    t.saturating_sub(((t as f64) > x) as i64)
 }
 
 /// One level of a mip pyramid (sRGB RGBA8, row-major).
@@ -174,56 +204,71 @@ impl MipChain {
     }
 }
 
-/// Integer part (floor) and fraction of a texel coordinate; coordinates beyond ±2^40
-/// texels (absurd UVs) are clamped first, so the integer conversion is exact.
-#[inline(always)]
-fn split(x: f64) -> (i64, f32) {
-    let x = x.clamp(-1.0e12, 1.0e12);
-    let mut i = x as i64;
-    if (i as f64) > x {
-        i -= 1;
-    }
-    (i, (x - i as f64) as f32)
+/// Fractional bits of the fixed-point texel coordinates of [`Level::sample_fixed`]: finer
+/// than an f32 weight resolves, so filtering is as precise as in floating point, while a
+/// shift and a mask give the texel and the weight, and a row of pixels steps the
+/// coordinates by integer addition (exact: every patch gets the same values).
+pub const FRAC_BITS: u32 = 32;
+
+/// A texel coordinate (texel centres on integers) to [`FRAC_BITS`] fixed point, rounded
+/// to nearest; absurd values saturate (and wrap like any coordinate outside the texture).
+#[inline]
+pub fn to_fixed(x: f64) -> i64 {
+    floor_i64(x * (1u64 << FRAC_BITS) as f64 + 0.5)
 }
 
-#[cold]
+#[inline]
 fn wrap_pair(i: i64, n: u32, mode: Wrap) -> (usize, usize) {
-    (wrap(i, n, mode), wrap(i + 1, n, mode))
+    (wrap(i, n, mode), wrap(i.saturating_add(1), n, mode))
 }
 
 impl Level {
     /// Bilinear sample at texel coordinates `(x, y)` (texel centres on integers), linear
-    /// RGB in lanes 0-2.
-    #[inline(always)]
+    /// RGB.
     pub fn sample(&self, x: f64, y: f64, ws: Wrap, wt: Wrap) -> [f32; 3] {
-        self.sample_with(&DECODE, x, y, ws, wt)
+        self.sample_fixed(&DECODE, to_fixed(x), to_fixed(y), ws, wt)
     }
 
-    /// [`Level::sample`] with the decode table passed in (hot loops hoist the lazy
-    /// static's check out).
-    #[inline(always)]
-    pub fn sample_with(&self, dec: &[f32; 256], x: f64, y: f64, ws: Wrap, wt: Wrap) -> [f32; 3] {
-        let (xi, fx) = split(x);
-        let (yi, fy) = split(y);
-        let (w, h) = (self.w as i64, self.h as i64);
-        // Inside the texture (the common case) no wrapping is needed.
-        let (x0, x1) = if xi >= 0 && xi + 1 < w {
-            (xi as usize, xi as usize + 1)
-        } else {
-            wrap_pair(xi, self.w, ws)
-        };
-        let (y0, y1) = if yi >= 0 && yi + 1 < h {
-            (yi as usize, yi as usize + 1)
-        } else {
-            wrap_pair(yi, self.h, wt)
-        };
+    /// The four texels around `(xi, yi)`–`(xi + 1, yi + 1)` with wrapping: texture
+    /// borders and repeating UVs (not inlined: it would crowd the fast path).
+    #[inline(never)]
+    fn fetch_wrapped(&self, xi: i64, yi: i64, ws: Wrap, wt: Wrap) -> [[u8; 4]; 4] {
+        let (x0, x1) = wrap_pair(xi, self.w, ws);
+        let (y0, y1) = wrap_pair(yi, self.h, wt);
         let stride = self.w as usize;
         let (r0, r1) = (y0 * stride, y1 * stride);
+        [
+            self.texels[r0 + x0],
+            self.texels[r0 + x1],
+            self.texels[r1 + x0],
+            self.texels[r1 + x1],
+        ]
+    }
+
+    /// Bilinear sample at fixed-point texel coordinates (texel centres on multiples of
+    /// 2^[`FRAC_BITS`]), linear RGB; `dec` is [`DECODE`] (hot loops hoist the lazy
+    /// static's check out).
+    #[inline(always)]
+    pub fn sample_fixed(&self, dec: &[f32; 256], x: i64, y: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+        const MASK: i64 = (1 << FRAC_BITS) - 1;
+        let inv = 1.0 / (1u64 << FRAC_BITS) as f32;
+        let (xi, yi) = (x >> FRAC_BITS, y >> FRAC_BITS);
+        // Rounded to f32 once, then scaled by a power of two.
+        let (fx, fy) = ((x & MASK) as f32 * inv, (y & MASK) as f32 * inv);
+        let w = self.w as usize;
+        // Inside the texture (the common case) no wrapping is needed; negative values
+        // fail the unsigned comparison.
+        let [t00, t10, t01, t11] = if (xi as u64) < (self.w as u64).saturating_sub(1)
+            && (yi as u64) < (self.h as u64).saturating_sub(1)
+        {
+            let i = yi as usize * w + xi as usize;
+            let (r0, r1) = (&self.texels[i..i + 2], &self.texels[i + w..i + w + 2]);
+            [r0[0], r0[1], r1[0], r1[1]]
+        } else {
+            self.fetch_wrapped(xi, yi, ws, wt)
+        };
         let d = |t: [u8; 4]| [dec[t[0] as usize], dec[t[1] as usize], dec[t[2] as usize]];
-        let t00 = d(self.texels[r0 + x0]);
-        let t10 = d(self.texels[r0 + x1]);
-        let t01 = d(self.texels[r1 + x0]);
-        let t11 = d(self.texels[r1 + x1]);
+        let (t00, t10, t01, t11) = (d(t00), d(t10), d(t01), d(t11));
         let mut out = [0f32; 3];
         for c in 0..3 {
             let top = t00[c] + fx * (t10[c] - t00[c]);
@@ -317,6 +362,60 @@ mod tests {
     }
 
     #[test]
+    fn encode_unit_matches_encode() {
+        for i in 0..=1_000_000u32 {
+            let l = i as f32 / 1_000_000.0;
+            assert_eq!(ENCODE.encode_unit(l), ENCODE.encode(l), "{l}");
+        }
+        for l in [1.0f32.next_up(), 1.0 + 1e-6, 0.0, -0.0, -1e-7] {
+            assert_eq!(ENCODE.encode_unit(l), ENCODE.encode(l), "{l}");
+        }
+    }
+
+    #[test]
+    fn fixed_point_samples_hit_texels_and_wrap() {
+        let img = RgbaImage::from_fn(4, 4, |x, y| {
+            image::Rgba([(x * 60) as u8, (y * 60) as u8, 7, 255])
+        });
+        let m = MipChain::build(&img);
+        let l = &m.levels[0];
+        let dec = &*DECODE;
+        // Texel centres come back exactly, also a hair off them and past the border.
+        for (x, y) in [
+            (0.0, 0.0),
+            (2.0 - 1e-12, 1.0 + 1e-12),
+            (3.0, 3.0),
+            (-5.0, 9.0),
+        ] {
+            let t = img
+                .get_pixel(
+                    (x as f64).round().clamp(0.0, 3.0) as u32,
+                    (y as f64).round().clamp(0.0, 3.0) as u32,
+                )
+                .0;
+            let s = l.sample(x, y, Wrap::ClampToEdge, Wrap::ClampToEdge);
+            assert_eq!(
+                s,
+                [dec[t[0] as usize], dec[t[1] as usize], dec[t[2] as usize]],
+                "{x},{y}"
+            );
+        }
+        // Halfway between two texels: the mean in linear light.
+        let s = l.sample(0.5, 0.0, Wrap::Repeat, Wrap::Repeat);
+        assert!((s[0] - 0.5 * (dec[0] + dec[60])).abs() < 1e-7);
+        // Repeat: x = 3.5 mixes the last and the first column.
+        let s = l.sample(3.5, 0.0, Wrap::Repeat, Wrap::Repeat);
+        assert!((s[0] - 0.5 * (dec[180] + dec[0])).abs() < 1e-7);
+        // NaN and absurd coordinates neither panic nor leave the texture.
+        for v in [f64::NAN, 1e300, -1e300, f64::INFINITY] {
+            for mode in [Wrap::Repeat, Wrap::ClampToEdge, Wrap::MirroredRepeat] {
+                let s = l.sample(v, v, mode, mode);
+                assert!(s.iter().all(|c| (0.0..=1.0).contains(c)));
+            }
+        }
+    }
+
+    #[test]
     fn mips_average_in_linear_light() {
         let img = RgbaImage::from_fn(4, 2, |x, _| {
             if x % 2 == 0 {
@@ -330,6 +429,37 @@ mod tests {
         assert_eq!((m.levels[1].w, m.levels[1].h), (2, 1));
         assert_eq!(m.levels[1].texels[0], [188, 188, 188, 255]);
         assert_eq!((m.levels[2].w, m.levels[2].h), (1, 1));
+    }
+
+    #[test]
+    fn floor_i64_is_floor() {
+        for x in [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.5,
+            -2.5,
+            1e-300,
+            -1e-300,
+            4.5e15,
+            -4.5e15,
+            4.0e15 + 0.5,
+            -4.0e15 - 0.5,
+            1e19,
+            -1e19,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ] {
+            assert_eq!(floor_i64(x), floor(x) as i64, "{x}");
+        }
+        for i in -20_000..20_000 {
+            let x = i as f64 * 0.013_7;
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
     }
 
     #[test]
