@@ -1,6 +1,7 @@
 //! A whole scene: choosing the grid, rendering every patch in parallel, encoding the
 //! four layers and the manifest into a staging folder that replaces `out` only once
-//! complete.
+//! complete. Encoded files are written by I/O threads beside the rayon workers, so the
+//! fsync of one patch overlaps the rendering of the next.
 
 use crate::raster::{Bins, DrawOptions, MAX_EXTENT_PX, PatchRaster, Renderer};
 use deocclude::error::{Error, Result};
@@ -12,8 +13,10 @@ use deocclude::manifest::{
 use deocclude::mesh::{self, Mesh};
 use deocclude::raster;
 use rayon::prelude::*;
-use std::path::Path;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
 /// Largest number of patches a scene may have; beyond it the GSD is surely a mistake.
 pub const MAX_PATCHES: usize = 100_000;
@@ -302,14 +305,25 @@ fn file_len(p: &Path) -> u64 {
     std::fs::metadata(p).map(|m| m.len()).unwrap_or(0)
 }
 
-/// Encodes one patch's four layers (in parallel) into the staging folder.
-fn write_patch(
+/// A file encoded by a worker, for an I/O thread to write.
+type Encoded = (PathBuf, Vec<u8>);
+
+/// Threads that write (and fsync) the encoded files, so that waiting for the disk does
+/// not hold up the rendering workers.
+const IO_THREADS: usize = 2;
+/// Encoded files waiting for an I/O thread (about two patches): bounds the memory.
+const IO_QUEUE: usize = 8;
+
+/// Encodes one patch's four layers (in parallel) and queues them for writing into the
+/// staging folder.
+fn encode_patch(
     staging: &StagingDir,
     entry: &PatchEntry,
     r: &PatchRaster,
     hmin: f64,
     hmax: f64,
-) -> Result<u64> {
+    tx: &SyncSender<Encoded>,
+) -> Result<()> {
     let f = &entry.files;
     let (pc, ph, p16, pcov) = (
         staging.file(&f.color)?,
@@ -320,22 +334,45 @@ fn write_patch(
     let ((a, b), (c, d)) = rayon::join(
         || {
             rayon::join(
-                || raster::write_png(&pc, &r.color),
-                || raster::write_exr(&ph, &r.height),
+                || raster::png_bytes(&pc, &r.color),
+                || raster::exr_bytes(&ph, &r.height),
             )
         },
         || {
             rayon::join(
-                || raster::write_tiff16(&p16, &raster::normalize16(&r.height, hmin, hmax)),
-                || raster::write_png(&pcov, &r.coverage),
+                || raster::tiff16_bytes(&p16, &raster::normalize16(&r.height, hmin, hmax)),
+                || raster::png_bytes(&pcov, &r.coverage),
             )
         },
     );
-    a?;
-    b?;
-    c?;
-    d?;
-    Ok([&pc, &ph, &p16, &pcov].iter().map(|p| file_len(p)).sum())
+    for (path, bytes) in [(pc, a?), (ph, b?), (p16, c?), (pcov, d?)] {
+        tx.send((path, bytes))
+            .map_err(|_| Error::invalid("the file writers stopped"))?;
+    }
+    Ok(())
+}
+
+/// One I/O thread: writes files until the queue closes. After a failure it keeps
+/// draining the queue (so no worker blocks on it) and reports the first error.
+fn write_files(rx: &Mutex<Receiver<Encoded>>, failed: &AtomicBool) -> Result<u64> {
+    let mut written = 0u64;
+    let mut first_error = None;
+    loop {
+        // The lock is held only while waiting for the next file.
+        let next = rx.lock().unwrap_or_else(|e| e.into_inner()).recv();
+        let Ok((path, bytes)) = next else { break };
+        if first_error.is_some() {
+            continue;
+        }
+        match deocclude::fsx::write_bytes_atomic(&path, &bytes) {
+            Ok(()) => written += bytes.len() as u64,
+            Err(e) => {
+                failed.store(true, Ordering::Relaxed);
+                first_error = Some(e);
+            }
+        }
+    }
+    first_error.map_or(Ok(written), Err)
 }
 
 /// Renders `mesh` into the scene folder `out` (see the crate docs for the layout) and
@@ -371,28 +408,49 @@ pub fn render_plan(
     let manifest = manifest_for(plan, mesh, source);
     let staging = StagingDir::new(out)?;
     let bar = deocclude::progress::bar(manifest.patches.len() as u64, "patches", quiet);
-    let bytes = AtomicU64::new(0);
-    manifest
-        .patches
-        .par_iter()
-        .enumerate()
-        .try_for_each(|(i, entry)| -> Result<()> {
-            let r = renderer.render_patch(
-                &plan.grid,
-                entry.row,
-                entry.col,
-                bins.patch(i),
-                DrawOptions::default(),
-            );
-            let n = write_patch(&staging, entry, &r, plan.height_min, plan.height_max)?;
-            bytes.fetch_add(n, Ordering::Relaxed);
-            bar.inc(1);
-            Ok(())
-        })?;
+    let (tx, rx) = sync_channel::<Encoded>(IO_QUEUE);
+    let rx = Mutex::new(rx);
+    let failed = AtomicBool::new(false);
+    let (rendered, written) = std::thread::scope(|s| {
+        let writers: Vec<_> = (0..IO_THREADS)
+            .map(|_| s.spawn(|| write_files(&rx, &failed)))
+            .collect();
+        let rendered = manifest.patches.par_iter().enumerate().try_for_each_with(
+            tx,
+            |tx, (i, entry)| -> Result<()> {
+                if failed.load(Ordering::Relaxed) {
+                    // The writer's error is the one reported.
+                    return Err(Error::invalid("a file could not be written"));
+                }
+                let r = renderer.render_patch(
+                    &plan.grid,
+                    entry.row,
+                    entry.col,
+                    bins.patch(i),
+                    DrawOptions::default(),
+                );
+                encode_patch(&staging, entry, &r, plan.height_min, plan.height_max, tx)?;
+                bar.inc(1);
+                Ok(())
+            },
+        );
+        // Every sender is gone now: the writers finish the queue and stop.
+        let mut written = Ok(0u64);
+        for w in writers {
+            let r = w.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+            written = match (written, r) {
+                (Ok(a), Ok(b)) => Ok(a + b),
+                (Err(e), _) | (Ok(_), Err(e)) => Err(e),
+            };
+        }
+        (rendered, written)
+    });
+    let written = written?;
+    rendered?;
     bar.finish_and_clear();
     let mpath = staging.path().join(MANIFEST_FILE);
     deocclude::fsx::write_json_atomic(&mpath, &manifest)?;
-    let bytes = bytes.into_inner() + file_len(&mpath);
+    let bytes = written + file_len(&mpath);
     staging.commit()?;
     let stats = RenderStats {
         triangles: mesh.triangle_count(),
