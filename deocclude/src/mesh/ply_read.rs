@@ -600,9 +600,12 @@ fn read_vertices(
         Skip,
         Pos(usize),
         Normal(usize),
-        Color(usize, f64),
+        /// Channel, full-scale value, uchar (table lookup).
+        Color(usize, f64, bool),
         Uv(usize),
     }
+    // uchar sRGB → linear by table: one `powf` per vertex channel would dominate.
+    let lut: [f32; 256] = std::array::from_fn(|c| srgb_to_linear(c as f64 / 255.0));
     let mut slots = vec![Slot::Skip; el.props.len()];
     for (k, i) in [x.0, y.0, z.0].into_iter().enumerate() {
         slots[i] = Slot::Pos(k);
@@ -614,10 +617,10 @@ fn read_vertices(
     }
     if let Some(cs) = rgb {
         for (k, (i, s)) in cs.into_iter().enumerate() {
-            slots[i] = Slot::Color(k, s.full_scale());
+            slots[i] = Slot::Color(k, s.full_scale(), s == Scalar::U8);
         }
         if let Some((i, s)) = alpha {
-            slots[i] = Slot::Color(3, s.full_scale());
+            slots[i] = Slot::Color(3, s.full_scale(), false);
         }
     }
     if let Some(us) = uv {
@@ -628,7 +631,7 @@ fn read_vertices(
     for i in 0..el.count {
         let mut p = [0.0f64; 3];
         let mut nrm = [0.0f64; 3];
-        let mut col = [0.0f64, 0.0, 0.0, 1.0];
+        let mut col = [0.0f32, 0.0, 0.0, 1.0];
         let mut t = [0.0f64; 2];
         for (prop, slot) in el.props.iter().zip(&slots) {
             let v = match (*slot, prop.kind) {
@@ -642,7 +645,9 @@ fn read_vertices(
             match *slot {
                 Slot::Pos(k) => p[k] = v,
                 Slot::Normal(k) => nrm[k] = v,
-                Slot::Color(k, full) => col[k] = v / full,
+                Slot::Color(k, _, true) => col[k] = lut[v.clamp(0.0, 255.0) as usize],
+                Slot::Color(3, full, false) => col[3] = (v / full).clamp(0.0, 1.0) as f32,
+                Slot::Color(k, full, false) => col[k] = srgb_to_linear(v / full),
                 Slot::Uv(k) => t[k] = v,
                 Slot::Skip => {}
             }
@@ -652,12 +657,7 @@ fn read_vertices(
             ns.push(nrm);
         }
         if let Some(cs) = &mut out.colors {
-            cs.push([
-                srgb_to_linear(col[0]),
-                srgb_to_linear(col[1]),
-                srgb_to_linear(col[2]),
-                col[3].clamp(0.0, 1.0) as f32,
-            ]);
+            cs.push(col);
         }
         if let Some(us) = &mut out.uv {
             us.push([t[0] as f32, (1.0 - t[1]) as f32]);
