@@ -411,4 +411,28 @@ fn truncated_and_corrupted_binaries_never_panic() {
             }
         }
     }
+    // ASCII: a prefix may still parse (a cut "12" reads as "1"), but nothing panics, and
+    // the prefixes that end inside the header or the vertices all fail.
+    let bytes = ply_write::to_bytes(&m, PlyEncoding::Ascii);
+    let path = Path::new("mem.ply");
+    let parse = |b: &[u8]| ply_read::parse(b, path, None, UpAxis::Z, &MeshLimits::default());
+    let faces_at = bytes.len() - (m.triangle_count() * 6);
+    let mut ok_prefixes = 0;
+    for n in 0..bytes.len() {
+        if parse(&bytes[..n]).is_ok() {
+            ok_prefixes += 1;
+            assert!(
+                n > faces_at,
+                "a prefix of {n} bytes without all faces parsed"
+            );
+        }
+    }
+    eprintln!("{ok_prefixes} ASCII prefixes parse (cut inside the last face line)");
+    for i in 0..bytes.len() {
+        for v in [0u8, b'-', b'9', b'\n', b'e'] {
+            let mut b = bytes.clone();
+            b[i] = v;
+            let _ = parse(&b);
+        }
+    }
 }
