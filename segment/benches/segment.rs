@@ -1,6 +1,8 @@
 //! `cargo bench -p segment`: time per 2048² patch of the height backend (ground opening
 //! with a 50 m window at 5 cm/px, nDSM threshold, components, half-height footprints) on
 //! one core, and of the cross-patch merge, on a synthetic car park.
+//! `SEGMENT_BENCH_REPS=1 SEGMENT_BENCH_NO_MERGE=1` runs each height step once and skips the
+//! merge (for instruction counts under `valgrind --tool=callgrind`).
 
 use deocclude::grid::{Bounds, Grid};
 use deocclude::raster::HeightMap;
@@ -31,6 +33,10 @@ fn patch(seed: u32) -> HeightMap {
 }
 
 fn time<T>(what: &str, reps: usize, mut f: impl FnMut() -> T) -> f64 {
+    let reps = std::env::var("SEGMENT_BENCH_REPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(reps);
     let mut best = f64::MAX;
     for _ in 0..reps {
         let t = Instant::now();
@@ -68,6 +74,9 @@ fn main() {
             d
         });
         println!("height backend: total {:.3} s per 2048² patch on one core ({n} cars; target ≤ 0.25 s)", t_open + t_det);
+        if std::env::var_os("SEGMENT_BENCH_NO_MERGE").is_some() {
+            return;
+        }
 
         // Merge: a 3 × 3 grid of 2048² patches at 50 % overlap, each with its cars.
         let bounds = Bounds { min_x: 0.0, min_y: 0.0, max_x: 204.8, max_y: 204.8 };

@@ -10,7 +10,7 @@
 //! `max_green` optionally drops components whose colour is vegetation-green.
 
 use crate::backend::{Backend, Detection, PatchInput};
-use crate::morph::label_components;
+use crate::morph::run_components;
 use crate::region::Region;
 use deocclude::Result;
 
@@ -40,39 +40,25 @@ impl HeightBackend {
 /// (the foot of a cabin on a car body) are filled.
 fn half_height_footprint(comp: &Region, p: &PatchInput<'_>, r: i32) -> Region {
     let w = p.height.width as usize;
-    let nd = |x: i32, y: i32| -> f32 {
-        let i = y as usize * w + x as usize;
-        p.height.data[i] - p.ground.data[i]
-    };
-    // Local top: separable max filter over the component's box (outside = −inf).
+    // Local top: max filter over the component's box (outside = −inf).
     let (bw, bh) = (comp.w as usize, comp.h as usize);
-    let r = r as usize;
     let mut v = vec![f32::NEG_INFINITY; bw * bh];
-    for (x, y) in comp.pixels() {
-        v[(y - comp.y0) as usize * bw + (x - comp.x0) as usize] = nd(x, y);
-    }
-    let mut tmp = vec![f32::NEG_INFINITY; bw * bh];
     for j in 0..bh {
-        let row = &v[j * bw..(j + 1) * bw];
-        for i in 0..bw {
-            let (a, b) = (i.saturating_sub(r), (i + r + 1).min(bw));
-            tmp[j * bw + i] = row[a..b].iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let y = comp.y0 as usize + j;
+        let off = y * w + comp.x0 as usize;
+        let (hr, gr) = (&p.height.data[off..off + bw], &p.ground.data[off..off + bw]);
+        let bits = &comp.bits[j * bw..(j + 1) * bw];
+        for (i, o) in v[j * bw..(j + 1) * bw].iter_mut().enumerate() {
+            if bits[i] {
+                *o = hr[i] - gr[i];
+            }
         }
     }
+    let mut top = v.clone();
+    crate::morph::max_filter(&mut top, bw, bh, r as usize);
     let mut cut = Region::new(comp.x0, comp.y0, comp.w, comp.h);
-    for i in 0..bw {
-        for j in 0..bh {
-            let k = j * bw + i;
-            if !comp.bits[k] {
-                continue;
-            }
-            let (a, b) = (j.saturating_sub(r), (j + r + 1).min(bh));
-            let mut top = f32::NEG_INFINITY;
-            for jj in a..b {
-                top = top.max(tmp[jj * bw + i]);
-            }
-            cut.bits[k] = v[k] > 0.5 * top;
-        }
+    for (k, c) in cut.bits.iter_mut().enumerate() {
+        *c = comp.bits[k] && v[k] > 0.5 * top[k];
     }
     // Fill holes: background of the box not reachable from the box border.
     let (bw, bh) = (cut.w as i32, cut.h as i32);
@@ -117,56 +103,55 @@ impl Backend for HeightBackend {
     fn detect(&self, p: &PatchInput<'_>) -> Result<Vec<Detection>> {
         let (w, h) = (p.height.width as usize, p.height.height as usize);
         let thr = self.min_height as f32;
-        let fg: Vec<bool> = p
+        // Raised runs of every row, then their 8-connected components.
+        let rows: Vec<Vec<(u32, u32)>> = p
             .height
             .data
-            .iter()
-            .zip(&p.ground.data)
-            .map(|(&z, &g)| z - g > thr)
-            .collect();
-        let (labels, n) = label_components(&fg, w, h);
-        // Boxes and areas of every component in one scan.
-        let mut boxes = vec![[i32::MAX, i32::MAX, i32::MIN, i32::MIN]; n as usize + 1];
-        let mut area = vec![0usize; n as usize + 1];
-        let mut green = vec![0.0f64; n as usize + 1];
-        for y in 0..h {
-            for x in 0..w {
-                let l = labels[y * w + x] as usize;
-                if l == 0 {
-                    continue;
-                }
-                let b = &mut boxes[l];
-                b[0] = b[0].min(x as i32);
-                b[1] = b[1].min(y as i32);
-                b[2] = b[2].max(x as i32 + 1);
-                b[3] = b[3].max(y as i32 + 1);
-                area[l] += 1;
-                if self.max_green.is_some() {
-                    let [r, g, bl] = p.color.get_pixel(x as u32, y as u32).0;
-                    let s = r as f64 + g as f64 + bl as f64;
-                    if s > 0.0 {
-                        green[l] += (2.0 * g as f64 - r as f64 - bl as f64) / s;
+            .chunks_exact(w.max(1))
+            .zip(p.ground.data.chunks_exact(w.max(1)))
+            .take(h)
+            .map(|(hr, gr)| {
+                let mut runs = vec![];
+                let mut start: Option<u32> = None;
+                for (x, (&z, &g)) in hr.iter().zip(gr).enumerate() {
+                    match (z - g > thr, start) {
+                        (true, None) => start = Some(x as u32),
+                        (false, Some(a)) => {
+                            runs.push((a, x as u32));
+                            start = None;
+                        }
+                        _ => {}
                     }
                 }
-            }
-        }
+                if let Some(a) = start {
+                    runs.push((a, w as u32));
+                }
+                runs
+            })
+            .collect();
         let px_area = p.gsd * p.gsd;
         let mut out = vec![];
-        for l in 1..=n as usize {
-            let a = area[l] as f64 * px_area;
+        for comp in run_components(&rows) {
+            let a = comp.area as f64 * px_area;
             if a < self.min_area || a > self.max_area {
                 continue;
             }
-            if let Some(mg) = self.max_green
-                && green[l] / area[l] as f64 > mg
-            {
-                continue;
+            if let Some(mg) = self.max_green {
+                let mut green = 0.0f64;
+                for &(y, x0, x1) in &comp.runs {
+                    for x in x0..x1 {
+                        let [r, g, bl] = p.color.get_pixel(x, y).0;
+                        let s = r as f64 + g as f64 + bl as f64;
+                        if s > 0.0 {
+                            green += (2.0 * g as f64 - r as f64 - bl as f64) / s;
+                        }
+                    }
+                }
+                if green / comp.area as f64 > mg {
+                    continue;
+                }
             }
-            let [x0, y0, x1, y1] = boxes[l];
-            let comp = Region::from_fn(x0, y0, (x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
-                labels[y as usize * w + x as usize] as usize == l
-            });
-            let region = half_height_footprint(&comp, p, self.edge_px(p.gsd));
+            let region = half_height_footprint(&comp.region(), p, self.edge_px(p.gsd));
             out.push(Detection {
                 class: "raised".into(),
                 score: 1.0,

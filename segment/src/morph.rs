@@ -125,6 +125,12 @@ fn filter_cols(data: &mut [f32], w: usize, hgt: usize, r: usize, op: Op) {
     }
 }
 
+/// Max filter over a `(2r+1)²` square of a row-major `w`×`h` raster, clipped at the
+/// borders.
+pub(crate) fn max_filter(data: &mut [f32], w: usize, h: usize, r: usize) {
+    filter2d(data, w, h, r, Op::Max);
+}
+
 /// Min (`erode`) or max filter over a `(2r+1)²` square, clipped at the borders. The
 /// column pass runs on strips of 128 columns so its block recurrences stay in cache.
 fn filter2d(data: &mut [f32], w: usize, h: usize, r: usize, op: Op) {
@@ -212,6 +218,16 @@ fn erode_coarse(d: &mut [f32], w: usize, h: usize, r: usize) {
 /// they are neutral in both filters, and pixels whose whole window has no surface come out
 /// NaN.
 pub fn opening(hm: &HeightMap, r: usize) -> HeightMap {
+    if r >= 8 * COARSE && hm.width > 0 && hm.height > 0 {
+        opening_coarse(hm, r)
+    } else {
+        opening_full(hm, r)
+    }
+}
+
+/// The opening with both filters on the padded full-resolution raster (the reference
+/// the coarse path must reproduce bit for bit; used as is for small windows).
+fn opening_full(hm: &HeightMap, r: usize) -> HeightMap {
     let (w, h) = (hm.width as usize, hm.height as usize);
     let (px, py) = (r.min(w.saturating_sub(1)), r.min(h.saturating_sub(1)));
     let mut d = pad_odd(&hm.data, w, h, px, py);
@@ -240,6 +256,195 @@ pub fn opening(hm: &HeightMap, r: usize) -> HeightMap {
                 .iter()
                 .map(|&v| if v.is_finite() { v } else { f32::NAN }),
         );
+    }
+    HeightMap {
+        width: hm.width,
+        height: hm.height,
+        data,
+    }
+}
+
+/// One row of the odd-reflection extension (see [`pad_odd`]): `dst` = `src` with `px`
+/// reflected pixels on each side.
+fn pad_row(src: &[f32], px: usize, dst: &mut [f32]) {
+    let w = src.len();
+    debug_assert!(px < w.max(1));
+    dst[px..px + w].copy_from_slice(src);
+    // px ≤ w − 1 (see `opening`), so the reflected index never clamps.
+    let (a, b) = (src[0], src[w - 1]);
+    for (d, &s) in dst[..px].iter_mut().rev().zip(&src[1..=px]) {
+        *d = 2.0 * a - s;
+    }
+    for (d, &s) in dst[px + w..].iter_mut().zip(src[..w - 1].iter().rev()) {
+        *d = 2.0 * b - s;
+    }
+}
+
+/// Block minima (`COARSE`², NaN = +inf) of the odd-reflection extension of `hm` by
+/// `px`/`py`, generated row by row without materialising the padded raster.
+fn padded_block_min(hm: &HeightMap, px: usize, py: usize) -> (Vec<f32>, usize, usize) {
+    let (w, h) = (hm.width as usize, hm.height as usize);
+    let (pw, ph) = (w + 2 * px, h + 2 * py);
+    let (cw, ch) = (pw.div_ceil(COARSE), ph.div_ceil(COARSE));
+    let mut c = vec![f32::INFINITY; cw * ch];
+    let src = |y: usize| &hm.data[y * w..(y + 1) * w];
+    let (mut first, mut last) = (vec![0.0f32; pw], vec![0.0f32; pw]);
+    pad_row(src(0), px, &mut first);
+    pad_row(src(h - 1), px, &mut last);
+    let mut row = vec![0.0f32; pw];
+    let mut refl = vec![0.0f32; pw];
+    // Column-wise minimum of the rows of one block row, reduced across blocks at its end.
+    let mut acc = vec![f32::INFINITY; pw];
+    for y in 0..ph {
+        if y < py {
+            pad_row(src((py - y).min(h - 1)), px, &mut refl);
+            for ((o, &a), &b) in row.iter_mut().zip(&first).zip(&refl) {
+                *o = 2.0 * a - b;
+            }
+        } else if y >= py + h {
+            let k = (y - (py + h - 1)).min(h - 1);
+            pad_row(src(h - 1 - k), px, &mut refl);
+            for ((o, &a), &b) in row.iter_mut().zip(&last).zip(&refl) {
+                *o = 2.0 * a - b;
+            }
+        } else {
+            pad_row(src(y - py), px, &mut row);
+        }
+        // f32::min ignores NaN: no surface is +inf, neutral for the erosion.
+        for (a, &v) in acc.iter_mut().zip(&row) {
+            *a = a.min(v);
+        }
+        if y % COARSE == COARSE - 1 || y + 1 == ph {
+            let crow = &mut c[(y / COARSE) * cw..(y / COARSE + 1) * cw];
+            for (cv, blk) in crow.iter_mut().zip(acc.chunks(COARSE)) {
+                *cv = blk.iter().fold(f32::INFINITY, |m, &v| m.min(v));
+            }
+            acc.fill(f32::INFINITY);
+        }
+    }
+    (c, cw, ch)
+}
+
+/// Index pairs of the dilation of a block-constant line. Output pixel `i` (padded
+/// coordinate `i + off`) maxes the blocks
+/// `[lo, hi]` hit by its window `[i + off − rd, i + off + rd]`; unclipped, that is `m` or
+/// `m + 1` blocks. In an extended block array (`e0` neutral blocks in front) the result is
+/// `max(S[lo], E[hi])` with `S` the `m`-block sliding maximum (`hi = lo` when the window
+/// hits only `m` blocks).
+fn dilation_index(out: usize, off: usize, rd: usize, e0: usize) -> (Vec<usize>, Vec<usize>) {
+    let m = 2 * rd / COARSE + 1;
+    let (mut lo, mut hi) = (Vec::with_capacity(out), Vec::with_capacity(out));
+    for i in 0..out {
+        let x = (i + off) as i64;
+        let l = (x - rd as i64).div_euclid(COARSE as i64) + e0 as i64;
+        let u = (x + rd as i64).div_euclid(COARSE as i64) + e0 as i64;
+        lo.push(l as usize);
+        hi.push(if u - l + 1 > m as i64 {
+            u as usize
+        } else {
+            l as usize
+        });
+    }
+    (lo, hi)
+}
+
+/// Neutral blocks in front of an extended block line and its padded length (a multiple of
+/// `m` for the van Herk blocks) for `n` real blocks.
+fn extension(n: usize, rd: usize) -> (usize, usize, usize) {
+    let m = 2 * rd / COARSE + 1;
+    let e0 = rd.div_ceil(COARSE) + 1;
+    let len = (e0 + n + e0 + m).div_ceil(m) * m;
+    (m, e0, len)
+}
+
+/// van Herk prefix (`g`) and suffix (`h`) maxima over blocks of `m` elements, each
+/// element a vector of `w` values: `max(x[i..i+m]) = max(h[i], g[i+m−1])`.
+fn herk_max_vec(x: &[f32], w: usize, m: usize, g: &mut [f32], h: &mut [f32]) {
+    let n = x.len() / w;
+    g.copy_from_slice(x);
+    h.copy_from_slice(x);
+    if w == 1 {
+        for (gb, hb) in g.chunks_exact_mut(m).zip(h.chunks_exact_mut(m)) {
+            for i in 1..m {
+                gb[i] = gb[i].max(gb[i - 1]);
+            }
+            for i in (0..m - 1).rev() {
+                hb[i] = hb[i].max(hb[i + 1]);
+            }
+        }
+        return;
+    }
+    for b in (0..n).step_by(m) {
+        for i in b + 1..b + m {
+            let (p, c) = g.split_at_mut(i * w);
+            for (c, &p) in c[..w].iter_mut().zip(&p[(i - 1) * w..]) {
+                *c = c.max(p);
+            }
+        }
+        for i in (b..b + m - 1).rev() {
+            let (c, nx) = h.split_at_mut((i + 1) * w);
+            for (c, &nv) in c[i * w..].iter_mut().zip(&nx[..w]) {
+                *c = c.max(nv);
+            }
+        }
+    }
+}
+
+/// Coarse path of [`opening`]: the erosion on `COARSE`² block minima of the padded
+/// raster; its result is constant on blocks, so the full-resolution dilation that follows
+/// (window `r + COARSE − 1`, clipped to the padded raster) is computed exactly from the
+/// blocks: per row a sliding maximum over `m` blocks plus at most one more block, and
+/// only for the pixels of the patch itself, never for the padding.
+fn opening_coarse(hm: &HeightMap, r: usize) -> HeightMap {
+    let (w, h) = (hm.width as usize, hm.height as usize);
+    let (px, py) = (r.min(w - 1), r.min(h - 1));
+    let (mut c, cw, ch) = padded_block_min(hm, px, py);
+    filter2d(&mut c, cw, ch, r / COARSE, Op::Min);
+    for v in c.iter_mut() {
+        if *v == f32::INFINITY {
+            *v = f32::NEG_INFINITY;
+        }
+    }
+    let rd = r + COARSE - 1;
+    // Rows: every block row, output columns of the patch only.
+    let (m, e0, len) = extension(cw, rd);
+    let (lo, hi) = dilation_index(w, px, rd, e0);
+    let mut t = vec![0.0f32; ch * w];
+    let mut e = vec![f32::NEG_INFINITY; len];
+    let (mut g, mut hh) = (vec![0.0f32; len], vec![0.0f32; len]);
+    for j in 0..ch {
+        e[e0..e0 + cw].copy_from_slice(&c[j * cw..(j + 1) * cw]);
+        herk_max_vec(&e, 1, m, &mut g, &mut hh);
+        for ((o, &l), &u) in t[j * w..(j + 1) * w].iter_mut().zip(&lo).zip(&hi) {
+            *o = hh[l].max(g[l + m - 1]).max(e[u]);
+        }
+    }
+    // Columns: on strips of block rows × 128 columns, output rows of the patch only.
+    let (m, e0, len) = extension(ch, rd);
+    let (lo, hi) = dilation_index(h, py, rd, e0);
+    const STRIP: usize = 128;
+    let mut data = vec![0.0f32; w * h];
+    let mut e = vec![f32::NEG_INFINITY; len * STRIP];
+    let (mut g, mut hh) = (vec![0.0f32; len * STRIP], vec![0.0f32; len * STRIP]);
+    for x0 in (0..w).step_by(STRIP) {
+        let sw = STRIP.min(w - x0);
+        let (e, g, hh) = (&mut e[..len * sw], &mut g[..len * sw], &mut hh[..len * sw]);
+        e.fill(f32::NEG_INFINITY);
+        for j in 0..ch {
+            e[(e0 + j) * sw..(e0 + j + 1) * sw].copy_from_slice(&t[j * w + x0..j * w + x0 + sw]);
+        }
+        herk_max_vec(e, sw, m, g, hh);
+        for y in 0..h {
+            let (l, u) = (lo[y], hi[y]);
+            let a = &hh[l * sw..(l + 1) * sw];
+            let b = &g[(l + m - 1) * sw..(l + m) * sw];
+            let c = &e[u * sw..(u + 1) * sw];
+            let out = &mut data[y * w + x0..y * w + x0 + sw];
+            for i in 0..sw {
+                let v = a[i].max(b[i]).max(c[i]);
+                out[i] = if v.is_finite() { v } else { f32::NAN };
+            }
+        }
     }
     HeightMap {
         width: hm.width,
@@ -325,6 +530,97 @@ pub fn label_components(fg: &[bool], w: usize, h: usize) -> (Vec<u32>, u32) {
     (labels, n)
 }
 
+/// One 8-connected component as horizontal runs `(y, x0, x1)` (`x1` exclusive), in scan
+/// order, with its box `[x0, y0, x1, y1)` and pixel count.
+#[derive(Debug, Clone)]
+pub struct Component {
+    pub runs: Vec<(u32, u32, u32)>,
+    pub bbox: [i32; 4],
+    pub area: usize,
+}
+
+impl Component {
+    /// The component's pixels as a region over its box.
+    pub fn region(&self) -> crate::region::Region {
+        let [x0, y0, x1, y1] = self.bbox;
+        let bw = (x1 - x0) as usize;
+        let mut r = crate::region::Region::new(x0, y0, bw as u32, (y1 - y0) as u32);
+        for &(y, a, b) in &self.runs {
+            let row = (y as i32 - y0) as usize * bw;
+            r.bits[row + (a as i32 - x0) as usize..row + (b as i32 - x0) as usize].fill(true);
+        }
+        r
+    }
+}
+
+/// 8-connected components of a raster given as the foreground runs `(x0, x1)` of each
+/// row, numbered in scan order of their first pixel as [`label_components`] numbers them.
+/// Union-find over runs, not pixels: a car is ~40 runs, not ~3000 pixels.
+pub fn run_components(rows: &[Vec<(u32, u32)>]) -> Vec<Component> {
+    let total: usize = rows.iter().map(|r| r.len()).sum();
+    let mut parent: Vec<u32> = (0..total as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            p[x as usize] = p[p[x as usize] as usize];
+            x = p[x as usize];
+        }
+        x
+    }
+    let mut start = 0usize;
+    let mut prev_start = 0usize;
+    for (y, row) in rows.iter().enumerate() {
+        if y > 0 {
+            let prev = &rows[y - 1];
+            let mut j = 0usize;
+            for (i, &(a, b)) in row.iter().enumerate() {
+                // Runs of the row above touching [a − 1, b + 1) (8-connectivity).
+                while j < prev.len() && prev[j].1 < a {
+                    j += 1;
+                }
+                let mut k = j;
+                while k < prev.len() && prev[k].0 <= b {
+                    let (ra, rb) = (
+                        find(&mut parent, (prev_start + k) as u32),
+                        find(&mut parent, (start + i) as u32),
+                    );
+                    if ra != rb {
+                        // The smaller index (earlier in scan order) stays the root.
+                        let (lo, hi) = (ra.min(rb), ra.max(rb));
+                        parent[hi as usize] = lo;
+                    }
+                    k += 1;
+                }
+            }
+        }
+        prev_start = start;
+        start += row.len();
+    }
+    let mut id = vec![u32::MAX; total];
+    let mut out: Vec<Component> = vec![];
+    let mut k = 0usize;
+    for (y, row) in rows.iter().enumerate() {
+        for &(a, b) in row {
+            let root = find(&mut parent, k as u32) as usize;
+            if id[root] == u32::MAX {
+                id[root] = out.len() as u32;
+                out.push(Component {
+                    runs: vec![],
+                    bbox: [i32::MAX, y as i32, i32::MIN, y as i32 + 1],
+                    area: 0,
+                });
+            }
+            let c = &mut out[id[root] as usize];
+            c.runs.push((y as u32, a, b));
+            c.bbox[0] = c.bbox[0].min(a as i32);
+            c.bbox[2] = c.bbox[2].max(b as i32);
+            c.bbox[3] = y as i32 + 1;
+            c.area += (b - a) as usize;
+            k += 1;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -362,6 +658,45 @@ mod tests {
                 filter2d(&mut d, w, h, r, if min { Op::Min } else { Op::Max });
                 assert_eq!(d, brute(&data, w, h, r, min), "r={r} min={min}");
             }
+        }
+    }
+
+    #[test]
+    fn coarse_opening_equals_the_padded_full_resolution_one() {
+        // Bit for bit, on rough terrain with holes, for sizes that are not multiples of
+        // the block and windows larger than the raster.
+        for (w, h, r) in [
+            (150u32, 97u32, 32usize),
+            (61, 203, 45),
+            (40, 33, 70),
+            (9, 130, 33),
+        ] {
+            let mut hm = HeightMap::new(w, h, 0.0);
+            for y in 0..h {
+                for x in 0..w {
+                    let k = (x * 7919 + y * 104_729) % 1009;
+                    let z = if k % 37 == 0 {
+                        f32::NAN
+                    } else {
+                        0.01 * x as f32 - 0.02 * y as f32 + (k % 101) as f32 * 0.03
+                    };
+                    hm.set(x, y, z);
+                }
+            }
+            for y in 0..h / 3 {
+                for x in 0..w / 4 {
+                    hm.set(x, y, f32::NAN);
+                }
+            }
+            let a = opening_coarse(&hm, r);
+            let b = opening_full(&hm, r);
+            assert!(
+                a.data
+                    .iter()
+                    .zip(&b.data)
+                    .all(|(p, q)| p.to_bits() == q.to_bits()),
+                "{w}×{h} r={r}"
+            );
         }
     }
 
@@ -424,6 +759,53 @@ mod tests {
                     assert!(e.abs() < 0.01, "{x},{y}: {e}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn run_components_match_pixel_labels() {
+        let (w, h) = (83usize, 57usize);
+        let fg: Vec<bool> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                ((x * 31 + y * 17) % 11 < 4) || (x % 13 == 5 && y % 3 != 0) || (x + y) % 29 == 0
+            })
+            .collect();
+        let (labels, n) = label_components(&fg, w, h);
+        let rows: Vec<Vec<(u32, u32)>> = (0..h)
+            .map(|y| {
+                let mut v = vec![];
+                let mut x = 0;
+                while x < w {
+                    if fg[y * w + x] {
+                        let a = x;
+                        while x < w && fg[y * w + x] {
+                            x += 1;
+                        }
+                        v.push((a as u32, x as u32));
+                    } else {
+                        x += 1;
+                    }
+                }
+                v
+            })
+            .collect();
+        let comps = run_components(&rows);
+        assert_eq!(comps.len(), n as usize);
+        for (ci, c) in comps.iter().enumerate() {
+            let mut area = 0;
+            for &(y, a, b) in &c.runs {
+                for x in a..b {
+                    assert_eq!(labels[y as usize * w + x as usize], ci as u32 + 1);
+                    area += 1;
+                }
+            }
+            assert_eq!(area, c.area);
+            assert_eq!(c.region().area(), c.area);
+            assert_eq!(
+                labels.iter().filter(|&&l| l == ci as u32 + 1).count(),
+                c.area
+            );
         }
     }
 

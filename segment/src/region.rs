@@ -86,11 +86,21 @@ impl Region {
 
     /// Tight box `[x0, y0, x1, y1)` of the set pixels, `None` when empty.
     pub fn bbox(&self) -> Option<[i32; 4]> {
+        let w = self.w as usize;
+        if w == 0 {
+            return None;
+        }
         let mut b: Option<[i32; 4]> = None;
-        for (x, y) in self.pixels() {
+        for (j, row) in self.bits.chunks_exact(w).enumerate() {
+            let Some(first) = row.iter().position(|&v| v) else {
+                continue;
+            };
+            let last = row.iter().rposition(|&v| v).unwrap_or(first);
+            let (x, y) = (self.x0 + first as i32, self.y0 + j as i32);
+            let x1 = self.x0 + last as i32 + 1;
             b = Some(match b {
-                None => [x, y, x + 1, y + 1],
-                Some([a, c, d, e]) => [a.min(x), c.min(y), d.max(x + 1), e.max(y + 1)],
+                None => [x, y, x1, y + 1],
+                Some([a, c, d, _]) => [a.min(x), c, d.max(x1), y + 1],
             });
         }
         b
@@ -130,9 +140,14 @@ impl Region {
         match self.bbox() {
             None => Region::empty(),
             Some([x0, y0, x1, y1]) => {
-                Region::from_fn(x0, y0, (x1 - x0) as u32, (y1 - y0) as u32, |x, y| {
-                    self.contains(x, y)
-                })
+                let (w, sw) = ((x1 - x0) as usize, self.w as usize);
+                let mut r = Region::new(x0, y0, w as u32, (y1 - y0) as u32);
+                let dx = (x0 - self.x0) as usize;
+                for (j, row) in r.bits.chunks_exact_mut(w).enumerate() {
+                    let src = (y0 - self.y0) as usize + j;
+                    row.copy_from_slice(&self.bits[src * sw + dx..src * sw + dx + w]);
+                }
+                r
             }
         }
     }
