@@ -246,3 +246,20 @@ bench: ort
 bench-pipeline:
 	$(CARGO) build --release --workspace --bins
 	$(PYTHON) bench/pipeline.py --bin target/release
+
+# ---------------------------------------------------------------------------------------
+# 3D Tiles (docs/3d-tiles.md): the demo port as a tileset, cleaned by the pipeline, shown in
+# CesiumJS on localhost (`make view-tiles`; TILESET= any tileset.json).
+TILES_OUT ?= out/tiles-demo
+TILESET ?= $(TILES_OUT)/baked-tiles/tileset.json
+tiles-demo: build node
+	$(BIN)/gen-scene tileset --out $(TILES_OUT)/tiles
+	$(BIN)/bev-render --mesh $(TILES_OUT)/tiles/tileset.json --out $(TILES_OUT)/scene
+	$(BIN)/segment --scene $(TILES_OUT)/scene --out $(TILES_OUT)/masks
+	$(BIN)/inpaint --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --out $(TILES_OUT)/inpainted
+	$(BIN)/remesh --mesh $(TILES_OUT)/tiles/tileset.json --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --inpainted $(TILES_OUT)/inpainted --out $(TILES_OUT)/remeshed-tiles
+	$(BIN)/texture-bake --mesh $(TILES_OUT)/remeshed-tiles/tileset.json --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --inpainted $(TILES_OUT)/inpainted --out $(TILES_OUT)/baked-tiles
+	node tools/validate-tileset.mjs $(TILESET) > $(TILES_OUT)/validate.json
+view-tiles: node
+	node viewer/cesium/serve-tiles.mjs --tileset $(TILESET) --port $(VIEWER_PORT)
+.PHONY: tiles-demo view-tiles
