@@ -200,7 +200,11 @@ fn bench_height(n: usize, mask: &[bool]) {
         (s / c as f64).sqrt()
     };
     let mut ours_h = Vec::new();
+    let sel = std::env::var("INPAINT_BENCH_HEIGHT").unwrap_or_default();
     for method in [HeightMethod::Harmonic, HeightMethod::Biharmonic] {
+        if !sel.is_empty() && !sel.contains(&format!("{method:?}").to_lowercase()) {
+            continue;
+        }
         let mut m = Mosaic {
             w: n,
             h: n,
@@ -222,7 +226,7 @@ fn bench_height(n: usize, mask: &[bool]) {
             st.components,
             st.solver_iterations_max
         );
-        ours_h.push((dt, rmse(&m.height)));
+        ours_h.push((method, dt, rmse(&m.height)));
     }
     let bytes: Vec<u8> = input.iter().flat_map(|v| v.to_le_bytes()).collect();
     if let Some((dt, out)) = peer("fillnodata", n, n, &bytes, mask) {
@@ -232,16 +236,19 @@ fn bench_height(n: usize, mask: &[bool]) {
             .collect();
         let r = rmse(&h);
         println!("  GDAL FillNodata: {dt:.3} s, RMSE {r:.4} m");
-        println!(
-            "  => harmonic is {:.1}× faster than GDAL at {:.2}× its RMSE (target ≥ 2× faster, lower RMSE)",
-            dt / ours_h[0].0,
-            ours_h[0].1 / r
-        );
-        println!(
-            "  => biharmonic is {:.2}× GDAL's speed at {:.2}× its RMSE",
-            dt / ours_h[1].0,
-            ours_h[1].1 / r
-        );
+        for (method, t, e) in &ours_h {
+            println!(
+                "  => {} is {:.2}× GDAL's speed at {:.2}× its RMSE{}",
+                format!("{method:?}").to_lowercase(),
+                dt / t,
+                e / r,
+                if *method == HeightMethod::default() {
+                    " (default; target ≥ 2× faster, lower RMSE)"
+                } else {
+                    ""
+                }
+            );
+        }
     }
 }
 
@@ -274,7 +281,7 @@ fn bench_color(n: usize, mask: &[bool]) {
         )
     };
     let (op, ot) = score(&m.rgb);
-    println!("  PatchMatch (ours, 7×7): {ours_dt:.2} s, PSNR {op:.2} dB, texture ratio {ot:.2}");
+    println!("  PatchMatch (ours, 7×7): {ours_dt:.2} s, PSNR {op:.2} dB, texture ratio {ot:.3}");
     for (mode, name) in [
         ("telea", "OpenCV Telea"),
         ("patchmatch", "PyPatchMatch 7×7"),
@@ -282,9 +289,9 @@ fn bench_color(n: usize, mask: &[bool]) {
         if let Some((dt, out)) = peer(mode, n, n, &masked_rgb, mask) {
             let img: Vec<[u8; 3]> = out.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
             let (p, t) = score(&img);
-            println!("  {name}: {dt:.2} s, PSNR {p:.2} dB, texture ratio {t:.2}");
+            println!("  {name}: {dt:.2} s, PSNR {p:.2} dB, texture ratio {t:.3}");
             println!(
-                "  => ours is {:.1}× faster than {name}, PSNR {:+.2} dB, texture ratio {ot:.2} vs {t:.2}",
+                "  => ours is {:.1}× faster than {name}, PSNR {:+.2} dB, texture ratio {ot:.3} vs {t:.3}",
                 dt / ours_dt,
                 op - p
             );

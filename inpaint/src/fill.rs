@@ -34,8 +34,9 @@ pub struct Mosaic {
 }
 
 /// How heights are filled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum HeightMethod {
+    #[default]
     Harmonic,
     Biharmonic,
     Onnx,
@@ -84,7 +85,7 @@ pub struct Options<'a> {
 impl Default for Options<'_> {
     fn default() -> Self {
         Options {
-            height: HeightMethod::Harmonic,
+            height: HeightMethod::default(),
             color: ColorMethod::PatchMatch,
             patchmatch: patchmatch::Params::default(),
             guide_height: None,

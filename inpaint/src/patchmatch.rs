@@ -17,6 +17,10 @@
 
 use crate::solve;
 
+/// Relative residual of the colour solves (start and offset correction): colour levels
+/// are 0..255 and rounded to integers, so 1e-6 is far below a level.
+const COLOR_TOL: f64 = 1e-6;
+
 /// Tuning of the completion.
 #[derive(Debug, Clone, Copy)]
 pub struct Params {
@@ -28,19 +32,24 @@ pub struct Params {
     /// PatchMatch iterations per EM iteration.
     pub pm_iters: usize,
     pub seed: u64,
-    /// End with a best-match vote instead of the weighted mean (keeps texture).
+    /// End with best-match votes instead of the weighted mean (keeps texture).
     pub sharpen: bool,
+    /// Rounds of matching + best-match vote at the finest level: matches found on the
+    /// blurred EM estimate favour flat sources; each round matches against the sharper
+    /// copy and picks more textured ones (measured in docs/inpaint.md).
+    pub sharp_iters: usize,
 }
 
 impl Default for Params {
     fn default() -> Self {
         Params {
             patch: 7,
-            em_coarse: 8,
-            em_fine: 2,
-            pm_iters: 2,
+            em_coarse: 6,
+            em_fine: 1,
+            pm_iters: 1,
             seed: 0x5eed,
             sharpen: true,
+            sharp_iters: 5,
         }
     }
 }
@@ -383,20 +392,28 @@ impl Field<'_> {
         // harmonically over the hole, removes colour offsets between copy and
         // surroundings without touching the copied detail.
         let mut correction = vec![[0.0f32; 3]; px.len()];
-        for c in (0..3).filter(|_| correct) {
-            let mut v: Vec<f64> = (0..px.len())
-                .map(|p| {
-                    if ring[p] && best[p].0.is_finite() {
-                        (px[p][c] - best[p].1[c]) as f64
-                    } else {
-                        f64::NAN
-                    }
+        if correct {
+            let mut chans: Vec<Vec<f64>> = (0..3)
+                .map(|c| {
+                    (0..px.len())
+                        .map(|p| {
+                            if ring[p] && best[p].0.is_finite() {
+                                (px[p][c] - best[p].1[c]) as f64
+                            } else {
+                                f64::NAN
+                            }
+                        })
+                        .collect()
                 })
                 .collect();
-            if solve::fill(w, self.lv.h, &mut v, &self.lv.hole, solve::Order::Harmonic).is_ok() {
-                for (p, x) in v.iter().enumerate() {
-                    if self.lv.hole[p] {
-                        correction[p][c] = *x as f32;
+            if solve::fill_harmonic_channels(w, self.lv.h, &mut chans, &self.lv.hole, COLOR_TOL)
+                .is_ok()
+            {
+                for (c, v) in chans.iter().enumerate() {
+                    for (p, x) in v.iter().enumerate() {
+                        if self.lv.hole[p] {
+                            correction[p][c] = *x as f32;
+                        }
                     }
                 }
             }
@@ -534,10 +551,14 @@ pub fn complete(
             field.vote(&mut px, false);
         }
         if l == 0 && params.sharpen {
-            field.refresh(&px);
-            field.patchmatch(&px, params.pm_iters, &mut rng);
-            if !field.targets.is_empty() {
-                field.vote_best(&mut px, true);
+            // Every round corrects the offsets: matching against an uncorrected copy
+            // loses more than the correction costs (measured).
+            for _ in 0..params.sharp_iters.max(1) {
+                field.refresh(&px);
+                field.patchmatch(&px, params.pm_iters, &mut rng);
+                if !field.targets.is_empty() {
+                    field.vote_best(&mut px, true);
+                }
             }
         }
         levels[l].px = px;
@@ -572,12 +593,14 @@ fn bbox(lv: &Level) -> (usize, usize, usize, usize) {
 
 /// Smooth (harmonic) start for the coarsest level, per channel.
 fn init_smooth(lv: &mut Level) -> Result<(), CompleteError> {
-    for c in 0..3 {
-        let mut v: Vec<f64> = lv.px.iter().map(|p| p[c] as f64).collect();
-        solve::fill(lv.w, lv.h, &mut v, &lv.hole, solve::Order::Harmonic)
-            .map_err(CompleteError::Init)?;
+    let mut chans: Vec<Vec<f64>> = (0..3)
+        .map(|c| lv.px.iter().map(|p| p[c] as f64).collect())
+        .collect();
+    solve::fill_harmonic_channels(lv.w, lv.h, &mut chans, &lv.hole, COLOR_TOL)
+        .map_err(CompleteError::Init)?;
+    for (c, v) in chans.iter().enumerate() {
         for (p, x) in lv.px.iter_mut().zip(v) {
-            p[c] = x as f32;
+            p[c] = *x as f32;
         }
     }
     Ok(())

@@ -63,7 +63,7 @@ pub struct SolveStats {
 }
 
 /// Relative residual the solver drives to (‖b − Ax‖ / ‖b‖).
-pub const TOLERANCE: f64 = 1e-10;
+pub const TOLERANCE: f64 = 1e-8;
 
 /// Fills `values[i]` for every `unknown[i]` of a `w × h` raster (row-major) in place.
 /// Known values that are NaN are unavailable (see the module doc).
@@ -73,6 +73,84 @@ pub fn fill(
     values: &mut [f64],
     unknown: &[bool],
     order: Order,
+) -> Result<SolveStats, SolveError> {
+    fill_with(w, h, values, unknown, order, TOLERANCE)
+}
+
+/// Harmonic fill of several channels that share the unknowns and the unavailable (NaN)
+/// pixels — the colour channels of an image — to relative residual `tol`: the multigrid
+/// hierarchy is built once for all of them. The NaN pattern is taken from `chans[0]`.
+pub fn fill_harmonic_channels(
+    w: usize,
+    h: usize,
+    chans: &mut [Vec<f64>],
+    unknown: &[bool],
+    tol: f64,
+) -> Result<SolveStats, SolveError> {
+    let Some(first) = chans.first() else {
+        return Ok(SolveStats::default());
+    };
+    assert_eq!(unknown.len(), w * h);
+    let mut index = vec![u32::MAX; w * h];
+    let mut coords = Vec::new();
+    for (p, &u) in unknown.iter().enumerate() {
+        if u {
+            index[p] = coords.len() as u32;
+            coords.push(((p % w) as u32, (p / w) as u32));
+        }
+    }
+    let n = coords.len();
+    if n == 0 {
+        return Ok(SolveStats::default());
+    }
+    check_boundary(w, h, first, unknown)?;
+    let avail: Vec<bool> = first.iter().map(|v| v.is_finite()).collect();
+    let mut hier: Option<Hierarchy> = None;
+    let mut stats = SolveStats::default();
+    for values in chans.iter_mut() {
+        assert_eq!(values.len(), w * h);
+        let (mut sum, mut cnt) = (0.0, 0usize);
+        for p in 0..w * h {
+            if !unknown[p] && avail[p] && touches_unknown(w, h, unknown, p) {
+                sum += values[p];
+                cnt += 1;
+            }
+        }
+        let offset = if cnt > 0 { sum / cnt as f64 } else { 0.0 };
+        let known = |p: usize| -> Option<f64> {
+            (!unknown[p] && avail[p]).then(|| {
+                let v = values[p];
+                if v.is_finite() { v - offset } else { 0.0 }
+            })
+        };
+        let (a, b) = harmonic_system(w, h, &index, &coords, &known);
+        let hier = hier.get_or_insert_with(|| Hierarchy::build(a, &coords, w, h));
+        let mut x = vec![0.0; n];
+        let s = pcg(
+            &hier.levels[0].a,
+            &|r, z| hier.cycle(0, r, z),
+            &b,
+            &mut x,
+            tol,
+        )?;
+        stats.iterations = stats.iterations.max(s.iterations);
+        stats.residual = stats.residual.max(s.residual);
+        for (i, &(cx, cy)) in coords.iter().enumerate() {
+            values[cy as usize * w + cx as usize] = x[i] + offset;
+        }
+    }
+    stats.unknowns = n;
+    stats.levels = hier.map_or(0, |h| h.levels.len());
+    Ok(stats)
+}
+
+fn fill_with(
+    w: usize,
+    h: usize,
+    values: &mut [f64],
+    unknown: &[bool],
+    order: Order,
+    tol: f64,
 ) -> Result<SolveStats, SolveError> {
     assert_eq!(values.len(), w * h);
     assert_eq!(unknown.len(), w * h);
@@ -114,6 +192,7 @@ pub fn fill(
                     &|r, z| hier.cycle(0, r, z),
                     &lap_b,
                     &mut x,
+                    tol,
                 )?,
                 hier.levels.len(),
             )
@@ -128,7 +207,7 @@ pub fn fill(
                 hier.cycle(0, r, &mut t);
                 hier.cycle(0, &t, z);
             };
-            (pcg(&a, &precond, &b, &mut x)?, hier.levels.len())
+            (pcg(&a, &precond, &b, &mut x, tol)?, hier.levels.len())
         }
     };
     for (i, &(cx, cy)) in coords.iter().enumerate() {
@@ -315,14 +394,15 @@ fn biharmonic_system(
     (Csr::new(n, ptr, col, val), b)
 }
 
-/// Compressed sparse rows of a symmetric matrix, with its diagonal kept aside.
+/// Compressed sparse rows of a symmetric matrix, with its inverse diagonal kept aside.
 #[derive(Debug, Clone)]
 struct Csr {
     n: usize,
     ptr: Vec<usize>,
     col: Vec<u32>,
     val: Vec<f64>,
-    diag: Vec<f64>,
+    /// 1 / diagonal, 0 where the diagonal is not positive.
+    inv_diag: Vec<f64>,
 }
 
 impl Csr {
@@ -335,40 +415,41 @@ impl Csr {
                 }
             }
         }
+        let inv_diag = diag
+            .iter()
+            .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
+            .collect();
         Csr {
             n,
             ptr,
             col,
             val,
-            diag,
+            inv_diag,
         }
     }
 
     fn matvec(&self, x: &[f64], y: &mut [f64]) {
         for (i, yi) in y.iter_mut().enumerate().take(self.n) {
-            let mut s = 0.0;
-            for k in self.ptr[i]..self.ptr[i + 1] {
-                s += self.val[k] * x[self.col[k] as usize];
-            }
-            *yi = s;
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            *yi = self.col[s..e]
+                .iter()
+                .zip(&self.val[s..e])
+                .map(|(&j, &a)| a * x[j as usize])
+                .sum();
         }
     }
 
     /// One Gauss-Seidel sweep on `A x = b`, forward or backward.
     fn gauss_seidel(&self, b: &[f64], x: &mut [f64], forward: bool) {
         let mut step = |i: usize| {
-            let d = self.diag[i];
-            if d <= 0.0 {
-                return;
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            // The residual of row i over the whole row, diagonal included, then the
+            // update that zeroes it (rows with a non-positive diagonal stay).
+            let mut r = b[i];
+            for (&j, &a) in self.col[s..e].iter().zip(&self.val[s..e]) {
+                r -= a * x[j as usize];
             }
-            let mut s = b[i];
-            for k in self.ptr[i]..self.ptr[i + 1] {
-                let j = self.col[k] as usize;
-                if j != i {
-                    s -= self.val[k] * x[j];
-                }
-            }
-            x[i] = s / d;
+            x[i] += r * self.inv_diag[i];
         };
         if forward {
             (0..self.n).for_each(&mut step);
@@ -558,12 +639,13 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Preconditioned conjugate gradients from `x` (zero) to [`TOLERANCE`].
+/// Preconditioned conjugate gradients from `x` (zero) to relative residual `tol`.
 fn pcg(
     a: &Csr,
     precond: &dyn Fn(&[f64], &mut [f64]),
     b: &[f64],
     x: &mut [f64],
+    tol: f64,
 ) -> Result<SolveStats, SolveError> {
     let n = a.n;
     let bnorm = dot(b, b).sqrt();
@@ -590,7 +672,7 @@ fn pcg(
             r[i] -= alpha * ap[i];
         }
         let rel = dot(&r, &r).sqrt() / bnorm;
-        if rel < TOLERANCE {
+        if rel < tol {
             return Ok(SolveStats {
                 iterations: it,
                 residual: rel,
