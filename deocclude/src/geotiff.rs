@@ -491,7 +491,15 @@ pub fn read(path: &Path) -> Result<GeoTiff> {
             _ => None,
         };
     let geo = georef(path, &geo_tags)?;
-    let samples = match dec.read_image().map_err(|e| fmt_err(path, e))? {
+    let decoded = match dec.read_image() {
+        Ok(d) => d,
+        // The tiff crate (0.11.3) stops on LZW chunks that GDAL writes for well-compressible
+        // tiles ("no lzw end code found"); decode those chunks ourselves.
+        Err(e) if compression == 5 => lzw_fallback(&mut dec, path, w, h, bands, predictor)
+            .map_err(|e2| fmt_err(path, format!("{e}; and LZW chunk by chunk: {e2}")))?,
+        Err(e) => return Err(fmt_err(path, e)),
+    };
+    let samples = match decoded {
         DecodingResult::U8(v) => Samples::U8(v),
         DecodingResult::U16(v) => Samples::U16(v),
         DecodingResult::I16(v) => Samples::I16(v),
@@ -532,6 +540,180 @@ pub fn read(path: &Path) -> Result<GeoTiff> {
         tiled,
         geo_tags,
     })
+}
+
+/// Decodes an LZW image chunk by chunk (strips or tiles): raw chunk bytes, LZW with the
+/// TIFF early-change code size, without insisting on the end code (libtiff does not
+/// either), then the predictor, then the byte order.
+fn lzw_fallback<R: std::io::Read + std::io::Seek>(
+    dec: &mut Decoder<R>,
+    path: &Path,
+    w: u32,
+    h: u32,
+    bands: u16,
+    predictor: u16,
+) -> std::result::Result<DecodingResult, String> {
+    use std::io::SeekFrom;
+    let e = |x: tiff::TiffError| x.to_string();
+    let bps = dec.get_tag_u16_vec(Tag::BitsPerSample).map_err(e)?;
+    let bits = bps[0];
+    if bps.iter().any(|&b| b != bits) || !matches!(bits, 8 | 16 | 32 | 64) {
+        return Err(format!("bits per sample {bps:?}"));
+    }
+    let fmt = tag_u16(dec, path, Tag::SampleFormat, 1).map_err(|x| x.to_string())?;
+    let tiled = dec.find_tag(Tag::TileWidth).map_err(e)?.is_some();
+    let (cw, ch, offs, counts) = if tiled {
+        (
+            dec.get_tag_u32(Tag::TileWidth).map_err(e)?,
+            dec.get_tag_u32(Tag::TileLength).map_err(e)?,
+            dec.get_tag_u64_vec(Tag::TileOffsets).map_err(e)?,
+            dec.get_tag_u64_vec(Tag::TileByteCounts).map_err(e)?,
+        )
+    } else {
+        let rps = dec
+            .find_tag_unsigned::<u32>(Tag::RowsPerStrip)
+            .map_err(e)?
+            .unwrap_or(h)
+            .min(h);
+        (
+            w,
+            rps,
+            dec.get_tag_u64_vec(Tag::StripOffsets).map_err(e)?,
+            dec.get_tag_u64_vec(Tag::StripByteCounts).map_err(e)?,
+        )
+    };
+    if cw == 0 || ch == 0 || cw > MAX_SIDE || ch > MAX_SIDE {
+        return Err(format!("chunk size {cw}×{ch}"));
+    }
+    let (across, down) = (w.div_ceil(cw) as usize, h.div_ceil(ch) as usize);
+    if offs.len() < across * down || counts.len() < across * down {
+        return Err("fewer chunk offsets than chunks".into());
+    }
+    let bpsmp = bits as usize / 8;
+    let px = bands as usize * bpsmp;
+    let row_bytes = cw as usize * px;
+    let mut magic = [0u8; 2];
+    let r = dec.inner();
+    r.seek(SeekFrom::Start(0)).map_err(|x| x.to_string())?;
+    r.read_exact(&mut magic).map_err(|x| x.to_string())?;
+    let big_endian = &magic == b"MM";
+    let mut img = vec![0u8; w as usize * h as usize * px];
+    let mut raw = vec![];
+    let mut chunk = vec![0u8; row_bytes * ch as usize];
+    for (k, (&off, &len)) in offs.iter().zip(&counts).take(across * down).enumerate() {
+        if len > 1 << 31 {
+            return Err(format!("chunk {k} claims {len} bytes"));
+        }
+        raw.resize(len as usize, 0);
+        let r = dec.inner();
+        r.seek(SeekFrom::Start(off)).map_err(|x| x.to_string())?;
+        r.read_exact(&mut raw)
+            .map_err(|x| format!("chunk {k}: {x}"))?;
+        let mut lzw =
+            weezl::decode::Configuration::with_tiff_size_switch(weezl::BitOrder::Msb, 8).build();
+        let (mut inp, mut got) = (&raw[..], 0usize);
+        while got < chunk.len() {
+            let res = lzw.decode_bytes(inp, &mut chunk[got..]);
+            res.status.map_err(|x| format!("chunk {k}: {x}"))?;
+            inp = &inp[res.consumed_in..];
+            got += res.consumed_out;
+            if res.consumed_in == 0 && res.consumed_out == 0 {
+                break;
+            }
+        }
+        // Strips at the bottom are short; a chunk must hold its rows' worth of samples.
+        let (tc, tr) = ((k % across) as u32 * cw, (k / across) as u32 * ch);
+        let rows = ch.min(h - tr) as usize;
+        let need = if tiled { chunk.len() } else { rows * row_bytes };
+        if got < need {
+            return Err(format!("chunk {k}: {got} of {need} bytes"));
+        }
+        for row in chunk.chunks_exact_mut(row_bytes).take(rows) {
+            undo_predictor(row, predictor, bands as usize, bpsmp, big_endian);
+        }
+        let cols = cw.min(w - tc) as usize;
+        for y in 0..rows {
+            let src = &chunk[y * row_bytes..y * row_bytes + cols * px];
+            let at = ((tr as usize + y) * w as usize + tc as usize) * px;
+            img[at..at + cols * px].copy_from_slice(src);
+        }
+    }
+    // `img` holds native-endian samples now.
+    let n = img.len() / bpsmp;
+    macro_rules! cast {
+        ($t:ty, $v:ident) => {
+            DecodingResult::$v(
+                img.chunks_exact(bpsmp)
+                    .map(|b| <$t>::from_ne_bytes(b.try_into().expect("sample size")))
+                    .collect::<Vec<_>>(),
+            )
+        };
+    }
+    let out = match (fmt, bits) {
+        (1, 8) => DecodingResult::U8(img),
+        (1, 16) => cast!(u16, U16),
+        (2, 16) => cast!(i16, I16),
+        (1, 32) => cast!(u32, U32),
+        (2, 32) => cast!(i32, I32),
+        (3, 32) => cast!(f32, F32),
+        (3, 64) => cast!(f64, F64),
+        (f, b) => return Err(format!("sample format {f} with {b} bits")),
+    };
+    debug_assert!(n > 0);
+    Ok(out)
+}
+
+/// Undoes a TIFF predictor on one decoded row in place and leaves native-endian samples.
+fn undo_predictor(row: &mut [u8], predictor: u16, bands: usize, bps: usize, big_endian: bool) {
+    let swap = big_endian != cfg!(target_endian = "big");
+    match predictor {
+        3 => {
+            // Bytes were differenced, then split into planes most significant first.
+            for i in bands..row.len() {
+                row[i] = row[i].wrapping_add(row[i - bands]);
+            }
+            let n = row.len() / bps;
+            let planes = row.to_vec();
+            for j in 0..n {
+                for b in 0..bps {
+                    let v = planes[b * n + j];
+                    let at = if cfg!(target_endian = "big") {
+                        b
+                    } else {
+                        bps - 1 - b
+                    };
+                    row[j * bps + at] = v;
+                }
+            }
+        }
+        _ => {
+            if swap {
+                for s in row.chunks_exact_mut(bps) {
+                    s.reverse();
+                }
+            }
+            if predictor == 2 {
+                let stride = bands * bps;
+                for i in (stride..row.len()).step_by(bps) {
+                    macro_rules! add {
+                        ($t:ty) => {{
+                            let prev = <$t>::from_ne_bytes(
+                                row[i - stride..i - stride + bps].try_into().unwrap(),
+                            );
+                            let cur = <$t>::from_ne_bytes(row[i..i + bps].try_into().unwrap());
+                            row[i..i + bps].copy_from_slice(&cur.wrapping_add(prev).to_ne_bytes());
+                        }};
+                    }
+                    match bps {
+                        1 => add!(u8),
+                        2 => add!(u16),
+                        4 => add!(u32),
+                        _ => add!(u64),
+                    }
+                }
+            }
+        }
+    }
 }
 
 fn parse_nodata(s: &str) -> Option<f64> {
@@ -918,6 +1100,68 @@ mod tests {
         assert_eq!(g.transform[3], 853050.0 + 0.75);
         assert_eq!(g.xy_unit, Some(Unit::UsFt));
         assert!(g.pixel_is_point);
+    }
+
+    #[test]
+    fn north_up_model_transformation_reads() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut t = template(Samples::I16(vec![7; 12]), 4, 3, 1);
+        t.geo_tags = vec![(
+            tags::MODEL_TRANSFORMATION,
+            TagValue::Doubles(vec![
+                2.0, 0.0, 0.0, 100.0, 0.0, -3.0, 0.0, 200.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+            ]),
+        )];
+        let p = dir.path().join("mt.tif");
+        write_like(&p, &t, &t.samples.clone()).unwrap();
+        let g = read(&p).unwrap().geo.unwrap();
+        assert_eq!(g.transform, [100.0, 2.0, 0.0, 200.0, 0.0, -3.0]);
+        assert_eq!(g.center(1.0, 1.0), (103.0, 195.5));
+        assert_eq!(g.to_pixel(103.0, 195.5), (1.0, 1.0));
+    }
+
+    /// A TIFF header claiming 2^21 × 2^21 pixels: refused before anything is allocated.
+    #[test]
+    fn absurd_dimensions_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut b: Vec<u8> = b"II*\0".to_vec();
+        b.extend_from_slice(&8u32.to_le_bytes());
+        let entries: [(u16, u16, u32); 10] = [
+            (256, 4, 1 << 21),
+            (257, 4, 1 << 21),
+            (258, 3, 32),
+            (259, 3, 1),
+            (262, 3, 1),
+            (273, 4, 0),
+            (277, 3, 1),
+            (278, 4, 1 << 21),
+            (279, 4, 4),
+            (339, 3, 3),
+        ];
+        b.extend_from_slice(&(entries.len() as u16).to_le_bytes());
+        for (tag, ty, v) in entries {
+            b.extend_from_slice(&tag.to_le_bytes());
+            b.extend_from_slice(&ty.to_le_bytes());
+            b.extend_from_slice(&1u32.to_le_bytes());
+            if ty == 3 {
+                b.extend_from_slice(&(v as u16).to_le_bytes());
+                b.extend_from_slice(&[0, 0]);
+            } else {
+                b.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        b.extend_from_slice(&0u32.to_le_bytes());
+        let p = dir.path().join("huge.tif");
+        std::fs::write(&p, &b).unwrap();
+        let e = read(&p).unwrap_err();
+        assert!(matches!(e, Error::Limit { .. }), "{e}");
+        // Within the side limit but above the pixel limit.
+        b[18..22].copy_from_slice(&(1u32 << 20).to_le_bytes());
+        b[30..34].copy_from_slice(&(1u32 << 20).to_le_bytes());
+        b[102..106].copy_from_slice(&(1u32 << 20).to_le_bytes());
+        std::fs::write(&p, &b).unwrap();
+        let e = read(&p).unwrap_err().to_string();
+        assert!(e.contains("pixel count exceeds the limit"), "{e}");
     }
 
     #[test]
