@@ -263,3 +263,49 @@ tiles-demo: build node
 view-tiles: node
 	node viewer/cesium/serve-tiles.mjs --tileset $(TILESET) --port $(VIEWER_PORT)
 .PHONY: tiles-demo view-tiles
+
+# ---------------------------------------------------------------------------------------
+# The GeoTIFF path (docs/geotiff.md): a DSM (+ orthophoto) through every stage, written
+# back as GeoTIFFs that GDAL/QGIS open in place. Default: the Autzen parking lot.
+#   make demo-dsm [DSM=dsm.tif ORTHO=ortho.tif DSM_OUT=dir DSM_BEV_FLAGS=...]
+DSM_DIR       ?= ../shared/data/autzen-lot-north
+DSM           ?= $(DSM_DIR)/dsm.tif
+ORTHO         ?= $(DSM_DIR)/ortho-naip-1ft.tif
+DSM_OUT       ?= out/autzen-dsm
+DSM_BEV_FLAGS ?= --patch-size 512 $(if $(wildcard $(DSM_DIR)/autzen-srs.wkt),--crs-wkt $(DSM_DIR)/autzen-srs.wkt)
+DSM_STAGES     = --scene $(DSM_OUT)/scene --masks $(DSM_OUT)/masks --inpainted $(DSM_OUT)/inpainted
+
+$(DSM_OUT)/scene/manifest.json: $(wildcard $(DSM) $(ORTHO)) | build
+	@test -f $(DSM) || { echo "demo-dsm: $(DSM) not found" >&2; exit 2; }
+	$(BEV_RENDER) --dsm $(DSM) $(if $(ORTHO),--ortho $(ORTHO)) --out $(DSM_OUT)/scene \
+	    $(DSM_BEV_FLAGS) $(COMMON_FLAGS)
+$(DSM_OUT)/masks/manifest.json: $(DSM_OUT)/scene/manifest.json | build
+	$(SEGMENT) --scene $(DSM_OUT)/scene --out $(DSM_OUT)/masks $(SEGMENT_ARGS)
+$(DSM_OUT)/inpainted/manifest.json: $(DSM_OUT)/scene/manifest.json \
+                                    $(DSM_OUT)/masks/manifest.json | build
+	$(INPAINT) --scene $(DSM_OUT)/scene --masks $(DSM_OUT)/masks --out $(DSM_OUT)/inpainted \
+	    $(INPAINT_ARGS)
+$(DSM_OUT)/cleaned-dsm.tif: $(DSM_OUT)/inpainted/manifest.json | build
+	$(REMESH) --dsm $(DSM) $(DSM_STAGES) --out $@ $(COMMON_FLAGS)
+$(DSM_OUT)/cleaned-ortho.tif: $(DSM_OUT)/inpainted/manifest.json | build
+	$(TEXTURE_BAKE) --ortho $(ORTHO) $(DSM_STAGES) --out $@ \
+	    $(call opt,--feather,$(FEATHER)) $(COMMON_FLAGS)
+
+demo-dsm: $(DSM_OUT)/cleaned-dsm.tif $(if $(ORTHO),$(DSM_OUT)/cleaned-ortho.tif)
+	@echo "demo-dsm: $(DSM_OUT)/cleaned-dsm.tif$(if $(ORTHO), and cleaned-ortho.tif) (reports: .json beside them)" >&2
+.PHONY: demo-dsm
+
+# ---------------------------------------------------------------------------------------
+# Fuzzing (issue 9; not in CI): each cargo-fuzz target in fuzz/ for FUZZ_SECONDS, one job,
+# starting from fuzz/seeds/<target> plus what earlier runs found (fuzz/corpus/<target>).
+# Needs the nightly toolchain and `cargo install cargo-fuzz`; crashes land in
+# fuzz/artifacts/<target>/.
+FUZZ_SECONDS ?= 600
+FUZZ_TARGETS ?= manifest gltf obj
+.PHONY: fuzz
+fuzz:
+	cd fuzz && for t in $(FUZZ_TARGETS); do \
+	    mkdir -p corpus/$$t && \
+	    cargo +nightly fuzz run -O $$t corpus/$$t seeds/$$t -- \
+	        -max_total_time=$(FUZZ_SECONDS) -max_len=65536 -print_final_stats=1 || exit 1; \
+	done

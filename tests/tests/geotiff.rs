@@ -583,7 +583,7 @@ fn bad_geotiffs_are_clear_one_line_errors() {
     assert!(e.contains("3 bands"), "{e}");
     // A JPEG orthophoto: named, not decoded wrongly.
     let e = fails(
-        &mut bev("nogeo.tif", &["--gsd", "0.5", "--patch-size", "16"])
+        bev("nogeo.tif", &["--gsd", "0.5", "--patch-size", "16"])
             .arg("--ortho")
             .arg(d.join("jpeg.tif")),
     );
