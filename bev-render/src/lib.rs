@@ -13,6 +13,9 @@
 //! coverage/<id>.png    Gray8, 255 where the mesh was hit
 //! ```
 //!
+//! With `--dsm` ([`dsm`]) a GeoTIFF DSM (and orthophoto) takes the mesh's place: the same
+//! scene folder, on a grid aligned with the DSM's pixels (`docs/geotiff.md`).
+//!
 //! Library use: [`Renderer`] draws single patches in memory ([`Renderer::render_patch`]);
 //! [`render_scene`] does the whole folder exactly as the command line does.
 

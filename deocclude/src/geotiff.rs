@@ -1091,7 +1091,9 @@ mod tests {
         let mut t = template(Samples::F32(vec![1.0; 64]), 8, 8, 1);
         t.geo_tags[2] = (
             tags::GEO_KEY_DIRECTORY,
-            TagValue::Shorts(vec![1, 1, 0, 2, 1025, 0, 1, 2, 3076, 0, 1, 9003]),
+            TagValue::Shorts(vec![
+                1, 1, 0, 3, 1025, 0, 1, 2, 3076, 0, 1, 9003, 4099, 0, 1, 9001,
+            ]),
         );
         let p = dir.path().join("point.tif");
         write_like(&p, &t, &t.samples.clone()).unwrap();
@@ -1099,6 +1101,7 @@ mod tests {
         assert_eq!(g.transform[0], 637200.0 - 0.75);
         assert_eq!(g.transform[3], 853050.0 + 0.75);
         assert_eq!(g.xy_unit, Some(Unit::UsFt));
+        assert_eq!(g.z_unit, Some(Unit::M));
         assert!(g.pixel_is_point);
     }
 

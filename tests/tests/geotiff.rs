@@ -399,6 +399,38 @@ fn synthetic_geotiffs_of_every_layout_render_their_exact_values() {
         assert_eq!(nodata, if t.nodata.is_some() { 2 } else { 0 }, "{name}");
         // Beyond the DSM the lattice has no surface.
         assert!(mosaic::height_px(&m.grid, &hm, 46, 0).is_none_or(|h| h.is_nan()));
+        if name == "f64-none-tiled-m" {
+            // --gsd twice the pixel size: each scene pixel centre lies between four DSM
+            // pixel centres, so its height is their mean (bilinear, equal weights).
+            let coarse = d.join("scene-coarse");
+            run_ok(
+                stage("bev-render")
+                    .arg("--dsm")
+                    .arg(&tif)
+                    .args(["--gsd", "3", "--patch-size", "16"])
+                    .arg("--out")
+                    .arg(&coarse),
+            );
+            let sc = Scene::open(&coarse).unwrap();
+            let cm = &sc.manifest;
+            let ch: Vec<HeightMap> = cm
+                .patches
+                .iter()
+                .map(|p| raster::read_exr(&sc.path(&p.files.height).unwrap()).unwrap())
+                .collect();
+            for gr in 0..18i64 {
+                for gc in 0..22i64 {
+                    let v = |c: i64, r: i64| truth[(r * 45 + c) as usize];
+                    let (c, r) = (2 * gc, 2 * gr);
+                    let want = (v(c, r) + v(c + 1, r) + v(c, r + 1) + v(c + 1, r + 1)) / 4.0;
+                    let h = mosaic::height_px(&cm.grid, &ch, gc, gr).unwrap() as f64;
+                    assert!(
+                        (h - want).abs() < 1e-4,
+                        "coarse ({gc}, {gr}): {h} vs {want}"
+                    );
+                }
+            }
+        }
 
         // Geometry stage by hand: a mask rectangle filled with one known height.
         let (masks, inpainted) = fake_stages(&scene, d, name, 10..20, 8..15, 30.0);
