@@ -18,7 +18,6 @@ pub mod solve;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
 use deocclude::fsx;
-use deocclude::grid::Grid;
 use deocclude::manifest::{self, InputRef, Scene, StageManifest, StagePatch, ToolInfo, keys};
 use deocclude::mosaic;
 use deocclude::raster::{self, HeightMap};
@@ -131,133 +130,152 @@ pub fn run() -> Result<()> {
     pool.install(|| run_with(&args))
 }
 
+/// One patch's input rasters, read and size-checked.
 struct PatchIn {
-    id: String,
     rgb: RgbImage,
     height: HeightMap,
     mask: GrayImage,
-    /// segment's instance ids, when the masks folder has them for every patch.
+    /// segment's instance ids, when asked for.
     instances: Option<deocclude::raster::Gray16Image>,
 }
 
-fn load_patches(
+/// Reads the colour, height and mask of scene patch `p` (and its instance ids when
+/// `instances`), checking that every raster has the grid's patch size.
+fn read_patch(
+    scene: &Scene,
+    masks: &StageManifest,
+    masks_dir: &Path,
+    p: &manifest::PatchEntry,
+    instances: bool,
+) -> Result<PatchIn> {
+    let n = scene.manifest.grid.patch_size;
+    let cpath = scene.path(&p.files.color)?;
+    let hpath = scene.path(&p.files.height)?;
+    let mpath = masks.file(masks_dir, &p.id, keys::MASK)?;
+    let rgb = raster::read_rgb(&cpath)?;
+    let height = raster::read_exr(&hpath)?;
+    let mask = raster::read_gray8(&mpath)?;
+    let instances = if instances {
+        let ipath = masks.file(masks_dir, &p.id, keys::INSTANCES)?;
+        let ids = raster::read_gray16(&ipath)?;
+        if ids.dimensions() != mask.dimensions() {
+            bail!(
+                "{}: instances of patch {} are {}×{}, its mask is {}×{}",
+                ipath.display(),
+                p.id,
+                ids.width(),
+                ids.height(),
+                mask.width(),
+                mask.height()
+            );
+        }
+        Some(ids)
+    } else {
+        None
+    };
+    for (what, path, w, h) in [
+        ("color", &cpath, rgb.width(), rgb.height()),
+        ("height", &hpath, height.width, height.height),
+        ("mask", &mpath, mask.width(), mask.height()),
+    ] {
+        if (w, h) != (n, n) {
+            bail!(
+                "{}: {what} of patch {} is {w}×{h}, the scene's patches are {n}×{n}",
+                path.display(),
+                p.id
+            );
+        }
+    }
+    Ok(PatchIn {
+        rgb,
+        height,
+        mask,
+        instances,
+    })
+}
+
+/// The owner-rule mosaic of the scene (patches in grid row-major order), and segment's
+/// instance ids on the same lattice when the masks folder has them for every patch.
+///
+/// Built patch by patch: a few patches at a time (one per worker) are read, copy the
+/// global pixels they own ([`mosaic::locate`]) and are dropped, so the peak memory is the
+/// mosaic (8 bytes per global pixel, 10 with instance ids) plus a few patches, not every
+/// patch of the scene at once.
+fn build_mosaic(
     scene: &Scene,
     masks: &StageManifest,
     masks_dir: &Path,
     quiet: bool,
-) -> Result<Vec<PatchIn>> {
-    let n = scene.manifest.grid.patch_size;
+) -> Result<(Mosaic, Option<Vec<u16>>)> {
+    let grid = scene.manifest.grid;
+    let n = grid.patch_size as usize;
+    let (gw, gh) = grid.global_size();
+    let (gw, gh) = (gw as usize, gh as usize);
     let with_instances = masks
         .patches
         .iter()
         .all(|p| p.files.contains_key(keys::INSTANCES));
-    let pb = deocclude::progress::bar(scene.manifest.patches.len() as u64, "reading", quiet);
-    let out = scene
-        .manifest
-        .patches
-        .par_iter()
-        .map(|p| -> Result<PatchIn> {
-            let cpath = scene.path(&p.files.color)?;
-            let hpath = scene.path(&p.files.height)?;
-            let mpath = masks.file(masks_dir, &p.id, keys::MASK)?;
-            let rgb = raster::read_rgb(&cpath)?;
-            let height = raster::read_exr(&hpath)?;
-            let mask = raster::read_gray8(&mpath)?;
-            let instances = if with_instances {
-                let ipath = masks.file(masks_dir, &p.id, keys::INSTANCES)?;
-                let ids = raster::read_gray16(&ipath)?;
-                if ids.dimensions() != mask.dimensions() {
-                    bail!(
-                        "{}: instances of patch {} are {}×{}, its mask is {}×{}",
-                        ipath.display(),
-                        p.id,
-                        ids.width(),
-                        ids.height(),
-                        mask.width(),
-                        mask.height()
-                    );
-                }
-                Some(ids)
-            } else {
-                None
-            };
-            for (what, path, w, h) in [
-                ("color", &cpath, rgb.width(), rgb.height()),
-                ("height", &hpath, height.width, height.height),
-                ("mask", &mpath, mask.width(), mask.height()),
-            ] {
-                if (w, h) != (n, n) {
-                    bail!(
-                        "{}: {what} of patch {} is {w}×{h}, the scene's patches are {n}×{n}",
-                        path.display(),
-                        p.id
-                    );
-                }
-            }
-            pb.inc(1);
-            Ok(PatchIn {
-                id: p.id.clone(),
-                rgb,
-                height,
-                mask,
-                instances,
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
-    pb.finish_and_clear();
-    Ok(out)
-}
-
-/// The owner-rule mosaic of the scene's patches (patches in grid row-major order).
-/// segment's instance ids on the global lattice (owner rule), when every patch has them.
-fn instance_mosaic(grid: &Grid, patches: &[PatchIn]) -> Option<Vec<u16>> {
-    if patches.iter().any(|p| p.instances.is_none()) {
-        return None;
-    }
-    let (gw, gh) = grid.global_size();
-    let mut out = Vec::with_capacity((gw * gh) as usize);
-    for gy in 0..gh as i64 {
-        for gx in 0..gw as i64 {
-            let (i, x, y) = mosaic::locate(grid, gx, gy).expect("inside lattice");
-            out.push(patches[i].instances.as_ref()?.get_pixel(x, y).0[0]);
-        }
-    }
-    Some(out)
-}
-
-fn build_mosaic(grid: &Grid, patches: &[PatchIn]) -> Mosaic {
-    let (gw, gh) = grid.global_size();
-    let (gw, gh) = (gw as usize, gh as usize);
-    type Row = (Vec<[u8; 3]>, Vec<f32>, Vec<bool>);
-    let rows: Vec<Row> = (0..gh)
-        .into_par_iter()
-        .map(|gy| {
-            let mut rgb = Vec::with_capacity(gw);
-            let mut h = Vec::with_capacity(gw);
-            let mut m = Vec::with_capacity(gw);
-            for gx in 0..gw {
-                let (i, x, y) = mosaic::locate(grid, gx as i64, gy as i64).expect("inside lattice");
-                let p = &patches[i];
-                rgb.push(p.rgb.get_pixel(x, y).0);
-                h.push(p.height.get(x, y));
-                m.push(p.mask.get_pixel(x, y).0[0] >= 128);
-            }
-            (rgb, h, m)
-        })
-        .collect();
-    let mut out = Mosaic {
+    let mut mos = Mosaic {
         w: gw,
         h: gh,
-        rgb: Vec::with_capacity(gw * gh),
-        height: Vec::with_capacity(gw * gh),
-        mask: Vec::with_capacity(gw * gh),
+        rgb: vec![[0; 3]; gw * gh],
+        height: vec![f32::NAN; gw * gh],
+        mask: vec![false; gw * gh],
     };
-    for (a, b, c) in rows {
-        out.rgb.extend(a);
-        out.height.extend(b);
-        out.mask.extend(c);
+    let mut ids = with_instances.then(|| vec![0u16; gw * gh]);
+    let entries = &scene.manifest.patches;
+    let pb = deocclude::progress::bar(entries.len() as u64, "reading", quiet);
+    let batch = rayon::current_num_threads().max(1);
+    for (b, chunk) in entries.chunks(batch).enumerate() {
+        let loaded = chunk
+            .par_iter()
+            .map(|p| read_patch(scene, masks, masks_dir, p, with_instances))
+            .collect::<Result<Vec<_>>>()?;
+        for (k, (entry, p)) in chunk.iter().zip(&loaded).enumerate() {
+            let i = b * batch + k;
+            let (ox, oy) = grid.patch_origin_px(entry.row, entry.col);
+            let (ox, oy) = (ox as usize, oy as usize);
+            let ids_rows = ids.as_mut().map(|v| v.par_chunks_mut(gw));
+            let rows = mos
+                .rgb
+                .par_chunks_mut(gw)
+                .zip(mos.height.par_chunks_mut(gw))
+                .zip(mos.mask.par_chunks_mut(gw))
+                .enumerate()
+                .skip(oy)
+                .take(n);
+            let copy = |gy: usize,
+                        rgb: &mut [[u8; 3]],
+                        h: &mut [f32],
+                        m: &mut [bool],
+                        id: Option<&mut [u16]>| {
+                let mut id = id;
+                for x in 0..n {
+                    let gx = ox + x;
+                    let y = gy - oy;
+                    if mosaic::locate(&grid, gx as i64, gy as i64) != Some((i, x as u32, y as u32))
+                    {
+                        continue;
+                    }
+                    rgb[gx] = p.rgb.get_pixel(x as u32, y as u32).0;
+                    h[gx] = p.height.get(x as u32, y as u32);
+                    m[gx] = p.mask.get_pixel(x as u32, y as u32).0[0] >= 128;
+                    if let (Some(id), Some(inst)) = (id.as_deref_mut(), &p.instances) {
+                        id[gx] = inst.get_pixel(x as u32, y as u32).0[0];
+                    }
+                }
+            };
+            match ids_rows {
+                Some(ir) => rows
+                    .zip(ir.skip(oy).take(n))
+                    .for_each(|((gy, ((rgb, h), m)), id)| copy(gy, rgb, h, m, Some(id))),
+                None => rows.for_each(|(gy, ((rgb, h), m))| copy(gy, rgb, h, m, None)),
+            }
+            pb.inc(1);
+        }
     }
-    out
+    pb.finish_and_clear();
+    Ok((mos, ids))
 }
 
 /// Everything a run produced, before it is written.
@@ -314,9 +332,8 @@ fn run_with(args: &Args) -> Result<()> {
         }
         None => None,
     };
-    let patches = load_patches(&ordered, &masks, &args.masks, args.quiet)?;
-    let mut mos = build_mosaic(&grid, &patches);
-    let regions = instance_mosaic(&grid, &patches);
+    let (mut mos, regions) = build_mosaic(&ordered, &masks, &args.masks, args.quiet)?;
+    let patches = &ordered.manifest.patches;
     let opts = Options {
         height: match args.height_method {
             HeightArg::Harmonic => HeightMethod::Harmonic,
@@ -367,11 +384,12 @@ fn run_with(args: &Args) -> Result<()> {
     let staging = fsx::StagingDir::new(&args.out)?;
     let pb = deocclude::progress::bar(patches.len() as u64, "writing", args.quiet);
     let (lo, hi) = (scene.manifest.height_min, scene.manifest.height_max);
+    // Each output patch is its input read again with only the masked pixels replaced
+    // from the mosaic: no patch is held longer than it takes to write it.
     let written: Vec<(StagePatch, metrics::PatchMetrics)> = patches
         .par_iter()
-        .enumerate()
-        .map(|(i, p)| -> Result<(StagePatch, metrics::PatchMetrics)> {
-            let entry = &ordered.manifest.patches[i];
+        .map(|entry| -> Result<(StagePatch, metrics::PatchMetrics)> {
+            let p = read_patch(&ordered, &masks, &args.masks, entry, false)?;
             let (ox, oy) = grid.patch_origin_px(entry.row, entry.col);
             let n = grid.patch_size as usize;
             let mut rgb = p.rgb.clone();
@@ -388,8 +406,8 @@ fn run_with(args: &Args) -> Result<()> {
                     hm.set(x as u32, y as u32, mos.height[g]);
                 }
             }
-            let crel = format!("color/{}.png", p.id);
-            let hrel = format!("height/{}.exr", p.id);
+            let crel = format!("color/{}.png", entry.id);
+            let hrel = format!("height/{}.exr", entry.id);
             raster::write_png(&staging.file(&crel)?, &rgb)?;
             raster::write_exr(&staging.file(&hrel)?, &hm)?;
             let truth_px = match &truth {
@@ -411,7 +429,7 @@ fn run_with(args: &Args) -> Result<()> {
             };
             let (src, out) = (pixels(&p.rgb), pixels(&rgb));
             let m = metrics::patch_metrics(
-                &p.id,
+                &entry.id,
                 &metrics::PatchData {
                     w: n,
                     h: n,
@@ -428,7 +446,7 @@ fn run_with(args: &Args) -> Result<()> {
             pb.inc(1);
             Ok((
                 StagePatch {
-                    id: p.id.clone(),
+                    id: entry.id.clone(),
                     files: [
                         (keys::COLOR.to_string(), crel),
                         (keys::HEIGHT.to_string(), hrel),
