@@ -1006,7 +1006,7 @@ impl Tileset {
                     .iter()
                     .map(|p| (inv.transform_point3(*p) - c).length())
                     .fold(0.0, f64::max);
-                if r > s[3] {
+                if r > s[3] + 1e-6 {
                     s[3] = r + 1e-3;
                     true
                 } else {
@@ -1018,7 +1018,8 @@ impl Tileset {
                 for p in pts {
                     let (lat, lon, h) = ecef_to_geodetic(self.root_transform.transform_point3(*p));
                     let mut ext = |i: usize, v: f64, lo: bool, pad: f64| {
-                        if (lo && v < r[i]) || (!lo && v > r[i]) {
+                        let tol = if i >= 4 { 1e-6 } else { 1e-12 };
+                        if (lo && v < r[i] - tol) || (!lo && v > r[i] + tol) {
                             r[i] = if lo { v - pad } else { v + pad };
                             grew = true;
                         }
@@ -1108,17 +1109,23 @@ pub fn grow_box(b: &mut [f64; 12], pts: &[DVec3]) -> bool {
         lo = lo.min(s);
         hi = hi.max(s);
     }
-    if lo == DVec3::splat(-1.0) && hi == DVec3::splat(1.0) {
+    // Points on the surface (a child box equal to its parent's) count as inside.
+    let tol = DVec3::new(1e-6 / lens.x, 1e-6 / lens.y, 1e-6 / lens.z);
+    if lo.cmpge(DVec3::splat(-1.0) - tol).all() && hi.cmple(DVec3::splat(1.0) + tol).all() {
         return false;
     }
     // 1 mm of slack along each axis that grew.
     let slack = DVec3::new(1e-3 / lens.x, 1e-3 / lens.y, 1e-3 / lens.z);
     for k in 0..3 {
-        if lo[k] < -1.0 {
+        if lo[k] < -1.0 - tol[k] {
             lo[k] -= slack[k];
+        } else {
+            lo[k] = -1.0;
         }
-        if hi[k] > 1.0 {
+        if hi[k] > 1.0 + tol[k] {
             hi[k] += slack[k];
+        } else {
+            hi[k] = 1.0;
         }
     }
     let mid = (lo + hi) / 2.0;
