@@ -15,7 +15,7 @@ use std::time::Instant;
 pub enum Up {
     /// Y is up (glTF's convention; the default for .glb/.gltf).
     Y,
-    /// Z is up (the default for .obj, usual for geospatial data).
+    /// Z is up (the default for .obj and .ply, usual for geospatial data).
     Z,
 }
 
@@ -60,7 +60,8 @@ impl From<UnitArg> for Unit {
 The output folder is written only when complete: on error it is left as it was."
 )]
 pub struct Cli {
-    /// Input mesh: .glb, .gltf (external or embedded buffers/images) or .obj (+ .mtl).
+    /// Input mesh: .glb, .gltf (external or embedded buffers/images), .obj (+ .mtl), .ply
+    /// (ASCII or binary, vertex colours or OpenMVS texture) or a 3D Tiles tileset.json.
     #[arg(long, value_name = "FILE")]
     pub mesh: Option<PathBuf>,
     /// Input DSM instead of a mesh: a one-band GeoTIFF (int or float; none, LZW, Deflate
@@ -161,11 +162,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
     });
     let format = format_of(&mesh_path);
     let mesh = pool.install(|| mesh::load(&mesh_path, up, &MeshLimits::default()))?;
-    let up_used = up.unwrap_or(if format == "obj" {
-        UpAxis::Z
-    } else {
-        UpAxis::Y
-    });
+    let up_used = up.unwrap_or_else(|| mesh::default_up(&mesh_path));
     let source = SourceInfo {
         path: mesh_path.display().to_string(),
         sha256: deocclude::fsx::sha256_file(&mesh_path)?,
