@@ -1293,6 +1293,96 @@ mod tests {
         assert!((b[11] - 0.7505).abs() < 1e-9, "{b:?}");
     }
 
+    /// A region root (identity transform, so the scene frame is ENU at the region's
+    /// centre on the ellipsoid) over a box child placed by its own ENU transform 40 m up:
+    /// content goes through the general f64 path both ways, and growing content grows the
+    /// child's box and the root's region.
+    #[test]
+    fn region_root_and_transformed_child_round_trip_and_grow() {
+        use crate::mesh::{Mesh, Primitive};
+        let dir = tempfile::tempdir().unwrap();
+        let (lat, lon) = (53.5f64.to_radians(), 9.9f64.to_radians());
+        let child = enu_frame(geodetic_to_ecef(lat, lon, 40.0));
+        // A 10 × 10 m square at 0..1 m in the child's frame (glTF written Y-up by glb).
+        let square = |z: f32| Mesh {
+            primitives: vec![Primitive {
+                positions: vec![
+                    [-5.0, -5.0, 0.0],
+                    [5.0, -5.0, 0.0],
+                    [5.0, 5.0, z],
+                    [-5.0, 5.0, z],
+                ],
+                indices: vec![[0, 1, 2], [0, 2, 3]],
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        glb::write(&dir.path().join("c.glb"), &square(1.0)).unwrap();
+        let d = 1e-5; // ~60 m of latitude
+        let ts_json = json!({
+            "asset": {"version": "1.0"},
+            "geometricError": 10.0,
+            "root": {
+                "boundingVolume": {"region": [lon - d, lat - d, lon + d, lat + d, 30.0, 50.0]},
+                "geometricError": 5.0,
+                "refine": "ADD",
+                "children": [{
+                    "transform": child.to_cols_array().to_vec(),
+                    "boundingVolume": {"box": [0.0, 0.0, 0.5, 5.1, 0.0, 0.0, 0.0, 5.1, 0.0, 0.0, 0.0, 0.6]},
+                    "geometricError": 0.0,
+                    "content": {"url": "c.glb"},
+                }],
+            },
+        });
+        std::fs::write(dir.path().join("tileset.json"), ts_json.to_string()).unwrap();
+        let ts = Tileset::open(dir.path()).unwrap();
+        assert!(ts.frame.scene_from_root != DMat4::IDENTITY);
+        let g = ts.frame.origin_geodetic().unwrap();
+        assert!((g[0] - 53.5).abs() < 1e-9 && (g[1] - 9.9).abs() < 1e-9 && g[2].abs() < 1e-6);
+        let lim = MeshLimits::default();
+        let m = ts.load_content((1, 0), None, &lim).unwrap();
+        let (lo, hi) = crate::mesh::bounding_box(&m).unwrap();
+        // 40 m up, within the curvature of the ENU plane over a few metres.
+        assert!(
+            (lo[2] - 40.0).abs() < 0.01 && (hi[2] - 41.0).abs() < 0.01,
+            "{lo:?} {hi:?}"
+        );
+        // Back to the tile frame: the same points.
+        let back = ts.to_tile_frame((1, 0), &m);
+        for (p, q) in back.primitives[0]
+            .positions
+            .iter()
+            .zip(&square(1.0).primitives[0].positions)
+        {
+            for k in 0..3 {
+                assert!(
+                    (back.origin[k] + p[k] as f64 - q[k] as f64).abs() < 1e-4,
+                    "{p:?} {q:?}"
+                );
+            }
+        }
+        // Raise the content by 15 m: the child's box and the root's region grow.
+        let mut up = m.clone();
+        for p in &mut up.primitives[0].positions {
+            p[2] += 15.0;
+        }
+        let out = tempfile::tempdir().unwrap();
+        let st = ts.write(out.path(), &[((1, 0), up)], None).unwrap();
+        assert_eq!(st.volumes_grown, 2);
+        let w = Tileset::open(out.path()).unwrap();
+        match (w.tiles[0].volume, w.tiles[1].volume) {
+            (Volume::Region(r), Volume::Box(b)) => {
+                assert!(r[5] > 56.0 && r[5] < 56.1, "{r:?}");
+                assert!(b[2] + b[11] > 16.0 && b[2] + b[11] < 16.1, "{b:?}");
+                assert!((b[2] - b[11] - (-0.1)).abs() < 1e-9, "bottom kept: {b:?}");
+            }
+            v => panic!("{v:?}"),
+        }
+        let written = std::fs::read_to_string(out.path().join("tileset.json")).unwrap();
+        assert!(written.contains("\"uri\"") && !written.contains("\"url\""));
+        assert!(written.contains("\"1.1\""));
+    }
+
     #[test]
     fn b3dm_damage_is_a_clear_error() {
         let p = Path::new("t.b3dm");
