@@ -3,7 +3,7 @@
 //! The ground estimate is a grey-scale opening (erosion then dilation) with a flat square
 //! window larger than the largest occluder: everything narrower than the window is cut
 //! away, planes and large flat areas pass unchanged (the opening of a linear function is
-//! exact; the patch is extended by odd reflection so this holds up to its border). Under
+//! exact; the patch is extended by reflection so this holds up to its border). Under
 //! an object the estimate can exceed the true ground by at most the ground's rise across
 //! the object. Min and max filters use van Herk
 //! / Gil-Werman, three comparisons per pixel whatever the window, separably (rows, then
@@ -152,10 +152,22 @@ fn filter2d(data: &mut [f32], w: usize, h: usize, r: usize, op: Op) {
     }
 }
 
-/// Odd reflection (`f(−x) = 2·f(0) − f(x)`) of a `w`×`h` raster by `px`/`py` pixels:
-/// linear ground continues exactly across the border, so the clipped-window bias of the
-/// opening on slopes (up to slope × radius on the uphill side) disappears.
-fn pad_odd(d: &[f32], w: usize, h: usize, px: usize, py: usize) -> Vec<f32> {
+/// The padding value `k` pixels beyond a border pixel `a`, whose mirror image inside is
+/// `s`: the larger of the odd (`2a − s`) and the even (`s`) reflection. The odd reflection
+/// alone continues linear ground exactly, so the clipped-window bias of the opening on
+/// slopes (up to slope × radius on the uphill side) disappears, but it turns every object
+/// near the border into a pit as deep as the object is high, and the erosion picks the
+/// pits up (with a window as large as the patch the whole ground sinks by a car's
+/// height). The maximum keeps objects as bumps, which the opening removes, and is never
+/// below the linear continuation, so planes stay exact (the opening is monotone and never
+/// above the surface).
+#[inline(always)]
+fn reflect(a: f32, s: f32) -> f32 {
+    (2.0 * a - s).max(s)
+}
+
+/// Reflection padding ([`reflect`]) of a `w`×`h` raster by `px`/`py` pixels.
+fn pad_reflect(d: &[f32], w: usize, h: usize, px: usize, py: usize) -> Vec<f32> {
     let (pw, ph) = (w + 2 * px, h + 2 * py);
     let mut out = vec![0.0f32; pw * ph];
     for y in 0..h {
@@ -163,18 +175,18 @@ fn pad_odd(d: &[f32], w: usize, h: usize, px: usize, py: usize) -> Vec<f32> {
         let dst = &mut out[(y + py) * pw..(y + py + 1) * pw];
         dst[px..px + w].copy_from_slice(src);
         for k in 1..=px {
-            dst[px - k] = 2.0 * src[0] - src[k.min(w - 1)];
-            dst[px + w - 1 + k] = 2.0 * src[w - 1] - src[(w - 1).saturating_sub(k)];
+            dst[px - k] = reflect(src[0], src[k.min(w - 1)]);
+            dst[px + w - 1 + k] = reflect(src[w - 1], src[(w - 1).saturating_sub(k)]);
         }
     }
     for k in 1..=py {
         let (a, b) = (py, py + k.min(h - 1));
         for x in 0..pw {
-            out[(py - k) * pw + x] = 2.0 * out[a * pw + x] - out[b * pw + x];
+            out[(py - k) * pw + x] = reflect(out[a * pw + x], out[b * pw + x]);
         }
         let (a, b) = (py + h - 1, py + h - 1 - k.min(h - 1));
         for x in 0..pw {
-            out[(py + h - 1 + k) * pw + x] = 2.0 * out[a * pw + x] - out[b * pw + x];
+            out[(py + h - 1 + k) * pw + x] = reflect(out[a * pw + x], out[b * pw + x]);
         }
     }
     out
@@ -213,7 +225,7 @@ fn erode_coarse(d: &mut [f32], w: usize, h: usize, r: usize) {
 }
 
 /// Grey-scale opening of a height map with a `(2r+1)²` square: the ground estimate.
-/// The raster is first extended by odd reflection (up to `r`, at most its own size), so
+/// The raster is first extended by reflection ([`reflect`], up to `r`, at most its own size), so
 /// planes are reproduced exactly up to the border. No-surface pixels (NaN) take no part:
 /// they are neutral in both filters, and pixels whose whole window has no surface come out
 /// NaN.
@@ -230,7 +242,7 @@ pub fn opening(hm: &HeightMap, r: usize) -> HeightMap {
 fn opening_full(hm: &HeightMap, r: usize) -> HeightMap {
     let (w, h) = (hm.width as usize, hm.height as usize);
     let (px, py) = (r.min(w.saturating_sub(1)), r.min(h.saturating_sub(1)));
-    let mut d = pad_odd(&hm.data, w, h, px, py);
+    let mut d = pad_reflect(&hm.data, w, h, px, py);
     let (pw, ph) = (w + 2 * px, h + 2 * py);
     for v in d.iter_mut() {
         if v.is_nan() {
@@ -264,7 +276,7 @@ fn opening_full(hm: &HeightMap, r: usize) -> HeightMap {
     }
 }
 
-/// One row of the odd-reflection extension (see [`pad_odd`]): `dst` = `src` with `px`
+/// One row of the reflection padding (see [`pad_reflect`]): `dst` = `src` with `px`
 /// reflected pixels on each side.
 fn pad_row(src: &[f32], px: usize, dst: &mut [f32]) {
     let w = src.len();
@@ -273,14 +285,14 @@ fn pad_row(src: &[f32], px: usize, dst: &mut [f32]) {
     // px ≤ w − 1 (see `opening`), so the reflected index never clamps.
     let (a, b) = (src[0], src[w - 1]);
     for (d, &s) in dst[..px].iter_mut().rev().zip(&src[1..=px]) {
-        *d = 2.0 * a - s;
+        *d = reflect(a, s);
     }
     for (d, &s) in dst[px + w..].iter_mut().zip(src[..w - 1].iter().rev()) {
-        *d = 2.0 * b - s;
+        *d = reflect(b, s);
     }
 }
 
-/// Block minima (`COARSE`², NaN = +inf) of the odd-reflection extension of `hm` by
+/// Block minima (`COARSE`², NaN = +inf) of the reflection padding of `hm` by
 /// `px`/`py`, generated row by row without materialising the padded raster.
 fn padded_block_min(hm: &HeightMap, px: usize, py: usize) -> (Vec<f32>, usize, usize) {
     let (w, h) = (hm.width as usize, hm.height as usize);
@@ -299,13 +311,13 @@ fn padded_block_min(hm: &HeightMap, px: usize, py: usize) -> (Vec<f32>, usize, u
         if y < py {
             pad_row(src((py - y).min(h - 1)), px, &mut refl);
             for ((o, &a), &b) in row.iter_mut().zip(&first).zip(&refl) {
-                *o = 2.0 * a - b;
+                *o = reflect(a, b);
             }
         } else if y >= py + h {
             let k = (y - (py + h - 1)).min(h - 1);
             pad_row(src(h - 1 - k), px, &mut refl);
             for ((o, &a), &b) in row.iter_mut().zip(&last).zip(&refl) {
-                *o = 2.0 * a - b;
+                *o = reflect(a, b);
             }
         } else {
             pad_row(src(y - py), px, &mut row);
@@ -713,7 +725,7 @@ mod tests {
         }
         hm.set(5, 5, f32::NAN);
         let g = opening(&hm, 10);
-        // Exact up to the border thanks to the odd reflection.
+        // Exact up to the border thanks to the reflection padding.
         for y in 0..h {
             for x in 0..w {
                 let boxed = (30..45).contains(&x) && (20..28).contains(&y);

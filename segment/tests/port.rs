@@ -14,10 +14,6 @@ use deocclude_tests::port::{self, PortParams, Preset, truth};
 use std::path::Path;
 
 const GSD: f64 = 0.1;
-/// The test scene's patches are 25.6 m: the ground window must fit inside a patch (and
-/// exceed the 7 m vessel beam). With the paper's 2048 px patches the 50 m default fits.
-const GW: &str = "--ground-window";
-const W: &str = "12";
 
 fn src(p: &Path) -> SourceInfo {
     SourceInfo {
@@ -102,12 +98,13 @@ fn port_scene_height_backend_grow_and_shadows() {
     let kinds: Vec<&str> = ps.model.occluders.iter().map(|o| o.kind.as_str()).collect();
     eprintln!("port: {} patches, occluders {kinds:?}", n);
 
-    // 1. Footprints of the height backend alone.
+    // 1. Footprints of the height backend alone, with the default 50 m ground window: twice
+    // the 25.6 m patch, wider than the 28.5 m quay strip (the quay must still be ground).
     let out = dir.path().join("raw");
     let s = segment::run_args(&args(
         &sc,
         &out,
-        &[GW, W, "--no-grow", "--no-shadow", "--dilate", "1"],
+        &["--no-grow", "--no-shadow", "--dilate", "1"],
     ))
     .unwrap();
     let (mut inter, mut uni) = (0usize, 0usize);
@@ -149,7 +146,7 @@ fn port_scene_height_backend_grow_and_shadows() {
 
     // 2. Grown masks: border on the clean ground, harmonic fill close to it.
     let out = dir.path().join("grown");
-    segment::run_args(&args(&sc, &out, &[GW, W, "--no-shadow"])).unwrap();
+    segment::run_args(&args(&sc, &out, &["--no-shadow"])).unwrap();
     let (mut worst, mut se, mut cnt) = (f64::MIN, 0.0, 0usize);
     for pi in 0..n {
         let p = &scene.manifest.patches[pi];
@@ -201,7 +198,7 @@ fn port_scene_height_backend_grow_and_shadows() {
 
     // 3. Shadows: sun azimuth, coverage and false area of the shadow layer.
     let out = dir.path().join("shadow");
-    let s = segment::run_args(&args(&sc, &out, &[GW, W])).unwrap();
+    let s = segment::run_args(&args(&sc, &out, &[])).unwrap();
     let sun = s.sun.expect("sun estimated");
     let truth_sun = ps.model.sun();
     let d = (sun.azimuth_deg - truth_sun.azimuth_deg + 540.0) % 360.0 - 180.0;
