@@ -12,7 +12,8 @@
 //! ground pixels attached to it within a search box ([`shadow_evidence`]); the offset of
 //! their centroid from the object's gives a shadow direction per object, the weighted
 //! circular mean over all objects of the scene (with outliers dropped) gives the sun
-//! azimuth, and the median of `atan(h / length)` its elevation ([`estimate_sun`]). Each
+//! azimuth ([`estimate_sun`]); the elevation is the median over objects of what the tips
+//! of their shadows say, seen along rays through each object ([`ray_elevation`]). Each
 //! mask is then extended over the dark pixels attached to it inside its swept shadow
 //! volume ([`extend_shadow`]).
 
@@ -211,9 +212,11 @@ pub struct ShadowEvidence {
     /// Object height, metres, and shadow length beyond the object along `dir`, metres.
     pub height_m: f64,
     pub length_m: f64,
-    /// Shadow length (metres) along each of 36 directions (10° steps of shadow azimuth
-    /// from north, clockwise), for re-measuring once the scene's azimuth is known.
-    pub lengths_m: [f32; 36],
+    /// Sun elevation (degrees, 0 = not measured) this object's shadow gives along each of
+    /// 36 directions (10° steps of shadow azimuth from north, clockwise; measured within
+    /// 40° of `dir` only), for re-measuring once the scene's azimuth is known
+    /// ([`ray_elevation`]).
+    pub elevations_deg: [f32; 36],
 }
 
 /// What one object says about the sun: the darkness around it, as a direction.
@@ -270,21 +273,117 @@ pub fn shadow_evidence(
     }
     let dir = (sx / len, sy / len);
     let refl = reference_luma(r, &search, ctx, p.tol).unwrap_or(med);
-    let mut lengths_m = [0f32; 36];
-    for (k, l) in lengths_m.iter_mut().enumerate() {
+    let length_m = shadow_length(r, core, dir, refl, ctx, p)? * ctx.gsd;
+    let mut elevations_deg = [0f32; 36];
+    let cos40 = 40f64.to_radians().cos();
+    for (k, e) in elevations_deg.iter_mut().enumerate() {
         let a = (k as f64 * 10.0).to_radians();
         // Shadow azimuth a (from north, clockwise) in pixel axes.
         let d = (a.sin(), -a.cos());
-        *l = (shadow_length(r, core, d, refl, ctx, p).unwrap_or(0.0) * ctx.gsd) as f32;
+        if d.0 * dir.0 + d.1 * dir.1 >= cos40 {
+            *e = ray_elevation(r, d, refl, ctx, p).unwrap_or(0.0) as f32;
+        }
     }
-    let length_m = shadow_length(r, core, dir, refl, ctx, p)? * ctx.gsd;
     Some(ShadowEvidence {
         dir,
         weight: len / sw,
         height_m: obj_height as f64,
         length_m,
-        lengths_m,
+        elevations_deg,
     })
+}
+
+/// Sun elevation (degrees) from one object's shadow along `dir`: the median over rays.
+///
+/// Each ray enters the grown mask `r` on the sun side and crosses it along `dir`, noting
+/// the height above ground of every column it passes; beyond the object it runs over dark
+/// ground to the first lit ground pixel (gaps of up to 2 px, texture speckles, are
+/// bridged): the shadow's tip `T`. The column at distance `t` before the tip with height
+/// `z` is the one whose top casts it when `tan(el) = max z / (T − t)`. A ray whose shadow
+/// runs into another object, raised ground, the patch edge or `max_length_m` is censored
+/// (the tip is not seen) and dropped, so packed rows of cars and container stacks, whose
+/// shadows fall on their neighbours, do not read as a high sun.
+fn ray_elevation(
+    r: &Region,
+    dir: (f64, f64),
+    reference: f32,
+    ctx: &ShadowCtx<'_>,
+    p: &ShadowParams,
+) -> Option<f64> {
+    let thr = p.dark * reference;
+    let max = (p.max_length_m / ctx.gsd).ceil() as i32;
+    let (w, h) = (ctx.w() as i32, ctx.h() as i32);
+    let at = |x: i32, y: i32, k: i32| {
+        (
+            (x as f64 + dir.0 * k as f64).round() as i32,
+            (y as f64 + dir.1 * k as f64).round() as i32,
+        )
+    };
+    let inside = |q: (i32, i32)| q.0 >= 0 && q.1 >= 0 && q.0 < w && q.1 < h;
+    let dark_ground = |q: (i32, i32)| {
+        inside(q)
+            && !r.contains(q.0, q.1)
+            && ctx.lum[ctx.idx(q.0, q.1)] < thr
+            && ctx.is_ground(q.0, q.1, p.tol)
+    };
+    let mut els = vec![];
+    let mut cols: Vec<(i32, f32)> = vec![];
+    'rays: for (x, y) in r.pixels() {
+        let b = at(x, y, -1);
+        if r.contains(b.0, b.1) {
+            continue;
+        }
+        cols.clear();
+        let mut k = 0;
+        loop {
+            let q = at(x, y, k);
+            if !inside(q) {
+                continue 'rays;
+            }
+            if !r.contains(q.0, q.1) {
+                break;
+            }
+            cols.push((k, ndsm(ctx.height, ctx.ground, q.0, q.1)));
+            k += 1;
+        }
+        let start = k;
+        let tip = loop {
+            let q = at(x, y, k);
+            if k - start > max || !inside(q) || r.contains(q.0, q.1) {
+                continue 'rays;
+            }
+            if dark_ground(q) {
+                k += 1;
+                continue;
+            }
+            let lit_ground = ctx.lum[ctx.idx(q.0, q.1)] >= thr && ctx.is_ground(q.0, q.1, p.tol);
+            if !lit_ground {
+                continue 'rays;
+            }
+            if (1..=2).any(|g| dark_ground(at(x, y, k + g))) {
+                k += 1;
+                continue;
+            }
+            break k;
+        };
+        if tip == start {
+            continue;
+        }
+        let t = tip as f64 - 0.5;
+        let tan = cols
+            .iter()
+            .filter(|c| c.1 > p.tol)
+            .map(|&(kc, z)| z as f64 / ((t - kc as f64) * ctx.gsd))
+            .fold(0.0, f64::max);
+        if tan > 0.0 {
+            els.push(tan.atan().to_degrees());
+        }
+    }
+    if els.len() < 3 {
+        return None;
+    }
+    els.sort_by(|a, b| a.total_cmp(b));
+    Some(els[els.len() / 2])
 }
 
 /// Shadow length (pixels) beyond the object along `dir`: from every border pixel of the
@@ -417,8 +516,8 @@ pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
     let k = ((az_shadow / 10.0).round() as usize) % 36;
     let mut els: Vec<f64> = ev
         .iter()
-        .filter(|e| e.dir.0 * d.0 + e.dir.1 * d.1 >= cos30 && e.lengths_m[k] > 0.0)
-        .map(|e| (e.height_m / e.lengths_m[k] as f64).atan().to_degrees())
+        .filter(|e| e.dir.0 * d.0 + e.dir.1 * d.1 >= cos30 && e.elevations_deg[k] > 0.0)
+        .map(|e| e.elevations_deg[k] as f64)
         .collect();
     if els.is_empty() {
         return None;
@@ -426,15 +525,14 @@ pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
     els.sort_by(|a, b| a.total_cmp(b));
     Some(Sun {
         azimuth_deg: azimuth_of_shadow(d),
-        // The lower quartile: a run of dark pixels ends early at texture speckles far
-        // more often than it overshoots, so short shadows (high elevations) are biased.
-        elevation_deg: els[els.len() / 4].clamp(1.0, 89.0),
+        // Censored rays are already dropped per object: the median over objects.
+        elevation_deg: els[els.len() / 2].clamp(1.0, 89.0),
     })
 }
 
 /// The shadow of one object: dark ground pixels attached to its grown mask `r` inside the
 /// volume its columns sweep along the shadow direction (each `z / tan(elevation)` long
-/// +25 %, +1 px), plus the dark part of the grown rim outside the detected `core`.
+/// +15 %, +1 px), plus the dark part of the grown rim outside the detected `core`.
 pub fn extend_shadow(
     r: &Region,
     core: &Region,
@@ -454,7 +552,7 @@ pub fn extend_shadow(
         return Region::empty();
     };
     // The swept volume: every mask pixel casts its own column's shadow, as long as its
-    // height above the ground / tan(elevation) (+25 % for the uncertainty of an estimated elevation, +1 px), so a low hull and a tall
+    // height above the ground / tan(elevation) (+15 % for the uncertainty of an estimated elevation (±3° at 35°), +1 px), so a low hull and a tall
     // superstructure of one vessel each get their own reach.
     let (sx, sy) = sun.shadow_dir();
     let tan = sun.elevation_deg.to_radians().tan();
@@ -466,7 +564,7 @@ pub fn extend_shadow(
         if z.is_nan() || z <= p.tol as f64 {
             continue;
         }
-        let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.25 + 1.0;
+        let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.15 + 1.0;
         let steps = (reach * 2.0).ceil() as i32;
         for k in 1..=steps {
             let t = k as f64 * 0.5;
