@@ -31,8 +31,57 @@ fn tmp_sibling(path: &Path, tag: &str) -> PathBuf {
     path.with_file_name(format!(".{name}.{tag}-{}", unique_suffix()))
 }
 
+/// Removes the hidden siblings `.{name}.{tmp,partial,old}-{pid}-{n}` of `path` that a
+/// process which no longer runs left behind (one killed with SIGKILL cannot clean up:
+/// each kill of a stage would otherwise leak a whole copy of its output). Only where
+/// `/proc` tells which processes run; elsewhere leftovers stay (they are hidden, never
+/// read as artefacts).
+fn remove_stale_siblings(path: &Path) {
+    let proc_ = Path::new("/proc");
+    if !proc_.join("self").exists() {
+        return;
+    }
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return;
+    };
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let Ok(rd) = fs::read_dir(parent) else {
+        return;
+    };
+    let prefix = format!(".{name}.");
+    for e in rd.filter_map(|e| e.ok()) {
+        let n = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = n.strip_prefix(&prefix) else {
+            continue;
+        };
+        let Some((_, ids)) = ["tmp-", "partial-", "old-"]
+            .iter()
+            .find_map(|t| rest.strip_prefix(t).map(|ids| (t, ids)))
+        else {
+            continue;
+        };
+        let Some((pid, counter)) = ids.split_once('-') else {
+            continue;
+        };
+        let numeric = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
+        if !numeric(pid) || !numeric(counter) || proc_.join(pid).exists() {
+            continue;
+        }
+        let p = e.path();
+        let _ = if p.is_dir() {
+            fs::remove_dir_all(&p)
+        } else {
+            fs::remove_file(&p)
+        };
+    }
+}
+
 /// Writes `path` atomically: `write` fills a buffered temporary sibling, which is fsynced
-/// and renamed over `path` only if `write` succeeds. Parent folders are created.
+/// and renamed over `path` only if `write` succeeds. Parent folders are created; temporary
+/// siblings of `path` left by killed processes are removed.
 pub fn write_atomic<F>(path: &Path, write: F) -> Result<()>
 where
     F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
@@ -40,6 +89,7 @@ where
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
     }
+    remove_stale_siblings(path);
     let tmp = tmp_sibling(path, "tmp");
     let result = (|| -> std::io::Result<()> {
         let file = fs::File::create(&tmp)?;
@@ -102,6 +152,7 @@ impl StagingDir {
         if let Some(parent) = staging.parent().filter(|p| !p.as_os_str().is_empty()) {
             fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
         }
+        remove_stale_siblings(&target);
         fs::create_dir(&staging).map_err(|e| Error::io(&staging, e))?;
         Ok(StagingDir {
             staging,
@@ -251,6 +302,32 @@ mod tests {
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
         write_bytes_atomic(&p, b"whole").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"whole");
+    }
+
+    #[test]
+    fn leftovers_of_dead_processes_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("scene");
+        // pid 0 never names a process in /proc; our own pid is alive.
+        let dead = dir.path().join(".scene.partial-0-3");
+        let alive = dir
+            .path()
+            .join(format!(".scene.partial-{}-99", std::process::id()));
+        let file = dir.path().join(".a.bin.tmp-0-1");
+        let other = dir.path().join(".scene.notes");
+        for d in [&dead, &alive, &other] {
+            std::fs::create_dir_all(d.join("color")).unwrap();
+        }
+        std::fs::write(&file, b"half").unwrap();
+        let s = StagingDir::new(&out).unwrap();
+        s.commit().unwrap();
+        write_bytes_atomic(&dir.path().join("a.bin"), b"x").unwrap();
+        let gone = !Path::new("/proc/self").exists() || (!dead.exists() && !file.exists());
+        assert!(gone, "stale leftovers kept");
+        assert!(
+            alive.exists() && other.exists(),
+            "a live or foreign entry removed"
+        );
     }
 
     #[test]
