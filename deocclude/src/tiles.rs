@@ -645,6 +645,63 @@ pub fn unwrap_b3dm<'a>(bytes: &'a [u8], path: &Path) -> Result<(&'a [u8], Option
     Ok((glb, rtc))
 }
 
+/// GLB bytes without the common translation of the scene's root nodes, and that
+/// translation in the tile frame, when its vertical part is large enough (> 1 km) to cost
+/// f32 positions precision; `None` otherwise (the reader's origin rule is exact then).
+fn strip_root_translation(bytes: &[u8], up: UpAxis) -> Option<(Vec<u8>, DVec3)> {
+    if bytes.len() < 20 || !bytes.starts_with(b"glTF") || &bytes[16..20] != b"JSON" {
+        return None;
+    }
+    let json_len = u32::from_le_bytes(bytes[12..16].try_into().ok()?) as usize;
+    let end = 20usize.checked_add(json_len)?;
+    let mut v: Value = serde_json::from_slice(bytes.get(20..end)?).ok()?;
+    let scene = v.get("scene").and_then(|s| s.as_u64()).unwrap_or(0) as usize;
+    let roots: Vec<usize> = v
+        .pointer(&format!("/scenes/{scene}/nodes"))?
+        .as_array()?
+        .iter()
+        .map(|n| n.as_u64().map(|n| n as usize))
+        .collect::<Option<_>>()?;
+    let mut common: Option<[f64; 3]> = None;
+    for &n in &roots {
+        let node = v.pointer(&format!("/nodes/{n}"))?;
+        if node.get("matrix").is_some() {
+            return None;
+        }
+        let t: [f64; 3] = match node.get("translation") {
+            Some(t) => serde_json::from_value(t.clone()).ok()?,
+            None => [0.0; 3],
+        };
+        if common.is_some_and(|c| c != t) {
+            return None;
+        }
+        common = Some(t);
+    }
+    let t = DVec3::from_array(crate::mesh::to_scene(common?, up));
+    if t.z.abs() <= 1000.0 {
+        return None;
+    }
+    for &n in &roots {
+        v.pointer_mut(&format!("/nodes/{n}"))?
+            .as_object_mut()?
+            .remove("translation");
+    }
+    let mut json = serde_json::to_vec(&v).ok()?;
+    while !json.len().is_multiple_of(4) {
+        json.push(b' ');
+    }
+    let rest = bytes.get(end..)?;
+    let total = u32::try_from(12 + 8 + json.len() + rest.len()).ok()?;
+    let mut out = Vec::with_capacity(total as usize);
+    out.extend_from_slice(&bytes[..8]);
+    out.extend_from_slice(&total.to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json);
+    out.extend_from_slice(rest);
+    Some((out, t))
+}
+
 fn is_identity(m: &DMat4) -> bool {
     *m == DMat4::IDENTITY
 }
@@ -793,17 +850,33 @@ impl Tileset {
     ) -> Result<Mesh> {
         let c = &self.tiles[r.0].contents[r.1];
         let up = up.unwrap_or(self.up);
-        let (mesh, rtc) = match c.kind {
-            ContentKind::Glb | ContentKind::Gltf => (gltf_read::load(&c.path, up, limits)?, None),
+        let limit = limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES);
+        let (bytes, rtc) = match c.kind {
+            ContentKind::Glb | ContentKind::Gltf => (read_limited(&c.path, limit)?, None),
             ContentKind::B3dm => {
-                let limit = limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES);
                 let bytes = read_limited(&c.path, limit)?;
                 let (glb, rtc) = unwrap_b3dm(&bytes, &c.path)?;
-                (gltf_read::load_from_bytes(glb, &c.path, up, limits)?, rtc)
+                (glb.to_vec(), rtc)
             }
+        };
+        // A GLB placed by a large root-node translation (content in ECEF without
+        // RTC_CENTER) would put the vertical part into f32 positions (the mesh origin
+        // takes only the horizontal part): take it out and apply it here, in f64.
+        let (mesh, lift) = match strip_root_translation(&bytes, up) {
+            Some((b, t)) => (
+                gltf_read::load_from_bytes(&b, &c.path, up, limits)?,
+                Some(t),
+            ),
+            None => (
+                gltf_read::load_from_bytes(&bytes, &c.path, up, limits)?,
+                None,
+            ),
         };
         let mut m = self.scene_from_tile(r.0);
         if let Some(t) = rtc {
+            m *= DMat4::from_translation(t);
+        }
+        if let Some(t) = lift {
             m *= DMat4::from_translation(t);
         }
         if is_identity(&m) {
@@ -1381,6 +1454,56 @@ mod tests {
         let written = std::fs::read_to_string(out.path().join("tileset.json")).unwrap();
         assert!(written.contains("\"uri\"") && !written.contains("\"url\""));
         assert!(written.contains("\"1.1\""));
+    }
+
+    /// GLB content placed in ECEF by its root node's translation (no RTC_CENTER, no tile
+    /// transform) keeps millimetres: the translation is applied in f64.
+    #[test]
+    fn ecef_placed_glb_keeps_precision() {
+        use crate::mesh::{Mesh, Primitive};
+        let dir = tempfile::tempdir().unwrap();
+        let p = geodetic_to_ecef(53.5f64.to_radians(), 9.9f64.to_radians(), 40.0);
+        let e = enu_frame(p);
+        // A 2 m square 1 m above p, in ECEF, relative to p (the GLB root translation).
+        let pts: Vec<DVec3> = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]
+            .iter()
+            .map(|[x, y]| e.transform_vector3(DVec3::new(*x, *y, 1.0)))
+            .collect();
+        let mesh = Mesh {
+            origin: p.to_array(),
+            primitives: vec![Primitive {
+                positions: pts
+                    .iter()
+                    .map(|v| [v.x as f32, v.y as f32, v.z as f32])
+                    .collect(),
+                indices: vec![[0, 1, 2], [0, 2, 3]],
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        glb::write(&dir.path().join("c.glb"), &mesh).unwrap();
+        let ts_json = json!({
+            "asset": {"version": "1.1"},
+            "geometricError": 1.0,
+            "root": {
+                "boundingVolume": {"sphere": [p.x, p.y, p.z, 10.0]},
+                "geometricError": 0.0,
+                "refine": "REPLACE",
+                "content": {"uri": "c.glb"},
+            },
+        });
+        std::fs::write(dir.path().join("tileset.json"), ts_json.to_string()).unwrap();
+        let ts = Tileset::open(&dir.path().join("tileset.json")).unwrap();
+        let m = ts
+            .load_content((0, 0), None, &MeshLimits::default())
+            .unwrap();
+        for v in &m.primitives[0].positions {
+            let z = m.origin[2] + v[2] as f64;
+            assert!(
+                (z - 41.0).abs() < 0.005,
+                "height {z}, want 41 (ENU at h = 0)"
+            );
+        }
     }
 
     #[test]
