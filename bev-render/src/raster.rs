@@ -265,6 +265,9 @@ impl<'a> Renderer<'a> {
             height: vec![f32::NEG_INFINITY; n],
             color: vec![0u8; n * 3],
             hits: opts.count_hits.then(|| vec![0u16; n]),
+            // Dereferenced once per patch, not per triangle (each is a lazy static).
+            dec: &DECODE,
+            enc: &ENCODE,
         };
         let mut prim = 0usize;
         for &id in tris {
@@ -308,6 +311,8 @@ struct Target {
     height: Vec<f32>,
     color: Vec<u8>,
     hits: Option<Vec<u16>>,
+    dec: &'static [f32; 256],
+    enc: &'static crate::texture::Encoder,
 }
 
 /// `f(x, y) = c + a·(x − x0) + b·(y − y0)` over *global* pixel coordinates (pixel edges on
@@ -473,7 +478,7 @@ fn draw_triangle(t: &mut Target, prim: &Primitive, shade: &Shade, tri: [u32; 3])
     let zmin = z[0].min(z[1]).min(z[2]);
     let zmax = z[0].max(z[1]).max(z[2]);
 
-    let sampler = Sampler::new(prim, shade, &fp, idx, inv_det);
+    let sampler = Sampler::new(prim, shade, &fp, idx, inv_det, (t.dec, t.enc));
 
     let w = size as usize;
     let width = x1 - x0;
@@ -578,8 +583,9 @@ fn fill_row(
 /// integers: `u·w − ½`) in the fixed point of [`Level::sample_fixed`]: their value at the
 /// triangle's anchor pixel and their steps per pixel east and south. Every pixel's
 /// coordinates follow by integer arithmetic, exact, so overlapping patches agree.
+#[derive(Clone, Copy)]
 struct LevelPlanes<'s> {
-    level: &'s crate::texture::Level,
+    level: crate::texture::LevelView<'s>,
     at: [i64; 2],
     dx: [i64; 2],
     dy: [i64; 2],
@@ -596,7 +602,7 @@ impl<'s> LevelPlanes<'s> {
         };
         let (x, y) = (texel(up, l.w), texel(vp, l.h));
         LevelPlanes {
-            level: l,
+            level: l.view(),
             at: [x.0, y.0],
             dx: [x.1, y.1],
             dy: [x.2, y.2],
@@ -617,7 +623,7 @@ impl<'s> LevelPlanes<'s> {
 
     /// Sample `k` pixels east of the pixel whose coordinates are `r`.
     #[inline(always)]
-    fn sample(&self, dec: &[f32; 256], r: [i64; 2], k: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+    fn sample(self, dec: &[f32; 256], r: [i64; 2], k: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
         let tx = r[0].wrapping_add(self.dx[0].wrapping_mul(k));
         let ty = r[1].wrapping_add(self.dx[1].wrapping_mul(k));
         self.level.sample_fixed(dec, tx, ty, ws, wt)
@@ -651,6 +657,7 @@ impl<'s> Sampler<'s> {
         fp: &[[f64; 2]; 3],
         idx: [u32; 3],
         inv_det: f64,
+        (dec, enc): (&'static [f32; 256], &'static crate::texture::Encoder),
     ) -> Self {
         // The pixel of the first vertex: every patch agrees on it.
         let anchor = (floor_i64(fp[0][0]), floor_i64(fp[0][1]));
@@ -690,8 +697,8 @@ impl<'s> Sampler<'s> {
             None
         };
         Sampler {
-            dec: &DECODE,
-            enc: &ENCODE,
+            dec,
+            enc,
             tex,
             vc,
             factor: shade.factor,
@@ -720,8 +727,8 @@ impl<'s> Sampler<'s> {
                 }),
                 None,
             ) if f == [1.0; 3] => {
-                let (r, ws, wt) = (l0.at(kx, ky), *ws, *wt);
-                fill_row(z, cx, hrow, crow, |_, k| {
+                let (l0, r, ws, wt) = (*l0, l0.at(kx, ky), *ws, *wt);
+                fill_row(z, cx, hrow, crow, move |_, k| {
                     // A bilinear mix of decoded texels lies in [0, 1].
                     let c = l0.sample(dec, r, k, ws, wt);
                     [

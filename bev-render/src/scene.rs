@@ -311,8 +311,9 @@ type Encoded = (PathBuf, Vec<u8>);
 /// Threads that write (and fsync) the encoded files, so that waiting for the disk does
 /// not hold up the rendering workers.
 const IO_THREADS: usize = 2;
-/// Encoded files waiting for an I/O thread (about two patches): bounds the memory.
-const IO_QUEUE: usize = 8;
+/// Encoded files waiting for an I/O thread (one patch): bounds the memory (~30 MB a
+/// patch at 2048²).
+const IO_QUEUE: usize = 4;
 
 /// Encodes one patch's four layers (in parallel) and queues them for writing into the
 /// staging folder.

@@ -229,14 +229,47 @@ impl Level {
         self.sample_fixed(&DECODE, to_fixed(x), to_fixed(y), ws, wt)
     }
 
+    /// [`LevelView::sample_fixed`] on this level.
+    #[inline(always)]
+    pub fn sample_fixed(&self, dec: &[f32; 256], x: i64, y: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+        self.view().sample_fixed(dec, x, y, ws, wt)
+    }
+
+    /// The level's fields as one `Copy` value for a hot loop: the compiler keeps it in
+    /// registers instead of reloading through a reference at every pixel.
+    #[inline]
+    pub fn view(&self) -> LevelView<'_> {
+        LevelView {
+            texels: &self.texels,
+            w: self.w,
+            h: self.h,
+            stride: self.w as usize,
+            last_x: (self.w as u64).saturating_sub(1),
+            last_y: (self.h as u64).saturating_sub(1),
+        }
+    }
+}
+
+/// See [`Level::view`].
+#[derive(Debug, Clone, Copy)]
+pub struct LevelView<'a> {
+    texels: &'a [[u8; 4]],
+    w: u32,
+    h: u32,
+    stride: usize,
+    /// `w − 1`, `h − 1`: the largest first texel of a bilinear pair without wrapping.
+    last_x: u64,
+    last_y: u64,
+}
+
+impl LevelView<'_> {
     /// The four texels around `(xi, yi)`–`(xi + 1, yi + 1)` with wrapping: texture
     /// borders and repeating UVs (not inlined: it would crowd the fast path).
     #[inline(never)]
-    fn fetch_wrapped(&self, xi: i64, yi: i64, ws: Wrap, wt: Wrap) -> [[u8; 4]; 4] {
+    fn fetch_wrapped(self, xi: i64, yi: i64, ws: Wrap, wt: Wrap) -> [[u8; 4]; 4] {
         let (x0, x1) = wrap_pair(xi, self.w, ws);
         let (y0, y1) = wrap_pair(yi, self.h, wt);
-        let stride = self.w as usize;
-        let (r0, r1) = (y0 * stride, y1 * stride);
+        let (r0, r1) = (y0 * self.stride, y1 * self.stride);
         [
             self.texels[r0 + x0],
             self.texels[r0 + x1],
@@ -249,21 +282,20 @@ impl Level {
     /// 2^[`FRAC_BITS`]), linear RGB; `dec` is [`DECODE`] (hot loops hoist the lazy
     /// static's check out).
     #[inline(always)]
-    pub fn sample_fixed(&self, dec: &[f32; 256], x: i64, y: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
+    pub fn sample_fixed(self, dec: &[f32; 256], x: i64, y: i64, ws: Wrap, wt: Wrap) -> [f32; 3] {
         const MASK: i64 = (1 << FRAC_BITS) - 1;
         let inv = 1.0 / (1u64 << FRAC_BITS) as f32;
         let (xi, yi) = (x >> FRAC_BITS, y >> FRAC_BITS);
         // Rounded to f32 once, then scaled by a power of two.
         let (fx, fy) = ((x & MASK) as f32 * inv, (y & MASK) as f32 * inv);
-        let w = self.w as usize;
+        let w = self.stride;
         // Inside the texture (the common case) no wrapping is needed; negative values
         // fail the unsigned comparison.
-        let [t00, t10, t01, t11] = if (xi as u64) < (self.w as u64).saturating_sub(1)
-            && (yi as u64) < (self.h as u64).saturating_sub(1)
-        {
+        let [t00, t10, t01, t11] = if (xi as u64) < self.last_x && (yi as u64) < self.last_y {
             let i = yi as usize * w + xi as usize;
-            let (r0, r1) = (&self.texels[i..i + 2], &self.texels[i + w..i + w + 2]);
-            [r0[0], r0[1], r1[0], r1[1]]
+            // One bounds check for the four texels.
+            let q = &self.texels[i..i + w + 2];
+            [q[0], q[1], q[w], q[w + 1]]
         } else {
             self.fetch_wrapped(xi, yi, ws, wt)
         };
@@ -382,15 +414,15 @@ mod tests {
         let dec = &*DECODE;
         // Texel centres come back exactly, also a hair off them and past the border.
         for (x, y) in [
-            (0.0, 0.0),
+            (0.0f64, 0.0f64),
             (2.0 - 1e-12, 1.0 + 1e-12),
             (3.0, 3.0),
             (-5.0, 9.0),
         ] {
             let t = img
                 .get_pixel(
-                    (x as f64).round().clamp(0.0, 3.0) as u32,
-                    (y as f64).round().clamp(0.0, 3.0) as u32,
+                    x.round().clamp(0.0, 3.0) as u32,
+                    y.round().clamp(0.0, 3.0) as u32,
                 )
                 .0;
             let s = l.sample(x, y, Wrap::ClampToEdge, Wrap::ClampToEdge);
