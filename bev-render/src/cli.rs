@@ -165,7 +165,8 @@ pub fn run_with(cli: Cli) -> Result<()> {
     let up_used = up.unwrap_or_else(|| mesh::default_up(&mesh_path));
     let source = SourceInfo {
         path: mesh_path.display().to_string(),
-        sha256: deocclude::fsx::sha256_file(&mesh_path)?,
+        // A tileset may be named by its folder: hash the tileset.json itself.
+        sha256: deocclude::fsx::sha256_file(&deocclude::tiles::tileset_file(&mesh_path))?,
         format,
         up_axis: up_used.as_str().into(),
     };

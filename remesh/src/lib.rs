@@ -56,7 +56,8 @@ pub enum Up {
 pub struct Args {
     /// The mesh the scene was rendered from (.glb, .gltf, .obj or .ply). Vertex-colored
     /// meshes without a texture keep COLOR_0: vertices inside the mask take the
-    /// inpainted color.
+    /// inpainted color. A 3D Tiles tileset.json: every tile remeshed, --out is then a
+    /// folder for the cleaned tileset (docs/3d-tiles.md).
     #[arg(
         long,
         required_unless_present = "dsm",

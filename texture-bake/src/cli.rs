@@ -47,7 +47,8 @@ to texture-bake.json beside the output GLB."
 pub struct Cli {
     /// Mesh to bake into (.glb, .gltf, .obj, .ply): the original or remesh's output. A
     /// primitive colored by COLOR_0 without a texture gets the inpainted color in the
-    /// vertex colors of its vertices inside the mask (feathered like the texels).
+    /// vertex colors of its vertices inside the mask (feathered like the texels). A 3D
+    /// Tiles tileset.json: every tile baked, --out is then a folder (docs/3d-tiles.md).
     #[arg(
         long,
         value_name = "FILE",
