@@ -97,6 +97,26 @@ fn srgb_to_linear(c: f64) -> f32 {
     }) as f32
 }
 
+/// Refuses `Ka`/`Kd`/`Ks`/`Ke` lines with fewer than three values: tobj 4.0.5 panics on
+/// them (`parse_float3` unwraps a short `Vec`; found by `fuzz/` target `obj`).
+fn check_mtl_colors(bytes: &[u8], file: &Path) -> Result<()> {
+    for (n, line) in String::from_utf8_lossy(bytes).lines().enumerate() {
+        let mut words = line.split_whitespace();
+        if let Some(key @ ("Ka" | "Kd" | "Ks" | "Ke")) = words.next()
+            && words.count() < 3
+        {
+            return Err(Error::format(
+                file,
+                format!(
+                    "cannot parse material library: line {}: {key} needs three numbers",
+                    n + 1
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Reads an OBJ file (and its MTL libraries and `map_Kd` textures).
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
     let obj = read_limited(path, limits.max_buffer_bytes, path, "OBJ")?;
@@ -118,6 +138,7 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
             let rel = mtl.to_string_lossy().replace('\\', "/");
             let file = fsx::safe_join(dir, &rel, path)?;
             let bytes = read_limited(&file, limits.max_buffer_bytes, path, "mtllib")?;
+            check_mtl_colors(&bytes, &file)?;
             let mats = tobj::load_mtl_buf(&mut Cursor::new(bytes))
                 .map_err(|e| Error::format(&file, format!("cannot parse material library: {e}")))?;
             Ok::<_, Error>((file, mats))
@@ -320,6 +341,25 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn short_mtl_color_is_an_error_not_a_panic() {
+        // The fuzz crash (fuzz/regressions/obj/): the OBJ names itself as its MTL, whose
+        // `Ka ` line has no values.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.obj");
+        std::fs::write(
+            &p,
+            b"mtllib m.obj\nv \x01\x00\x00.0  1 0.5\nv 0 1 0 1 0\nvt 0 1\nKa ",
+        )
+        .unwrap();
+        let e = load(&p, UpAxis::Z, &MeshLimits::default()).unwrap_err();
+        assert!(e.to_string().contains("Ka needs three numbers"), "{e}");
+        std::fs::write(dir.path().join("a.mtl"), "newmtl a\nKd 1 1\n").unwrap();
+        std::fs::write(&p, "mtllib a.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+        let e = load(&p, UpAxis::Z, &MeshLimits::default()).unwrap_err();
+        assert!(e.to_string().contains("line 2: Kd"), "{e}");
+    }
 
     #[test]
     fn map_kd_options_are_skipped() {
