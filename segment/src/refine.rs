@@ -326,6 +326,10 @@ fn ray_elevation(
             && ctx.lum[ctx.idx(q.0, q.1)] < thr
             && ctx.is_ground(q.0, q.1, p.tol)
     };
+    // Lit strips narrower than this inside a shadow are bridged: texture speckles, and
+    // painted lines (a parking bay line is 0.1-0.15 m wide and runs right where the
+    // shadow of the car beside it falls).
+    let gap = ((0.3 / ctx.gsd).ceil() as i32).max(2);
     let mut els = vec![];
     let mut cols: Vec<(i32, f32)> = vec![];
     'rays: for (x, y) in r.pixels() {
@@ -360,7 +364,7 @@ fn ray_elevation(
             if !lit_ground {
                 continue 'rays;
             }
-            if (1..=2).any(|g| dark_ground(at(x, y, k + g))) {
+            if (1..=gap).any(|g| dark_ground(at(x, y, k + g))) {
                 k += 1;
                 continue;
             }
@@ -532,7 +536,7 @@ pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
 
 /// The shadow of one object: dark ground pixels attached to its grown mask `r` inside the
 /// volume its columns sweep along the shadow direction (each `z / tan(elevation)` long
-/// +15 %, +1 px), plus the dark part of the grown rim outside the detected `core`.
+/// +5 %, +1 px), plus the dark part of the grown rim outside the detected `core`.
 pub fn extend_shadow(
     r: &Region,
     core: &Region,
@@ -552,7 +556,7 @@ pub fn extend_shadow(
         return Region::empty();
     };
     // The swept volume: every mask pixel casts its own column's shadow, as long as its
-    // height above the ground / tan(elevation) (+15 % for the uncertainty of an estimated elevation (±3° at 35°), +1 px), so a low hull and a tall
+    // height above the ground / tan(elevation) (+5 % for the uncertainty of an estimated elevation (±1.5° at 35°), +1 px), so a low hull and a tall
     // superstructure of one vessel each get their own reach.
     let (sx, sy) = sun.shadow_dir();
     let tan = sun.elevation_deg.to_radians().tan();
@@ -564,7 +568,7 @@ pub fn extend_shadow(
         if z.is_nan() || z <= p.tol as f64 {
             continue;
         }
-        let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.15 + 1.0;
+        let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.05 + 1.0;
         let steps = (reach * 2.0).ceil() as i32;
         for k in 1..=steps {
             let t = k as f64 * 0.5;
