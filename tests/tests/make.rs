@@ -16,10 +16,7 @@ fn make(d: &std::path::Path, extra: &[&str]) -> Command {
         // The binaries of this test build, not a release build.
         .arg("CARGO=true")
         .arg(format!("BEV_RENDER={}", bin("bev-render").display()))
-        .arg(format!(
-            "SEGMENT={} --ground-window 12",
-            bin("segment").display()
-        ))
+        .arg(format!("SEGMENT={}", bin("segment").display()))
         .arg(format!("INPAINT={}", bin("inpaint").display()))
         .arg(format!("REMESH={}", bin("remesh").display()))
         .arg(format!("TEXTURE_BAKE={}", bin("texture-bake").display()))

@@ -86,14 +86,7 @@ pub struct Stages {
 impl Default for Stages {
     fn default() -> Self {
         Stages {
-            // The test port is 60×40 m: a 50 m ground window (the default, for 2048 px
-            // patches) would take its narrow quay strip for an object.
-            segment: vec![
-                bin("segment").display().to_string(),
-                "--quiet".into(),
-                "--ground-window".into(),
-                "12".into(),
-            ],
+            segment: vec![bin("segment").display().to_string(), "--quiet".into()],
             inpaint: vec![
                 bin("inpaint").display().to_string(),
                 "--quiet".into(),
