@@ -21,11 +21,9 @@ fn pipeline_removes_occluders_from_the_port() {
         h_before > 2.0,
         "the occluders should stand out before: {h_before}"
     );
-    // Issue 7 aims at 0.05 m. Measured 0.35 m: a car and its shadow on the quay edge join
-    // the berthed vessel's mask into one region, filled from the water (the step-aware
-    // boundary in docs/inpaint.md); elsewhere the error is ~0. The bound holds the
-    // current result: under an eleventh of the occluders' height error before.
-    assert!(h_inp <= 0.45, "inpainted height RMSE {h_inp} m");
+    // Issue 7's target. Measured 0.0023 m since segment's ground estimate keeps the quay
+    // strip beside the vessel (it used to join the vessel's mask: 0.35 m).
+    assert!(h_inp <= 0.05, "inpainted height RMSE {h_inp} m");
     assert!(
         h_inp < 0.12 * h_before,
         "inpainted height RMSE {h_inp} m vs {h_before} m before"
