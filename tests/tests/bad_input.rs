@@ -100,7 +100,32 @@ fn obj_text(m: &Mesh) -> String {
     s
 }
 
-/// `base/`: mesh.glb, mesh.gltf + mesh.bin, mesh.obj + m.mtl + t.png, scene/, masks/,
+/// The same mesh as a textured ASCII PLY (OpenMVS style: per-face `texcoord`, the image
+/// named in `comment TextureFile t.png`).
+fn ply_text(m: &Mesh) -> String {
+    let p = &m.primitives[0];
+    let uv = p.uv0.as_ref().unwrap();
+    let mut s = format!(
+        "ply\nformat ascii 1.0\ncomment TextureFile t.png\nelement vertex {}\n\
+         property float x\nproperty float y\nproperty float z\nelement face {}\n\
+         property list uchar int vertex_indices\nproperty list uchar float texcoord\nend_header\n",
+        p.positions.len(),
+        p.indices.len()
+    );
+    for v in &p.positions {
+        s += &format!("{} {} {}\n", v[0], v[1], v[2]);
+    }
+    for f in &p.indices {
+        let t: Vec<String> = f
+            .iter()
+            .map(|&i| format!("{} {}", uv[i as usize][0], 1.0 - uv[i as usize][1]))
+            .collect();
+        s += &format!("3 {} {} {} 6 {}\n", f[0], f[1], f[2], t.join(" "));
+    }
+    s
+}
+
+/// `base/`: mesh.glb, mesh.gltf + mesh.bin, mesh.obj + m.mtl + t.png, mesh.ply, scene/, masks/,
 /// inpainted/, and model.onnx when Python has `onnx`. Built once per test binary.
 fn base() -> &'static Path {
     static BASE: OnceLock<PathBuf> = OnceLock::new();
@@ -115,6 +140,7 @@ fn base() -> &'static Path {
         std::fs::write(d.join("mesh.bin"), &bin).unwrap();
         std::fs::write(d.join("mesh.gltf"), j.to_string()).unwrap();
         std::fs::write(d.join("mesh.obj"), obj_text(&m)).unwrap();
+        std::fs::write(d.join("mesh.ply"), ply_text(&m)).unwrap();
         std::fs::write(d.join("m.mtl"), "newmtl a\nKd 1 1 1\nmap_Kd t.png\n").unwrap();
         let t = RgbImage::from_fn(8, 8, |x, y| Rgb([(x * 30) as u8, (y * 30) as u8, 99]));
         raster::write_png(&d.join("t.png"), &t).unwrap();
@@ -1127,6 +1153,11 @@ fn obj_and_mtl() {
             &["mesh.obj", "m.mtl"],
         ),
         (
+            "MTL `Kd` with 2 values (fuzz crash: tobj panicked)",
+            Box::new(move |d| std::fs::write(d.join("m.mtl"), "newmtl a\nKd 1 1\n").unwrap()),
+            &["m.mtl", "Kd needs three numbers"],
+        ),
+        (
             "map_Kd `..`",
             Box::new(move |d| {
                 std::fs::write(d.join("m.mtl"), "newmtl a\nmap_Kd ../t.png\n").unwrap()
@@ -1518,6 +1549,132 @@ fn onnx_models() {
             reader: "ONNX (segment --model)",
             damage: what.to_string(),
             result,
+        });
+    }
+    report(rows);
+}
+
+#[test]
+fn ply() {
+    let tmp = tempfile::tempdir().unwrap();
+    let y = |d: &Path| d.join("mesh.ply");
+    let edit = move |d: &Path, f: &dyn Fn(String) -> String| {
+        let s = std::fs::read_to_string(y(d)).unwrap();
+        std::fs::write(y(d), f(s)).unwrap();
+    };
+    let outside = tmp.path().join("outside.png");
+    std::fs::copy(base().join("t.png"), &outside).unwrap();
+    let outside_abs = outside.display().to_string();
+    let outside_link = outside.clone();
+    #[allow(clippy::type_complexity)]
+    let list: Vec<(&str, Box<dyn Fn(&Path)>, &[&str])> = vec![
+        (
+            "truncated (inside the faces)",
+            Box::new(move |d| half(&y(d))),
+            &["mesh.ply"],
+        ),
+        (
+            "zero-length",
+            Box::new(move |d| std::fs::write(y(d), b"").unwrap()),
+            &["mesh.ply"],
+        ),
+        (
+            "wrong magic (a GLB)",
+            Box::new(move |d| {
+                std::fs::copy(base().join("mesh.glb"), y(d))
+                    .map(|_| ())
+                    .unwrap()
+            }),
+            &["mesh.ply"],
+        ),
+        (
+            "absurd vertex count (4000000000)",
+            Box::new(move |d| {
+                edit(d, &|s| {
+                    let n = s
+                        .lines()
+                        .find(|l| l.starts_with("element vertex"))
+                        .unwrap()
+                        .to_string();
+                    s.replacen(&n, "element vertex 4000000000", 1)
+                })
+            }),
+            &["mesh.ply"],
+        ),
+        (
+            "absurd face count (300000000)",
+            Box::new(move |d| {
+                edit(d, &|s| {
+                    let n = s
+                        .lines()
+                        .find(|l| l.starts_with("element face"))
+                        .unwrap()
+                        .to_string();
+                    s.replacen(&n, "element face 300000000", 1)
+                })
+            }),
+            &["mesh.ply"],
+        ),
+        (
+            "NaN vertex",
+            Box::new(move |d| edit(d, &|s| s.replacen("\n0 0 0\n", "\nnan 0 0\n", 1))),
+            &["mesh.ply"],
+        ),
+        (
+            "Inf vertex",
+            Box::new(move |d| edit(d, &|s| s.replacen("\n0 0 0\n", "\ninf 0 0\n", 1))),
+            &["mesh.ply"],
+        ),
+        (
+            "wrong channel count (no z property)",
+            Box::new(move |d| edit(d, &|s| s.replacen("property float z\n", "", 1))),
+            &["mesh.ply"],
+        ),
+        (
+            "index out of range",
+            Box::new(move |d| edit(d, &|s| s.replacen("\n3 0 1 12 ", "\n3 0 1 4000000 ", 1))),
+            &["mesh.ply"],
+        ),
+        (
+            "TextureFile `..`",
+            Box::new(move |d| {
+                edit(d, &|s| {
+                    s.replacen("TextureFile t.png", "TextureFile ../outside.png", 1)
+                })
+            }),
+            &["mesh.ply", ".."],
+        ),
+        (
+            "TextureFile absolute",
+            Box::new(move |d| {
+                let a = outside_abs.clone();
+                edit(d, &move |s| {
+                    s.replacen("TextureFile t.png", &format!("TextureFile {a}"), 1)
+                })
+            }),
+            &["mesh.ply", "absolute"],
+        ),
+        (
+            "TextureFile symlinked outside",
+            Box::new(move |d| symlink(&outside_link, &d.join("t.png"))),
+            &["mesh.ply", "symlink"],
+        ),
+        (
+            "texture PNG claims 100000²",
+            Box::new(move |d| {
+                std::fs::write(d.join("t.png"), png_header(100_000, 100_000)).unwrap()
+            }),
+            &["t.png", "limit"],
+        ),
+    ];
+    let mut rows = vec![];
+    for (n, (what, f, exp)) in list.iter().enumerate() {
+        let d = case(tmp.path(), n, &["mesh.ply", "t.png"]);
+        f(&d);
+        rows.push(Outcome {
+            reader: "PLY (bev-render --mesh)",
+            damage: what.to_string(),
+            result: run_bev(&d, "mesh.ply", exp),
         });
     }
     report(rows);
