@@ -288,7 +288,14 @@ pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManife
         tool: ToolInfo::new("bev-render", env!("CARGO_PKG_VERSION")),
         source,
         origin: mesh.origin,
-        crs: None,
+        // A tileset's scene frame is a local east-north-up frame: record it (as a PROJ
+        // topocentric string) so the manifest says where the scene is.
+        crs: mesh
+            .extras
+            .as_ref()
+            .and_then(|e| e.pointer("/deocclude_tileset/frame/crs"))
+            .and_then(|v| v.as_str())
+            .map(String::from),
         georef: None,
         bounds: plan.bounds,
         grid: *g,
