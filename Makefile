@@ -252,14 +252,27 @@ bench-pipeline:
 # CesiumJS on localhost (`make view-tiles`; TILESET= any tileset.json).
 TILES_OUT ?= out/tiles-demo
 TILESET ?= $(TILES_OUT)/baked-tiles/tileset.json
-tiles-demo: build node
-	$(BIN)/gen-scene tileset --out $(TILES_OUT)/tiles
-	$(BIN)/bev-render --mesh $(TILES_OUT)/tiles/tileset.json --out $(TILES_OUT)/scene
-	$(BIN)/segment --scene $(TILES_OUT)/scene --out $(TILES_OUT)/masks
-	$(BIN)/inpaint --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --out $(TILES_OUT)/inpainted
-	$(BIN)/remesh --mesh $(TILES_OUT)/tiles/tileset.json --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --inpainted $(TILES_OUT)/inpainted --out $(TILES_OUT)/remeshed-tiles
-	$(BIN)/texture-bake --mesh $(TILES_OUT)/remeshed-tiles/tileset.json --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --inpainted $(TILES_OUT)/inpainted --out $(TILES_OUT)/baked-tiles
-	node tools/validate-tileset.mjs $(TILESET) > $(TILES_OUT)/validate.json
+TILES_STAGES = --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --inpainted $(TILES_OUT)/inpainted
+
+$(TILES_OUT)/tiles/tileset.json: | build
+	$(GEN_SCENE) tileset --out $(TILES_OUT)/tiles
+$(TILES_OUT)/scene/manifest.json: $(TILES_OUT)/tiles/tileset.json | build
+	$(BEV_RENDER) --mesh $< --out $(TILES_OUT)/scene $(BEV_ARGS) $(COMMON_FLAGS)
+$(TILES_OUT)/masks/manifest.json: $(TILES_OUT)/scene/manifest.json | build
+	$(SEGMENT) --scene $(TILES_OUT)/scene --out $(TILES_OUT)/masks $(SEGMENT_ARGS)
+$(TILES_OUT)/inpainted/manifest.json: $(TILES_OUT)/masks/manifest.json | build
+	$(INPAINT) --scene $(TILES_OUT)/scene --masks $(TILES_OUT)/masks --out $(TILES_OUT)/inpainted \
+	    $(INPAINT_ARGS)
+$(TILES_OUT)/remeshed-tiles/tileset.json: $(TILES_OUT)/inpainted/manifest.json | build
+	$(REMESH) --mesh $(TILES_OUT)/tiles/tileset.json $(TILES_STAGES) --out $(TILES_OUT)/remeshed-tiles \
+	    $(REMESH_ARGS)
+$(TILES_OUT)/baked-tiles/tileset.json: $(TILES_OUT)/remeshed-tiles/tileset.json | build
+	$(TEXTURE_BAKE) --mesh $< $(TILES_STAGES) --out $(TILES_OUT)/baked-tiles $(BAKE_ARGS)
+$(TILES_OUT)/validate.json: $(TILES_OUT)/baked-tiles/tileset.json | node
+	node tools/validate-tileset.mjs $< > $@
+
+tiles-demo: $(TILES_OUT)/validate.json
+	@echo "tiles-demo: cleaned tileset $(TILES_OUT)/baked-tiles/tileset.json (checks: $<; make view-tiles)" >&2
 view-tiles: node
 	node viewer/cesium/serve-tiles.mjs --tileset $(TILESET) --port $(VIEWER_PORT)
 .PHONY: tiles-demo view-tiles
