@@ -445,6 +445,19 @@ impl OnnxBackend {
                 })
                 .unwrap_or(640),
         };
+        // A dynamic input's size comes from metadata: bound it like a fixed input, or a
+        // hostile `imgsz` would ask for an image of any size.
+        if 3 * u64::from(size) * u64::from(size) > deocclude::onnx::MAX_INPUT_ELEMENTS {
+            return Err(shape_err(
+                path,
+                &ins,
+                &outs,
+                &format!(
+                    "input size {size}² is above the limit of {} elements",
+                    deocclude::onnx::MAX_INPUT_ELEMENTS
+                ),
+            ));
+        }
         if size == 0 || size % 32 != 0 {
             return Err(shape_err(
                 path,

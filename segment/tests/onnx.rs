@@ -38,12 +38,13 @@ nodes = [
 inits = [numpy_helper.from_array(o0, "c0"), numpy_helper.from_array(pr, "c1"),
          numpy_helper.from_array(np.zeros((), np.float32), "zero")]
 g = helper.make_graph(nodes, "yolo-seg-const",
-    [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, S, S])],
+    [helper.make_tensor_value_info("images", TensorProto.FLOAT,
+        [1, 3, "h", "w"] if spec.get("dynamic") else [1, 3, S, S])],
     [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(o0.shape)),
      helper.make_tensor_value_info("output1", TensorProto.FLOAT, list(pr.shape))], inits)
 m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
 m.ir_version = 8
-helper.set_model_props(m, {"names": "{0: 'car', 1: 'ship'}", "task": "segment", "imgsz": f"[{S}, {S}]"})
+helper.set_model_props(m, {"names": "{0: 'car', 1: 'ship'}", "task": "segment", "imgsz": f"[{spec.get('imgsz', S)}, {spec.get('imgsz', S)}]"})
 onnx.save(m, out)
 "#;
 
@@ -262,6 +263,44 @@ fn letterbox_padding_and_scaling_are_undone() {
     .into_iter()
     .collect();
     assert_eq!(read_instances(&out, "r000c000"), want);
+}
+
+#[test]
+fn a_dynamic_input_with_a_huge_imgsz_is_refused() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = spec();
+    s["dynamic"] = serde_json::json!(true);
+    // 3 × 409600² f32 would be 2 TB: without the bound segment aborts in the allocator.
+    s["imgsz"] = serde_json::json!(409600);
+    let Some(model) = make_model(dir.path(), "huge.onnx", s) else {
+        eprintln!("skipping: Python `onnx` not available");
+        return;
+    };
+    let sc = scene(dir.path(), 48);
+    let out = dir.path().join("masks");
+    let o = Command::new(env!("CARGO_BIN_EXE_segment"))
+        .args([
+            "--scene",
+            sc.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args(["--backend", "onnx", "--model"])
+        .arg(&model)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.starts_with("segment: error:")
+            && err.contains("above the limit")
+            && err.lines().count() == 1,
+        "{err}"
+    );
+    assert!(!out.exists());
 }
 
 #[test]
