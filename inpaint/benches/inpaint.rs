@@ -202,7 +202,8 @@ fn bench_height(n: usize, mask: &[bool]) {
     let mut ours_h = Vec::new();
     let sel = std::env::var("INPAINT_BENCH_HEIGHT").unwrap_or_default();
     for method in [HeightMethod::Harmonic, HeightMethod::Biharmonic] {
-        if !sel.is_empty() && !sel.contains(&format!("{method:?}").to_lowercase()) {
+        let name = format!("{method:?}").to_lowercase();
+        if !sel.is_empty() && !sel.split(',').any(|m| m == name) {
             continue;
         }
         let mut m = Mosaic {

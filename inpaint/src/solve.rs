@@ -2,12 +2,13 @@
 //! (or bi-Laplace) problem with the known values as Dirichlet boundary.
 //!
 //! The linear system lives on the unknown pixels only. It is solved by conjugate
-//! gradients preconditioned with a multigrid W-cycle: coarse levels aggregate 2×2 pixel
-//! blocks, the coarse operators are Galerkin products `Pᵀ A P` (so any mask shape,
-//! Neumann edges and the 13-point bi-Laplacian are handled exactly, with no
-//! rediscretisation), the smoother is symmetric Gauss-Seidel and the coarsest level is
-//! solved densely. Work per iteration is O(unknowns) and the iteration count grows only
-//! slowly with the hole size, so a fill costs O(N) in practice. Everything is f64.
+//! gradients preconditioned with multigrid whose coarse operators are Galerkin products
+//! `Pᵀ A P` (so any mask shape, Neumann edges and the 13-point bi-Laplacian are handled
+//! exactly, with no rediscretisation), symmetric Gauss-Seidel smoothing and a dense solve
+//! on the coarsest level. The Laplacian uses a W-cycle over 2×2 aggregates; the
+//! bi-Laplacian a V-cycle with bilinear prolongation (see [`BiHierarchy`]). Work per
+//! iteration is O(unknowns) and the iteration count grows only slowly with the hole
+//! size, so a fill costs O(N) in practice. Everything is f64.
 //!
 //! Pixels whose value is NaN and that are not unknown are *not available*: they are left
 //! out of the stencil (a natural, zero-flux boundary). A connected group of unknowns with
@@ -181,10 +182,10 @@ fn fill_with(
         let v = values[p];
         (!unknown[p] && v.is_finite()).then_some(v - offset)
     };
-    let (lap, lap_b) = harmonic_system(w, h, &index, &coords, &known);
     let mut x = vec![0.0; n];
     let (stats, levels) = match order {
         Order::Harmonic => {
+            let (lap, lap_b) = harmonic_system(w, h, &index, &coords, &known);
             let hier = Hierarchy::build(lap, &coords, w, h);
             (
                 pcg(
@@ -198,16 +199,18 @@ fn fill_with(
             )
         }
         Order::Biharmonic => {
-            // The bi-Laplacian behaves like the square of the Laplacian: precondition it
-            // with two multigrid cycles of the Laplacian on the same unknowns.
             let (a, b) = biharmonic_system(w, h, &index, &coords, &known);
-            let hier = Hierarchy::build(lap, &coords, w, h);
-            let precond = |r: &[f64], z: &mut [f64]| {
-                let mut t = vec![0.0; r.len()];
-                hier.cycle(0, r, &mut t);
-                hier.cycle(0, &t, z);
-            };
-            (pcg(&a, &precond, &b, &mut x, tol)?, hier.levels.len())
+            let hier = BiHierarchy::build(a, &coords, w, h);
+            (
+                pcg(
+                    &hier.levels[0].a,
+                    &|r, z| hier.cycle(0, r, z),
+                    &b,
+                    &mut x,
+                    tol,
+                )?,
+                hier.levels.len(),
+            )
         }
     };
     for (i, &(cx, cy)) in coords.iter().enumerate() {
@@ -327,30 +330,37 @@ fn biharmonic_system(
     known: &dyn Fn(usize) -> Option<f64>,
 ) -> (Csr, Vec<f64>) {
     let n = coords.len();
-    let mut rows: Vec<Vec<(u32, f64)>> = vec![Vec::with_capacity(13); n];
     let mut b = vec![0.0; n];
-    let mut visited = vec![false; w * h];
-    for &(cx, cy) in coords {
-        let q = cy as usize * w + cx as usize;
+    let mut ptr = Vec::with_capacity(n + 1);
+    let mut col = Vec::with_capacity(13 * n);
+    let mut val = Vec::with_capacity(13 * n);
+    ptr.push(0);
+    // Row i gathers Σ_p L_pi L_p over the available p ∈ {i} ∪ N4(i) (the only rows of L
+    // with a coefficient at i); its entries lie within a 5×5 window around i, kept
+    // densely by offset. Unknowns are numbered row-major, so offsets in (dy, dx) order
+    // are columns in increasing order.
+    let mut acc = [0.0f64; 25];
+    let mut hit = [false; 25];
+    for (i, &(cx, cy)) in coords.iter().enumerate() {
+        let (ix, iy) = (cx as usize, cy as usize);
+        let q = iy * w + ix;
+        acc.fill(0.0);
+        hit.fill(false);
         for p in std::iter::once(q).chain(neighbours4(w, h, q)) {
-            if visited[p] {
-                continue;
-            }
-            visited[p] = true;
-            // Row of the graph Laplacian at p over the available pixels: unknown
-            // coefficients + known constant. Unavailable neighbours drop out (Neumann).
             let p_unknown = index[p] != u32::MAX;
-            let p_known = known(p);
+            let p_known = if p_unknown { None } else { known(p) };
             if !p_unknown && p_known.is_none() {
                 continue;
             }
-            let mut unk: [(u32, f64); 5] = [(0, 0.0); 5];
+            // Row of the graph Laplacian at p: +1 at unknown neighbours, −deg at p when
+            // unknown, constant c from the known ones.
+            let mut unk: [(usize, f64); 5] = [(0, 0.0); 5];
             let mut nu = 0;
             let mut c = 0.0;
             let mut deg = 0.0;
             for s in neighbours4(w, h, p) {
                 if index[s] != u32::MAX {
-                    unk[nu] = (index[s], 1.0);
+                    unk[nu] = (s, 1.0);
                     nu += 1;
                     deg += 1.0;
                 } else if let Some(v) = known(s) {
@@ -359,35 +369,27 @@ fn biharmonic_system(
                 }
             }
             if p_unknown {
-                unk[nu] = (index[p], -deg);
+                unk[nu] = (p, -deg);
                 nu += 1;
             } else if let Some(v) = p_known {
                 c -= deg * v;
             }
-            if nu == 0 {
-                continue;
-            }
-            for &(i, ci) in &unk[..nu] {
-                b[i as usize] -= ci * c;
-                let row = &mut rows[i as usize];
-                for &(j, cj) in &unk[..nu] {
-                    match row.iter_mut().find(|e| e.0 == j) {
-                        Some(e) => e.1 += ci * cj,
-                        None => row.push((j, ci * cj)),
-                    }
-                }
+            let lpi = if p == q { -deg } else { 1.0 };
+            b[i] -= lpi * c;
+            for &(s, cs) in &unk[..nu] {
+                let (sx, sy) = (s % w, s / w);
+                let o = (sy + 2 - iy) * 5 + (sx + 2 - ix);
+                acc[o] += lpi * cs;
+                hit[o] = true;
             }
         }
-    }
-    let mut ptr = Vec::with_capacity(n + 1);
-    let mut col = Vec::with_capacity(13 * n);
-    let mut val = Vec::with_capacity(13 * n);
-    ptr.push(0);
-    for mut row in rows {
-        row.sort_by_key(|e| e.0);
-        for (c, v) in row {
-            col.push(c);
-            val.push(v);
+        for o in 0..25 {
+            if hit[o] {
+                let (dx, dy) = (o % 5, o / 5);
+                let s = (iy + dy - 2) * w + (ix + dx - 2);
+                col.push(index[s]);
+                val.push(acc[o]);
+            }
         }
         ptr.push(col.len());
     }
@@ -547,6 +549,195 @@ impl Hierarchy {
         }
         lev.a.gauss_seidel(r, z, false);
     }
+}
+
+/// One level of the biharmonic hierarchy: its operator and the bilinear prolongation
+/// from the next coarser level (fine unknown → up to four weighted coarse unknowns).
+struct BiLevel {
+    a: Csr,
+    prolong: Vec<[(u32, f64); 4]>,
+}
+
+/// Multigrid for the bi-Laplacian. Piecewise-constant aggregation (as for the Laplacian)
+/// is too crude for a fourth-order operator: its coarse corrections are not smooth enough
+/// and CG needed ~85 iterations on the bench. Here the coarse grid is the 2×2-coarsened
+/// pixel lattice (a coarse pixel is unknown when any of its four children is), the
+/// prolongation is cell-centred bilinear interpolation (weights 9/16, 3/16, 3/16, 1/16;
+/// coarse pixels that are not unknown contribute a zero correction), restriction its
+/// transpose, and the coarse operators the Galerkin products Pᵀ A P — exact for any mask,
+/// NaN pixel or crop edge, no rediscretisation. One V-cycle with symmetric Gauss-Seidel.
+struct BiHierarchy {
+    levels: Vec<BiLevel>,
+    chol: Vec<f64>,
+}
+
+/// Gauss-Seidel sweeps before (and, mirrored, after) each coarse correction.
+const BI_SWEEPS: usize = 1;
+
+impl BiHierarchy {
+    fn build(a: Csr, coords: &[(u32, u32)], w: usize, h: usize) -> Self {
+        let mut levels = Vec::new();
+        let mut a = a;
+        let mut coords = coords.to_vec();
+        let (mut w, mut h) = (w, h);
+        while a.n > COARSEST && (w > 1 || h > 1) {
+            let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+            let mut cmap = vec![u32::MAX; cw * ch];
+            let mut ccoords = Vec::new();
+            for &(x, y) in &coords {
+                let c = &mut cmap[(y / 2) as usize * cw + (x / 2) as usize];
+                if *c == u32::MAX {
+                    *c = ccoords.len() as u32;
+                    ccoords.push((x / 2, y / 2));
+                }
+            }
+            let at = |cx: i64, cy: i64| -> u32 {
+                if cx < 0 || cy < 0 || cx >= cw as i64 || cy >= ch as i64 {
+                    u32::MAX
+                } else {
+                    cmap[cy as usize * cw + cx as usize]
+                }
+            };
+            let prolong: Vec<[(u32, f64); 4]> = coords
+                .iter()
+                .map(|&(x, y)| {
+                    let (ix, iy) = ((x / 2) as i64, (y / 2) as i64);
+                    // A fine centre lies a quarter coarse pixel from its parent's centre,
+                    // towards the neighbour on its side.
+                    let nx = if x % 2 == 0 { ix - 1 } else { ix + 1 };
+                    let ny = if y % 2 == 0 { iy - 1 } else { iy + 1 };
+                    [
+                        (at(ix, iy), 9.0 / 16.0),
+                        (at(nx, iy), 3.0 / 16.0),
+                        (at(ix, ny), 3.0 / 16.0),
+                        (at(nx, ny), 1.0 / 16.0),
+                    ]
+                })
+                .collect();
+            let coarse = galerkin_bilinear(&a, &prolong, &coords, &ccoords, &cmap, cw);
+            levels.push(BiLevel { a, prolong });
+            a = coarse;
+            coords = ccoords;
+            w = cw;
+            h = ch;
+        }
+        let chol = cholesky(&a);
+        levels.push(BiLevel { a, prolong: vec![] });
+        BiHierarchy { levels, chol }
+    }
+
+    /// z = B r, one V-cycle from level `l` (symmetric).
+    fn cycle(&self, l: usize, r: &[f64], z: &mut [f64]) {
+        let lev = &self.levels[l];
+        if l + 1 == self.levels.len() {
+            cholesky_solve(&self.chol, lev.a.n, r, z);
+            return;
+        }
+        z.iter_mut().for_each(|v| *v = 0.0);
+        for _ in 0..BI_SWEEPS {
+            lev.a.gauss_seidel(r, z, true);
+        }
+        let nc = self.levels[l + 1].a.n;
+        let mut res = vec![0.0; lev.a.n];
+        lev.a.matvec(z, &mut res);
+        let mut rc = vec![0.0; nc];
+        for (i, row) in lev.prolong.iter().enumerate() {
+            let ri = r[i] - res[i];
+            for &(c, wt) in row {
+                if c != u32::MAX {
+                    rc[c as usize] += wt * ri;
+                }
+            }
+        }
+        let mut zc = vec![0.0; nc];
+        self.cycle(l + 1, &rc, &mut zc);
+        for (zi, row) in z.iter_mut().zip(&lev.prolong) {
+            for &(c, wt) in row {
+                if c != u32::MAX {
+                    *zi += wt * zc[c as usize];
+                }
+            }
+        }
+        for _ in 0..BI_SWEEPS {
+            lev.a.gauss_seidel(r, z, false);
+        }
+    }
+}
+
+/// `Pᵀ A P` for the bilinear prolongation `prolong` (fine unknown → up to four weighted
+/// coarse unknowns). Every operator of the hierarchy couples pixels at most 2 apart in x
+/// and in y (the 13-point stencil, then 5×5 coarse stencils: a coarse pixel's bilinear
+/// support spans fine pixels 2c − 1 ..= 2c + 2), so the rows are accumulated densely in
+/// 5×5 windows indexed by offset, which is much cheaper than a general sparse product.
+fn galerkin_bilinear(
+    a: &Csr,
+    prolong: &[[(u32, f64); 4]],
+    coords: &[(u32, u32)],
+    ccoords: &[(u32, u32)],
+    cmap: &[u32],
+    cw: usize,
+) -> Csr {
+    let nc = ccoords.len();
+    let mut dense = vec![0.0f64; nc * 25];
+    let mut ap = [0.0f64; 25];
+    for (i, &(x, y)) in coords.iter().enumerate() {
+        // Row i of A P, by coarse offset from i's parent pixel (within ±2).
+        let (px, py) = ((x / 2) as i64, (y / 2) as i64);
+        ap.fill(0.0);
+        for k in a.ptr[i]..a.ptr[i + 1] {
+            let wa = a.val[k];
+            for &(j, wj) in &prolong[a.col[k] as usize] {
+                if j == u32::MAX {
+                    continue;
+                }
+                let (jx, jy) = ccoords[j as usize];
+                let o = (jy as i64 - py + 2) * 5 + (jx as i64 - px + 2);
+                ap[o as usize] += wa * wj;
+            }
+        }
+        // Scattered into the rows of the coarse unknowns i prolongs from.
+        for &(c, wc) in &prolong[i] {
+            if c == u32::MAX {
+                continue;
+            }
+            let (cx, cy) = ccoords[c as usize];
+            let (sx, sy) = (px - cx as i64, py - cy as i64);
+            let row = &mut dense[c as usize * 25..c as usize * 25 + 25];
+            for oy in 0..5i64 {
+                let ty = oy + sy;
+                if !(0..5).contains(&ty) {
+                    continue;
+                }
+                for ox in 0..5i64 {
+                    let tx = ox + sx;
+                    let v = ap[(oy * 5 + ox) as usize];
+                    if v != 0.0 && (0..5).contains(&tx) {
+                        row[(ty * 5 + tx) as usize] += wc * v;
+                    }
+                }
+            }
+        }
+    }
+    let mut ptr = Vec::with_capacity(nc + 1);
+    let mut col: Vec<u32> = Vec::with_capacity(nc * 25);
+    let mut val: Vec<f64> = Vec::with_capacity(nc * 25);
+    ptr.push(0);
+    for (c, &(cx, cy)) in ccoords.iter().enumerate() {
+        for o in 0..25 {
+            let (dx, dy) = ((o % 5) as i64 - 2, (o / 5) as i64 - 2);
+            let (tx, ty) = (cx as i64 + dx, cy as i64 + dy);
+            if tx < 0 || ty < 0 || tx >= cw as i64 {
+                continue;
+            }
+            let t = ty as usize * cw + tx as usize;
+            if t < cmap.len() && cmap[t] != u32::MAX {
+                col.push(cmap[t]);
+                val.push(dense[c * 25 + o]);
+            }
+        }
+        ptr.push(col.len());
+    }
+    Csr::new(nc, ptr, col, val)
 }
 
 /// `Pᵀ A P` for piecewise-constant aggregation `agg`.
