@@ -260,14 +260,24 @@ struct Loaded {
 
 fn load(scene: &Scene, p: &PatchEntry, ground_radius: usize) -> Result<Loaded> {
     let size = scene.manifest.grid.patch_size;
-    let color = raster::read_rgb(&scene.path(&p.files.color)?)?;
+    let cpath = scene.path(&p.files.color)?;
+    let color = raster::read_rgb(&cpath)?;
     let hpath = scene.path(&p.files.height)?;
     let height = raster::read_exr(&hpath)?;
-    if color.dimensions() != (size, size) || (height.width, height.height) != (size, size) {
-        return Err(Error::format(
-            &hpath,
-            format!("patch {}: color or height is not {size}×{size}", p.id),
-        ));
+    // Name the file that is wrong, with the size the manifest's grid asks for.
+    for (path, (w, h)) in [
+        (&cpath, color.dimensions()),
+        (&hpath, (height.width, height.height)),
+    ] {
+        if (w, h) != (size, size) {
+            return Err(Error::format(
+                path,
+                format!(
+                    "patch {}: {w}×{h}, the grid's patches are {size}×{size}",
+                    p.id
+                ),
+            ));
+        }
     }
     let ground = morph::opening(&height, ground_radius);
     Ok(Loaded {

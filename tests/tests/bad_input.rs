@@ -1249,7 +1249,7 @@ fn png_rasters() {
             "color of the wrong size (16²)",
             Box::new(move |d| raster::write_png(&c5(d), &RgbImage::new(16, 16)).unwrap()),
             false,
-            &["r000c000", "32×32"],
+            &["r000c000", ".png", "16×16", "32×32"],
         ),
         (
             "color with 16-bit gray channels",
