@@ -180,6 +180,25 @@ impl StagingDir {
         let old = tmp_sibling(&self.target, "old");
         let had_old = match fs::symlink_metadata(&self.target) {
             Ok(m) if m.is_dir() => {
+                // One atomic exchange where the file system has it: a kill at any moment
+                // leaves either the previous output or the new one under the target name,
+                // never neither (the two renames below have a window between them).
+                #[cfg(target_os = "linux")]
+                if rustix::fs::renameat_with(
+                    rustix::fs::CWD,
+                    &self.staging,
+                    rustix::fs::CWD,
+                    &self.target,
+                    rustix::fs::RenameFlags::EXCHANGE,
+                )
+                .is_ok()
+                {
+                    // The staging path now holds the previous output; a leftover after a
+                    // kill here is a stale sibling, swept like any other.
+                    self.committed = true;
+                    let _ = fs::remove_dir_all(&self.staging);
+                    return Ok(self.target.clone());
+                }
                 fs::rename(&self.target, &old).map_err(|e| Error::io(&self.target, e))?;
                 true
             }
