@@ -243,10 +243,11 @@ fn bench_height(n: usize, mask: &[bool]) {
                 format!("{method:?}").to_lowercase(),
                 dt / t,
                 e / r,
-                if *method == HeightMethod::default() {
-                    " (default; target ≥ 2× faster, lower RMSE)"
-                } else {
-                    ""
+                match (*method == HeightMethod::default(), dt / t >= 2.0 && e < &r) {
+                    (true, true) => " (default; target ≥ 2× faster at lower RMSE: met)",
+                    (true, false) => " (default; target ≥ 2× faster at lower RMSE: not met)",
+                    (false, true) => " (target ≥ 2× faster at lower RMSE: met)",
+                    (false, false) => " (target ≥ 2× faster at lower RMSE: not met)",
                 }
             );
         }
