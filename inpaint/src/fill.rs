@@ -542,13 +542,37 @@ fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>,
         what: "color",
         msg,
     };
-    let win = Window::around(c, color_margin(c, opts.patchmatch.patch), m.w, m.h);
+    let mut margin = color_margin(c, opts.patchmatch.patch);
     if opts.color == ColorMethod::Onnx {
+        let win = Window::around(c, margin, m.w, m.h);
         let model = opts
             .color_model
             .ok_or_else(|| err("--color-method onnx needs --color-model".into()))?;
         return crate::onnx_fill::fill_color(model, m, c, &win).map_err(|e| err(format!("{e:#}")));
     }
+    // A hole inside a wider masked area (a container yard with its shadows) can have no
+    // fully known patch within the usual margin: widen the context until it has one, or
+    // until it is the whole mosaic. Deterministic, so the result still does not depend on
+    // the thread count.
+    loop {
+        let win = Window::around(c, margin, m.w, m.h);
+        match complete_in(m, c, opts, &win) {
+            Ok(v) => return Ok(v),
+            Err(patchmatch::CompleteError::NoSource) if win.w() < m.w || win.h() < m.h => {
+                margin *= 2;
+            }
+            Err(e) => return Err(err(e.to_string())),
+        }
+    }
+}
+
+/// PatchMatch completion of one component on the crop `win`.
+fn complete_in(
+    m: &Mosaic,
+    c: &Component,
+    opts: &Options,
+    win: &Window,
+) -> Result<Vec<[u8; 3]>, patchmatch::CompleteError> {
     let (cw, ch) = (win.w(), win.h());
     let mut rgb = vec![0.0f32; 3 * cw * ch];
     let mut hole = vec![false; cw * ch];
@@ -576,8 +600,7 @@ fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>,
     });
     let mut params = opts.patchmatch;
     params.seed ^= (c.pixels[0] as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    patchmatch::complete(cw, ch, &mut rgb, &hole, guide.as_deref(), &params)
-        .map_err(|e| err(e.to_string()))?;
+    patchmatch::complete(cw, ch, &mut rgb, &hole, guide.as_deref(), &params)?;
     Ok(c.pixels
         .iter()
         .map(|&p| {
