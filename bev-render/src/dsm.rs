@@ -19,9 +19,7 @@ use deocclude::error::{Error, Result};
 use deocclude::fsx::{self, StagingDir};
 use deocclude::geotiff::{self, GeoRef, GeoTiff, SceneGeoRef, Unit};
 use deocclude::grid::{Bounds, Grid};
-use deocclude::manifest::{
-    self, MANIFEST_FILE, PatchEntry, PatchFiles, SceneManifest, SourceInfo, ToolInfo,
-};
+use deocclude::manifest::{MANIFEST_FILE, SceneManifest, SourceInfo, ToolInfo};
 use deocclude::raster::{self, HeightMap};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use rayon::prelude::*;
@@ -490,31 +488,7 @@ pub fn render_dsm(opts: &DsmOptions, out: &Path) -> Result<(SceneManifest, DsmSt
     let margin = (0.01 * (zmax - zmin)).max(1.0);
     let eye_z = zmax + margin;
     let (near, far) = (0.0, eye_z - zmin + margin);
-    let proj = grid.projection_matrix(near, far).to_cols_array();
-    let mut patches = Vec::with_capacity(grid.patch_count());
-    for row in 0..grid.rows {
-        for col in 0..grid.cols {
-            let id = manifest::patch_id(row, col);
-            let (x0, y0) = grid.patch_nw(row, col);
-            patches.push(PatchEntry {
-                files: PatchFiles {
-                    color: format!("color/{id}.png"),
-                    height: format!("height/{id}.exr"),
-                    height16: format!("height16/{id}.tif"),
-                    coverage: format!("coverage/{id}.png"),
-                },
-                id,
-                row,
-                col,
-                x0,
-                y0,
-                width: grid.patch_size,
-                height: grid.patch_size,
-                view: grid.view_matrix(row, col, eye_z).to_cols_array(),
-                projection: proj,
-            });
-        }
-    }
+    let patches = crate::scene::patch_entries(&grid, eye_z, near, far);
     let manifest = SceneManifest {
         version: deocclude::CONTRACT_VERSION,
         tool: ToolInfo::new("bev-render", env!("CARGO_PKG_VERSION")),

@@ -255,10 +255,10 @@ pub struct RenderStats {
     pub bytes_written: u64,
 }
 
-/// The manifest entries of a plan, without touching the disk.
-pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManifest {
-    let g = &plan.grid;
-    let proj = to_array(g.projection_matrix(plan.near, plan.far));
+/// Every patch of `g` as a manifest entry: files under the standard layout, its north-west
+/// corner and its camera (shared by mesh and DSM scenes).
+pub fn patch_entries(g: &Grid, eye_z: f64, near: f64, far: f64) -> Vec<PatchEntry> {
+    let proj = to_array(g.projection_matrix(near, far));
     let mut patches = Vec::with_capacity(g.patch_count());
     for row in 0..g.rows {
         for col in 0..g.cols {
@@ -278,11 +278,18 @@ pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManife
                 y0,
                 width: g.patch_size,
                 height: g.patch_size,
-                view: to_array(g.view_matrix(row, col, plan.eye_z)),
+                view: to_array(g.view_matrix(row, col, eye_z)),
                 projection: proj,
             });
         }
     }
+    patches
+}
+
+/// The manifest entries of a plan, without touching the disk.
+pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManifest {
+    let g = &plan.grid;
+    let patches = patch_entries(g, plan.eye_z, plan.near, plan.far);
     SceneManifest {
         version: deocclude::CONTRACT_VERSION,
         tool: ToolInfo::new("bev-render", env!("CARGO_PKG_VERSION")),
