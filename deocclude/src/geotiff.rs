@@ -357,6 +357,17 @@ fn tag_u16<R: std::io::Read + std::io::Seek>(
 /// 8/16/32-bit integers and 32/64-bit floats. A file without georeferencing tags reads
 /// with `geo: None`; damaged georeferencing (rotation, several tiepoints without a scale,
 /// zero pixel size) is an error.
+/// Whether `path` names a GeoTIFF by its extension (`.tif` / `.tiff`, any case): the check
+/// both GeoTIFF writers make on their `--out` before doing any work.
+pub fn is_tiff_path(path: &std::path::Path) -> bool {
+    path.extension().is_some_and(|e| {
+        matches!(
+            e.to_string_lossy().to_ascii_lowercase().as_str(),
+            "tif" | "tiff"
+        )
+    })
+}
+
 pub fn read(path: &Path) -> Result<GeoTiff> {
     let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut dec = Decoder::new(BufReader::new(f))

@@ -58,10 +58,7 @@ pub fn run(
     quiet: bool,
 ) -> Result<DsmReport> {
     let t0 = Instant::now();
-    let ext = out
-        .extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase());
-    if !matches!(ext.as_deref(), Some("tif" | "tiff")) {
+    if !deocclude::geotiff::is_tiff_path(out) {
         bail!(
             "{}: the output of --dsm must be a .tif GeoTIFF",
             out.display()
