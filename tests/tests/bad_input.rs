@@ -152,23 +152,10 @@ fn base() -> &'static Path {
                 .arg(d.join("scene"))
                 .args(["--gsd", "0.5", "--patch-size", "32"]),
         );
-        run_ok(
-            stage("segment")
-                .arg("--scene")
-                .arg(d.join("scene"))
-                .arg("--out")
-                .arg(d.join("masks"))
-                .args(["--ground-window", "12"]),
-        );
-        run_ok(
-            stage("inpaint")
-                .arg("--scene")
-                .arg(d.join("scene"))
-                .arg("--masks")
-                .arg(d.join("masks"))
-                .arg("--out")
-                .arg(d.join("inpainted")),
-        );
+        let mut seg = stage("segment");
+        seg.args(["--ground-window", "12"]);
+        segment_in(seg, &d);
+        inpaint_in(stage("inpaint"), &d);
         if let Some(e) = make_onnx(&d.join("model.onnx"), &[1, 3, 64, 64]) {
             eprintln!("no ONNX model for the ONNX cases: {e}");
         }
@@ -1562,6 +1549,13 @@ fn ply() {
         let s = std::fs::read_to_string(y(d)).unwrap();
         std::fs::write(y(d), f(s)).unwrap();
     };
+    // Replaces the header line that starts like `new` (`element vertex 4000000000`: the
+    // line `element vertex N`) with `new`.
+    fn header_line(s: String, new: &str) -> String {
+        let key = new.rsplit_once(' ').unwrap().0;
+        let old = s.lines().find(|l| l.starts_with(key)).unwrap().to_string();
+        s.replacen(&old, new, 1)
+    }
     let outside = tmp.path().join("outside.png");
     std::fs::copy(base().join("t.png"), &outside).unwrap();
     let outside_abs = outside.display().to_string();
@@ -1589,30 +1583,12 @@ fn ply() {
         ),
         (
             "absurd vertex count (4000000000)",
-            Box::new(move |d| {
-                edit(d, &|s| {
-                    let n = s
-                        .lines()
-                        .find(|l| l.starts_with("element vertex"))
-                        .unwrap()
-                        .to_string();
-                    s.replacen(&n, "element vertex 4000000000", 1)
-                })
-            }),
+            Box::new(move |d| edit(d, &|s| header_line(s, "element vertex 4000000000"))),
             &["mesh.ply"],
         ),
         (
             "absurd face count (300000000)",
-            Box::new(move |d| {
-                edit(d, &|s| {
-                    let n = s
-                        .lines()
-                        .find(|l| l.starts_with("element face"))
-                        .unwrap()
-                        .to_string();
-                    s.replacen(&n, "element face 300000000", 1)
-                })
-            }),
+            Box::new(move |d| edit(d, &|s| header_line(s, "element face 300000000"))),
             &["mesh.ply"],
         ),
         (

@@ -154,22 +154,8 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
     }
     assert!(compared > 263 * 154, "{compared} pixels compared");
 
-    run_ok(
-        stage("segment")
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--out")
-            .arg(d.join("masks")),
-    );
-    run_ok(
-        stage("inpaint")
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--out")
-            .arg(d.join("inpainted")),
-    );
+    segment_in(stage("segment"), d);
+    inpaint_in(stage("inpaint"), d);
     let clean_dsm = d.join("out/cleaned-dsm.tif");
     let clean_ortho = d.join("out/cleaned-ortho.tif");
     let stages: Vec<std::ffi::OsString> = vec![

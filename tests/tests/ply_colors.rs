@@ -174,53 +174,24 @@ fn vertex_colored_ply_keeps_its_colors_through_the_pipeline() {
         before_red > 500,
         "bev-render shows the vertex colors: {before_red} red pixels"
     );
-    run_ok(
-        stage("segment")
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--out")
-            .arg(d.join("masks"))
-            .args(["--ground-window", "12", "--no-shadow"]),
+    let mut seg = stage("segment");
+    seg.args(["--ground-window", "12", "--no-shadow"]);
+    segment_in(seg, d);
+    inpaint_in(stage("inpaint"), d);
+    mesh_stage("remesh", d, &ply, &d.join("remeshed.glb"));
+    mesh_stage(
+        "texture-bake",
+        d,
+        &d.join("remeshed.glb"),
+        &d.join("baked.glb"),
     );
-    run_ok(
-        stage("inpaint")
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--out")
-            .arg(d.join("inpainted")),
-    );
-    let stage_args = |c: &mut std::process::Command| {
-        c.arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--inpainted")
-            .arg(d.join("inpainted"));
-    };
-    let mut c = stage("remesh");
-    c.arg("--mesh")
-        .arg(&ply)
-        .arg("--out")
-        .arg(d.join("remeshed.glb"));
-    stage_args(&mut c);
-    run_ok(&mut c);
-    let mut c = stage("texture-bake");
-    c.arg("--mesh")
-        .arg(d.join("remeshed.glb"))
-        .arg("--out")
-        .arg(d.join("baked.glb"));
-    stage_args(&mut c);
-    run_ok(&mut c);
     // texture-bake straight on the PLY (no remesh) must also accept the texture-less mesh.
-    let mut c = stage("texture-bake");
-    c.arg("--mesh")
-        .arg(&ply)
-        .arg("--out")
-        .arg(d.join("baked-ply").join("baked.glb"));
-    stage_args(&mut c);
-    run_ok(&mut c);
+    mesh_stage(
+        "texture-bake",
+        d,
+        &ply,
+        &d.join("baked-ply").join("baked.glb"),
+    );
 
     // Masks and inpainted colors as mosaics, for lookups at vertex positions.
     let sc = Scene::open(&d.join("scene")).unwrap();

@@ -77,6 +77,46 @@ pub fn stage(name: &str) -> Command {
     c
 }
 
+/// `cmd --scene d/scene --out d/masks`: segment on a rendered folder.
+pub fn segment_in(mut cmd: Command, d: &Path) -> Output {
+    run_ok(
+        cmd.arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--out")
+            .arg(d.join("masks")),
+    )
+}
+
+/// `cmd --scene d/scene --masks d/masks --out d/inpainted`: inpaint after segment.
+pub fn inpaint_in(mut cmd: Command, d: &Path) -> Output {
+    run_ok(
+        cmd.arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--masks")
+            .arg(d.join("masks"))
+            .arg("--out")
+            .arg(d.join("inpainted")),
+    )
+}
+
+/// Runs remesh or texture-bake (`name`) on `mesh` into `out`, reading d's scene, masks
+/// and inpainted folders.
+pub fn mesh_stage(name: &str, d: &Path, mesh: &Path, out: &Path) -> Output {
+    run_ok(
+        stage(name)
+            .arg("--mesh")
+            .arg(mesh)
+            .arg("--out")
+            .arg(out)
+            .arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--masks")
+            .arg(d.join("masks"))
+            .arg("--inpainted")
+            .arg(d.join("inpainted")),
+    )
+}
+
 /// The stage commands the pipeline runs; each may be swapped for an external tool.
 pub struct Stages {
     pub segment: Vec<String>,
@@ -144,44 +184,20 @@ pub fn prepare(d: &Path, patch: u32) -> PathBuf {
 /// Runs segment → inpaint → remesh → texture-bake on a prepared folder, renders the baked
 /// mesh on the same grid into `d/after`, and writes the report; returns its scores.
 pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
-    run_ok(
-        cmd(&stages.segment)
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--out")
-            .arg(d.join("masks")),
+    segment_in(cmd(&stages.segment), d);
+    inpaint_in(cmd(&stages.inpaint), d);
+    mesh_stage(
+        "remesh",
+        d,
+        &d.join("input/port.glb"),
+        &d.join("remeshed.glb"),
     );
-    run_ok(
-        cmd(&stages.inpaint)
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--out")
-            .arg(d.join("inpainted")),
+    mesh_stage(
+        "texture-bake",
+        d,
+        &d.join("remeshed.glb"),
+        &d.join("baked.glb"),
     );
-    let common = |c: &mut Command| {
-        c.arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--inpainted")
-            .arg(d.join("inpainted"));
-    };
-    let mut c = Command::new(bin("remesh"));
-    c.arg("--mesh")
-        .arg(d.join("input/port.glb"))
-        .arg("--out")
-        .arg(d.join("remeshed.glb"));
-    common(&mut c);
-    run_ok(&mut c);
-    let mut c = Command::new(bin("texture-bake"));
-    c.arg("--mesh")
-        .arg(d.join("remeshed.glb"))
-        .arg("--out")
-        .arg(d.join("baked.glb"));
-    common(&mut c);
-    run_ok(&mut c);
     run_ok(
         stage("bev-render")
             .arg("--mesh")
