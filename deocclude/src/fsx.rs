@@ -123,6 +123,44 @@ pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<
     write_bytes_atomic(path, &bytes)
 }
 
+/// Reads a whole file, refusing one larger than `limit` bytes (`what` names the limit in
+/// the error) before allocating for it; the read itself is capped too, in case the file
+/// grows meanwhile.
+pub fn read_limited(path: &Path, limit: u64, what: &'static str) -> Result<Vec<u8>> {
+    let f = fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let len = f.metadata().map_err(|e| Error::io(path, e))?.len();
+    let too_big = |value| Error::Limit {
+        path: path.to_path_buf(),
+        what,
+        value,
+        limit,
+    };
+    if len > limit {
+        return Err(too_big(len));
+    }
+    let mut bytes = Vec::with_capacity(len as usize);
+    f.take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(too_big(bytes.len() as u64));
+    }
+    Ok(bytes)
+}
+
+/// [`read_limited`] for a file that `ctx` refers to (a texture of a PLY, an OBJ's
+/// material library): an unreadable one is a format error of `ctx` saying which
+/// reference (`what`) failed, since fixing `ctx` is what the user can do.
+pub fn read_referenced(path: &Path, limit: u64, ctx: &Path, what: &str) -> Result<Vec<u8>> {
+    read_limited(path, limit, "file size").map_err(|e| match e {
+        Error::Io { cause, .. } if path != ctx => Error::format(
+            ctx,
+            format!("{what}: cannot read {}: {cause}", path.display()),
+        ),
+        e => e,
+    })
+}
+
 /// Reads and parses a JSON file; every failure names the file.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = fs::read(path).map_err(|e| Error::io(path, e))?;

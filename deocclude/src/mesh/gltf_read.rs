@@ -38,7 +38,7 @@ const MAX_VIEWLESS_BYTES: u64 = 64 << 20;
 /// Reads a `.gltf` or `.glb` file (the content decides: GLB starts with `glTF`).
 /// `up` names the file's up axis; external files are resolved against `path`'s folder.
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
-    let bytes = read_limited(
+    let bytes = fsx::read_limited(
         path,
         limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES),
         "file size",
@@ -126,25 +126,6 @@ fn gltf_error(e: &gltf::Error) -> String {
             .join("; "),
         other => other.to_string(),
     }
-}
-
-/// Reads a whole file, refusing files larger than `limit` before reading them.
-fn read_limited(path: &Path, limit: u64, what: &'static str) -> Result<Vec<u8>> {
-    let f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let len = f.metadata().map_err(|e| Error::io(path, e))?.len();
-    if len > limit {
-        return Err(Error::Limit {
-            path: path.to_path_buf(),
-            what,
-            value: len,
-            limit,
-        });
-    }
-    let mut bytes = Vec::with_capacity(len as usize);
-    f.take(limit)
-        .read_to_end(&mut bytes)
-        .map_err(|e| Error::io(path, e))?;
-    Ok(bytes)
 }
 
 fn le_u32(b: &[u8], at: usize) -> Option<u32> {

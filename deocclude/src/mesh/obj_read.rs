@@ -15,33 +15,8 @@ use crate::error::{Error, Result};
 use crate::fsx;
 use std::cell::RefCell;
 use std::collections::HashMap;
-use std::io::{Cursor, Read};
+use std::io::Cursor;
 use std::path::{Path, PathBuf};
-
-fn read_limited(path: &Path, limit: u64, ctx: &Path, what: &str) -> Result<Vec<u8>> {
-    let read = || -> std::io::Result<Vec<u8>> {
-        let f = std::fs::File::open(path)?;
-        let mut v = Vec::new();
-        f.take(limit.saturating_add(1)).read_to_end(&mut v)?;
-        Ok(v)
-    };
-    let bytes = read().map_err(|e| {
-        if path == ctx {
-            Error::io(path, e)
-        } else {
-            Error::format(ctx, format!("{what}: cannot read {}: {e}", path.display()))
-        }
-    })?;
-    if bytes.len() as u64 > limit {
-        return Err(Error::Limit {
-            path: path.to_path_buf(),
-            what: "file size",
-            value: bytes.len() as u64,
-            limit,
-        });
-    }
-    Ok(bytes)
-}
 
 fn folder(p: &Path) -> &Path {
     p.parent()
@@ -119,7 +94,7 @@ fn check_mtl_colors(bytes: &[u8], file: &Path) -> Result<()> {
 
 /// Reads an OBJ file (and its MTL libraries and `map_Kd` textures).
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
-    let obj = read_limited(path, limits.max_buffer_bytes, path, "OBJ")?;
+    let obj = fsx::read_referenced(path, limits.max_buffer_bytes, path, "OBJ")?;
     let dir = folder(path);
     // MTL paths as tobj saw them → (resolved file, its folder), for the textures.
     let mtl_files: RefCell<Vec<PathBuf>> = RefCell::new(vec![]);
@@ -137,7 +112,7 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
         let result = (|| {
             let rel = mtl.to_string_lossy().replace('\\', "/");
             let file = fsx::safe_join(dir, &rel, path)?;
-            let bytes = read_limited(&file, limits.max_buffer_bytes, path, "mtllib")?;
+            let bytes = fsx::read_referenced(&file, limits.max_buffer_bytes, path, "mtllib")?;
             check_mtl_colors(&bytes, &file)?;
             let mats = tobj::load_mtl_buf(&mut Cursor::new(bytes))
                 .map_err(|e| Error::format(&file, format!("cannot parse material library: {e}")))?;
@@ -185,7 +160,7 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
             let image = match image_of.get(&file) {
                 Some(&i) => i,
                 None => {
-                    let bytes = read_limited(&file, limits.max_buffer_bytes, path, &what)?;
+                    let bytes = fsx::read_referenced(&file, limits.max_buffer_bytes, path, &what)?;
                     let img = crate::raster::decode_image(&bytes, &file)?;
                     images.push(Texture {
                         name: Some(name.clone()),

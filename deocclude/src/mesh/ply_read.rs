@@ -31,7 +31,6 @@ use super::{Material, Mesh, MeshLimits, Primitive, Texture, TextureRef, UpAxis, 
 use crate::error::{Error, Result};
 use crate::fsx;
 use std::collections::HashMap;
-use std::io::Read;
 use std::path::Path;
 
 /// Longest header searched for `end_header`.
@@ -370,34 +369,6 @@ impl Body<'_> {
     }
 }
 
-fn read_limited(path: &Path, limit: u64, ctx: &Path) -> Result<Vec<u8>> {
-    let read = || -> std::io::Result<Vec<u8>> {
-        let f = std::fs::File::open(path)?;
-        let mut v = Vec::new();
-        f.take(limit.saturating_add(1)).read_to_end(&mut v)?;
-        Ok(v)
-    };
-    let bytes = read().map_err(|e| {
-        if path == ctx {
-            Error::io(path, e)
-        } else {
-            Error::format(
-                ctx,
-                format!("TextureFile: cannot read {}: {e}", path.display()),
-            )
-        }
-    })?;
-    if bytes.len() as u64 > limit {
-        return Err(Error::Limit {
-            path: path.to_path_buf(),
-            what: "file size",
-            value: bytes.len() as u64,
-            limit,
-        });
-    }
-    Ok(bytes)
-}
-
 fn srgb_to_linear(c: f64) -> f32 {
     let c = c.clamp(0.0, 1.0);
     (if c <= 0.04045 {
@@ -430,7 +401,7 @@ struct Faces {
 
 /// Reads a PLY file, resolving `TextureFile` images in its folder.
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
-    let bytes = read_limited(path, limits.max_buffer_bytes, path)?;
+    let bytes = fsx::read_limited(path, limits.max_buffer_bytes, "file size")?;
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -830,7 +801,7 @@ fn build(
     if has_uv && let Some(dir) = dir {
         for name in texture_files {
             let file = fsx::safe_join(dir, name, path)?;
-            let bytes = read_limited(&file, limits.max_buffer_bytes, path)?;
+            let bytes = fsx::read_referenced(&file, limits.max_buffer_bytes, path, "TextureFile")?;
             let img = crate::raster::decode_image(&bytes, &file)?;
             images.push(Texture {
                 name: Some(name.clone()),
