@@ -50,7 +50,10 @@ def main():
 
     root = args.keep or tempfile.mkdtemp(prefix="deocclude-bench-")
     rows = []
-    print(f"{'scene':>10} {'stage':>13} {'seconds':>9} {'peak MiB':>9} {'patches':>8} {'Mpx':>8}", flush=True)
+    # The 1-minute load average after each stage: on a shared machine it says how far the
+    # seconds are inflated by other work (the memory figures are not).
+    print(f"{'scene':>10} {'stage':>13} {'seconds':>9} {'peak MiB':>9} {'patches':>8} {'Mpx':>8} {'load':>5}",
+          flush=True)
     for size in args.sizes.split(","):
         d = os.path.join(root, size)
         shutil.rmtree(d, ignore_errors=True)
@@ -81,9 +84,11 @@ def main():
                     m = json.load(f)
                 patches = len(m["patches"])
                 mpx = patches * m["grid"]["patch_size"] ** 2 / 1e6
+            load = os.getloadavg()[0]
             rows.append({"scene": size, "stage": name, "seconds": secs, "peak_mib": mib,
-                         "patches": patches, "mpx": mpx})
-            print(f"{size:>10} {name:>13} {secs:9.2f} {mib:9.0f} {patches:8d} {mpx:8.1f}", flush=True)
+                         "patches": patches, "mpx": mpx, "load": load})
+            print(f"{size:>10} {name:>13} {secs:9.2f} {mib:9.0f} {patches:8d} {mpx:8.1f} {load:5.1f}",
+                  flush=True)
         print(f"{size:>10} {'total':>13} {total:9.2f}", flush=True)
     # Growth: seconds per megapixel of the pipeline (without the generator) per scene.
     print("\nseconds per Mpx of BEV (all stages but gen-scene):")
