@@ -21,6 +21,41 @@ pub fn locate(grid: &Grid, gc: i64, gr: i64) -> Option<(usize, u32, u32)> {
         .map(|(row, col, pc, pr)| ((row * grid.cols + col) as usize, pc, pr))
 }
 
+/// The global pixels patch `(row, col)` owns, as the rectangle `[c0, c1) × [r0, r1)`
+/// (empty when it owns none): exactly the pixels for which [`locate`] names that patch.
+/// [`Grid::owner`] picks the owner along each axis independently, so a patch owns one
+/// contiguous run of its columns times one of its rows; a reader that streams the mosaic
+/// patch by patch copies this rectangle of each patch and nothing else.
+pub fn owned_rect(grid: &Grid, row: u32, col: u32) -> (u64, u64, u64, u64) {
+    let (ox, oy) = grid.patch_origin_px(row, col);
+    let n = grid.patch_size as u64;
+    // Along one axis, through a pixel whose other coordinate is owned by the patch's
+    // row (or column): the first and one past the last pixel it owns.
+    let run = |o: u64, mine: &dyn Fn(u64) -> bool| {
+        let mut first = None;
+        let mut end = o;
+        for g in o..o + n {
+            if mine(g) {
+                first.get_or_insert(g);
+                end = g + 1;
+            }
+        }
+        first.map_or((o, o), |f| (f, end))
+    };
+    let (c0, c1) = run(ox, &|gc| {
+        grid.owner(gc as i64, 0)
+            .is_some_and(|(_, c, _, _)| c == col)
+    });
+    let (r0, r1) = run(oy, &|gr| {
+        grid.owner(0, gr as i64)
+            .is_some_and(|(r, _, _, _)| r == row)
+    });
+    if c0 == c1 || r0 == r1 {
+        return (c0, c0, r0, r0);
+    }
+    (c0, c1, r0, r1)
+}
+
 /// Height of global pixel `(gc, gr)` in the mosaic (NaN where no surface), `None` outside.
 #[inline]
 pub fn height_px(grid: &Grid, maps: &[HeightMap], gc: i64, gr: i64) -> Option<f32> {
@@ -100,6 +135,40 @@ pub fn sample_mask(grid: &Grid, masks: &[GrayImage], x: f64, y: f64) -> bool {
 mod tests {
     use super::*;
     use crate::grid::Bounds;
+
+    #[test]
+    fn owned_rects_are_exactly_what_locate_names() {
+        for (patch, overlap) in [(32u32, 0.5), (20, 0.3), (16, 0.0), (9, 0.75)] {
+            let b = Bounds {
+                min_x: 0.0,
+                min_y: 0.0,
+                max_x: 7.3,
+                max_y: 4.1,
+            };
+            let g = Grid::covering(&b, 0.1, patch, overlap).unwrap();
+            let (gw, gh) = g.global_size();
+            let rects: Vec<_> = (0..g.rows)
+                .flat_map(|r| (0..g.cols).map(move |c| (r, c)))
+                .map(|(r, c)| owned_rect(&g, r, c))
+                .collect();
+            let mut owned = 0;
+            for gr in 0..gh {
+                for gc in 0..gw {
+                    let (i, x, y) = locate(&g, gc as i64, gr as i64).unwrap();
+                    let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
+                    let (ox, oy) = g.patch_origin_px(row, col);
+                    assert_eq!((gc - ox, gr - oy), (x as u64, y as u64));
+                    for (k, &(c0, c1, r0, r1)) in rects.iter().enumerate() {
+                        let inside = (c0..c1).contains(&gc) && (r0..r1).contains(&gr);
+                        assert_eq!(inside, k == i, "pixel ({gc}, {gr}), patch {k}");
+                    }
+                    owned += 1;
+                }
+            }
+            let area: u64 = rects.iter().map(|r| (r.1 - r.0) * (r.3 - r.2)).sum();
+            assert_eq!(area, owned);
+        }
+    }
 
     #[test]
     fn mosaic_is_seamless_across_patches() {
