@@ -134,10 +134,10 @@ pub struct Component {
 }
 
 impl Component {
-    fn first(&self, w: usize) -> (usize, usize) {
+    pub(crate) fn first(&self, w: usize) -> (usize, usize) {
         (self.pixels[0] % w, self.pixels[0] / w)
     }
-    fn side(&self) -> usize {
+    pub(crate) fn side(&self) -> usize {
         (self.x1 - self.x0).max(self.y1 - self.y0) + 1
     }
 }
@@ -256,7 +256,7 @@ pub struct Window {
 }
 
 impl Window {
-    fn around(c: &Component, margin: usize, w: usize, h: usize) -> Window {
+    pub(crate) fn around(c: &Component, margin: usize, w: usize, h: usize) -> Window {
         Window {
             x0: c.x0.saturating_sub(margin),
             y0: c.y0.saturating_sub(margin),
@@ -274,13 +274,113 @@ impl Window {
     fn local(&self, p: usize, gw: usize) -> usize {
         (p / gw - self.y0) * self.w() + (p % gw - self.x0)
     }
-    fn global(&self, i: usize, gw: usize) -> usize {
-        (self.y0 + i / self.w()) * gw + self.x0 + i % self.w()
+    /// Global `(x, y)` of crop index `i`.
+    fn xy(&self, i: usize) -> (usize, usize) {
+        (self.x0 + i % self.w(), self.y0 + i / self.w())
+    }
+    pub fn area(&self) -> usize {
+        self.w() * self.h()
+    }
+    /// The smallest window holding both.
+    pub fn union(&self, o: &Window) -> Window {
+        Window {
+            x0: self.x0.min(o.x0),
+            y0: self.y0.min(o.y0),
+            x1: self.x1.max(o.x1),
+            y1: self.y1.max(o.y1),
+        }
+    }
+    pub fn contains(&self, o: &Window) -> bool {
+        o.x0 >= self.x0 && o.y0 >= self.y0 && o.x1 <= self.x1 && o.y1 <= self.y1
+    }
+}
+
+/// A rectangle of a `gw × gh` global mosaic held in memory: `m` holds the global pixels
+/// `[x0, x0 + m.w) × [y0, y0 + m.h)`. The fills read the mosaic only through a crop, so
+/// the same code fills on the whole mosaic ([`Crop::whole`]) and on a window of it that
+/// the streamed driver ([`crate::stream`]) assembled from a few patches; a fill that sees
+/// the same pixels in its window gives the same result either way.
+#[derive(Debug, Clone, Copy)]
+pub struct Crop<'a> {
+    pub m: &'a Mosaic,
+    pub x0: usize,
+    pub y0: usize,
+    pub gw: usize,
+    pub gh: usize,
+}
+
+impl<'a> Crop<'a> {
+    pub fn whole(m: &'a Mosaic) -> Self {
+        Crop {
+            m,
+            x0: 0,
+            y0: 0,
+            gw: m.w,
+            gh: m.h,
+        }
+    }
+    /// The window this crop covers.
+    pub fn window(&self) -> Window {
+        Window {
+            x0: self.x0,
+            y0: self.y0,
+            x1: self.x0 + self.m.w,
+            y1: self.y0 + self.m.h,
+        }
+    }
+    /// Index into `m` of global pixel `(x, y)` (which must lie inside).
+    #[inline]
+    fn at(&self, x: usize, y: usize) -> usize {
+        (y - self.y0) * self.m.w + (x - self.x0)
+    }
+    /// `win` of this crop as a mosaic of its own and `c` moved into it, for the fills
+    /// that index a [`Mosaic`] directly (the ONNX ones). The whole mosaic is used as is.
+    fn localized(
+        &self,
+        c: &Component,
+        win: &Window,
+    ) -> (std::borrow::Cow<'a, Mosaic>, Component, Window) {
+        if self.x0 == 0 && self.y0 == 0 && self.m.w == self.gw && self.m.h == self.gh {
+            return (std::borrow::Cow::Borrowed(self.m), c.clone(), *win);
+        }
+        let (w, h) = (win.w(), win.h());
+        let mut m = Mosaic {
+            w,
+            h,
+            rgb: Vec::with_capacity(w * h),
+            height: Vec::with_capacity(w * h),
+            mask: Vec::with_capacity(w * h),
+        };
+        for y in win.y0..win.y1 {
+            let r = self.at(win.x0, y)..self.at(win.x0, y) + w;
+            m.rgb.extend_from_slice(&self.m.rgb[r.clone()]);
+            m.height.extend_from_slice(&self.m.height[r.clone()]);
+            m.mask.extend_from_slice(&self.m.mask[r]);
+        }
+        let pixels = c
+            .pixels
+            .iter()
+            .map(|&p| (p / self.gw - win.y0) * w + (p % self.gw - win.x0))
+            .collect();
+        let lc = Component {
+            pixels,
+            x0: c.x0 - win.x0,
+            y0: c.y0 - win.y0,
+            x1: c.x1 - win.x0,
+            y1: c.y1 - win.y0,
+        };
+        let lw = Window {
+            x0: 0,
+            y0: 0,
+            x1: w,
+            y1: h,
+        };
+        (std::borrow::Cow::Owned(m), lc, lw)
     }
 }
 
 /// Context margin of the colour crop: about the hole's size, within limits.
-fn color_margin(c: &Component, patch: usize) -> usize {
+pub(crate) fn color_margin(c: &Component, patch: usize) -> usize {
     c.side().clamp(4 * patch, 160)
 }
 
@@ -321,11 +421,12 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
         l
     };
     if opts.do_height {
+        let crop = Crop::whole(m);
         let results: Vec<Result<(Vec<f32>, usize), FillError>> = comps
             .par_iter()
             .enumerate()
             .map(|(i, c)| {
-                let r = fill_height(m, &labels, i as u32, c, opts);
+                let r = fill_height(&crop, &labels, i as u32, c, opts);
                 tick();
                 r
             })
@@ -339,10 +440,16 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
         }
     }
     if opts.do_color {
-        let results: Vec<Result<Vec<[u8; 3]>, FillError>> =
-            comps.par_iter().map(|c| fill_color(m, c, opts)).collect();
+        let crop = Crop::whole(m);
+        let results: Vec<Result<ColorFill, FillError>> = comps
+            .par_iter()
+            .map(|c| fill_color(&crop, c, opts, color_margin(c, opts.patchmatch.patch)))
+            .collect();
         for (c, r) in comps.iter().zip(results) {
-            for (&p, v) in c.pixels.iter().zip(r?) {
+            let ColorFill::Filled(vals) = r? else {
+                unreachable!("the whole mosaic holds every window");
+            };
+            for (&p, v) in c.pixels.iter().zip(vals) {
                 m.rgb[p] = v;
             }
         }
@@ -350,14 +457,33 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
     Ok(stats)
 }
 
-fn fill_height(
-    m: &Mosaic,
+/// The window [`fill_height`] reads around `c` on a `gw × gh` mosaic.
+pub fn height_window(c: &Component, opts: &Options, gw: usize, gh: usize) -> Window {
+    if opts.height == HeightMethod::Onnx {
+        Window::around(c, c.side().clamp(16, 128), gw, gh)
+    } else {
+        Window::around(c, 3, gw, gh)
+    }
+}
+
+/// The window [`fill_color`] reads first around `c` on a `gw × gh` mosaic (it may widen).
+pub fn color_window(c: &Component, opts: &Options, gw: usize, gh: usize) -> Window {
+    Window::around(c, color_margin(c, opts.patchmatch.patch), gw, gh)
+}
+
+/// Fills the heights of component `id` (`c`, in global pixel indices) from `cr`, which
+/// must hold [`height_window`]; `labels` (one per crop pixel) names the component of
+/// every masked crop pixel that belongs to a component being filled, `u32::MAX` elsewhere.
+pub fn fill_height(
+    cr: &Crop,
     labels: &[u32],
     id: u32,
     c: &Component,
     opts: &Options,
 ) -> Result<(Vec<f32>, usize), FillError> {
-    let (gx, gy) = c.first(m.w);
+    let (gw, gh) = (cr.gw, cr.gh);
+    let m = cr.m;
+    let (gx, gy) = c.first(gw);
     let err = |msg: String| FillError {
         gx,
         gy,
@@ -369,17 +495,17 @@ fn fill_height(
     let mut border: Vec<f64> = vec![];
     let mut border_at: Vec<(usize, usize)> = vec![];
     for &p in &c.pixels {
-        let (x, y) = (p % m.w, p / m.w);
+        let (x, y) = (p % gw, p / gw);
         for (nx, ny) in [
             (x.wrapping_sub(1), y),
             (x + 1, y),
             (x, y.wrapping_sub(1)),
             (x, y + 1),
         ] {
-            if nx >= m.w || ny >= m.h {
+            if nx >= gw || ny >= gh {
                 continue;
             }
-            let q = ny * m.w + nx;
+            let q = cr.at(nx, ny);
             if m.mask[q] {
                 continue;
             }
@@ -408,12 +534,13 @@ fn fill_height(
         let model = opts
             .height_model
             .ok_or_else(|| err("--height-method onnx needs --height-model".into()))?;
-        let win = Window::around(c, c.side().clamp(16, 128), m.w, m.h);
-        return crate::onnx_fill::fill_height(model, m, c, &win)
+        let win = height_window(c, opts, gw, gh);
+        let (lm, lc, lw) = cr.localized(c, &win);
+        return crate::onnx_fill::fill_height(model, &lm, &lc, &lw)
             .map(|v| (v, 0))
             .map_err(|e| err(format!("{e:#}")));
     }
-    let win = Window::around(c, 3, m.w, m.h);
+    let win = height_window(c, opts, gw, gh);
     let (cw, ch) = (win.w(), win.h());
     let order = match opts.height {
         HeightMethod::Biharmonic => solve::Order::Biharmonic,
@@ -423,7 +550,8 @@ fn fill_height(
         let mut vals = vec![f64::NAN; cw * ch];
         let mut unknown = vec![false; cw * ch];
         for (i, (v, u)) in vals.iter_mut().zip(unknown.iter_mut()).enumerate() {
-            let p = win.global(i, m.w);
+            let (x, y) = win.xy(i);
+            let p = cr.at(x, y);
             if labels[p] == id {
                 *u = true;
                 *v = 0.0;
@@ -440,8 +568,8 @@ fn fill_height(
         // Seen from the region's centre, each border direction (5° sector) belongs to the
         // level most of its border pixels are on.
         let n = c.pixels.len() as f64;
-        let cx = c.pixels.iter().map(|&p| (p % m.w) as f64).sum::<f64>() / n;
-        let cy = c.pixels.iter().map(|&p| (p / m.w) as f64).sum::<f64>() / n;
+        let cx = c.pixels.iter().map(|&p| (p % gw) as f64).sum::<f64>() / n;
+        let cy = c.pixels.iter().map(|&p| (p / gw) as f64).sum::<f64>() / n;
         let sectors: Vec<u8> = border_at
             .iter()
             .map(|&(x, y)| {
@@ -460,7 +588,7 @@ fn fill_height(
     let out = c
         .pixels
         .iter()
-        .map(|&p| vals[win.local(p, m.w)] as f32)
+        .map(|&p| vals[win.local(p, gw)] as f32)
         .collect();
     Ok((out, s.iterations))
 }
@@ -534,31 +662,59 @@ pub fn step_levels(heights: &[f64], sectors: &[u8], min_step: f64) -> Option<(f6
     })
 }
 
-fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>, FillError> {
-    let (gx, gy) = c.first(m.w);
+/// What [`fill_color`] gave.
+#[derive(Debug)]
+pub enum ColorFill {
+    /// The colours of the component's pixels, in its pixel order.
+    Filled(Vec<[u8; 3]>),
+    /// The context must widen to `margin` (window `win`), which the crop does not hold:
+    /// call again with a crop holding `win`.
+    Wider { margin: usize, win: Window },
+}
+
+/// Fills the colours of `c` (global pixel indices) from `cr`, starting with context
+/// margin `margin` ([`color_margin`] the first time; the crop must hold that window).
+pub fn fill_color(
+    cr: &Crop,
+    c: &Component,
+    opts: &Options,
+    margin: usize,
+) -> Result<ColorFill, FillError> {
+    let (gw, gh) = (cr.gw, cr.gh);
+    let (gx, gy) = c.first(gw);
     let err = |msg: String| FillError {
         gx,
         gy,
         what: "color",
         msg,
     };
-    let mut margin = color_margin(c, opts.patchmatch.patch);
+    let mut margin = margin;
+    let held = cr.window();
     if opts.color == ColorMethod::Onnx {
-        let win = Window::around(c, margin, m.w, m.h);
+        let win = Window::around(c, margin, gw, gh);
+        if !held.contains(&win) {
+            return Ok(ColorFill::Wider { margin, win });
+        }
         let model = opts
             .color_model
             .ok_or_else(|| err("--color-method onnx needs --color-model".into()))?;
-        return crate::onnx_fill::fill_color(model, m, c, &win).map_err(|e| err(format!("{e:#}")));
+        let (lm, lc, lw) = cr.localized(c, &win);
+        return crate::onnx_fill::fill_color(model, &lm, &lc, &lw)
+            .map(ColorFill::Filled)
+            .map_err(|e| err(format!("{e:#}")));
     }
     // A hole inside a wider masked area (a container yard with its shadows) can have no
     // fully known patch within the usual margin: widen the context until it has one, or
     // until it is the whole mosaic. Deterministic, so the result still does not depend on
     // the thread count.
     loop {
-        let win = Window::around(c, margin, m.w, m.h);
-        match complete_in(m, c, opts, &win) {
-            Ok(v) => return Ok(v),
-            Err(patchmatch::CompleteError::NoSource) if win.w() < m.w || win.h() < m.h => {
+        let win = Window::around(c, margin, gw, gh);
+        if !held.contains(&win) {
+            return Ok(ColorFill::Wider { margin, win });
+        }
+        match complete_in(cr, c, opts, &win) {
+            Ok(v) => return Ok(ColorFill::Filled(v)),
+            Err(patchmatch::CompleteError::NoSource) if win.w() < gw || win.h() < gh => {
                 margin *= 2;
             }
             Err(e) => return Err(err(e.to_string())),
@@ -566,18 +722,20 @@ fn fill_color(m: &Mosaic, c: &Component, opts: &Options) -> Result<Vec<[u8; 3]>,
     }
 }
 
-/// PatchMatch completion of one component on the crop `win`.
+/// PatchMatch completion of one component on the window `win` of `cr`.
 fn complete_in(
-    m: &Mosaic,
+    cr: &Crop,
     c: &Component,
     opts: &Options,
     win: &Window,
 ) -> Result<Vec<[u8; 3]>, patchmatch::CompleteError> {
+    let m = cr.m;
     let (cw, ch) = (win.w(), win.h());
     let mut rgb = vec![0.0f32; 3 * cw * ch];
     let mut hole = vec![false; cw * ch];
     for i in 0..cw * ch {
-        let p = win.global(i, m.w);
+        let (x, y) = win.xy(i);
+        let p = cr.at(x, y);
         let v = m.rgb[p];
         rgb[3 * i] = v[0] as f32;
         rgb[3 * i + 1] = v[1] as f32;
@@ -587,7 +745,12 @@ fn complete_in(
         hole[i] = m.mask[p] || m.height[p].is_nan();
     }
     let guide = opts.guide_height.map(|k| {
-        let g: Vec<f32> = (0..cw * ch).map(|i| m.height[win.global(i, m.w)]).collect();
+        let g: Vec<f32> = (0..cw * ch)
+            .map(|i| {
+                let (x, y) = win.xy(i);
+                m.height[cr.at(x, y)]
+            })
+            .collect();
         let finite: Vec<f32> = g.iter().copied().filter(|v| v.is_finite()).collect();
         let mean = if finite.is_empty() {
             0.0
@@ -604,7 +767,7 @@ fn complete_in(
     Ok(c.pixels
         .iter()
         .map(|&p| {
-            let i = win.local(p, m.w);
+            let i = win.local(p, cr.gw);
             [0, 1, 2].map(|k| rgb[3 * i + k].round().clamp(0.0, 255.0) as u8)
         })
         .collect())

@@ -1,8 +1,9 @@
 //! `inpaint`: fills the masked colour and height of every patch of a scene.
 //!
 //! Reads a scene folder (`bev-render`) and a masks folder (`segment`), fills every masked
-//! component once on the global mosaic ([`fill`]) so overlapping patches agree exactly,
-//! and writes `inpainted/color/<id>.png`, `inpainted/height/<id>.exr` (pixels outside
+//! component once in world space ([`fill`]) so overlapping patches agree exactly, patch by
+//! patch in bounded memory ([`stream`]; `--whole-mosaic` is the reference path that holds
+//! the scene's whole mosaic), and writes `inpainted/color/<id>.png`, `inpainted/height/<id>.exr` (pixels outside
 //! each patch's mask bit-identical to the input), `inpainted/manifest.json` and
 //! `inpainted/metrics.json` through a staging folder (all or nothing).
 //!
@@ -14,6 +15,7 @@ pub mod metrics;
 pub mod onnx_fill;
 pub mod patchmatch;
 pub mod solve;
+pub mod stream;
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
@@ -112,6 +114,20 @@ pub struct Args {
     /// Clean scene rendered with identical flags: adds RMSE/MAE, PSNR/SSIM and texture ratio.
     #[arg(long, value_name = "DIR")]
     pub truth: Option<PathBuf>,
+    /// Work-window budget of the streamed fill: the most global pixels one batch of
+    /// masked regions holds as a crop of the mosaic (12 bytes each). The default (2048²)
+    /// holds a one-patch 2048² scene in one batch; a region whose context alone is larger
+    /// gets a crop of its own (the budget is then exceeded for it).
+    #[arg(long, default_value_t = 2048 * 2048, value_name = "PX")]
+    pub max_window_pixels: usize,
+    /// Most decoded patches (colour + height, 7 bytes per pixel) held at once by the
+    /// streamed fill's cache (at least 1); fewer means more re-reading, not other output.
+    #[arg(long, default_value_t = 4, value_name = "N")]
+    pub cache_patches: usize,
+    /// Reference path: build the scene's whole mosaic in memory (~230 bytes per scene
+    /// pixel) and fill it, instead of streaming. Same output bytes.
+    #[arg(long)]
+    pub whole_mosaic: bool,
     /// Worker threads (0 = all cores).
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub jobs: usize,
@@ -122,12 +138,16 @@ pub struct Args {
 
 /// Runs the stage from the command line.
 pub fn run() -> Result<()> {
-    let args = Args::parse();
+    run_args(&Args::parse()).map(|_| ())
+}
+
+/// Runs the stage with `args` on a pool of `args.jobs` workers.
+pub fn run_args(args: &Args) -> Result<Outcome> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs)
         .build()
         .context("cannot start the worker pool")?;
-    pool.install(|| run_with(&args))
+    pool.install(|| run_with(args))
 }
 
 /// One patch's input rasters, read and size-checked.
@@ -278,13 +298,106 @@ fn build_mosaic(
     Ok((mos, ids))
 }
 
-/// Everything a run produced, before it is written.
+/// What a run did.
 pub struct Outcome {
     pub metrics: Vec<metrics::PatchMetrics>,
     pub stats: fill::FillStats,
+    /// The streamed fill's counters (`None` with `--whole-mosaic`).
+    pub stream: Option<stream::StreamStats>,
 }
 
-fn run_with(args: &Args) -> Result<()> {
+/// The scene's patches for the streamed fill.
+struct SceneSource<'a> {
+    scene: &'a Scene,
+    masks: &'a StageManifest,
+    masks_dir: &'a Path,
+    with_instances: bool,
+}
+
+impl SceneSource<'_> {
+    fn entry(&self, i: usize) -> Result<&manifest::PatchEntry> {
+        let g = self.scene.manifest.grid;
+        let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
+        let k =
+            self.scene.manifest.patch_index(row, col).with_context(|| {
+                format!("the scene lacks patch {}", manifest::patch_id(row, col))
+            })?;
+        Ok(&self.scene.manifest.patches[k])
+    }
+}
+
+impl stream::Source for SceneSource<'_> {
+    fn grid(&self) -> deocclude::grid::Grid {
+        self.scene.manifest.grid
+    }
+    fn masks(&self, i: usize) -> Result<(GrayImage, Option<raster::Gray16Image>)> {
+        let p = self.entry(i)?;
+        let n = self.scene.manifest.grid.patch_size;
+        let mpath = self.masks.file(self.masks_dir, &p.id, keys::MASK)?;
+        let mask = raster::read_gray8(&mpath)?;
+        check_size("mask", &mpath, &p.id, mask.dimensions(), n)?;
+        let ids = if self.with_instances {
+            let ipath = self.masks.file(self.masks_dir, &p.id, keys::INSTANCES)?;
+            let ids = raster::read_gray16(&ipath)?;
+            if ids.dimensions() != mask.dimensions() {
+                bail!(
+                    "{}: instances of patch {} are {}×{}, its mask is {}×{}",
+                    ipath.display(),
+                    p.id,
+                    ids.width(),
+                    ids.height(),
+                    mask.width(),
+                    mask.height()
+                );
+            }
+            Some(ids)
+        } else {
+            None
+        };
+        Ok((mask, ids))
+    }
+    fn layers(&self, i: usize) -> Result<(RgbImage, HeightMap)> {
+        let p = self.entry(i)?;
+        let n = self.scene.manifest.grid.patch_size;
+        let cpath = self.scene.path(&p.files.color)?;
+        let hpath = self.scene.path(&p.files.height)?;
+        let rgb = raster::read_rgb(&cpath)?;
+        check_size("color", &cpath, &p.id, rgb.dimensions(), n)?;
+        let height = raster::read_exr(&hpath)?;
+        check_size("height", &hpath, &p.id, (height.width, height.height), n)?;
+        Ok((rgb, height))
+    }
+}
+
+fn check_size(what: &str, path: &Path, id: &str, (w, h): (u32, u32), n: u32) -> Result<()> {
+    if (w, h) != (n, n) {
+        bail!(
+            "{}: {what} of patch {id} is {w}×{h}, the scene's patches are {n}×{n}",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// The filled values the write pass pastes into each patch's masked pixels.
+enum Fills {
+    Mosaic(Mosaic),
+    Streamed(stream::Filled),
+}
+
+impl Fills {
+    fn value(&self, gx: usize, gy: usize) -> ([u8; 3], f32) {
+        match self {
+            Fills::Mosaic(m) => {
+                let g = gy * m.w + gx;
+                (m.rgb[g], m.height[g])
+            }
+            Fills::Streamed(f) => f.value(gx, gy),
+        }
+    }
+}
+
+fn run_with(args: &Args) -> Result<Outcome> {
     let t0 = std::time::Instant::now();
     if args.patch_size.is_multiple_of(2) || !(3..=15).contains(&args.patch_size) {
         bail!(
@@ -332,8 +445,20 @@ fn run_with(args: &Args) -> Result<()> {
         }
         None => None,
     };
-    let (mut mos, regions) = build_mosaic(&ordered, &masks, &args.masks, args.quiet)?;
+    if args.cache_patches == 0 {
+        bail!("--cache-patches must be at least 1");
+    }
     let patches = &ordered.manifest.patches;
+    let with_instances = masks
+        .patches
+        .iter()
+        .all(|p| p.files.contains_key(keys::INSTANCES));
+    let (mut mos, regions) = if args.whole_mosaic {
+        let (m, r) = build_mosaic(&ordered, &masks, &args.masks, args.quiet)?;
+        (Some(m), r)
+    } else {
+        (None, None)
+    };
     let opts = Options {
         height: match args.height_method {
             HeightArg::Harmonic => HeightMethod::Harmonic,
@@ -361,31 +486,75 @@ fn run_with(args: &Args) -> Result<()> {
         do_height: true,
         progress: Some(deocclude::progress::bar(0, "filling", args.quiet)),
     };
-    if !args.quiet {
-        eprintln!(
-            "inpaint: {} patches, {}×{} global pixels, {} masked",
-            patches.len(),
-            mos.w,
-            mos.h,
-            mos.mask.iter().filter(|&&b| b).count()
-        );
-    }
-    let filled = fill::inpaint_mosaic(&mut mos, &opts);
-    if let Some(pb) = &opts.progress {
-        pb.finish_and_clear();
-    }
-    let stats = filled.map_err(|e| {
+    let (gw, gh) = grid.global_size();
+    let locate_err = |e: fill::FillError| {
         let loc = mosaic::locate(&grid, e.gx as i64, e.gy as i64)
             .map(|(i, x, y)| format!("patch {} pixel ({x}, {y})", patches[i].id))
             .unwrap_or_default();
         anyhow::anyhow!("{e} [{loc}]")
-    })?;
+    };
+    let (fills, stats, sstats) = match mos.take() {
+        Some(mut mos) => {
+            if !args.quiet {
+                eprintln!(
+                    "inpaint: {} patches, {gw}×{gh} global pixels, {} masked",
+                    patches.len(),
+                    mos.mask.iter().filter(|&&b| b).count()
+                );
+            }
+            let filled = fill::inpaint_mosaic(&mut mos, &opts);
+            if let Some(pb) = &opts.progress {
+                pb.finish_and_clear();
+            }
+            let stats = filled.map_err(locate_err)?;
+            (Fills::Mosaic(mos), stats, None)
+        }
+        None => {
+            let src = SceneSource {
+                scene: &ordered,
+                masks: &masks,
+                masks_dir: &args.masks,
+                with_instances,
+            };
+            let budget = stream::Budget {
+                window_px: args.max_window_pixels.max(1),
+                cache_patches: args.cache_patches,
+            };
+            let pb = deocclude::progress::bar(patches.len() as u64, "reading masks", args.quiet);
+            let got = stream::inpaint_streamed(&src, &opts, budget, with_instances, Some(&pb));
+            pb.finish_and_clear();
+            if let Some(pb) = &opts.progress {
+                pb.finish_and_clear();
+            }
+            let (filled, stats, ss) = got.map_err(|e| match e {
+                stream::StreamError::Read(e) => e,
+                stream::StreamError::Fill(e) => locate_err(e),
+            })?;
+            if !args.quiet {
+                eprintln!(
+                    "inpaint: {} patches, {gw}×{gh} global pixels, {} masked; streamed in {} \
+                     height and {} colour batches (largest crop {} px, {} over the budget), \
+                     {} patch reads, {} cache hits, at most {} patches held",
+                    patches.len(),
+                    filled.masked(),
+                    ss.height_batches,
+                    ss.color_batches,
+                    ss.largest_crop_px,
+                    ss.over_budget,
+                    ss.decodes,
+                    ss.cache_hits,
+                    ss.max_held
+                );
+            }
+            (Fills::Streamed(filled), stats, Some(ss))
+        }
+    };
 
     let staging = fsx::StagingDir::new(&args.out)?;
     let pb = deocclude::progress::bar(patches.len() as u64, "writing", args.quiet);
     let (lo, hi) = (scene.manifest.height_min, scene.manifest.height_max);
     // Each output patch is its input read again with only the masked pixels replaced
-    // from the mosaic: no patch is held longer than it takes to write it.
+    // by the fill: no patch is held longer than it takes to write it.
     let written: Vec<(StagePatch, metrics::PatchMetrics)> = patches
         .par_iter()
         .map(|entry| -> Result<(StagePatch, metrics::PatchMetrics)> {
@@ -401,9 +570,9 @@ fn run_with(args: &Args) -> Result<()> {
                         continue;
                     }
                     mask[y * n + x] = true;
-                    let g = (oy as usize + y) * mos.w + ox as usize + x;
-                    rgb.put_pixel(x as u32, y as u32, image::Rgb(mos.rgb[g]));
-                    hm.set(x as u32, y as u32, mos.height[g]);
+                    let (c, h) = fills.value(ox as usize + x, oy as usize + y);
+                    rgb.put_pixel(x as u32, y as u32, image::Rgb(c));
+                    hm.set(x as u32, y as u32, h);
                 }
             }
             let crel = format!("color/{}.png", entry.id);
@@ -509,7 +678,11 @@ fn run_with(args: &Args) -> Result<()> {
         t0.elapsed().as_secs_f64(),
         args.out.display()
     );
-    Ok(())
+    Ok(Outcome {
+        metrics: pm,
+        stats,
+        stream: sstats,
+    })
 }
 
 fn pixels(img: &RgbImage) -> Vec<[u8; 3]> {
