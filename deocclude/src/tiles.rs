@@ -24,6 +24,8 @@
 //! same place (`.b3dm` → `.glb`), each tile's bounding volume (and content bounding
 //! volume) is grown where the new content pokes out of it, and then every parent's volume
 //! is grown to enclose its children's, bottom up. The result is 3D Tiles 1.1.
+//! [`Tileset::writer`] does the same content by content, so a stage that makes one tile
+//! at a time writes it at once and holds only the JSON and the volumes until the end.
 
 use crate::error::{Error, Result};
 use crate::fsx;
@@ -914,120 +916,43 @@ impl Tileset {
         meshes: &[(ContentRef, Mesh)],
         extras: Option<Value>,
     ) -> Result<WriteStats> {
-        let mut files: Vec<Value> = self.files.iter().map(|f| f.json.clone()).collect();
         let all = self.contents();
         if meshes.len() != all.len() || all.iter().any(|r| !meshes.iter().any(|(m, _)| m == r)) {
-            return Err(Error::invalid(format!(
-                "{}: {} contents given, the tileset has {}",
-                self.path.display(),
-                meshes.len(),
-                all.len()
-            )));
+            return Err(self.missing_contents(meshes.len(), all.len()));
         }
-        let mut vols: Vec<Volume> = self.tiles.iter().map(|t| t.volume).collect();
-        let mut cvols: Vec<Vec<Option<Volume>>> = self
-            .tiles
-            .iter()
-            .map(|t| t.content_volumes.clone())
-            .collect();
-        let mut stats = WriteStats::default();
-        let mut written: Vec<String> = vec![];
+        let mut w = self.writer(out);
         for (r, mesh) in meshes {
-            let (t, ci) = *r;
-            let c = &self.tiles[t].contents[ci];
-            let tile_mesh = self.to_tile_frame(*r, mesh);
-            let rel = match c.kind {
-                ContentKind::B3dm | ContentKind::Gltf => with_ext(&c.rel, "glb"),
-                ContentKind::Glb => c.rel.clone(),
-            };
-            if written.contains(&rel) {
-                return Err(Error::invalid(format!(
-                    "{}: two contents would be written to {rel}",
-                    self.path.display()
-                )));
-            }
-            let path = fsx::safe_join(out, &rel, &self.path)?;
-            glb::write(&path, &tile_mesh)?;
-            written.push(rel);
-            stats.contents += 1;
-            stats.vertices += tile_mesh.vertex_count();
-            stats.triangles += tile_mesh.triangle_count();
-            let uri = match c.kind {
-                ContentKind::Glb => c.uri.clone(),
-                _ => with_ext(&c.uri, "glb"),
-            };
-            let obj = files[self.tiles[t].file]
-                .pointer_mut(&c.pointer)
-                .and_then(|v| v.as_object_mut())
-                .ok_or_else(|| {
-                    Error::invalid(format!("{}: lost {}", self.path.display(), c.pointer))
-                })?;
-            obj.remove("url");
-            obj.insert("uri".into(), json!(uri));
-            // Grow the volumes to the written content.
-            let pts = tile_points(&tile_mesh);
-            let local = self.tiles[t].local;
-            let root_pts: Vec<DVec3> = pts.iter().map(|p| local.transform_point3(*p)).collect();
-            if self.grow(t, &mut vols[t], &root_pts) {
-                stats.volumes_grown += 1;
-            }
-            if let Some(cv) = cvols[t][ci].as_mut()
-                && self.grow(t, cv, &root_pts)
-            {
-                stats.volumes_grown += 1;
-            }
+            w.add(*r, mesh)?;
         }
-        // Children inside parents, bottom up (children have larger indices).
-        for t in (1..self.tiles.len()).rev() {
-            let p = self.tiles[t].parent.expect("non-root tiles have parents");
-            let pts = self.sample_points(t, &vols[t]);
-            let mut v = vols[p];
-            if self.grow(p, &mut v, &pts) {
-                stats.volumes_grown += 1;
-            }
-            vols[p] = v;
+        w.finish(extras)
+    }
+
+    /// An incremental [`Tileset::write`]: each content is written as soon as it is given
+    /// ([`TilesetWriter::add`]), and only what `tileset.json` needs (bounding volumes,
+    /// URIs, figures) is kept until [`TilesetWriter::finish`] writes the JSON files. A
+    /// stage that makes one content at a time then never holds more than one.
+    pub fn writer(&self, out: &Path) -> TilesetWriter<'_> {
+        TilesetWriter {
+            ts: self,
+            out: out.to_path_buf(),
+            files: self.files.iter().map(|f| f.json.clone()).collect(),
+            vols: self.tiles.iter().map(|t| t.volume).collect(),
+            cvols: self
+                .tiles
+                .iter()
+                .map(|t| t.content_volumes.clone())
+                .collect(),
+            stats: WriteStats::default(),
+            written: std::collections::BTreeSet::new(),
+            given: std::collections::BTreeSet::new(),
         }
-        for (t, tile) in self.tiles.iter().enumerate() {
-            let f = &mut files[tile.file];
-            let obj = f
-                .pointer_mut(&tile.pointer)
-                .and_then(|v| v.as_object_mut())
-                .ok_or_else(|| {
-                    Error::invalid(format!("{}: lost {}", self.path.display(), tile.pointer))
-                })?;
-            obj.insert("boundingVolume".into(), volume_json(&vols[t]));
-            for (ci, c) in tile.contents.iter().enumerate() {
-                if let Some(cv) = &cvols[t][ci]
-                    && let Some(o) = f.pointer_mut(&c.pointer).and_then(|v| v.as_object_mut())
-                {
-                    o.insert("boundingVolume".into(), volume_json(cv));
-                }
-            }
-        }
-        for (i, (file, json)) in self.files.iter().zip(files.iter_mut()).enumerate() {
-            if let Some(a) = json.get_mut("asset").and_then(|a| a.as_object_mut()) {
-                // GLB content is core 3D Tiles 1.1; our GLBs are Y-up.
-                a.insert("version".into(), json!("1.1"));
-                a.remove("gltfUpAxis");
-            }
-            if i == 0
-                && let Some(e) = &extras
-                && let Some(o) = json.as_object_mut()
-            {
-                let mut ex = match o.remove("extras") {
-                    Some(Value::Object(m)) => m,
-                    _ => serde_json::Map::new(),
-                };
-                if let Value::Object(m) = e {
-                    ex.extend(m.clone());
-                }
-                o.insert("extras".into(), Value::Object(ex));
-            }
-            let path = fsx::safe_join(out, &file.rel, &self.path)?;
-            fsx::write_json_atomic(&path, json)?;
-        }
-        stats.tiles = self.tiles.len();
-        Ok(stats)
+    }
+
+    fn missing_contents(&self, given: usize, all: usize) -> Error {
+        Error::invalid(format!(
+            "{}: {given} contents given, the tileset has {all}",
+            self.path.display()
+        ))
     }
 
     /// Points that enclose volume `v` of tile `t`, in the root tile frame.
@@ -1119,6 +1044,144 @@ pub struct WriteStats {
     pub triangles: usize,
     /// Bounding volumes that had to grow (content poking out, or a child's volume).
     pub volumes_grown: usize,
+}
+
+/// Writes a tileset content by content ([`Tileset::writer`]).
+pub struct TilesetWriter<'a> {
+    ts: &'a Tileset,
+    out: PathBuf,
+    files: Vec<Value>,
+    vols: Vec<Volume>,
+    cvols: Vec<Vec<Option<Volume>>>,
+    stats: WriteStats,
+    written: std::collections::BTreeSet<String>,
+    given: std::collections::BTreeSet<ContentRef>,
+}
+
+impl TilesetWriter<'_> {
+    /// Writes content `r` (a scene-frame mesh) and grows its tile's volumes to it.
+    pub fn add(&mut self, r: ContentRef, mesh: &Mesh) -> Result<()> {
+        let ts = self.ts;
+        let (t, ci) = r;
+        let c = ts
+            .tiles
+            .get(t)
+            .and_then(|tile| tile.contents.get(ci))
+            .ok_or_else(|| Error::invalid(format!("{}: no content {r:?}", ts.path.display())))?;
+        let tile_mesh = ts.to_tile_frame(r, mesh);
+        let rel = match c.kind {
+            ContentKind::B3dm | ContentKind::Gltf => with_ext(&c.rel, "glb"),
+            ContentKind::Glb => c.rel.clone(),
+        };
+        if self.written.contains(&rel) {
+            return Err(Error::invalid(format!(
+                "{}: two contents would be written to {rel}",
+                ts.path.display()
+            )));
+        }
+        let path = fsx::safe_join(&self.out, &rel, &ts.path)?;
+        glb::write(&path, &tile_mesh)?;
+        self.written.insert(rel);
+        self.given.insert(r);
+        self.stats.contents += 1;
+        self.stats.vertices += tile_mesh.vertex_count();
+        self.stats.triangles += tile_mesh.triangle_count();
+        let uri = match c.kind {
+            ContentKind::Glb => c.uri.clone(),
+            _ => with_ext(&c.uri, "glb"),
+        };
+        let obj = self.files[ts.tiles[t].file]
+            .pointer_mut(&c.pointer)
+            .and_then(|v| v.as_object_mut())
+            .ok_or_else(|| Error::invalid(format!("{}: lost {}", ts.path.display(), c.pointer)))?;
+        obj.remove("url");
+        obj.insert("uri".into(), json!(uri));
+        // Grow the volumes to the written content.
+        let pts = tile_points(&tile_mesh);
+        let local = ts.tiles[t].local;
+        let root_pts: Vec<DVec3> = pts.iter().map(|p| local.transform_point3(*p)).collect();
+        if ts.grow(t, &mut self.vols[t], &root_pts) {
+            self.stats.volumes_grown += 1;
+        }
+        if let Some(cv) = self.cvols[t][ci].as_mut()
+            && ts.grow(t, cv, &root_pts)
+        {
+            self.stats.volumes_grown += 1;
+        }
+        Ok(())
+    }
+
+    /// Contents written so far.
+    pub fn written(&self) -> usize {
+        self.given.len()
+    }
+
+    /// Grows every parent's volume around its children's and writes the JSON files
+    /// (`extras` merged into the main file's); refused unless every content was added.
+    pub fn finish(mut self, extras: Option<Value>) -> Result<WriteStats> {
+        let ts = self.ts;
+        let all = ts.contents();
+        if self.given.len() != all.len() || all.iter().any(|r| !self.given.contains(r)) {
+            return Err(ts.missing_contents(self.given.len(), all.len()));
+        }
+        let (vols, cvols, files, stats) = (
+            &mut self.vols,
+            &self.cvols,
+            &mut self.files,
+            &mut self.stats,
+        );
+        // Children inside parents, bottom up (children have larger indices).
+        for t in (1..ts.tiles.len()).rev() {
+            let p = ts.tiles[t].parent.expect("non-root tiles have parents");
+            let pts = ts.sample_points(t, &vols[t]);
+            let mut v = vols[p];
+            if ts.grow(p, &mut v, &pts) {
+                stats.volumes_grown += 1;
+            }
+            vols[p] = v;
+        }
+        for (t, tile) in ts.tiles.iter().enumerate() {
+            let f = &mut files[tile.file];
+            let obj = f
+                .pointer_mut(&tile.pointer)
+                .and_then(|v| v.as_object_mut())
+                .ok_or_else(|| {
+                    Error::invalid(format!("{}: lost {}", ts.path.display(), tile.pointer))
+                })?;
+            obj.insert("boundingVolume".into(), volume_json(&vols[t]));
+            for (ci, c) in tile.contents.iter().enumerate() {
+                if let Some(cv) = &cvols[t][ci]
+                    && let Some(o) = f.pointer_mut(&c.pointer).and_then(|v| v.as_object_mut())
+                {
+                    o.insert("boundingVolume".into(), volume_json(cv));
+                }
+            }
+        }
+        for (i, (file, json)) in ts.files.iter().zip(files.iter_mut()).enumerate() {
+            if let Some(a) = json.get_mut("asset").and_then(|a| a.as_object_mut()) {
+                // GLB content is core 3D Tiles 1.1; our GLBs are Y-up.
+                a.insert("version".into(), json!("1.1"));
+                a.remove("gltfUpAxis");
+            }
+            if i == 0
+                && let Some(e) = &extras
+                && let Some(o) = json.as_object_mut()
+            {
+                let mut ex = match o.remove("extras") {
+                    Some(Value::Object(m)) => m,
+                    _ => serde_json::Map::new(),
+                };
+                if let Value::Object(m) = e {
+                    ex.extend(m.clone());
+                }
+                o.insert("extras".into(), Value::Object(ex));
+            }
+            let path = fsx::safe_join(&self.out, &file.rel, &ts.path)?;
+            fsx::write_json_atomic(&path, json)?;
+        }
+        stats.tiles = ts.tiles.len();
+        Ok(self.stats)
+    }
 }
 
 fn with_ext(rel: &str, ext: &str) -> String {
@@ -1252,6 +1315,16 @@ fn transform_mesh(mesh: &Mesh, m: &DMat4, origin: [f64; 3]) -> Mesh {
         }
     }
     out
+}
+
+/// `mesh` re-expressed relative to `origin` (f64, then f32 again), as [`merge`] does with
+/// a mesh whose origin is not the first one's; the mesh itself when it already is.
+pub fn reorigin(mesh: Mesh, origin: [f64; 3]) -> Mesh {
+    if mesh.origin == origin {
+        mesh
+    } else {
+        transform_mesh(&mesh, &DMat4::IDENTITY, origin)
+    }
 }
 
 /// Concatenates meshes that share a frame into one (identical images and materials kept
