@@ -4,6 +4,10 @@
 //! (`docs/3d-tiles.md`). Given `remesh`'s tileset, each content's `TEXCOORD_1` atlas
 //! primitives are folded back first, as for a single GLB, so the result uses only
 //! `TEXCOORD_0` and the original materials: what every 3D Tiles viewer shows.
+//!
+//! Tiles are baked one at a time and each is written into the staging folder as soon as
+//! it is baked ([`deocclude::tiles::TilesetWriter`]), so the memory held is one tile's
+//! input and output plus the scene's rasters, not the tileset.
 
 use crate::bake::{self, Params, Stats};
 use crate::cli::{Cli, Up};
@@ -78,7 +82,10 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
     let limits = MeshLimits::default();
     let refs = ts.contents();
     let pb = deocclude::progress::bar(refs.len() as u64, "texture-bake tiles", cli.quiet);
-    let mut meshes = Vec::with_capacity(refs.len());
+    // Each baked content is written into the staging folder at once: only one tile's
+    // input and output are held at a time, whatever the size of the tileset.
+    let stage = fsx::StagingDir::new(&cli.out).map_err(flat)?;
+    let mut writer = ts.writer(stage.path());
     let mut tiles = Vec::with_capacity(refs.len());
     for &r in &refs {
         let tile = &ts.tiles[r.0];
@@ -106,19 +113,16 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
             geometric_error: tile.geometric_error,
             stats,
         });
-        meshes.push((r, baked));
+        writer.add(r, &baked).map_err(flat).with_context(ctx)?;
         pb.inc(1);
     }
-    let stage = fsx::StagingDir::new(&cli.out).map_err(flat)?;
     let extras = serde_json::json!({
         "deocclude_texture_bake": {
             "description": "Inpainted color baked into each tile's texture by deocclude \
                 texture-bake; only TEXCOORD_0 is used.",
         }
     });
-    let written = ts
-        .write(stage.path(), &meshes, Some(extras))
-        .map_err(flat)?;
+    let written = writer.finish(Some(extras)).map_err(flat)?;
     let report = TilesetReport {
         tool: deocclude::manifest::ToolInfo::new("texture-bake", env!("CARGO_PKG_VERSION")),
         tileset: json.display().to_string(),
