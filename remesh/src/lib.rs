@@ -99,6 +99,11 @@ pub struct Args {
     /// Texels of context around each atlas crop.
     #[arg(long, default_value_t = 4)]
     pub atlas_margin: u32,
+    /// With a tileset: the most input triangles of one level remeshed at once. A larger
+    /// level is remeshed in chunks of neighbouring tiles, each with the halo of tiles
+    /// its merges can reach, so the geometry is the whole level's (docs/3d-tiles.md).
+    #[arg(long, default_value_t = tiles::DEFAULT_CHUNK_TRIANGLES)]
+    pub chunk_triangles: usize,
     /// Use the mesh even if its hash differs from the one recorded in the scene.
     #[arg(long)]
     pub force: bool,

@@ -49,6 +49,7 @@ impl Fixture {
             merge_tolerance: 0.05,
             atlas_max: 8192,
             atlas_margin: 4,
+            chunk_triangles: remesh::tiles::DEFAULT_CHUNK_TRIANGLES,
             force: false,
             jobs: None,
             quiet: true,
