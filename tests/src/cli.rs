@@ -110,6 +110,12 @@ enum Command {
         /// Write legacy b3dm content (with RTC_CENTER) instead of GLB.
         #[arg(long)]
         b3dm: bool,
+        /// Leaf tiles per side (default 2: four quadrants).
+        #[arg(long, default_value_t = 2)]
+        leaves: usize,
+        /// Scene size WxH in metres (default: the preset's).
+        #[arg(long, value_parser = parse_size)]
+        size: Option<[f64; 2]>,
     },
 }
 
@@ -229,6 +235,8 @@ pub fn run() -> Result<()> {
             at,
             coarse_step,
             b3dm,
+            leaves,
+            size,
         }) => {
             let preset = match preset {
                 PresetArg::Test => Preset::Test,
@@ -236,10 +244,15 @@ pub fn run() -> Result<()> {
                 PresetArg::Bench => Preset::Bench,
             };
             let t0 = Instant::now();
-            let scene = port::generate(&PortParams::preset(preset, seed))?;
+            let mut params = PortParams::preset(preset, seed);
+            if let Some(s) = size {
+                params.size = s;
+            }
+            let scene = port::generate(&params)?;
             let mut p = crate::tiles::TilesetParams {
                 coarse_step,
                 b3dm,
+                leaves,
                 ..Default::default()
             };
             if let Some([lat, lon, h]) = at {

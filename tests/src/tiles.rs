@@ -1,9 +1,10 @@
 //! The demo port as a 3D Tiles 1.1 tileset: a coarse root tile over four full-resolution
-//! quadrant tiles (`REPLACE`), GLB content (or legacy `b3dm`), placed on the Earth by an
-//! east-north-up root transform (by default in the port of Hamburg).
+//! quadrant tiles (`REPLACE`; `leaves` × `leaves` of them when asked), GLB content (or
+//! legacy `b3dm`), placed on the Earth by an east-north-up root transform (by default in
+//! the port of Hamburg).
 //!
-//! - Leaves: the port mesh cut into quadrants by triangle centroid, exactly the vertices of
-//!   `port.glb`, geometric error 0.
+//! - Leaves: the port mesh cut into quadrants (a regular grid of cells) by triangle
+//!   centroid, exactly the vertices of `port.glb`, geometric error 0.
 //! - Root: every `coarse_step`-th grid post of each atlas chart (the chart's last row and
 //!   column always kept, so charts still meet), the same atlas at half resolution. Its
 //!   geometric error is the largest height difference between a full-resolution post and
@@ -31,6 +32,9 @@ pub struct TilesetParams {
     pub coarse_step: usize,
     /// Write legacy `b3dm` content (with an `RTC_CENTER`) instead of GLB.
     pub b3dm: bool,
+    /// Leaf tiles per side (2: the four quadrants). More leaves make a level that a
+    /// bounded-memory stage has to cut into chunks.
+    pub leaves: usize,
 }
 
 impl Default for TilesetParams {
@@ -42,6 +46,7 @@ impl Default for TilesetParams {
             height: 40.0,
             coarse_step: 4,
             b3dm: false,
+            leaves: 2,
         }
     }
 }
@@ -56,9 +61,16 @@ pub struct TilesetSummary {
     pub root_geometric_error: f64,
 }
 
-/// The quadrant `q` (0 = south-west, 1 = south-east, 2 = north-west, 3 = north-east) of
-/// `mesh`: triangles whose centroid lies in it, vertices compacted.
-fn quadrant(mesh: &Mesh, c: [f64; 2], q: usize) -> Mesh {
+/// Which of `k` cells of `[0, size)` holds `v` (the count of cell borders `j·size/k` at or
+/// below it; for `k = 2` exactly the test `v >= size / 2`).
+fn cell_of(v: f64, size: f64, k: usize) -> usize {
+    (1..k).filter(|&j| v >= j as f64 * size / k as f64).count()
+}
+
+/// The cell `q = qx + k·qy` (`qx` from the west, `qy` from the south) of a `k` × `k` grid
+/// over `extent`: triangles of `mesh` whose centroid lies in it, vertices compacted. For
+/// `k = 2`, 0 = south-west, 1 = south-east, 2 = north-west, 3 = north-east.
+fn quadrant(mesh: &Mesh, extent: [f64; 2], k: usize, q: usize) -> Mesh {
     let mut out = mesh.clone();
     out.primitives = mesh
         .primitives
@@ -73,7 +85,7 @@ fn quadrant(mesh: &Mesh, c: [f64; 2], q: usize) -> Mesh {
                     x += p.positions[i as usize][0] as f64 / 3.0;
                     y += p.positions[i as usize][1] as f64 / 3.0;
                 }
-                let tq = usize::from(x >= c[0]) + 2 * usize::from(y >= c[1]);
+                let tq = cell_of(x, extent[0], k) + k * cell_of(y, extent[1], k);
                 if tq != q {
                     continue;
                 }
@@ -240,6 +252,12 @@ pub fn write_tileset(scene: &PortScene, out: &Path, p: &TilesetParams) -> Result
     if p.coarse_step < 2 {
         return Err(Error::invalid("the coarse step must be at least 2 posts"));
     }
+    if !(1..=64).contains(&p.leaves) {
+        return Err(Error::invalid(format!(
+            "{} leaves per side: expected 1 to 64",
+            p.leaves
+        )));
+    }
     if !(p.lat_deg.abs() <= 89.0 && p.lon_deg.abs() <= 180.0 && p.height.is_finite()) {
         return Err(Error::invalid(format!(
             "latitude {} / longitude {} / height {} out of range",
@@ -254,7 +272,12 @@ pub fn write_tileset(scene: &PortScene, out: &Path, p: &TilesetParams) -> Result
     let (mut root, root_error) = coarse(scene, p.coarse_step);
     root.origin = fine.origin;
     root.extras = None;
-    let leaves: Vec<Mesh> = (0..4).map(|q| quadrant(&fine, centre, q)).collect();
+    let k = p.leaves;
+    // (cell, mesh) of every cell that holds a triangle.
+    let leaves: Vec<(usize, Mesh)> = (0..k * k)
+        .map(|q| (q, quadrant(&fine, [w, h], k, q)))
+        .filter(|(_, m)| !m.primitives.is_empty())
+        .collect();
 
     let stage = fsx::StagingDir::new(out)?;
     let ext = if p.b3dm { "b3dm" } else { "glb" };
@@ -272,12 +295,13 @@ pub fn write_tileset(scene: &PortScene, out: &Path, p: &TilesetParams) -> Result
         }
         Ok(uri)
     };
-    let names = ["r0c0", "r0c1", "r1c0", "r1c1"];
     let mut children = vec![];
     let mut all_box = box_of(&root);
-    for (q, leaf) in leaves.iter().enumerate() {
-        // Quadrant names: row 0 is the north (as the patch grid), column 0 the west.
-        let name = names[(1 - q / 2) * 2 + q % 2];
+    for (q, leaf) in &leaves {
+        let q = *q;
+        // Cell names: row 0 is the north (as the patch grid), column 0 the west.
+        let name = format!("r{}c{}", k - 1 - q / k, q % k);
+        let name = name.as_str();
         let b = box_of(leaf);
         all_box = union_box(&all_box, &b);
         children.push(json!({
@@ -315,10 +339,10 @@ pub fn write_tileset(scene: &PortScene, out: &Path, p: &TilesetParams) -> Result
     stage.commit()?;
     let mut vertices = vec![root.vertex_count()];
     let mut triangles = vec![root.triangle_count()];
-    vertices.extend(leaves.iter().map(|m| m.vertex_count()));
-    triangles.extend(leaves.iter().map(|m| m.triangle_count()));
+    vertices.extend(leaves.iter().map(|(_, m)| m.vertex_count()));
+    triangles.extend(leaves.iter().map(|(_, m)| m.triangle_count()));
     Ok(TilesetSummary {
-        tiles: 5,
+        tiles: 1 + leaves.len(),
         levels: 2,
         vertices,
         triangles,

@@ -509,3 +509,237 @@ fn escaping_uris_and_damaged_b3dm_are_clear_errors() {
         );
     }
 }
+
+/// Bilinear RGB of `img` at glTF UV `uv` (texel centres at half integers, edges clamped).
+fn bilinear(img: &image::RgbaImage, uv: [f32; 2]) -> [f64; 3] {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let x = uv[0] as f64 * w as f64 - 0.5;
+    let y = uv[1] as f64 * h as f64 - 0.5;
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let px = |c: i64, r: i64| img.get_pixel(c.clamp(0, w - 1) as u32, r.clamp(0, h - 1) as u32);
+    let mut out = [0.0; 3];
+    for (dc, dr, wt) in [
+        (0, 0, (1.0 - fx) * (1.0 - fy)),
+        (1, 0, fx * (1.0 - fy)),
+        (0, 1, (1.0 - fx) * fy),
+        (1, 1, fx * fy),
+    ] {
+        let p = px(x0 as i64 + dc, y0 as i64 + dr);
+        for k in 0..3 {
+            out[k] += wt * p[k] as f64;
+        }
+    }
+    out
+}
+
+/// Compares two remesh outputs of one content: every primitive's positions, normals,
+/// `TEXCOORD_0`, colours, indices and (original) material bit for bit; the `TEXCOORD_1`
+/// atlas only by what it shows (the inpainted colour under every atlas vertex, bilinear,
+/// within 1/255). Returns the atlas vertices compared.
+fn same_but_atlas(a: &Path, b: &Path) -> usize {
+    let lim = MeshLimits::default();
+    let (ma, mb) = (
+        deocclude::mesh::load(a, None, &lim).unwrap(),
+        deocclude::mesh::load(b, None, &lim).unwrap(),
+    );
+    let name = a.display();
+    assert_eq!(ma.origin, mb.origin, "{name}");
+    assert_eq!(ma.primitives.len(), mb.primitives.len(), "{name}");
+    let mut atlas_vertices = 0;
+    let bits = |v: &Option<Vec<[f32; 2]>>| {
+        v.as_ref()
+            .map(|v| v.iter().map(|x| x.map(f32::to_bits)).collect::<Vec<_>>())
+    };
+    for (k, (pa, pb)) in ma.primitives.iter().zip(&mb.primitives).enumerate() {
+        let at = format!("{name} primitive {k}");
+        let pos = |p: &deocclude::mesh::Primitive| {
+            p.positions
+                .iter()
+                .map(|v| v.map(f32::to_bits))
+                .collect::<Vec<_>>()
+        };
+        assert!(pos(pa) == pos(pb), "{at}: positions differ");
+        let nrm = |p: &deocclude::mesh::Primitive| {
+            p.normals
+                .as_ref()
+                .map(|v| v.iter().map(|x| x.map(f32::to_bits)).collect::<Vec<_>>())
+        };
+        assert!(nrm(pa) == nrm(pb), "{at}: normals differ");
+        assert!(bits(&pa.uv0) == bits(&pb.uv0), "{at}: TEXCOORD_0 differs");
+        assert!(pa.colors == pb.colors, "{at}: COLOR_0 differs");
+        assert!(pa.indices == pb.indices, "{at}: indices differ");
+        let (mta, mtb) = (
+            &ma.materials[pa.material.unwrap()],
+            &mb.materials[pb.material.unwrap()],
+        );
+        let (ta, tb) = (
+            mta.base_color_texture.as_ref().unwrap(),
+            mtb.base_color_texture.as_ref().unwrap(),
+        );
+        assert_eq!(ta.tex_coord, tb.tex_coord, "{at}");
+        if ta.tex_coord == 0 {
+            assert_eq!(mta, mtb, "{at}: material differs");
+            assert!(
+                ma.images[ta.image] == mb.images[tb.image],
+                "{at}: texture differs"
+            );
+            assert!(bits(&pa.uv1) == bits(&pb.uv1), "{at}: TEXCOORD_1 differs");
+            continue;
+        }
+        let (ia, ib) = (&ma.images[ta.image].image, &mb.images[tb.image].image);
+        let (ua, ub) = (pa.uv1.as_ref().unwrap(), pb.uv1.as_ref().unwrap());
+        for (v, (x, y)) in ua.iter().zip(ub).enumerate() {
+            let (ca, cb) = (bilinear(ia, *x), bilinear(ib, *y));
+            let diff = (0..3).map(|c| (ca[c] - cb[c]).abs()).fold(0.0, f64::max);
+            assert!(diff <= 1.0, "{at} vertex {v}: atlas shows {ca:?} vs {cb:?}");
+            atlas_vertices += 1;
+        }
+    }
+    atlas_vertices
+}
+
+/// Issue 9, the mesh side: a level larger than `--chunk-triangles` is remeshed chunk by
+/// chunk (each chunk with the halo its merges can reach) and every tile is written as it
+/// is finished. The geometry is the whole level's bit for bit and the baked tileset is
+/// byte-identical; only remesh's TEXCOORD_1 atlas is packed per chunk (docs/3d-tiles.md).
+#[test]
+fn chunked_remesh_equals_the_whole_level() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    // 16 leaves of 15 × 10 m (7 500 triangles each) under the root.
+    gen_tileset(&d.join("tiles"), &["--leaves", "4"]);
+    run_ok(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("tiles/tileset.json"))
+            .arg("--out")
+            .arg(d.join("scene"))
+            .args(["--gsd", "0.1", "--patch-size", "256"]),
+    );
+    run_ok(
+        stage("segment")
+            .args(["--ground-window", "12", "--scene"])
+            .arg(d.join("scene"))
+            .arg("--out")
+            .arg(d.join("masks")),
+    );
+    run_ok(
+        stage("inpaint")
+            .args(["--step-split", "1.5", "--scene"])
+            .arg(d.join("scene"))
+            .arg("--masks")
+            .arg(d.join("masks"))
+            .arg("--out")
+            .arg(d.join("inpainted")),
+    );
+    let with_inputs = |c: &mut Command| {
+        c.arg("--scene")
+            .arg(d.join("scene"))
+            .arg("--masks")
+            .arg(d.join("masks"))
+            .arg("--inpainted")
+            .arg(d.join("inpainted"));
+    };
+    let remesh = |out: &str, budget: usize| -> Value {
+        let mut c = stage("remesh");
+        c.arg("--mesh")
+            .arg(d.join("tiles/tileset.json"))
+            .arg("--out")
+            .arg(d.join(out))
+            .args(["--chunk-triangles", &budget.to_string()]);
+        with_inputs(&mut c);
+        run_ok(&mut c);
+        json(&d.join(out).join("remesh.json"))
+    };
+    let bake = |from: &str, out: &str| {
+        let mut c = stage("texture-bake");
+        c.arg("--mesh")
+            .arg(d.join(from).join("tileset.json"))
+            .arg("--out")
+            .arg(d.join(out));
+        with_inputs(&mut c);
+        run_ok(&mut c);
+    };
+    let whole = remesh("whole", 10_000_000);
+    let leaves = &whole["levels"][1];
+    assert_eq!(leaves["tiles"], 16);
+    assert_eq!(leaves["chunks"], 1);
+    let level_tris = leaves["triangles"].as_u64().unwrap();
+    assert_eq!(level_tris, 120_000);
+    // One leaf with the 4d halo around it: itself and its (up to 8) neighbours.
+    let one_tile_with_halo = 9 * 7_500;
+    bake("whole", "whole-baked");
+    for budget in [1, 70_000] {
+        let run = format!("chunked-{budget}");
+        let rep = remesh(&run, budget);
+        let lv = &rep["levels"][1];
+        let chunks = lv["chunk_list"].as_array().unwrap();
+        eprintln!(
+            "budget {budget}: {} chunks, at most {} of {level_tris} triangles held, {} tiles \
+             loaded for 16, {} added by the region rule",
+            chunks.len(),
+            lv["triangles_held_max"],
+            lv["tiles_loaded"],
+            lv["tiles_added_for_regions"]
+        );
+        assert!(chunks.len() > 1 && chunks.len() <= 16, "{lv}");
+        assert_eq!(
+            chunks
+                .iter()
+                .map(|c| c["own_tiles"].as_u64().unwrap())
+                .sum::<u64>(),
+            16
+        );
+        let mut held_max = 0;
+        for c in chunks {
+            let planned = c["planned_triangles"].as_u64().unwrap();
+            let held = c["triangles_held"].as_u64().unwrap();
+            // The plan keeps the budget, or the chunk is a single tile with its halo.
+            assert!(
+                planned <= (budget as u64).max(one_tile_with_halo),
+                "chunk over budget: {c}"
+            );
+            assert!(held >= planned, "{c}");
+            held_max = held_max.max(held);
+        }
+        assert_eq!(lv["triangles_held_max"].as_u64().unwrap(), held_max);
+        assert!(held_max < level_tris, "the whole level was held: {lv}");
+        // Same tree, same grown volumes (they follow the written vertices).
+        assert!(
+            std::fs::read(d.join(&run).join("tileset.json")).unwrap()
+                == std::fs::read(d.join("whole/tileset.json")).unwrap(),
+            "{run}: tileset.json differs"
+        );
+        let mut atlas_vertices = 0;
+        for e in std::fs::read_dir(d.join("whole/content")).unwrap() {
+            let p = e.unwrap().path();
+            atlas_vertices += same_but_atlas(
+                &p,
+                &d.join(&run).join("content").join(p.file_name().unwrap()),
+            );
+        }
+        assert!(atlas_vertices > 1000, "{atlas_vertices}");
+        // What a viewer shows (the bake folds the atlas back) is byte-identical.
+        let baked = format!("{run}-baked");
+        bake(&run, &baked);
+        for f in std::iter::once(PathBuf::from("tileset.json")).chain(
+            std::fs::read_dir(d.join("whole-baked/content"))
+                .unwrap()
+                .map(|e| PathBuf::from("content").join(e.unwrap().file_name())),
+        ) {
+            assert!(
+                std::fs::read(d.join("whole-baked").join(&f)).unwrap()
+                    == std::fs::read(d.join(&baked).join(&f)).unwrap(),
+                "{baked}: {} differs from the whole-level run's",
+                f.display()
+            );
+        }
+        if node_tools() {
+            let (code, v) = validate(&d.join(&run).join("tileset.json"));
+            assert_eq!(code, 0, "{run}: {v:#}");
+            assert_eq!(v["numErrors"], 0, "{run}: {v:#}");
+            assert_eq!(v["tiles"], 17);
+        }
+    }
+}
