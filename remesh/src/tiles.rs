@@ -724,19 +724,20 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                 )
             })?;
             drop(mesh);
-            let parts = if loaded.len() == 1 {
-                vec![out]
-            } else {
-                let lb: Vec<Box2> = loaded.iter().map(|&i| boxes[i]).collect();
-                split_boxes(&out, &lb)
-            };
-            for (&i, part) in loaded.iter().zip(parts) {
+            let lb: Vec<Box2> = loaded.iter().map(|&i| boxes[i]).collect();
+            let assigned = (loaded.len() > 1).then(|| assign(&out, &lb));
+            let mut whole = Some(out);
+            for (k, &i) in loaded.iter().enumerate() {
                 let Some(&(vertices_in, triangles_in, in_mask_before)) = before.get(&i) else {
                     continue;
                 };
+                let cut = match &assigned {
+                    Some(a) => part(whole.as_ref().expect("the chunk's mesh"), &a[k]),
+                    None => whole.take().expect("one tile, one part"),
+                };
                 let r = infos[i].r;
                 let t = &ts.tiles[r.0];
-                let s = inputs.sampler(part.origin);
+                let s = inputs.sampler(cut.origin);
                 level_tiles.push((
                     i,
                     TileReport {
@@ -746,14 +747,14 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                         geometric_error: t.geometric_error,
                         merge_distance,
                         vertices_in,
-                        vertices_out: part.vertex_count(),
+                        vertices_out: cut.vertex_count(),
                         triangles_in,
-                        triangles_out: part.triangle_count(),
+                        triangles_out: cut.triangle_count(),
                         triangles_in_mask_before: in_mask_before,
-                        triangles_in_mask_after: triangles_in_mask(&part, &s),
+                        triangles_in_mask_after: triangles_in_mask(&cut, &s),
                     },
                 ));
-                writer.add(r, &part).with_context(|| ctx(r))?;
+                writer.add(r, &cut).with_context(|| ctx(r))?;
                 pb.inc(1);
             }
             lr.points_moved += rep.geometry.points_moved;
@@ -851,7 +852,13 @@ pub fn split(out: &Mesh, sources: &[Mesh]) -> Vec<Mesh> {
 
 /// [`split`] with the tiles' footprints given ([`footprint`] of each input tile).
 pub fn split_boxes(out: &Mesh, boxes: &[Box2]) -> Vec<Mesh> {
-    let sources = boxes;
+    let assigned = assign(out, boxes);
+    (0..boxes.len()).map(|s| part(out, &assigned[s])).collect()
+}
+
+/// The triangles of `out` each tile of [`split`] gets: per tile, `(primitive, triangle)`
+/// in primitive and triangle order.
+pub fn assign(out: &Mesh, boxes: &[Box2]) -> Vec<Vec<(u32, u32)>> {
     let owner = |x: f64, y: f64| -> usize {
         let d = |b: &[f64; 4]| {
             let dx = (b[0] - x).max(x - b[2]).max(0.0);
@@ -865,33 +872,37 @@ pub fn split_boxes(out: &Mesh, boxes: &[Box2]) -> Vec<Mesh> {
             .unwrap_or(0)
     };
     let o = out.origin;
-    let mut parts: Vec<Vec<Primitive>> = vec![vec![]; sources.len()];
-    // Per part: output primitive index → part primitive index.
-    let mut prim_map: Vec<Vec<Option<usize>>> =
-        vec![vec![None; out.primitives.len()]; sources.len()];
+    let mut parts: Vec<Vec<(u32, u32)>> = vec![vec![]; boxes.len()];
     for (pi, p) in out.primitives.iter().enumerate() {
-        let mut tris: Vec<Vec<[u32; 3]>> = vec![vec![]; sources.len()];
-        for t in &p.indices {
+        for (ti, t) in p.indices.iter().enumerate() {
             let (mut x, mut y) = (0.0, 0.0);
             for &i in t {
                 x += p.positions[i as usize][0] as f64 / 3.0;
                 y += p.positions[i as usize][1] as f64 / 3.0;
             }
-            tris[owner(o[0] + x, o[1] + y)].push(*t);
-        }
-        for (s, tris) in tris.into_iter().enumerate() {
-            if tris.is_empty() {
-                continue;
-            }
-            prim_map[s][pi] = Some(parts[s].len());
-            parts[s].push(compact(p, tris));
+            parts[owner(o[0] + x, o[1] + y)].push((pi as u32, ti as u32));
         }
     }
     parts
-        .into_iter()
-        .zip(prim_map)
-        .map(|(prims, pmap)| prune(out, prims, &pmap))
-        .collect()
+}
+
+/// One tile's mesh cut from `out`: the triangles `tris` ([`assign`]), only the vertices,
+/// materials and images they use. Built one tile at a time, so a chunk never holds
+/// more than one cut tile (each may carry a copy of an atlas page).
+pub fn part(out: &Mesh, tris: &[(u32, u32)]) -> Mesh {
+    let mut prims: Vec<Primitive> = vec![];
+    // Output primitive index → part primitive index.
+    let mut pmap: Vec<Option<usize>> = vec![None; out.primitives.len()];
+    for run in tris.chunk_by(|a, b| a.0 == b.0) {
+        let pi = run[0].0 as usize;
+        let p = &out.primitives[pi];
+        pmap[pi] = Some(prims.len());
+        prims.push(compact(
+            p,
+            run.iter().map(|&(_, t)| p.indices[t as usize]).collect(),
+        ));
+    }
+    prune(out, prims, &pmap)
 }
 
 /// The primitive of `tris` (indices into `p`'s vertices) with only its vertices.
