@@ -1,14 +1,17 @@
 //! Harmonic and biharmonic hole filling: the masked values of a raster solved as a Laplace
 //! (or bi-Laplace) problem with the known values as Dirichlet boundary.
 //!
-//! The linear system lives on the unknown pixels only. It is solved by conjugate
-//! gradients preconditioned with multigrid whose coarse operators are Galerkin products
-//! `Pᵀ A P` (so any mask shape, Neumann edges and the 13-point bi-Laplacian are handled
-//! exactly, with no rediscretisation), symmetric Gauss-Seidel smoothing and a dense solve
-//! on the coarsest level. The Laplacian uses a W-cycle over 2×2 aggregates; the
-//! bi-Laplacian a V-cycle with bilinear prolongation (see [`BiHierarchy`]). Work per
-//! iteration is O(unknowns) and the iteration count grows only slowly with the hole
-//! size, so a fill costs O(N) in practice. Everything is f64.
+//! [`fill`] (heights) solves on the pixel lattice itself: conjugate gradients
+//! preconditioned by a geometric V-cycle whose fine operator is applied matrix-free (one
+//! 5-point pass for −Δ, two for the bi-Laplacian Lᵀ L), smoothed by a Chebyshev
+//! polynomial; coarse lattices are 2×2-coarsened, the prolongation bilinear and the coarse
+//! operators the Galerkin products `Pᵀ A P` as 25-point stencil grids (exact for any mask,
+//! NaN pixel or crop edge), smoothed by symmetric Gauss-Seidel, with a dense solve on the
+//! coarsest level. It stops when the estimated remaining error of every unknown is below
+//! [`ERROR_TOLERANCE`] (metres for heights). [`fill_harmonic_channels`] (colour) keeps the
+//! compressed-row hierarchy over 2×2 aggregates with a W-cycle and a relative-residual
+//! stop. Work per iteration is O(unknowns) and the iteration count grows only slowly with
+//! the hole size, so a fill costs O(N) in practice. Everything is f64.
 //!
 //! Pixels whose value is NaN and that are not unknown are *not available*: they are left
 //! out of the stencil (a natural, zero-flux boundary). A connected group of unknowns with
@@ -63,7 +66,8 @@ pub struct SolveStats {
     pub residual: f64,
 }
 
-/// Relative residual the solver drives to (‖b − Ax‖ / ‖b‖).
+/// Relative residual ‖b − Ax‖ / ‖b‖ at which [`fill`] stops at the latest (it usually
+/// stops earlier, on [`ERROR_TOLERANCE`]).
 pub const TOLERANCE: f64 = 1e-8;
 
 /// Fills `values[i]` for every `unknown[i]` of a `w × h` raster (row-major) in place.
@@ -75,7 +79,7 @@ pub fn fill(
     unknown: &[bool],
     order: Order,
 ) -> Result<SolveStats, SolveError> {
-    fill_with(w, h, values, unknown, order, TOLERANCE)
+    fill_with(w, h, values, unknown, order, Stop::Error(ERROR_TOLERANCE))
 }
 
 /// Harmonic fill of several channels that share the unknowns and the unavailable (NaN)
@@ -151,19 +155,11 @@ fn fill_with(
     values: &mut [f64],
     unknown: &[bool],
     order: Order,
-    tol: f64,
+    stop: Stop,
 ) -> Result<SolveStats, SolveError> {
     assert_eq!(values.len(), w * h);
     assert_eq!(unknown.len(), w * h);
-    let mut index = vec![u32::MAX; w * h];
-    let mut coords = Vec::new();
-    for (p, &u) in unknown.iter().enumerate() {
-        if u {
-            index[p] = coords.len() as u32;
-            coords.push(((p % w) as u32, (p / w) as u32));
-        }
-    }
-    let n = coords.len();
+    let n = unknown.iter().filter(|&&u| u).count();
     if n == 0 {
         return Ok(SolveStats::default());
     }
@@ -178,47 +174,21 @@ fn fill_with(
         }
     }
     let offset = if cnt > 0 { sum / cnt as f64 } else { 0.0 };
-    let known = |p: usize| -> Option<f64> {
-        let v = values[p];
-        (!unknown[p] && v.is_finite()).then_some(v - offset)
-    };
-    let mut x = vec![0.0; n];
-    let (stats, levels) = match order {
-        Order::Harmonic => {
-            let (lap, lap_b) = harmonic_system(w, h, &index, &coords, &known);
-            let hier = Hierarchy::build(lap, &coords, w, h);
-            (
-                pcg(
-                    &hier.levels[0].a,
-                    &|r, z| hier.cycle(0, r, z),
-                    &lap_b,
-                    &mut x,
-                    tol,
-                )?,
-                hier.levels.len(),
-            )
+    let (fine, b) = grid_system(w, h, values, unknown, order, offset);
+    let lat = fine.lat;
+    let mut mg = GridMg::build(fine);
+    let mut x = vec![0.0; lat.len];
+    let stats = pcg_grid(&mut mg, &b, &mut x, stop)?;
+    for y in 0..h {
+        for xx in 0..w {
+            if unknown[y * w + xx] {
+                values[y * w + xx] = x[lat.at(xx, y)] + offset;
+            }
         }
-        Order::Biharmonic => {
-            let (a, b) = biharmonic_system(w, h, &index, &coords, &known);
-            let hier = BiHierarchy::build(a, &coords, w, h);
-            (
-                pcg(
-                    &hier.levels[0].a,
-                    &|r, z| hier.cycle(0, r, z),
-                    &b,
-                    &mut x,
-                    tol,
-                )?,
-                hier.levels.len(),
-            )
-        }
-    };
-    for (i, &(cx, cy)) in coords.iter().enumerate() {
-        values[cy as usize * w + cx as usize] = x[i] + offset;
     }
     Ok(SolveStats {
         unknowns: n,
-        levels,
+        levels: mg.levels.len(),
         ..stats
     })
 }
@@ -312,84 +282,6 @@ fn harmonic_system(
         for &(c, v) in row.iter() {
             col.push(c);
             val.push(v);
-        }
-        ptr.push(col.len());
-    }
-    (Csr::new(n, ptr, col, val), b)
-}
-
-/// Normal equations of min Σ_p (L u)_p², L the graph Laplacian of the available pixels,
-/// over every available pixel p whose row touches an unknown: the 13-point bi-Laplacian
-/// away from the boundary, natural (zero-flux) conditions at unavailable pixels. The rows
-/// at the unknowns themselves contain the Dirichlet Laplacian, so the system is definite.
-fn biharmonic_system(
-    w: usize,
-    h: usize,
-    index: &[u32],
-    coords: &[(u32, u32)],
-    known: &dyn Fn(usize) -> Option<f64>,
-) -> (Csr, Vec<f64>) {
-    let n = coords.len();
-    let mut b = vec![0.0; n];
-    let mut ptr = Vec::with_capacity(n + 1);
-    let mut col = Vec::with_capacity(13 * n);
-    let mut val = Vec::with_capacity(13 * n);
-    ptr.push(0);
-    // Row i gathers Σ_p L_pi L_p over the available p ∈ {i} ∪ N4(i) (the only rows of L
-    // with a coefficient at i); its entries lie within a 5×5 window around i, kept
-    // densely by offset. Unknowns are numbered row-major, so offsets in (dy, dx) order
-    // are columns in increasing order.
-    let mut acc = [0.0f64; 25];
-    let mut hit = [false; 25];
-    for (i, &(cx, cy)) in coords.iter().enumerate() {
-        let (ix, iy) = (cx as usize, cy as usize);
-        let q = iy * w + ix;
-        acc.fill(0.0);
-        hit.fill(false);
-        for p in std::iter::once(q).chain(neighbours4(w, h, q)) {
-            let p_unknown = index[p] != u32::MAX;
-            let p_known = if p_unknown { None } else { known(p) };
-            if !p_unknown && p_known.is_none() {
-                continue;
-            }
-            // Row of the graph Laplacian at p: +1 at unknown neighbours, −deg at p when
-            // unknown, constant c from the known ones.
-            let mut unk: [(usize, f64); 5] = [(0, 0.0); 5];
-            let mut nu = 0;
-            let mut c = 0.0;
-            let mut deg = 0.0;
-            for s in neighbours4(w, h, p) {
-                if index[s] != u32::MAX {
-                    unk[nu] = (s, 1.0);
-                    nu += 1;
-                    deg += 1.0;
-                } else if let Some(v) = known(s) {
-                    c += v;
-                    deg += 1.0;
-                }
-            }
-            if p_unknown {
-                unk[nu] = (p, -deg);
-                nu += 1;
-            } else if let Some(v) = p_known {
-                c -= deg * v;
-            }
-            let lpi = if p == q { -deg } else { 1.0 };
-            b[i] -= lpi * c;
-            for &(s, cs) in &unk[..nu] {
-                let (sx, sy) = (s % w, s / w);
-                let o = (sy + 2 - iy) * 5 + (sx + 2 - ix);
-                acc[o] += lpi * cs;
-                hit[o] = true;
-            }
-        }
-        for o in 0..25 {
-            if hit[o] {
-                let (dx, dy) = (o % 5, o / 5);
-                let s = (iy + dy - 2) * w + (ix + dx - 2);
-                col.push(index[s]);
-                val.push(acc[o]);
-            }
         }
         ptr.push(col.len());
     }
@@ -551,195 +443,6 @@ impl Hierarchy {
     }
 }
 
-/// One level of the biharmonic hierarchy: its operator and the bilinear prolongation
-/// from the next coarser level (fine unknown → up to four weighted coarse unknowns).
-struct BiLevel {
-    a: Csr,
-    prolong: Vec<[(u32, f64); 4]>,
-}
-
-/// Multigrid for the bi-Laplacian. Piecewise-constant aggregation (as for the Laplacian)
-/// is too crude for a fourth-order operator: its coarse corrections are not smooth enough
-/// and CG needed ~85 iterations on the bench. Here the coarse grid is the 2×2-coarsened
-/// pixel lattice (a coarse pixel is unknown when any of its four children is), the
-/// prolongation is cell-centred bilinear interpolation (weights 9/16, 3/16, 3/16, 1/16;
-/// coarse pixels that are not unknown contribute a zero correction), restriction its
-/// transpose, and the coarse operators the Galerkin products Pᵀ A P — exact for any mask,
-/// NaN pixel or crop edge, no rediscretisation. One V-cycle with symmetric Gauss-Seidel.
-struct BiHierarchy {
-    levels: Vec<BiLevel>,
-    chol: Vec<f64>,
-}
-
-/// Gauss-Seidel sweeps before (and, mirrored, after) each coarse correction.
-const BI_SWEEPS: usize = 1;
-
-impl BiHierarchy {
-    fn build(a: Csr, coords: &[(u32, u32)], w: usize, h: usize) -> Self {
-        let mut levels = Vec::new();
-        let mut a = a;
-        let mut coords = coords.to_vec();
-        let (mut w, mut h) = (w, h);
-        while a.n > COARSEST && (w > 1 || h > 1) {
-            let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
-            let mut cmap = vec![u32::MAX; cw * ch];
-            let mut ccoords = Vec::new();
-            for &(x, y) in &coords {
-                let c = &mut cmap[(y / 2) as usize * cw + (x / 2) as usize];
-                if *c == u32::MAX {
-                    *c = ccoords.len() as u32;
-                    ccoords.push((x / 2, y / 2));
-                }
-            }
-            let at = |cx: i64, cy: i64| -> u32 {
-                if cx < 0 || cy < 0 || cx >= cw as i64 || cy >= ch as i64 {
-                    u32::MAX
-                } else {
-                    cmap[cy as usize * cw + cx as usize]
-                }
-            };
-            let prolong: Vec<[(u32, f64); 4]> = coords
-                .iter()
-                .map(|&(x, y)| {
-                    let (ix, iy) = ((x / 2) as i64, (y / 2) as i64);
-                    // A fine centre lies a quarter coarse pixel from its parent's centre,
-                    // towards the neighbour on its side.
-                    let nx = if x % 2 == 0 { ix - 1 } else { ix + 1 };
-                    let ny = if y % 2 == 0 { iy - 1 } else { iy + 1 };
-                    [
-                        (at(ix, iy), 9.0 / 16.0),
-                        (at(nx, iy), 3.0 / 16.0),
-                        (at(ix, ny), 3.0 / 16.0),
-                        (at(nx, ny), 1.0 / 16.0),
-                    ]
-                })
-                .collect();
-            let coarse = galerkin_bilinear(&a, &prolong, &coords, &ccoords, &cmap, cw);
-            levels.push(BiLevel { a, prolong });
-            a = coarse;
-            coords = ccoords;
-            w = cw;
-            h = ch;
-        }
-        let chol = cholesky(&a);
-        levels.push(BiLevel { a, prolong: vec![] });
-        BiHierarchy { levels, chol }
-    }
-
-    /// z = B r, one V-cycle from level `l` (symmetric).
-    fn cycle(&self, l: usize, r: &[f64], z: &mut [f64]) {
-        let lev = &self.levels[l];
-        if l + 1 == self.levels.len() {
-            cholesky_solve(&self.chol, lev.a.n, r, z);
-            return;
-        }
-        z.iter_mut().for_each(|v| *v = 0.0);
-        for _ in 0..BI_SWEEPS {
-            lev.a.gauss_seidel(r, z, true);
-        }
-        let nc = self.levels[l + 1].a.n;
-        let mut res = vec![0.0; lev.a.n];
-        lev.a.matvec(z, &mut res);
-        let mut rc = vec![0.0; nc];
-        for (i, row) in lev.prolong.iter().enumerate() {
-            let ri = r[i] - res[i];
-            for &(c, wt) in row {
-                if c != u32::MAX {
-                    rc[c as usize] += wt * ri;
-                }
-            }
-        }
-        let mut zc = vec![0.0; nc];
-        self.cycle(l + 1, &rc, &mut zc);
-        for (zi, row) in z.iter_mut().zip(&lev.prolong) {
-            for &(c, wt) in row {
-                if c != u32::MAX {
-                    *zi += wt * zc[c as usize];
-                }
-            }
-        }
-        for _ in 0..BI_SWEEPS {
-            lev.a.gauss_seidel(r, z, false);
-        }
-    }
-}
-
-/// `Pᵀ A P` for the bilinear prolongation `prolong` (fine unknown → up to four weighted
-/// coarse unknowns). Every operator of the hierarchy couples pixels at most 2 apart in x
-/// and in y (the 13-point stencil, then 5×5 coarse stencils: a coarse pixel's bilinear
-/// support spans fine pixels 2c − 1 ..= 2c + 2), so the rows are accumulated densely in
-/// 5×5 windows indexed by offset, which is much cheaper than a general sparse product.
-fn galerkin_bilinear(
-    a: &Csr,
-    prolong: &[[(u32, f64); 4]],
-    coords: &[(u32, u32)],
-    ccoords: &[(u32, u32)],
-    cmap: &[u32],
-    cw: usize,
-) -> Csr {
-    let nc = ccoords.len();
-    let mut dense = vec![0.0f64; nc * 25];
-    let mut ap = [0.0f64; 25];
-    for (i, &(x, y)) in coords.iter().enumerate() {
-        // Row i of A P, by coarse offset from i's parent pixel (within ±2).
-        let (px, py) = ((x / 2) as i64, (y / 2) as i64);
-        ap.fill(0.0);
-        for k in a.ptr[i]..a.ptr[i + 1] {
-            let wa = a.val[k];
-            for &(j, wj) in &prolong[a.col[k] as usize] {
-                if j == u32::MAX {
-                    continue;
-                }
-                let (jx, jy) = ccoords[j as usize];
-                let o = (jy as i64 - py + 2) * 5 + (jx as i64 - px + 2);
-                ap[o as usize] += wa * wj;
-            }
-        }
-        // Scattered into the rows of the coarse unknowns i prolongs from.
-        for &(c, wc) in &prolong[i] {
-            if c == u32::MAX {
-                continue;
-            }
-            let (cx, cy) = ccoords[c as usize];
-            let (sx, sy) = (px - cx as i64, py - cy as i64);
-            let row = &mut dense[c as usize * 25..c as usize * 25 + 25];
-            for oy in 0..5i64 {
-                let ty = oy + sy;
-                if !(0..5).contains(&ty) {
-                    continue;
-                }
-                for ox in 0..5i64 {
-                    let tx = ox + sx;
-                    let v = ap[(oy * 5 + ox) as usize];
-                    if v != 0.0 && (0..5).contains(&tx) {
-                        row[(ty * 5 + tx) as usize] += wc * v;
-                    }
-                }
-            }
-        }
-    }
-    let mut ptr = Vec::with_capacity(nc + 1);
-    let mut col: Vec<u32> = Vec::with_capacity(nc * 25);
-    let mut val: Vec<f64> = Vec::with_capacity(nc * 25);
-    ptr.push(0);
-    for (c, &(cx, cy)) in ccoords.iter().enumerate() {
-        for o in 0..25 {
-            let (dx, dy) = ((o % 5) as i64 - 2, (o / 5) as i64 - 2);
-            let (tx, ty) = (cx as i64 + dx, cy as i64 + dy);
-            if tx < 0 || ty < 0 || tx >= cw as i64 {
-                continue;
-            }
-            let t = ty as usize * cw + tx as usize;
-            if t < cmap.len() && cmap[t] != u32::MAX {
-                col.push(cmap[t]);
-                val.push(dense[c * 25 + o]);
-            }
-        }
-        ptr.push(col.len());
-    }
-    Csr::new(nc, ptr, col, val)
-}
-
 /// `Pᵀ A P` for piecewise-constant aggregation `agg`.
 fn galerkin(a: &Csr, agg: &[u32], nc: usize) -> Csr {
     // Fine rows grouped by aggregate (counting sort).
@@ -790,6 +493,11 @@ fn cholesky(a: &Csr) -> Vec<f64> {
             m[i * n + a.col[k] as usize] = a.val[k];
         }
     }
+    cholesky_dense(m, n)
+}
+
+/// Lower Cholesky factor (row-major, in place) of the dense symmetric `m` (n × n).
+fn cholesky_dense(mut m: Vec<f64>, n: usize) -> Vec<f64> {
     for j in 0..n {
         let mut d = m[j * n + j];
         for k in 0..j {
@@ -893,6 +601,854 @@ fn pcg(
     })
 }
 
+// ---------------------------------------------------------------------------------------
+// Grid multigrid for `fill` (heights): vectors and operators live on the padded pixel
+// lattice of each level, so the fine operator is applied matrix-free as two (bi-Laplace)
+// or one (Laplace) 5-point pass that the compiler vectorises, and coarse operators are
+// 25-point stencil grids (one coefficient array per offset).
+// ---------------------------------------------------------------------------------------
+
+/// Border of zeros around every level's lattice: every stencil reaches ±2 pixels, so no
+/// stencil needs a bounds check.
+const PAD: usize = 2;
+/// Offsets of a 5×5 stencil, (dy + 2)·5 + (dx + 2).
+const NOFF: usize = 25;
+/// Default stopping rule of [`fill`]: the estimated remaining error of every unknown, in
+/// the units of the values (metres for heights), a tenth of the 1e-4 m the fill must hold.
+pub const ERROR_TOLERANCE: f64 = 1e-5;
+/// Chebyshev smoothing steps on the fine level before and after each coarse correction.
+const CHEB_DEGREE: usize = 2;
+
+/// How [`pcg_grid`] decides it is done.
+#[derive(Debug, Clone, Copy)]
+enum Stop {
+    /// Estimated max-norm error below this (see [`ERROR_TOLERANCE`]), or relative residual
+    /// below [`TOLERANCE`], whichever comes first.
+    Error(f64),
+    /// Relative residual ‖b − Ax‖ / ‖b‖ below this.
+    #[cfg(test)]
+    Residual(f64),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Lattice {
+    w: usize,
+    h: usize,
+    stride: usize,
+    len: usize,
+}
+
+impl Lattice {
+    fn new(w: usize, h: usize) -> Self {
+        let stride = w + 2 * PAD;
+        Lattice {
+            w,
+            h,
+            stride,
+            len: (h + 2 * PAD) * stride,
+        }
+    }
+    fn at(&self, x: usize, y: usize) -> usize {
+        (y + PAD) * self.stride + x + PAD
+    }
+    /// Index of (x, y) for x, y ≥ −PAD (the zero border).
+    fn at_i(&self, x: isize, y: isize) -> usize {
+        ((y + PAD as isize) * self.stride as isize + x + PAD as isize) as usize
+    }
+    /// Every pixel of the lattice lies in this index range (with the border columns
+    /// between rows, which are zero in every array).
+    fn span(&self) -> std::ops::Range<usize> {
+        self.at(0, 0)..self.at(self.w - 1, self.h - 1) + 1
+    }
+    fn off(&self, o: usize) -> isize {
+        ((o / 5) as isize - 2) * self.stride as isize + (o % 5) as isize - 2
+    }
+}
+
+/// The operator of one level.
+enum GridOp {
+    /// −Δ on the unknowns, Dirichlet at known and zero flux at unavailable neighbours:
+    /// y = deg·x − Σ₄x (x is zero off the unknowns).
+    Laplace { udeg: Vec<f64>, avail: Vec<f64> },
+    /// Lᵀ L over the rows S (available pixels that are or touch an unknown), L the graph
+    /// Laplacian of the available pixels: v = s·(Σ₄x − deg·x), y = Σ₄v − deg·v on the
+    /// unknowns — the 13-point bi-Laplacian away from the boundary, applied as two
+    /// 5-point passes.
+    BiLaplace {
+        s: Vec<f64>,
+        sdeg: Vec<f64>,
+        udeg: Vec<f64>,
+    },
+    /// A 25-point stencil: `coef[25 i + o]` couples pixel i with i + off(o); `idx` lists
+    /// the unknowns (rows elsewhere are zero).
+    Stencil { coef: Vec<f64>, idx: Vec<u32> },
+}
+
+/// Smoothing parameters of a hierarchy (tuned on the bench, see docs/inpaint.md).
+#[derive(Debug, Clone, Copy)]
+struct Smoothing {
+    /// The fine level's Chebyshev smoother damps D⁻¹A's eigenvalues in
+    /// [λmax / cheb_ratio, λmax].
+    cheb_ratio: f64,
+    /// Gauss-Seidel sweeps on each coarse level, before and (reversed) after.
+    gs_sweeps: usize,
+}
+
+impl Smoothing {
+    fn of(order: Order) -> Self {
+        match order {
+            Order::Harmonic => Smoothing {
+                cheb_ratio: 4.0,
+                gs_sweeps: 1,
+            },
+            Order::Biharmonic => Smoothing {
+                cheb_ratio: 8.0,
+                gs_sweeps: 2,
+            },
+        }
+    }
+}
+
+struct GridLevel {
+    smoothing: Smoothing,
+    lat: Lattice,
+    /// 1 at the unknowns, 0 elsewhere.
+    unk: Vec<f64>,
+    n: usize,
+    op: GridOp,
+    inv_diag: Vec<f64>,
+    /// Upper bound of the spectrum of D⁻¹A (Gershgorin).
+    lmax: f64,
+    // Work arrays.
+    res: Vec<f64>,
+    dir: Vec<f64>,
+    tmp: Vec<f64>,
+    scratch: Vec<f64>,
+    rhs: Vec<f64>,
+    sol: Vec<f64>,
+}
+
+/// Sum of the four neighbours of every index of `span`, written densely from 0.
+#[inline(always)]
+fn four(x: &[f64], span: &std::ops::Range<usize>, stride: usize) -> impl Iterator<Item = f64> {
+    let n = span.len();
+    let a = span.start;
+    let (l, r) = (&x[a - 1..a - 1 + n], &x[a + 1..a + 1 + n]);
+    let (u, d) = (
+        &x[a - stride..a - stride + n],
+        &x[a + stride..a + stride + n],
+    );
+    l.iter()
+        .zip(r)
+        .zip(u.iter().zip(d))
+        .map(|((l, r), (u, d))| (l + r) + (u + d))
+}
+
+impl GridLevel {
+    fn new(lat: Lattice, unk: Vec<f64>, op: GridOp, smoothing: Smoothing) -> Self {
+        let n = unk.iter().filter(|&&u| u != 0.0).count();
+        let len = lat.len;
+        let span = lat.span();
+        let s = lat.stride;
+        let mut diag = vec![0.0; len];
+        let mut rowabs = vec![0.0; len];
+        match &op {
+            GridOp::Laplace { udeg, avail: _ } => {
+                for i in span.clone() {
+                    diag[i] = udeg[i];
+                    let nu = unk[i - 1] + unk[i + 1] + unk[i - s] + unk[i + s];
+                    rowabs[i] = unk[i] * (udeg[i] + nu);
+                }
+            }
+            GridOp::BiLaplace { s: sm, sdeg, udeg } => {
+                // |L| applied to the indicator of the unknowns bounds each row's absolute
+                // sum: Σⱼ|aᵢⱼ| ≤ (|L|ᵀ|L| 1)ᵢ.
+                let mut t = vec![0.0; len];
+                for i in span.clone() {
+                    let nu = unk[i - 1] + unk[i + 1] + unk[i - s] + unk[i + s];
+                    t[i] = sm[i] * nu + sdeg[i] * unk[i];
+                }
+                for i in span.clone() {
+                    let d = udeg[i];
+                    diag[i] = unk[i] * (d * d + sm[i - 1] + sm[i + 1] + sm[i - s] + sm[i + s]);
+                    rowabs[i] = unk[i] * (t[i - 1] + t[i + 1] + t[i - s] + t[i + s] + d * t[i]);
+                }
+            }
+            GridOp::Stencil { coef, idx } => {
+                for &i in idx {
+                    let i = i as usize;
+                    let row = &coef[NOFF * i..NOFF * i + NOFF];
+                    diag[i] = row[12];
+                    rowabs[i] = row.iter().map(|c| c.abs()).sum();
+                }
+            }
+        }
+        let mut lmax: f64 = 0.0;
+        let inv_diag: Vec<f64> = diag
+            .iter()
+            .zip(&rowabs)
+            .map(|(&d, &r)| {
+                if d > 0.0 {
+                    lmax = lmax.max(r / d);
+                    1.0 / d
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        GridLevel {
+            smoothing,
+            lat,
+            unk,
+            n,
+            op,
+            inv_diag,
+            lmax: lmax.max(1e-300),
+            res: vec![0.0; len],
+            dir: vec![0.0; len],
+            tmp: vec![0.0; len],
+            scratch: vec![0.0; len],
+            rhs: vec![0.0; len],
+            sol: vec![0.0; len],
+        }
+    }
+
+    /// y = A x on the span (x must be zero off the unknowns, except for the right-hand
+    /// side, where x holds the known values). `scratch` must be zero on the border.
+    fn apply(&self, x: &[f64], y: &mut [f64], scratch: &mut [f64]) {
+        let span = self.lat.span();
+        let s = self.lat.stride;
+        let (a, n) = (span.start, span.len());
+        match &self.op {
+            GridOp::Laplace { udeg, .. } => {
+                let (yv, xc) = (&mut y[a..a + n], &x[a..a + n]);
+                let (ud, un) = (&udeg[a..a + n], &self.unk[a..a + n]);
+                for ((((yi, f), &xi), &d), &u) in
+                    yv.iter_mut().zip(four(x, &span, s)).zip(xc).zip(ud).zip(un)
+                {
+                    *yi = d * xi - u * f;
+                }
+            }
+            GridOp::BiLaplace { s: sm, sdeg, udeg } => {
+                {
+                    let (v, xc) = (&mut scratch[a..a + n], &x[a..a + n]);
+                    let (sv, sd) = (&sm[a..a + n], &sdeg[a..a + n]);
+                    for ((((vi, f), &xi), &si), &di) in
+                        v.iter_mut().zip(four(x, &span, s)).zip(xc).zip(sv).zip(sd)
+                    {
+                        *vi = si * f - di * xi;
+                    }
+                }
+                let (yv, vc) = (&mut y[a..a + n], &scratch[a..a + n]);
+                let (ud, un) = (&udeg[a..a + n], &self.unk[a..a + n]);
+                for ((((yi, f), &vi), &d), &u) in yv
+                    .iter_mut()
+                    .zip(four(scratch, &span, s))
+                    .zip(vc)
+                    .zip(ud)
+                    .zip(un)
+                {
+                    *yi = u * f - d * vi;
+                }
+            }
+            GridOp::Stencil { coef, idx } => {
+                for &i in idx {
+                    let i = i as usize;
+                    y[i] = stencil_row(&coef[NOFF * i..NOFF * i + NOFF], x, i, s);
+                }
+            }
+        }
+    }
+
+    /// `CHEB_DEGREE` Chebyshev steps (Jacobi-scaled) on A z = r, from zero when `zero`;
+    /// leaves r − A z in `self.res` when `want_res`.
+    fn smooth(&mut self, r: &[f64], z: &mut [f64], zero: bool, want_res: bool) {
+        if let GridOp::Stencil { coef, idx } = &self.op {
+            // Coarse levels: symmetric Gauss-Seidel (forward before, backward after the
+            // coarse correction). Jacobi-type smoothing is weak on the Galerkin stencils
+            // of coarse pixels with few unknown children (tiny diagonal, large rows).
+            let s = self.lat.stride;
+            let step = |i: u32, z: &mut [f64]| {
+                let i = i as usize;
+                let t = r[i] - stencil_row(&coef[NOFF * i..NOFF * i + NOFF], z, i, s);
+                z[i] += t * self.inv_diag[i];
+            };
+            for _ in 0..self.smoothing.gs_sweeps {
+                if zero {
+                    idx.iter().for_each(|&i| step(i, z));
+                } else {
+                    idx.iter().rev().for_each(|&i| step(i, z));
+                }
+            }
+            if want_res {
+                let mut res = std::mem::take(&mut self.res);
+                let mut scratch = std::mem::take(&mut self.scratch);
+                self.apply(z, &mut res, &mut scratch);
+                for &i in idx {
+                    res[i as usize] = r[i as usize] - res[i as usize];
+                }
+                self.res = res;
+                self.scratch = scratch;
+            }
+            return;
+        }
+        let span = self.lat.span();
+        let (lmax, lmin) = (self.lmax, self.lmax / self.smoothing.cheb_ratio);
+        let degree = CHEB_DEGREE;
+        let theta = 0.5 * (lmax + lmin);
+        let delta = 0.5 * (lmax - lmin);
+        let sigma = theta / delta;
+        let mut rho = 1.0 / sigma;
+        let mut res = std::mem::take(&mut self.res);
+        let mut dir = std::mem::take(&mut self.dir);
+        let mut tmp = std::mem::take(&mut self.tmp);
+        let mut scratch = std::mem::take(&mut self.scratch);
+        if zero {
+            res[span.clone()].copy_from_slice(&r[span.clone()]);
+        } else {
+            self.apply(z, &mut tmp, &mut scratch);
+            for i in span.clone() {
+                res[i] = r[i] - tmp[i];
+            }
+        }
+        for i in span.clone() {
+            dir[i] = self.inv_diag[i] * res[i] / theta;
+        }
+        for k in 0..degree {
+            for i in span.clone() {
+                z[i] += dir[i];
+            }
+            let last = k + 1 == degree;
+            if last && !want_res {
+                break;
+            }
+            self.apply(&dir, &mut tmp, &mut scratch);
+            for i in span.clone() {
+                res[i] -= tmp[i];
+            }
+            if !last {
+                let rho_new = 1.0 / (2.0 * sigma - rho);
+                let (c1, c2) = (rho_new * rho, 2.0 * rho_new / delta);
+                for i in span.clone() {
+                    dir[i] = c1 * dir[i] + c2 * self.inv_diag[i] * res[i];
+                }
+                rho = rho_new;
+            }
+        }
+        self.res = res;
+        self.dir = dir;
+        self.tmp = tmp;
+        self.scratch = scratch;
+    }
+}
+
+/// Row `c` of a stencil (25 coefficients by offset) times `x` around pixel i.
+#[inline(always)]
+fn stencil_row(c: &[f64], x: &[f64], i: usize, stride: usize) -> f64 {
+    let mut s = 0.0;
+    for dy in 0..5 {
+        let b = i + dy * stride - 2 * stride - 2;
+        s += c[5 * dy..5 * dy + 5]
+            .iter()
+            .zip(&x[b..b + 5])
+            .map(|(a, b)| a * b)
+            .sum::<f64>();
+    }
+    s
+}
+
+/// Fine pixel → its coarse bilinear parents: (coarse x, weight) pairs in x (same in y).
+/// A fine centre lies a quarter coarse pixel from its parent's centre, towards the
+/// neighbour on its side.
+#[inline(always)]
+fn parents(x: isize) -> [(isize, f64); 2] {
+    let p = x.div_euclid(2);
+    let nb = if x.rem_euclid(2) == 0 { p - 1 } else { p + 1 };
+    [(p, 0.75), (nb, 0.25)]
+}
+
+/// rc = Pᵀ r (bilinear restriction), zero off the coarse unknowns.
+fn restrict(f: &GridLevel, r: &[f64], c: &GridLevel, rc: &mut [f64]) {
+    rc.fill(0.0);
+    let (fl, cl) = (f.lat, c.lat);
+    for y in 0..fl.h {
+        let py = parents(y as isize);
+        let row = fl.at(0, y);
+        for x in 0..fl.w {
+            let v = r[row + x];
+            if v == 0.0 {
+                continue;
+            }
+            let px = parents(x as isize);
+            for &(cy, wy) in &py {
+                for &(cx, wx) in &px {
+                    rc[cl.at_i(cx, cy)] += wx * wy * v;
+                }
+            }
+        }
+    }
+    for (a, &u) in rc.iter_mut().zip(&c.unk) {
+        *a *= u;
+    }
+}
+
+/// z += P zc on the fine unknowns (zc is zero off the coarse unknowns).
+fn prolong_add(f: &GridLevel, c: &GridLevel, zc: &[f64], z: &mut [f64]) {
+    let (fl, cl) = (f.lat, c.lat);
+    for y in 0..fl.h {
+        let [(y0, _), (y1, _)] = parents(y as isize);
+        let row = fl.at(0, y);
+        for x in 0..fl.w {
+            let i = row + x;
+            if f.unk[i] == 0.0 {
+                continue;
+            }
+            let [(x0, _), (x1, _)] = parents(x as isize);
+            z[i] += 0.5625 * zc[cl.at_i(x0, y0)]
+                + 0.1875 * (zc[cl.at_i(x1, y0)] + zc[cl.at_i(x0, y1)])
+                + 0.0625 * zc[cl.at_i(x1, y1)];
+        }
+    }
+}
+
+/// Accumulates Σ_rows (Pᵀ r)(Pᵀ r)ᵀ into a 25-point stencil grid, for a fine operator
+/// given as a sum of squares of sparse rows r (P bilinear, or the identity).
+struct SquareSum<'a> {
+    lat: Lattice,
+    unk: &'a [f64],
+    bilinear: bool,
+    coef: Vec<f64>,
+}
+
+impl SquareSum<'_> {
+    /// One row anchored at fine pixel (ax, ay), entries (fine x, fine y, coefficient):
+    /// every entry lies within ±1 of the anchor.
+    fn add(&mut self, ax: isize, ay: isize, entries: &[(isize, isize, f64)]) {
+        let (cx0, cy0) = if self.bilinear {
+            (ax.div_euclid(2), ay.div_euclid(2))
+        } else {
+            (ax, ay)
+        };
+        let mut b = [0.0f64; 9];
+        for &(fx, fy, c) in entries {
+            if self.bilinear {
+                for (cy, wy) in parents(fy) {
+                    for (cx, wx) in parents(fx) {
+                        if self.unk[self.lat.at_i(cx, cy)] != 0.0 {
+                            b[((cy - cy0 + 1) * 3 + cx - cx0 + 1) as usize] += c * wx * wy;
+                        }
+                    }
+                }
+            } else {
+                b[((fy - cy0 + 1) * 3 + fx - cx0 + 1) as usize] += c;
+            }
+        }
+        for a in 0..9 {
+            if b[a] == 0.0 {
+                continue;
+            }
+            let ti = self
+                .lat
+                .at_i(cx0 + (a % 3) as isize - 1, cy0 + (a / 3) as isize - 1);
+            // Offsets of the window's pixels from pixel a: a 3×3 block of the 5×5 row.
+            let row = &mut self.coef[NOFF * ti..NOFF * ti + NOFF];
+            let base = (2 - a / 3) * 5 + 2 - a % 3;
+            for ey in 0..3 {
+                for ex in 0..3 {
+                    row[base + ey * 5 + ex] += b[a] * b[ey * 3 + ex];
+                }
+            }
+        }
+    }
+}
+
+/// The fine operator as a sum of squares, projected by P (bilinear onto the coarse
+/// lattice `lat` with unknowns `unk`) or, when `bilinear` is false, as is.
+fn fine_square_sum(f: &GridLevel, lat: Lattice, unk: &[f64], bilinear: bool) -> Vec<f64> {
+    let mut acc = SquareSum {
+        lat,
+        unk,
+        bilinear,
+        coef: vec![0.0; NOFF * lat.len],
+    };
+    let fl = f.lat;
+    let s = fl.stride;
+    let fu = &f.unk;
+    match &f.op {
+        GridOp::Laplace { avail, .. } => {
+            // −Δ = Σ over edges of (eₚ − e_q)(eₚ − e_q)ᵀ, restricted to the unknowns.
+            for y in 0..fl.h {
+                for x in 0..fl.w {
+                    let p = fl.at(x, y);
+                    if avail[p] == 0.0 {
+                        continue;
+                    }
+                    let (xi, yi) = (x as isize, y as isize);
+                    for (q, qx, qy) in [(p + 1, xi + 1, yi), (p + s, xi, yi + 1)] {
+                        if avail[q] == 0.0 || fu[p] + fu[q] == 0.0 {
+                            continue;
+                        }
+                        let mut e = [(0, 0, 0.0); 2];
+                        let mut k = 0;
+                        if fu[p] != 0.0 {
+                            e[k] = (xi, yi, 1.0);
+                            k += 1;
+                        }
+                        if fu[q] != 0.0 {
+                            e[k] = (qx, qy, -1.0);
+                            k += 1;
+                        }
+                        acc.add(xi, yi, &e[..k]);
+                    }
+                }
+            }
+        }
+        GridOp::BiLaplace { s: sm, sdeg, .. } => {
+            for y in 0..fl.h {
+                for x in 0..fl.w {
+                    let p = fl.at(x, y);
+                    if sm[p] == 0.0 {
+                        continue;
+                    }
+                    let (xi, yi) = (x as isize, y as isize);
+                    let mut e = [(0, 0, 0.0); 5];
+                    let mut k = 0;
+                    for (q, qx, qy) in [
+                        (p - 1, xi - 1, yi),
+                        (p + 1, xi + 1, yi),
+                        (p - s, xi, yi - 1),
+                        (p + s, xi, yi + 1),
+                    ] {
+                        if fu[q] != 0.0 {
+                            e[k] = (qx, qy, 1.0);
+                            k += 1;
+                        }
+                    }
+                    if fu[p] != 0.0 {
+                        e[k] = (xi, yi, -sdeg[p]);
+                        k += 1;
+                    }
+                    acc.add(xi, yi, &e[..k]);
+                }
+            }
+        }
+        GridOp::Stencil { .. } => unreachable!("a stencil level is projected by galerkin_stencil"),
+    }
+    acc.coef
+}
+
+/// Pᵀ A P for a stencil level A and bilinear P onto (`lat`, `unk`). A couples pixels at
+/// most 2 apart, so Pᵀ A P does too (a coarse pixel's bilinear support spans fine pixels
+/// 2c − 1 ..= 2c + 2); rows of A P are gathered in a 5×5 window around the parent.
+fn galerkin_stencil(f: &GridLevel, lat: Lattice, unk: &[f64]) -> Vec<f64> {
+    let GridOp::Stencil { coef, .. } = &f.op else {
+        unreachable!("fine operators are projected by fine_square_sum")
+    };
+    let mut out = vec![0.0; NOFF * lat.len];
+    let fl = f.lat;
+    for y in 0..fl.h {
+        for x in 0..fl.w {
+            let i = fl.at(x, y);
+            if f.unk[i] == 0.0 {
+                continue;
+            }
+            let (xi, yi) = (x as isize, y as isize);
+            let (px, py) = (xi.div_euclid(2), yi.div_euclid(2));
+            let mut ap = [0.0f64; NOFF];
+            for (o, &a) in coef[NOFF * i..NOFF * i + NOFF].iter().enumerate() {
+                if a == 0.0 {
+                    continue;
+                }
+                let (jx, jy) = (xi + (o % 5) as isize - 2, yi + (o / 5) as isize - 2);
+                for (cy, wy) in parents(jy) {
+                    for (cx, wx) in parents(jx) {
+                        if unk[lat.at_i(cx, cy)] != 0.0 {
+                            ap[((cy - py + 2) * 5 + cx - px + 2) as usize] += a * wx * wy;
+                        }
+                    }
+                }
+            }
+            for (cy, wy) in parents(yi) {
+                for (cx, wx) in parents(xi) {
+                    let ci = lat.at_i(cx, cy);
+                    if unk[ci] == 0.0 {
+                        continue;
+                    }
+                    let (sx, sy) = (px - cx, py - cy);
+                    let wc = wx * wy;
+                    for (o, &v) in ap.iter().enumerate() {
+                        if v == 0.0 {
+                            continue;
+                        }
+                        let (tx, ty) = ((o % 5) as isize + sx, (o / 5) as isize + sy);
+                        debug_assert!((0..5).contains(&tx) && (0..5).contains(&ty));
+                        out[NOFF * ci + (ty * 5 + tx) as usize] += wc * v;
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Dense Cholesky factor of a level's operator, with the lattice index of each unknown.
+struct Coarsest {
+    idx: Vec<usize>,
+    chol: Vec<f64>,
+}
+
+impl Coarsest {
+    fn new(lev: &GridLevel) -> Self {
+        let owned;
+        let coef = match &lev.op {
+            GridOp::Stencil { coef, .. } => coef,
+            _ => {
+                owned = fine_square_sum(lev, lev.lat, &lev.unk, false);
+                &owned
+            }
+        };
+        let idx: Vec<usize> = lev.lat.span().filter(|&i| lev.unk[i] != 0.0).collect();
+        let n = idx.len();
+        let mut pos = vec![u32::MAX; lev.lat.len];
+        for (k, &i) in idx.iter().enumerate() {
+            pos[i] = k as u32;
+        }
+        let mut m = vec![0.0; n * n];
+        for (k, &i) in idx.iter().enumerate() {
+            for (o, &c) in coef[NOFF * i..NOFF * i + NOFF].iter().enumerate() {
+                let j = (i as isize + lev.lat.off(o)) as usize;
+                if pos[j] != u32::MAX {
+                    m[k * n + pos[j] as usize] += c;
+                }
+            }
+        }
+        Coarsest {
+            idx,
+            chol: cholesky_dense(m, n),
+        }
+    }
+
+    fn solve(&self, r: &[f64], z: &mut [f64]) {
+        let n = self.idx.len();
+        let b: Vec<f64> = self.idx.iter().map(|&i| r[i]).collect();
+        let mut x = vec![0.0; n];
+        cholesky_solve(&self.chol, n, &b, &mut x);
+        z.fill(0.0);
+        for (&i, &v) in self.idx.iter().zip(&x) {
+            z[i] = v;
+        }
+    }
+}
+
+struct GridMg {
+    levels: Vec<GridLevel>,
+    coarsest: Coarsest,
+}
+
+impl GridMg {
+    fn build(fine: GridLevel) -> Self {
+        let mut levels = vec![fine];
+        loop {
+            let f = levels.last().expect("one level");
+            if f.n <= COARSEST || (f.lat.w == 1 && f.lat.h == 1) {
+                break;
+            }
+            let lat = Lattice::new(f.lat.w.div_ceil(2), f.lat.h.div_ceil(2));
+            let mut unk = vec![0.0; lat.len];
+            for y in 0..f.lat.h {
+                for x in 0..f.lat.w {
+                    if f.unk[f.lat.at(x, y)] != 0.0 {
+                        unk[lat.at(x / 2, y / 2)] = 1.0;
+                    }
+                }
+            }
+            let coef = if matches!(f.op, GridOp::Stencil { .. }) {
+                galerkin_stencil(f, lat, &unk)
+            } else {
+                fine_square_sum(f, lat, &unk, true)
+            };
+            let idx = lat
+                .span()
+                .filter(|&i| unk[i] != 0.0)
+                .map(|i| i as u32)
+                .collect();
+            let smoothing = f.smoothing;
+            levels.push(GridLevel::new(
+                lat,
+                unk,
+                GridOp::Stencil { coef, idx },
+                smoothing,
+            ));
+        }
+        let coarsest = Coarsest::new(levels.last().expect("one level"));
+        GridMg { levels, coarsest }
+    }
+
+    /// z = B r, one V-cycle (symmetric: the same Chebyshev polynomial before and after).
+    fn cycle(levels: &mut [GridLevel], coarsest: &Coarsest, r: &[f64], z: &mut [f64]) {
+        let (lev, rest) = levels.split_first_mut().expect("one level");
+        if rest.is_empty() {
+            coarsest.solve(r, z);
+            return;
+        }
+        z.fill(0.0);
+        lev.smooth(r, z, true, true);
+        let c = &mut rest[0];
+        let mut rc = std::mem::take(&mut c.rhs);
+        let mut zc = std::mem::take(&mut c.sol);
+        restrict(lev, &lev.res, c, &mut rc);
+        Self::cycle(rest, coarsest, &rc, &mut zc);
+        prolong_add(lev, &rest[0], &zc, z);
+        rest[0].rhs = rc;
+        rest[0].sol = zc;
+        lev.smooth(r, z, false, false);
+    }
+}
+
+/// Preconditioned conjugate gradients on the fine level of `mg`, from x = 0.
+fn pcg_grid(
+    mg: &mut GridMg,
+    b: &[f64],
+    x: &mut [f64],
+    stop: Stop,
+) -> Result<SolveStats, SolveError> {
+    let lat = mg.levels[0].lat;
+    let span = lat.span();
+    let dotg = |a: &[f64], b: &[f64]| dot(&a[span.clone()], &b[span.clone()]);
+    let bnorm = dotg(b, b).sqrt();
+    x.fill(0.0);
+    if bnorm == 0.0 {
+        return Ok(SolveStats::default());
+    }
+    let (err_tol, res_tol) = match stop {
+        Stop::Error(e) => (e, TOLERANCE),
+        #[cfg(test)]
+        Stop::Residual(t) => (0.0, t),
+    };
+    let len = lat.len;
+    let mut r = b.to_vec();
+    let mut z = vec![0.0; len];
+    let mut ap = vec![0.0; len];
+    let mut scratch = vec![0.0; len];
+    let (levels, coarsest) = (&mut mg.levels, &mg.coarsest);
+    GridMg::cycle(levels, coarsest, &r, &mut z);
+    let mut p = z.clone();
+    let mut rz = dotg(&r, &z);
+    let mut last_upd = f64::INFINITY;
+    let mut worst = 0.0f64;
+    let max_iter = 500;
+    let mut rel = 1.0;
+    for it in 1..=max_iter {
+        levels[0].apply(&p, &mut ap, &mut scratch);
+        let pap = dotg(&p, &ap);
+        if pap <= 0.0 {
+            break;
+        }
+        let alpha = rz / pap;
+        let mut pmax: f64 = 0.0;
+        for i in span.clone() {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * ap[i];
+            pmax = pmax.max(p[i].abs());
+        }
+        rel = dotg(&r, &r).sqrt() / bnorm;
+        // The largest change of any unknown in this step, and the geometric tail of the
+        // steps still to come at the slowest contraction seen so far (CG's steps do not
+        // shrink evenly: 0.05 to 0.4 per step on the tests).
+        let upd = alpha.abs() * pmax;
+        if it > 1 {
+            worst = worst.max((upd / last_upd).min(0.9));
+        }
+        last_upd = upd;
+        if rel < res_tol || (it > 2 && upd * worst / (1.0 - worst) < err_tol) {
+            return Ok(SolveStats {
+                iterations: it,
+                residual: rel,
+                ..Default::default()
+            });
+        }
+        GridMg::cycle(levels, coarsest, &r, &mut z);
+        let rz_new = dotg(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in span.clone() {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    // Round-off floor: accept a residual that is tight in absolute terms too.
+    if rel < 1e-8 {
+        return Ok(SolveStats {
+            iterations: max_iter,
+            residual: rel,
+            ..Default::default()
+        });
+    }
+    Err(SolveError::NotConverged {
+        iterations: max_iter,
+        residual: rel,
+    })
+}
+
+/// The fine level of `order` on a w × h raster and its right-hand side: the known values
+/// (relative to `offset`) enter as A applied to them, moved to the right.
+fn grid_system(
+    w: usize,
+    h: usize,
+    values: &[f64],
+    unknown: &[bool],
+    order: Order,
+    offset: f64,
+) -> (GridLevel, Vec<f64>) {
+    let lat = Lattice::new(w, h);
+    let len = lat.len;
+    let s = lat.stride;
+    let mut unk = vec![0.0; len];
+    let mut avail = vec![0.0; len];
+    let mut known = vec![0.0; len];
+    for y in 0..h {
+        for x in 0..w {
+            let (p, i) = (y * w + x, lat.at(x, y));
+            if unknown[p] {
+                unk[i] = 1.0;
+                avail[i] = 1.0;
+            } else if values[p].is_finite() {
+                avail[i] = 1.0;
+                known[i] = values[p] - offset;
+            }
+        }
+    }
+    let span = lat.span();
+    let mut deg = vec![0.0; len];
+    for i in span.clone() {
+        deg[i] = avail[i] * (avail[i - 1] + avail[i + 1] + avail[i - s] + avail[i + s]);
+    }
+    let udeg: Vec<f64> = deg.iter().zip(&unk).map(|(d, u)| d * u).collect();
+    let op = match order {
+        Order::Harmonic => GridOp::Laplace { udeg, avail },
+        Order::Biharmonic => {
+            let mut sm = vec![0.0; len];
+            for i in span.clone() {
+                let touches = unk[i] + unk[i - 1] + unk[i + 1] + unk[i - s] + unk[i + s];
+                sm[i] = if avail[i] != 0.0 && touches != 0.0 {
+                    1.0
+                } else {
+                    0.0
+                };
+            }
+            let sdeg = sm.iter().zip(&deg).map(|(a, d)| a * d).collect();
+            GridOp::BiLaplace { s: sm, sdeg, udeg }
+        }
+    };
+    let lev = GridLevel::new(lat, unk, op, Smoothing::of(order));
+    let mut b = vec![0.0; len];
+    let mut scratch = vec![0.0; len];
+    lev.apply(&known, &mut b, &mut scratch);
+    for v in &mut b {
+        *v = -*v;
+    }
+    (lev, b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -931,7 +1487,7 @@ mod tests {
             .zip(&truth)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
-        assert!(err < 1e-6, "max error {err}");
+        assert!(err < ERROR_TOLERANCE, "max error {err}");
     }
 
     #[test]
@@ -951,13 +1507,79 @@ mod tests {
                     *a = 0.0;
                 }
             }
+            let tight = |v: &mut Vec<f64>| {
+                fill_with(w, h, v, &unknown, Order::Biharmonic, Stop::Residual(1e-12))
+            };
+            let mut exact = v.clone();
             let s = fill(w, h, &mut v, &unknown, Order::Biharmonic).unwrap();
-            let err = v
+            tight(&mut exact).unwrap();
+            let max_err = |v: &[f64]| {
+                v.iter()
+                    .zip(&truth)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+            };
+            // The default stop is within its error bound, the converged solve exact.
+            assert!(
+                max_err(&v) < ERROR_TOLERANCE,
+                "max error {} {s:?}",
+                max_err(&v)
+            );
+            assert!(max_err(&exact) < 1e-9, "max error {}", max_err(&exact));
+        }
+    }
+
+    /// A rough field (a bench-like terrain plus noise), several holes of different sizes,
+    /// unavailable (NaN) pixels and a hole on the raster edge: the default error-based stop
+    /// lands within ERROR_TOLERANCE of the converged solution of the same system.
+    #[test]
+    fn error_stop_is_within_its_tolerance_of_the_converged_solve() {
+        let (w, h) = (260, 180);
+        let mut seed = 1u64;
+        let mut noise = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let field: Vec<f64> = (0..w * h)
+            .map(|p| {
+                let (x, y) = ((p % w) as f64, (p / w) as f64);
+                300.0 + 2.0 * (x / 15.0).sin() * (y / 20.0).cos() + 0.002 * x + 0.05 * noise()
+            })
+            .collect();
+        let mut unknown = disc(w, h, 80.0, 90.0, 50.0);
+        for (p, u) in unknown.iter_mut().enumerate() {
+            let (x, y) = (p % w, p / w);
+            *u |= (150..250).contains(&x) && (20..60).contains(&y);
+            *u |= x < 12 && (100..140).contains(&y);
+            *u |= (180..200).contains(&x) && (120..175).contains(&y);
+        }
+        for order in [Order::Harmonic, Order::Biharmonic] {
+            let mut v: Vec<f64> = field
                 .iter()
-                .zip(&truth)
-                .map(|(a, b)| (a - b).abs())
+                .zip(&unknown)
+                .enumerate()
+                .map(|(p, (&f, &u))| {
+                    let (x, y) = (p % w, p / w);
+                    if u {
+                        0.0
+                    } else if (60..70).contains(&x) && (135..150).contains(&y) {
+                        f64::NAN
+                    } else {
+                        f
+                    }
+                })
+                .collect();
+            let mut exact = v.clone();
+            let s = fill(w, h, &mut v, &unknown, order).unwrap();
+            fill_with(w, h, &mut exact, &unknown, order, Stop::Residual(1e-13)).unwrap();
+            let diff = v
+                .iter()
+                .zip(&exact)
+                .zip(&unknown)
+                .filter(|(_, u)| **u)
+                .map(|((a, b), _)| (a - b).abs())
                 .fold(0.0, f64::max);
-            assert!(err < 1e-6, "max error {err} {s:?}");
+            assert!(diff < ERROR_TOLERANCE, "{order:?}: {diff} {s:?}");
         }
     }
 
