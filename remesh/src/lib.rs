@@ -37,6 +37,8 @@ Examples:
   remesh --mesh port.glb --scene scene --masks masks --inpainted inpainted --out out/remeshed.glb
   remesh --mesh city.obj --up z --scene scene --masks masks --inpainted inpainted \\
          --out out/remeshed.glb --merge-distance 0.25 --jobs 8
+  remesh --mesh tiles/tileset.json --scene scene --masks masks --inpainted inpainted \\
+         --out out/remeshed-tiles --chunk-triangles 1000000
 
 Writes the GLB and, next to it, remesh.json (the same report as on stderr). Nothing is
 written when an input is inconsistent: a mesh that is not the one the scene was rendered

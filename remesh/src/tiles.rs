@@ -502,8 +502,16 @@ struct TileInfo {
 }
 
 /// Merges loaded tiles `(info, mesh)` (in level order) as the whole-level merge would
-/// have them: relative to `origin`, images and materials in catalogue order.
-fn merge_in_level_order(tiles: Vec<(&TileInfo, Mesh)>, cat: &Catalogue, origin: [f64; 3]) -> Mesh {
+/// have them: relative to `origin`, images and materials in catalogue order. The tiles'
+/// images have been moved into `store` (catalogue index → image, one copy however many
+/// tiles share it); they are moved out of it with `take`, else copied.
+fn merge_in_level_order(
+    tiles: Vec<(&TileInfo, Mesh)>,
+    store: &mut BTreeMap<usize, Texture>,
+    take: bool,
+    cat: &Catalogue,
+    origin: [f64; 3],
+) -> Mesh {
     let mut used_i = vec![false; cat.images.len()];
     let mut used_m = vec![false; cat.materials.len()];
     for (info, _) in &tiles {
@@ -520,7 +528,6 @@ fn merge_in_level_order(tiles: Vec<(&TileInfo, Mesh)>, cat: &Catalogue, origin: 
             .collect()
     };
     let (ii, mi) = (index(&used_i), index(&used_m));
-    let mut images: Vec<Option<Texture>> = vec![None; used_i.iter().filter(|&&u| u).count()];
     let mut out = Mesh {
         origin,
         ..Default::default()
@@ -538,20 +545,24 @@ fn merge_in_level_order(tiles: Vec<(&TileInfo, Mesh)>, cat: &Catalogue, origin: 
             m
         })
         .collect();
+    out.images = (0..cat.images.len())
+        .filter(|&i| used_i[i])
+        .map(|i| {
+            let t = if take {
+                store.remove(&i)
+            } else {
+                store.get(&i).cloned()
+            };
+            t.expect("every used image is in the store")
+        })
+        .collect();
     for (info, m) in tiles {
         let m = deocclude::tiles::reorigin(m, origin);
-        for (k, t) in m.images.into_iter().enumerate() {
-            images[ii[info.images[k]]].get_or_insert(t);
-        }
         for mut p in m.primitives {
             p.material = p.material.map(|i| mi[info.materials[i]]);
             out.primitives.push(p);
         }
     }
-    out.images = images
-        .into_iter()
-        .map(|t| t.expect("every used image seen"))
-        .collect();
     out
 }
 
@@ -653,14 +664,16 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
             let planned_triangles: usize = loaded.iter().map(|&i| tris[i]).sum();
             let own_boxes: Vec<Box2> = own.iter().map(|&i| boxes[i]).collect();
             // Loaded meshes (level index → mesh) and the own tiles' input figures.
+            // Loaded meshes (level index → mesh, images moved to `store`).
             let mut meshes: BTreeMap<usize, Mesh> = BTreeMap::new();
+            let mut store: BTreeMap<usize, Texture> = BTreeMap::new();
             let mut before: BTreeMap<usize, (usize, usize, usize)> = BTreeMap::new();
             let mesh = loop {
                 for &i in &loaded {
                     if meshes.contains_key(&i) {
                         continue;
                     }
-                    let m = load(infos[i].r)?;
+                    let mut m = load(infos[i].r)?;
                     if own.binary_search(&i).is_ok() {
                         let s = inputs.sampler(m.origin);
                         before.insert(
@@ -672,6 +685,10 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                             ),
                         );
                     }
+                    // Tiles often carry the same textures: keep one copy.
+                    for (k, t) in std::mem::take(&mut m.images).into_iter().enumerate() {
+                        store.entry(infos[i].images[k]).or_insert(t);
+                    }
                     meshes.insert(i, m);
                 }
                 let others: Vec<usize> = (0..infos.len())
@@ -682,6 +699,8 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                     let all = std::mem::take(&mut meshes);
                     break merge_in_level_order(
                         all.into_iter().map(|(i, m)| (&infos[i], m)).collect(),
+                        &mut store,
+                        true,
                         &cat,
                         infos[0].origin,
                     );
@@ -691,6 +710,8 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                         .iter()
                         .map(|(&i, m)| (&infos[i], m.clone()))
                         .collect(),
+                    &mut store,
+                    false,
                     &cat,
                     infos[0].origin,
                 );
@@ -704,7 +725,7 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                 loaded.extend(add.into_iter().map(|j| others[j]));
                 loaded.sort_unstable();
             };
-            drop(meshes);
+            drop((meshes, store));
             lr.tiles_loaded += loaded.len();
             lr.triangles_held_max = lr.triangles_held_max.max(mesh.triangle_count());
             lr.chunk_list.push(ChunkReport {
