@@ -592,22 +592,23 @@ fn run_with(args: &Args) -> Result<Outcome> {
                     {
                         bail!("truth patch {} has a different size", te.id);
                     }
-                    Some((pixels(&trgb), th.data))
+                    Some((trgb, th.data))
                 }
                 None => None,
             };
+            // The images' own buffers, viewed as pixels: no copies per patch in flight.
             let (src, out) = (pixels(&p.rgb), pixels(&rgb));
             let m = metrics::patch_metrics(
                 &entry.id,
                 &metrics::PatchData {
                     w: n,
                     h: n,
-                    src_rgb: &src,
-                    out_rgb: &out,
+                    src_rgb: src,
+                    out_rgb: out,
                     src_h: &p.height.data,
                     out_h: &hm.data,
                     mask: &mask,
-                    truth: truth_px.as_ref().map(|(a, b)| (a.as_slice(), b.as_slice())),
+                    truth: truth_px.as_ref().map(|(a, b)| (pixels(a), b.as_slice())),
                     lo,
                     hi,
                 },
@@ -685,8 +686,8 @@ fn run_with(args: &Args) -> Result<Outcome> {
     })
 }
 
-fn pixels(img: &RgbImage) -> Vec<[u8; 3]> {
-    img.pixels().map(|p| p.0).collect()
+fn pixels(img: &RgbImage) -> &[[u8; 3]] {
+    img.as_raw().as_chunks::<3>().0
 }
 
 /// Means over the patches that have masked pixels (all patches if none has).

@@ -462,6 +462,8 @@ fn batches(
 /// The driver's state between passes.
 struct Driver<'s, S: Source + ?Sized> {
     grid: Grid,
+    /// Every patch's owned rectangle ([`mosaic::owned_rect`]), row-major.
+    owned: Vec<(u64, u64, u64, u64)>,
     runs: Runs,
     comps: Comps,
     cache: Cache<'s, S>,
@@ -482,14 +484,11 @@ impl<S: Source + ?Sized> Driver<'_, S> {
         };
         let g = self.grid;
         let mut rects = vec![];
-        for row in 0..g.rows {
-            for col in 0..g.cols {
-                let (c0, c1, r0, r1) = mosaic::owned_rect(&g, row, col);
-                let (c0, c1) = ((c0 as usize).max(u.x0), (c1 as usize).min(u.x1));
-                let (r0, r1) = ((r0 as usize).max(u.y0), (r1 as usize).min(u.y1));
-                if c0 < c1 && r0 < r1 {
-                    rects.push(((row * g.cols + col) as usize, (c0, c1, r0, r1)));
-                }
+        for (i, &(c0, c1, r0, r1)) in self.owned.iter().enumerate() {
+            let (c0, c1) = ((c0 as usize).max(u.x0), (c1 as usize).min(u.x1));
+            let (r0, r1) = ((r0 as usize).max(u.y0), (r1 as usize).min(u.y1));
+            if c0 < c1 && r0 < r1 {
+                rects.push((i, (c0, c1, r0, r1)));
             }
         }
         let list: Vec<usize> = rects.iter().map(|r| r.0).collect();
@@ -614,6 +613,9 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
     };
     let mut d = Driver {
         grid,
+        owned: (0..count as u32)
+            .map(|i| mosaic::owned_rect(&grid, i / grid.cols, i % grid.cols))
+            .collect(),
         runs,
         comps,
         cache: Cache {
