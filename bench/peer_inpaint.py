@@ -11,7 +11,8 @@ Modes (raw little-endian files, row-major, so the Rust side needs no extra codec
                                               RMSE/MAE against the DTM inside the mask (feet)
 MASK: 1 byte per pixel, nonzero = fill. Each mode prints one JSON line on stdout with the
 seconds spent in the peer call itself. A missing module prints {"skipped": "..."} and exits 0.
-Options: --max-search N (fillnodata, default 200 px), --smoothing N (default 0).
+Options: --max-search N (fillnodata, default 200 px), --smoothing N (default 0),
+--repeat N (fillnodata: run N times on fresh copies, report the fastest; default 1).
 """
 import json
 import sys
@@ -35,6 +36,7 @@ def opt(name, default):
 def main():
     max_search = opt("--max-search", 200)
     smoothing = opt("--smoothing", 0)
+    repeat = max(1, opt("--repeat", 1))
     try:
         import numpy as np
     except ImportError:
@@ -69,10 +71,13 @@ def main():
         except ImportError:
             skip("rasterio is not installed (pip install rasterio)")
         z = np.fromfile(sys.argv[4], dtype="<f4").reshape(h, w)
-        t = time.perf_counter()
-        out = fillnodata(z.copy(), mask=(mask == 0).astype(np.uint8), max_search_distance=max_search,
-                         smoothing_iterations=smoothing)
-        dt = time.perf_counter() - t
+        dt = float("inf")
+        for _ in range(repeat):
+            src, valid = z.copy(), (mask == 0).astype(np.uint8)
+            t = time.perf_counter()
+            out = fillnodata(src, mask=valid, max_search_distance=max_search,
+                             smoothing_iterations=smoothing)
+            dt = min(dt, time.perf_counter() - t)
         out.astype("<f4").tofile(out_path)
         print(json.dumps({"peer": "gdal-fillnodata", "seconds": dt}))
         return

@@ -18,7 +18,14 @@ fn repo() -> PathBuf {
 }
 
 /// Runs a peer mode; returns (seconds, output bytes) or prints why it was skipped.
-fn peer(mode: &str, w: usize, h: usize, input: &[u8], mask: &[bool]) -> Option<(f64, Vec<u8>)> {
+fn peer(
+    mode: &str,
+    extra: &[&str],
+    w: usize,
+    h: usize,
+    input: &[u8],
+    mask: &[bool],
+) -> Option<(f64, Vec<u8>)> {
     let py = std::env::var("DEOCCLUDE_PYTHON").unwrap_or_else(|_| "python3".into());
     let dir = tempfile::tempdir().ok()?;
     let (ip, mp, op) = (
@@ -28,10 +35,19 @@ fn peer(mode: &str, w: usize, h: usize, input: &[u8], mask: &[bool]) -> Option<(
     );
     std::fs::write(&ip, input).ok()?;
     std::fs::write(&mp, mask.iter().map(|&b| b as u8).collect::<Vec<u8>>()).ok()?;
+    // INPAINT_BENCH_KEEP=DIR keeps the peer's inputs (e.g. to count its instructions
+    // under callgrind on a loaded machine).
+    if let Ok(keep) = std::env::var("INPAINT_BENCH_KEEP") {
+        let keep = Path::new(&keep);
+        std::fs::create_dir_all(keep).ok()?;
+        std::fs::copy(&ip, keep.join(format!("{mode}.in"))).ok()?;
+        std::fs::copy(&mp, keep.join(format!("{mode}.mask"))).ok()?;
+    }
     let out = match Command::new(&py)
         .arg(repo().join("bench/peer_inpaint.py"))
         .args([mode, &w.to_string(), &h.to_string()])
         .args([&ip, &mp, &op])
+        .args(extra)
         .output()
     {
         Ok(o) => o,
@@ -199,6 +215,18 @@ fn bench_height(n: usize, mask: &[bool]) {
         }
         (s / c as f64).sqrt()
     };
+    // The machine may be shared: every timing is the best of `repeat` runs, ours and the
+    // peer's alike.
+    let repeat: usize = std::env::var("INPAINT_BENCH_REPEAT")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3)
+        .max(1);
+    let threads = rayon::current_num_threads();
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let mut ours_h = Vec::new();
     let sel = std::env::var("INPAINT_BENCH_HEIGHT").unwrap_or_default();
     for method in [HeightMethod::Harmonic, HeightMethod::Biharmonic] {
@@ -206,49 +234,75 @@ fn bench_height(n: usize, mask: &[bool]) {
         if !sel.is_empty() && !sel.split(',').any(|m| m == name) {
             continue;
         }
-        let mut m = Mosaic {
-            w: n,
-            h: n,
-            rgb: vec![[0; 3]; n * n],
-            height: input.clone(),
-            mask: mask.to_vec(),
-        };
         let opts = fill::Options {
             height: method,
             do_color: false,
             ..Default::default()
         };
-        let t = Instant::now();
-        let st = fill::inpaint_mosaic(&mut m, &opts).unwrap();
-        let dt = t.elapsed().as_secs_f64();
+        let run = || {
+            let mut m = Mosaic {
+                w: n,
+                h: n,
+                rgb: vec![[0; 3]; n * n],
+                height: input.clone(),
+                mask: mask.to_vec(),
+            };
+            let t = Instant::now();
+            let st = fill::inpaint_mosaic(&mut m, &opts).unwrap();
+            (t.elapsed().as_secs_f64(), st, m.height)
+        };
+        let best = |runs: Vec<(f64, fill::FillStats, Vec<f32>)>| {
+            runs.into_iter().min_by(|a, b| a.0.total_cmp(&b.0)).unwrap()
+        };
+        let (dt, st, height) = best((0..repeat).map(|_| run()).collect());
+        let (dt1, _, height1) = one.install(|| best((0..repeat).map(|_| run()).collect()));
+        let same = height
+            .iter()
+            .zip(&height1)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        let e = rmse(&height);
         println!(
-            "  {method:?}: {dt:.3} s, RMSE {:.4} m ({} components, max {} CG iterations)",
-            rmse(&m.height),
+            "  {method:?}: {dt:.3} s with {threads} threads, {dt1:.3} s with 1 (best of {repeat}), \
+             RMSE {e:.4} m ({} components, max {} CG iterations; {threads}- and 1-thread \
+             outputs {})",
             st.components,
-            st.solver_iterations_max
+            st.solver_iterations_max,
+            if same { "bit-identical" } else { "DIFFER" }
         );
-        ours_h.push((method, dt, rmse(&m.height)));
+        ours_h.push((method, dt, dt1, e));
     }
     let bytes: Vec<u8> = input.iter().flat_map(|v| v.to_le_bytes()).collect();
-    if let Some((dt, out)) = peer("fillnodata", n, n, &bytes, mask) {
+    let rep = repeat.to_string();
+    if let Some((dt, out)) = peer("fillnodata", &["--repeat", &rep], n, n, &bytes, mask) {
         let h: Vec<f32> = out
             .chunks(4)
             .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
             .collect();
         let r = rmse(&h);
-        println!("  GDAL FillNodata: {dt:.3} s, RMSE {r:.4} m");
-        for (method, t, e) in &ours_h {
-            println!(
-                "  => {} is {:.2}× GDAL's speed at {:.2}× its RMSE{}",
-                format!("{method:?}").to_lowercase(),
-                dt / t,
-                e / r,
-                match (*method == HeightMethod::default(), dt / t >= 2.0 && e < &r) {
-                    (true, true) => " (default; target ≥ 2× faster at lower RMSE: met)",
-                    (true, false) => " (default; target ≥ 2× faster at lower RMSE: not met)",
-                    (false, true) => " (target ≥ 2× faster at lower RMSE: met)",
-                    (false, false) => " (target ≥ 2× faster at lower RMSE: not met)",
+        println!("  GDAL FillNodata (1 thread): {dt:.3} s (best of {repeat}), RMSE {r:.4} m");
+        for (method, t, t1, e) in &ours_h {
+            let verdict = |t: f64| {
+                if dt / t >= 2.0 && *e < r {
+                    "met"
+                } else {
+                    "not met"
                 }
+            };
+            println!(
+                "  => {}{} is {:.2}× GDAL's speed with {threads} threads ({:.2}× with 1) at \
+                 {:.2}× its RMSE; target ≥ 2× faster at lower RMSE: {} with {threads} \
+                 threads, {} with 1",
+                format!("{method:?}").to_lowercase(),
+                if *method == HeightMethod::default() {
+                    " (default)"
+                } else {
+                    ""
+                },
+                dt / t,
+                dt / t1,
+                e / r,
+                verdict(*t),
+                verdict(*t1),
             );
         }
     }
@@ -288,7 +342,7 @@ fn bench_color(n: usize, mask: &[bool]) {
         ("telea", "OpenCV Telea"),
         ("patchmatch", "PyPatchMatch 7×7"),
     ] {
-        if let Some((dt, out)) = peer(mode, n, n, &masked_rgb, mask) {
+        if let Some((dt, out)) = peer(mode, &[], n, n, &masked_rgb, mask) {
             let img: Vec<[u8; 3]> = out.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
             let (p, t) = score(&img);
             println!("  {name}: {dt:.2} s, PSNR {p:.2} dB, texture ratio {t:.3}");

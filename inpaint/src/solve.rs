@@ -726,6 +726,8 @@ struct GridLevel {
     scratch: Vec<f64>,
     rhs: Vec<f64>,
     sol: Vec<f64>,
+    /// Fine rows × coarse columns, for the separable transfers to the next level.
+    transfer: Vec<f64>,
 }
 
 /// Sum of the four neighbours of every index of `span`, written densely from 0.
@@ -810,6 +812,7 @@ impl GridLevel {
             scratch: vec![0.0; len],
             rhs: vec![0.0; len],
             sol: vec![0.0; len],
+            transfer: Vec::new(),
         }
     }
 
@@ -914,25 +917,37 @@ impl GridLevel {
         for i in span.clone() {
             dir[i] = self.inv_diag[i] * res[i] / theta;
         }
+        let (a, n) = (span.start, span.len());
         for k in 0..degree {
-            for i in span.clone() {
-                z[i] += dir[i];
-            }
             let last = k + 1 == degree;
             if last && !want_res {
+                for (zi, &di) in z[a..a + n].iter_mut().zip(&dir[a..a + n]) {
+                    *zi += di;
+                }
                 break;
             }
             self.apply(&dir, &mut tmp, &mut scratch);
-            for i in span.clone() {
-                res[i] -= tmp[i];
-            }
-            if !last {
+            // z += dir, res −= A dir and the next direction in one pass.
+            let (c1, c2) = if last {
+                (1.0, 0.0)
+            } else {
                 let rho_new = 1.0 / (2.0 * sigma - rho);
-                let (c1, c2) = (rho_new * rho, 2.0 * rho_new / delta);
-                for i in span.clone() {
-                    dir[i] = c1 * dir[i] + c2 * self.inv_diag[i] * res[i];
-                }
+                let c = (rho_new * rho, 2.0 * rho_new / delta);
                 rho = rho_new;
+                c
+            };
+            for ((((zi, di), ri), &ti), &inv) in z[a..a + n]
+                .iter_mut()
+                .zip(&mut dir[a..a + n])
+                .zip(&mut res[a..a + n])
+                .zip(&tmp[a..a + n])
+                .zip(&self.inv_diag[a..a + n])
+            {
+                *zi += *di;
+                *ri -= ti;
+                if !last {
+                    *di = c1 * *di + c2 * inv * *ri;
+                }
             }
         }
         self.res = res;
@@ -945,16 +960,14 @@ impl GridLevel {
 /// Row `c` of a stencil (25 coefficients by offset) times `x` around pixel i.
 #[inline(always)]
 fn stencil_row(c: &[f64], x: &[f64], i: usize, stride: usize) -> f64 {
-    let mut s = 0.0;
-    for dy in 0..5 {
+    // Five independent row sums: no 25-long chain of dependent additions.
+    let mut s = [0.0f64; 5];
+    for (dy, sd) in s.iter_mut().enumerate() {
         let b = i + dy * stride - 2 * stride - 2;
-        s += c[5 * dy..5 * dy + 5]
-            .iter()
-            .zip(&x[b..b + 5])
-            .map(|(a, b)| a * b)
-            .sum::<f64>();
+        let (cr, xr) = (&c[5 * dy..5 * dy + 5], &x[b..b + 5]);
+        *sd = (cr[0] * xr[0] + cr[1] * xr[1]) + (cr[2] * xr[2] + cr[3] * xr[3]) + cr[4] * xr[4];
     }
-    s
+    (s[0] + s[1]) + (s[2] + s[3]) + s[4]
 }
 
 /// Fine pixel → its coarse bilinear parents: (coarse x, weight) pairs in x (same in y).
@@ -967,24 +980,36 @@ fn parents(x: isize) -> [(isize, f64); 2] {
     [(p, 0.75), (nb, 0.25)]
 }
 
-/// rc = Pᵀ r (bilinear restriction), zero off the coarse unknowns.
-fn restrict(f: &GridLevel, r: &[f64], c: &GridLevel, rc: &mut [f64]) {
-    rc.fill(0.0);
+/// rc = Pᵀ r (bilinear restriction), zero off the coarse unknowns. P is a tensor product
+/// (weights 3/4 and 1/4 in x and in y), so the restriction runs in x into `t` (fine rows,
+/// coarse columns) and then in y, row by row.
+fn restrict(f: &GridLevel, r: &[f64], c: &GridLevel, rc: &mut [f64], t: &mut [f64]) {
     let (fl, cl) = (f.lat, c.lat);
+    let cs = cl.stride;
     for y in 0..fl.h {
-        let py = parents(y as isize);
-        let row = fl.at(0, y);
-        for x in 0..fl.w {
-            let v = r[row + x];
-            if v == 0.0 {
-                continue;
-            }
-            let px = parents(x as isize);
-            for &(cy, wy) in &py {
-                for &(cx, wx) in &px {
-                    rc[cl.at_i(cx, cy)] += wx * wy * v;
-                }
-            }
+        let row = &r[fl.at(0, y)..fl.at(0, y) + fl.w];
+        let tr = &mut t[y * cs..y * cs + cs];
+        tr.fill(0.0);
+        // Fine pixels 2X and 2X + 1 share the parent X; 2X also feeds X − 1, 2X + 1 feeds
+        // X + 1.
+        for (k, pair) in row.chunks(2).enumerate() {
+            let cx = k + PAD;
+            let (v0, v1) = (pair[0], pair.get(1).copied().unwrap_or(0.0));
+            tr[cx - 1] += 0.25 * v0;
+            tr[cx] += 0.75 * (v0 + v1);
+            tr[cx + 1] += 0.25 * v1;
+        }
+    }
+    rc.fill(0.0);
+    for y in 0..fl.h {
+        let cy = y / 2 + PAD;
+        let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
+        let tr = &t[y * cs..y * cs + cs];
+        for (a, &v) in rc[cy * cs..cy * cs + cs].iter_mut().zip(tr) {
+            *a += 0.75 * v;
+        }
+        for (a, &v) in rc[nb * cs..nb * cs + cs].iter_mut().zip(tr) {
+            *a += 0.25 * v;
         }
     }
     for (a, &u) in rc.iter_mut().zip(&c.unk) {
@@ -992,35 +1017,42 @@ fn restrict(f: &GridLevel, r: &[f64], c: &GridLevel, rc: &mut [f64]) {
     }
 }
 
-/// z += P zc on the fine unknowns (zc is zero off the coarse unknowns).
-fn prolong_add(f: &GridLevel, c: &GridLevel, zc: &[f64], z: &mut [f64]) {
+/// z += P zc on the fine unknowns (zc is zero off the coarse unknowns): in y into `t`,
+/// then in x.
+fn prolong_add(f: &GridLevel, c: &GridLevel, zc: &[f64], z: &mut [f64], t: &mut [f64]) {
     let (fl, cl) = (f.lat, c.lat);
+    let cs = cl.stride;
     for y in 0..fl.h {
-        let [(y0, _), (y1, _)] = parents(y as isize);
-        let row = fl.at(0, y);
-        for x in 0..fl.w {
-            let i = row + x;
-            if f.unk[i] == 0.0 {
-                continue;
+        let cy = y / 2 + PAD;
+        let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
+        let (a, b) = (&zc[cy * cs..cy * cs + cs], &zc[nb * cs..nb * cs + cs]);
+        for ((ti, &a), &b) in t[y * cs..y * cs + cs].iter_mut().zip(a).zip(b) {
+            *ti = 0.75 * a + 0.25 * b;
+        }
+    }
+    for y in 0..fl.h {
+        let tr = &t[y * cs..y * cs + cs];
+        let i0 = fl.at(0, y);
+        let (zr, ur) = (&mut z[i0..i0 + fl.w], &f.unk[i0..i0 + fl.w]);
+        for (k, (zp, up)) in zr.chunks_mut(2).zip(ur.chunks(2)).enumerate() {
+            let cx = k + PAD;
+            zp[0] += up[0] * (0.75 * tr[cx] + 0.25 * tr[cx - 1]);
+            if zp.len() > 1 {
+                zp[1] += up[1] * (0.75 * tr[cx] + 0.25 * tr[cx + 1]);
             }
-            let [(x0, _), (x1, _)] = parents(x as isize);
-            z[i] += 0.5625 * zc[cl.at_i(x0, y0)]
-                + 0.1875 * (zc[cl.at_i(x1, y0)] + zc[cl.at_i(x0, y1)])
-                + 0.0625 * zc[cl.at_i(x1, y1)];
         }
     }
 }
 
 /// Accumulates Σ_rows (Pᵀ r)(Pᵀ r)ᵀ into a 25-point stencil grid, for a fine operator
 /// given as a sum of squares of sparse rows r (P bilinear, or the identity).
-struct SquareSum<'a> {
+struct SquareSum {
     lat: Lattice,
-    unk: &'a [f64],
     bilinear: bool,
     coef: Vec<f64>,
 }
 
-impl SquareSum<'_> {
+impl SquareSum {
     /// One row anchored at fine pixel (ax, ay), entries (fine x, fine y, coefficient):
     /// every entry lies within ±1 of the anchor.
     fn add(&mut self, ax: isize, ay: isize, entries: &[(isize, isize, f64)]) {
@@ -1032,13 +1064,14 @@ impl SquareSum<'_> {
         let mut b = [0.0f64; 9];
         for &(fx, fy, c) in entries {
             if self.bilinear {
-                for (cy, wy) in parents(fy) {
-                    for (cx, wx) in parents(fx) {
-                        if self.unk[self.lat.at_i(cx, cy)] != 0.0 {
-                            b[((cy - cy0 + 1) * 3 + cx - cx0 + 1) as usize] += c * wx * wy;
-                        }
-                    }
-                }
+                let [(y0, _), (y1, _)] = parents(fy);
+                let [(x0, _), (x1, _)] = parents(fx);
+                let (r0, r1) = ((y0 - cy0 + 1) * 3, (y1 - cy0 + 1) * 3);
+                let (c0, c1) = (x0 - cx0 + 1, x1 - cx0 + 1);
+                b[(r0 + c0) as usize] += 0.5625 * c;
+                b[(r0 + c1) as usize] += 0.1875 * c;
+                b[(r1 + c0) as usize] += 0.1875 * c;
+                b[(r1 + c1) as usize] += 0.0625 * c;
             } else {
                 b[((fy - cy0 + 1) * 3 + fx - cx0 + 1) as usize] += c;
             }
@@ -1067,7 +1100,6 @@ impl SquareSum<'_> {
 fn fine_square_sum(f: &GridLevel, lat: Lattice, unk: &[f64], bilinear: bool) -> Vec<f64> {
     let mut acc = SquareSum {
         lat,
-        unk,
         bilinear,
         coef: vec![0.0; NOFF * lat.len],
     };
@@ -1134,7 +1166,9 @@ fn fine_square_sum(f: &GridLevel, lat: Lattice, unk: &[f64], bilinear: bool) -> 
         }
         GridOp::Stencil { .. } => unreachable!("a stencil level is projected by galerkin_stencil"),
     }
-    acc.coef
+    let mut coef = acc.coef;
+    mask_columns(&mut coef, lat, unk);
+    coef
 }
 
 /// Pᵀ A P for a stencil level A and bilinear P onto (`lat`, `unk`). A couples pixels at
@@ -1154,18 +1188,24 @@ fn galerkin_stencil(f: &GridLevel, lat: Lattice, unk: &[f64]) -> Vec<f64> {
             }
             let (xi, yi) = (x as isize, y as isize);
             let (px, py) = (xi.div_euclid(2), yi.div_euclid(2));
+            // Row i of A P, by coarse offset from i's parent. Coarse pixels that are not
+            // unknown are masked out of the result afterwards (`mask_columns`).
             let mut ap = [0.0f64; NOFF];
-            for (o, &a) in coef[NOFF * i..NOFF * i + NOFF].iter().enumerate() {
-                if a == 0.0 {
-                    continue;
-                }
-                let (jx, jy) = (xi + (o % 5) as isize - 2, yi + (o / 5) as isize - 2);
-                for (cy, wy) in parents(jy) {
-                    for (cx, wx) in parents(jx) {
-                        if unk[lat.at_i(cx, cy)] != 0.0 {
-                            ap[((cy - py + 2) * 5 + cx - px + 2) as usize] += a * wx * wy;
-                        }
+            let row = &coef[NOFF * i..NOFF * i + NOFF];
+            for dy in 0..5 {
+                let [(cy0, _), (cy1, _)] = parents(yi + dy as isize - 2);
+                let (oy0, oy1) = ((cy0 - py + 2) * 5, (cy1 - py + 2) * 5);
+                for dx in 0..5 {
+                    let a = row[dy * 5 + dx];
+                    if a == 0.0 {
+                        continue;
                     }
+                    let [(cx0, _), (cx1, _)] = parents(xi + dx as isize - 2);
+                    let (ox0, ox1) = (cx0 - px + 2, cx1 - px + 2);
+                    ap[(oy0 + ox0) as usize] += 0.5625 * a;
+                    ap[(oy0 + ox1) as usize] += 0.1875 * a;
+                    ap[(oy1 + ox0) as usize] += 0.1875 * a;
+                    ap[(oy1 + ox1) as usize] += 0.0625 * a;
                 }
             }
             for (cy, wy) in parents(yi) {
@@ -1188,7 +1228,23 @@ fn galerkin_stencil(f: &GridLevel, lat: Lattice, unk: &[f64]) -> Vec<f64> {
             }
         }
     }
+    mask_columns(&mut out, lat, unk);
     out
+}
+
+/// Zeroes the coefficients of a stencil grid that couple to pixels that are not unknown
+/// (the masked prolongation, applied after accumulating with the plain one).
+fn mask_columns(coef: &mut [f64], lat: Lattice, unk: &[f64]) {
+    for i in lat.span() {
+        if unk[i] == 0.0 {
+            continue;
+        }
+        for (o, c) in coef[NOFF * i..NOFF * i + NOFF].iter_mut().enumerate() {
+            if unk[(i as isize + lat.off(o)) as usize] == 0.0 {
+                *c = 0.0;
+            }
+        }
+    }
 }
 
 /// Dense Cholesky factor of a level's operator, with the lattice index of each unknown.
@@ -1273,6 +1329,8 @@ impl GridMg {
                 .map(|i| i as u32)
                 .collect();
             let smoothing = f.smoothing;
+            let fh = f.lat.h;
+            levels.last_mut().expect("one level").transfer = vec![0.0; fh * lat.stride];
             levels.push(GridLevel::new(
                 lat,
                 unk,
@@ -1296,13 +1354,34 @@ impl GridMg {
         let c = &mut rest[0];
         let mut rc = std::mem::take(&mut c.rhs);
         let mut zc = std::mem::take(&mut c.sol);
-        restrict(lev, &lev.res, c, &mut rc);
+        let mut t = std::mem::take(&mut lev.transfer);
+        restrict(lev, &lev.res, c, &mut rc, &mut t);
         Self::cycle(rest, coarsest, &rc, &mut zc);
-        prolong_add(lev, &rest[0], &zc, z);
+        prolong_add(lev, &rest[0], &zc, z, &mut t);
+        lev.transfer = t;
         rest[0].rhs = rc;
         rest[0].sol = zc;
         lev.smooth(r, z, false, false);
     }
+}
+
+/// Dot product in eight interleaved partial sums (vectorisable; a fixed order, so the
+/// same on every run).
+fn dot8(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
 /// Preconditioned conjugate gradients on the fine level of `mg`, from x = 0.
@@ -1314,7 +1393,7 @@ fn pcg_grid(
 ) -> Result<SolveStats, SolveError> {
     let lat = mg.levels[0].lat;
     let span = lat.span();
-    let dotg = |a: &[f64], b: &[f64]| dot(&a[span.clone()], &b[span.clone()]);
+    let dotg = |a: &[f64], b: &[f64]| dot8(&a[span.clone()], &b[span.clone()]);
     let bnorm = dotg(b, b).sqrt();
     x.fill(0.0);
     if bnorm == 0.0 {
