@@ -15,7 +15,9 @@
 //! azimuth ([`estimate_sun`]); the elevation is the median over objects of what the tips
 //! of their shadows say, seen along rays through each object ([`ray_elevation`]). Each
 //! mask is then extended over the dark pixels attached to it inside its swept shadow
-//! volume ([`extend_shadow`]).
+//! volume ([`extend_shadow`]): the part of the ground that a sun ray grazing one of its
+//! columns' tops still reaches, where the search may step over lit strips up to 0.25 m
+//! wide (painted lines stay brighter than the threshold even in shadow).
 
 use crate::region::Region;
 use deocclude::raster::HeightMap;
@@ -173,33 +175,74 @@ fn reference_luma(r: &Region, search: &Region, ctx: &ShadowCtx<'_>, tol: f32) ->
     Some(*kth)
 }
 
-/// Dark ground pixels 8-connected to `r` inside `search` (a padded copy of `r`), allowed
-/// by `allow`.
-fn attached_dark(
+/// Widest lit strip inside a cast shadow that is still taken as part of it, metres.
+const SHADOW_GAP_M: f64 = 0.25;
+
+/// Dark ground pixels inside `swept` reachable from `r` through 8-neighbours, where up to
+/// `gap` consecutive steps may cross pixels that are not dark (but still inside `swept`
+/// and on no detected object); only the dark ground pixels are returned.
+fn attached_dark_bridged(
     r: &Region,
     search: &Region,
     ctx: &ShadowCtx<'_>,
     thr: f32,
     tol: f32,
-    allow: impl Fn(i32, i32) -> bool,
+    swept: &Region,
+    gap: i32,
 ) -> Region {
     let mut out = Region::new(search.x0, search.y0, search.w, search.h);
-    let mut q: VecDeque<(i32, i32)> = r.pixels().collect();
-    let (bx0, by0, bx1, by1) = (out.x0, out.y0, out.x0 + out.w as i32, out.y0 + out.h as i32);
-    let inside = |x: i32, y: i32| x >= bx0 && y >= by0 && x < bx1 && y < by1;
-    while let Some((x, y)) = q.pop_front() {
+    // Most bridge steps left on arrival at each pixel of the search box (-1 = not reached).
+    let mut best = vec![-1i32; search.w as usize * search.h as usize];
+    let at =
+        |x: i32, y: i32| (y - search.y0) as usize * search.w as usize + (x - search.x0) as usize;
+    let mut q: VecDeque<(i32, i32, i32)> = r.pixels().map(|(x, y)| (x, y, gap)).collect();
+    let (bx0, by0) = (search.x0, search.y0);
+    let (bx1, by1) = (bx0 + search.w as i32, by0 + search.h as i32);
+    while let Some((x, y, g)) = q.pop_front() {
         for (dx, dy) in N8 {
             let (nx, ny) = (x + dx, y + dy);
-            if !inside(nx, ny) || out.contains(nx, ny) || r.contains(nx, ny) {
+            if nx < bx0 || ny < by0 || nx >= bx1 || ny >= by1 {
                 continue;
             }
-            if ctx.lum[ctx.idx(nx, ny)] < thr && ctx.is_ground(nx, ny, tol) && allow(nx, ny) {
-                out.set(nx, ny, true);
-                q.push_back((nx, ny));
+            if r.contains(nx, ny) || !swept.contains(nx, ny) || ctx.objects[ctx.idx(nx, ny)] {
+                continue;
             }
+            let dark = ctx.lum[ctx.idx(nx, ny)] < thr && ctx.is_ground(nx, ny, tol);
+            let ng = if dark { gap } else { g - 1 };
+            if ng < 0 || ng <= best[at(nx, ny)] {
+                continue;
+            }
+            best[at(nx, ny)] = ng;
+            if dark {
+                out.set(nx, ny, true);
+            }
+            q.push_back((nx, ny, ng));
         }
     }
     out
+}
+
+/// Adds to `sh` the pixels of `swept` (off `r` and every detected object) that have shadow
+/// on both sides within `gap` pixels along its row or column: the shadowed parts of lit
+/// strips that [`attached_dark_bridged`] stepped over. (Diagonals too added false area on
+/// the test port for no coverage.)
+fn close_strips(sh: &mut Region, r: &Region, swept: &Region, ctx: &ShadowCtx<'_>, gap: i32) {
+    let mut add = vec![];
+    for (x, y) in swept.pixels() {
+        if sh.contains(x, y) || r.contains(x, y) || ctx.objects[ctx.idx(x, y)] {
+            continue;
+        }
+        let side = |dx: i32, dy: i32| (1..=gap).any(|k| sh.contains(x + k * dx, y + k * dy));
+        if [(1, 0), (0, 1)]
+            .iter()
+            .any(|&(dx, dy)| side(dx, dy) && side(-dx, -dy))
+        {
+            add.push((x, y));
+        }
+    }
+    for (x, y) in add {
+        sh.set(x, y, true);
+    }
 }
 
 /// What one object says about the sun.
@@ -570,6 +613,7 @@ pub fn extend_shadow(
         }
         let reach = (z / tan).min(p.max_length_m) / ctx.gsd * 1.05 + 1.0;
         let steps = (reach * 2.0).ceil() as i32;
+        let top = ctx.height.data[i] as f64;
         for k in 1..=steps {
             let t = k as f64 * 0.5;
             let px = (x as f64 + sx * t).round() as i32;
@@ -581,14 +625,27 @@ pub fn extend_shadow(
             {
                 break;
             }
+            // The sun ray grazing this column's top is `t · gsd · tan` lower here; a
+            // surface above it is lit by it. A vessel measured from the water casts a
+            // shorter shadow on a quay 2 m up than `z / tan`: without this test its sweep
+            // ran across the road behind the quay, whose dark asphalt then read as shadow.
+            let ray = top - (t - 1.0).max(0.0) * ctx.gsd * tan / 1.05;
+            let s = ctx.height.data[py as usize * w + px as usize];
+            if s.is_finite() && s as f64 > ray + p.tol as f64 {
+                continue;
+            }
             if !core.contains(px, py) {
                 swept.set(px, py, true);
             }
         }
     }
-    let mut sh = attached_dark(r, &search, ctx, p.dark * refl, p.tol, |x, y| {
-        swept.contains(x, y)
-    });
+    // Lit strips narrower than `gap` (a painted line, a kerb's bright edge) cross many
+    // shadows and stay above the darkness threshold even when shadowed: the search steps
+    // over them, and they are closed afterwards. Without this the shadow ended at the
+    // first parking line, and an inpainter then copied the rest into every hole.
+    let gap = ((SHADOW_GAP_M / ctx.gsd).round() as i32).max(1);
+    let mut sh = attached_dark_bridged(r, &search, ctx, p.dark * refl, p.tol, &swept, gap);
+    close_strips(&mut sh, r, &swept, ctx, gap);
     // The grown rim (drape ramp) is not ground, but its shadowed part belongs to the shadow
     // layer too: dark rim pixels inside the sweep.
     for (x, y) in r.pixels() {

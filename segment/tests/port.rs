@@ -233,6 +233,7 @@ fn port_scene_height_backend_grow_and_shadows() {
         sun.azimuth_deg, sun.elevation_deg, truth_sun.azimuth_deg, truth_sun.elevation_deg
     );
     assert!(d.abs() <= 10.0, "azimuth error {d}");
-    assert!(cover >= 0.8, "coverage {cover}");
+    // 0.807 before the search stepped over shadowed painted lines (0.878 with it).
+    assert!(cover >= 0.86, "coverage {cover}");
     assert!(false_area < 0.05, "false area {false_area}");
 }
