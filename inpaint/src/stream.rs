@@ -75,6 +75,8 @@ pub struct StreamStats {
     /// Colour fills whose context widened past their batch's crop.
     pub widened: usize,
     pub largest_crop_px: usize,
+    /// The most window pixels filled at once (a wave of [`in_waves`]).
+    pub max_fill_px: usize,
     /// Patches decoded (colour + height), cache hits, and the most held at once.
     pub decodes: usize,
     pub cache_hits: usize,
@@ -459,6 +461,40 @@ fn batches(
     out
 }
 
+/// Runs `f` on every item of a batch, in parallel but in waves whose windows together
+/// span at most `budget` pixels (an item over it alone), largest first: the fills'
+/// working sets (PatchMatch's ~250 bytes per window pixel) in flight at once are then
+/// bounded by the budget too. Results in item order.
+fn in_waves<T: Send>(
+    items: &[(u32, Window)],
+    budget: usize,
+    stats: &mut StreamStats,
+    f: impl Fn(usize) -> T + Sync,
+) -> Vec<T> {
+    let mut order: Vec<usize> = (0..items.len()).collect();
+    order.sort_by_key(|&i| (std::cmp::Reverse(items[i].1.area()), i));
+    let mut out: Vec<Option<T>> = (0..items.len()).map(|_| None).collect();
+    let mut at = 0;
+    while at < order.len() {
+        let mut end = at + 1;
+        let mut sum = items[order[at]].1.area();
+        while end < order.len() && sum + items[order[end]].1.area() <= budget {
+            sum += items[order[end]].1.area();
+            end += 1;
+        }
+        stats.max_fill_px = stats.max_fill_px.max(sum);
+        let wave = &order[at..end];
+        let got: Vec<T> = wave.par_iter().map(|&i| f(i)).collect();
+        for (&i, r) in wave.iter().zip(got) {
+            out[i] = Some(r);
+        }
+        at = end;
+    }
+    out.into_iter()
+        .map(|r| r.expect("every item ran"))
+        .collect()
+}
+
 /// The driver's state between passes.
 struct Driver<'s, S: Source + ?Sized> {
     grid: Grid,
@@ -668,14 +704,12 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
                 gw,
                 gh,
             };
-            let res: Vec<_> = comps
-                .par_iter()
-                .map(|(k, c)| {
-                    let r = fill::fill_height(&crop, &labels, *k, c, opts);
-                    tick();
-                    r
-                })
-                .collect();
+            let res = in_waves(&list, budget.window_px, &mut d.cache.stats, |i| {
+                let (k, c) = &comps[i];
+                let r = fill::fill_height(&crop, &labels, *k, c, opts);
+                tick();
+                r
+            });
             for ((k, _), r) in comps.iter().zip(res) {
                 match r {
                     Ok((v, it)) => {
@@ -720,17 +754,16 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
                     gw,
                     gh,
                 };
-                let res: Vec<_> = list
-                    .par_iter()
-                    .map(|&(k, _)| {
-                        let c = d.comps.component(k as usize, &d.runs, gw);
-                        let r = fill::fill_color(&crop, &c, opts, margin_of[&k]);
-                        if first {
-                            tick();
-                        }
-                        r
-                    })
-                    .collect();
+                let (runs, comps) = (&d.runs, &d.comps);
+                let res = in_waves(&list, budget.window_px, &mut d.cache.stats, |i| {
+                    let k = list[i].0;
+                    let c = comps.component(k as usize, runs, gw);
+                    let r = fill::fill_color(&crop, &c, opts, margin_of[&k]);
+                    if first {
+                        tick();
+                    }
+                    r
+                });
                 for ((k, _), r) in list.iter().zip(res) {
                     match r {
                         Ok(ColorFill::Filled(v)) => rgbs[*k as usize] = v,
@@ -1002,6 +1035,11 @@ mod tests {
             }
             assert!(foreign > 20, "{foreign}");
             assert!(ss.max_held <= cache_patches, "{ss:?}");
+            // Windows filled at once: within the budget, or one component over it alone.
+            assert!(
+                ss.max_fill_px <= window_px.max(ss.largest_crop_px),
+                "{ss:?}"
+            );
             batches_seen.push(ss);
         }
         let (tiny, all) = (batches_seen[0], batches_seen[2]);

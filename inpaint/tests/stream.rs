@@ -152,6 +152,10 @@ fn streamed_outputs_are_byte_identical_under_a_tiny_budget() {
     assert_eq!((ds.height_batches, ds.color_batches), (1, 1));
     assert!(ts.height_batches >= 5 && ts.over_budget > 0, "{ts:?}");
     assert_eq!(ts.max_held, 1, "{ts:?}");
+    assert!(
+        ts.max_fill_px <= 900 || ts.max_fill_px <= ts.largest_crop_px,
+        "{ts:?}"
+    );
     assert!(ds.max_held <= 4, "{ds:?}");
     assert!(ts.decodes > ds.decodes, "{ts:?} vs {ds:?}");
 
