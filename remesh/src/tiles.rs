@@ -1089,3 +1089,46 @@ fn prune(out: &Mesh, mut prims: Vec<Primitive>, pmap: &[Option<usize>]) -> Mesh 
     }
     mesh
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 4 × 4 grid of 10 × 10 m tile footprints sharing their borders.
+    fn grid() -> Vec<Box2> {
+        (0..16)
+            .map(|i| {
+                let (x, y) = ((i % 4) as f64 * 10.0, (i / 4) as f64 * 10.0);
+                [x, y, x + 10.0, y + 10.0]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn chunks_cover_every_tile_once_within_the_budget() {
+        let boxes = grid();
+        let tris = vec![100; 16];
+        let w = halo_width(0.4);
+        // Touching tiles are neighbours; a corner has 3, an inner tile 8.
+        assert_eq!(halo(&[0], &boxes, w), vec![1, 4, 5]);
+        assert_eq!(halo(&[5], &boxes, w).len(), 8);
+        assert_eq!(
+            plan_chunks(&boxes, &tris, 10_000, w),
+            vec![(0..16).collect::<Vec<_>>()]
+        );
+        assert_eq!(plan_chunks(&boxes, &tris, 1, w).len(), 16);
+        for budget in [900, 1200, 1500] {
+            let chunks = plan_chunks(&boxes, &tris, budget, w);
+            let mut seen: Vec<usize> = chunks.iter().flatten().copied().collect();
+            seen.sort_unstable();
+            assert_eq!(seen, (0..16).collect::<Vec<_>>(), "budget {budget}");
+            for c in &chunks {
+                let held: usize = c.iter().chain(&halo(c, &boxes, w)).map(|&i| tris[i]).sum();
+                assert!(held <= budget || c.len() == 1, "{c:?}: {held} > {budget}");
+            }
+            assert!(chunks.len() > 1 && chunks.len() < 16, "budget {budget}");
+        }
+        assert_eq!(box_distance(&boxes[0], &boxes[2]), 10.0);
+        assert_eq!(box_distance(&boxes[0], &boxes[5]), 0.0);
+    }
+}
