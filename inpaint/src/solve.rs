@@ -901,6 +901,7 @@ impl GridLevel {
         let theta = 0.5 * (lmax + lmin);
         let delta = 0.5 * (lmax - lmin);
         let sigma = theta / delta;
+        let inv_theta = 1.0 / theta;
         let mut rho = 1.0 / sigma;
         let mut res = std::mem::take(&mut self.res);
         let mut dir = std::mem::take(&mut self.dir);
@@ -915,7 +916,7 @@ impl GridLevel {
             }
         }
         for i in span.clone() {
-            dir[i] = self.inv_diag[i] * res[i] / theta;
+            dir[i] = self.inv_diag[i] * res[i] * inv_theta;
         }
         let (a, n) = (span.start, span.len());
         for k in 0..degree {
@@ -1216,13 +1217,23 @@ fn galerkin_stencil(f: &GridLevel, lat: Lattice, unk: &[f64]) -> Vec<f64> {
                     }
                     let (sx, sy) = (px - cx, py - cy);
                     let wc = wx * wy;
-                    for (o, &v) in ap.iter().enumerate() {
-                        if v == 0.0 {
+                    // Window offsets relative to c: shifted by (sx, sy) ∈ {−1, 0, 1}²; what
+                    // falls outside is zero (the support argument above).
+                    let row = &mut out[NOFF * ci..NOFF * ci + NOFF];
+                    for oy in 0..5isize {
+                        let ty = oy + sy;
+                        if !(0..5).contains(&ty) {
                             continue;
                         }
-                        let (tx, ty) = ((o % 5) as isize + sx, (o / 5) as isize + sy);
-                        debug_assert!((0..5).contains(&tx) && (0..5).contains(&ty));
-                        out[NOFF * ci + (ty * 5 + tx) as usize] += wc * v;
+                        for ox in 0..5isize {
+                            let tx = ox + sx;
+                            let v = ap[(oy * 5 + ox) as usize];
+                            if (0..5).contains(&tx) {
+                                row[(ty * 5 + tx) as usize] += wc * v;
+                            } else {
+                                debug_assert!(v == 0.0);
+                            }
+                        }
                     }
                 }
             }
