@@ -876,8 +876,17 @@ impl GridLevel {
                 let t = r[i] - stencil_row(&coef[NOFF * i..NOFF * i + NOFF], z, i, s);
                 z[i] += t * self.inv_diag[i];
             };
-            for _ in 0..self.smoothing.gs_sweeps {
-                if zero {
+            for sweep in 0..self.smoothing.gs_sweeps {
+                if zero && sweep == 0 {
+                    // From zero, the pixels after i in the sweep are still zero: only the
+                    // 12 offsets before the centre contribute.
+                    for &i in idx {
+                        let i = i as usize;
+                        let t =
+                            r[i] - stencil_row_before(&coef[NOFF * i..NOFF * i + NOFF], z, i, s);
+                        z[i] += t * self.inv_diag[i];
+                    }
+                } else if zero {
                     idx.iter().for_each(|&i| step(i, z));
                 } else {
                     idx.iter().rev().for_each(|&i| step(i, z));
@@ -969,6 +978,19 @@ fn stencil_row(c: &[f64], x: &[f64], i: usize, stride: usize) -> f64 {
         *sd = (cr[0] * xr[0] + cr[1] * xr[1]) + (cr[2] * xr[2] + cr[3] * xr[3]) + cr[4] * xr[4];
     }
     (s[0] + s[1]) + (s[2] + s[3]) + s[4]
+}
+
+/// [`stencil_row`] over the offsets before the centre only (rows dy < 0, then dx < 0).
+#[inline(always)]
+fn stencil_row_before(c: &[f64], x: &[f64], i: usize, stride: usize) -> f64 {
+    let mut s = [0.0f64; 3];
+    for (dy, sd) in s.iter_mut().enumerate().take(2) {
+        let b = i + dy * stride - 2 * stride - 2;
+        let (cr, xr) = (&c[5 * dy..5 * dy + 5], &x[b..b + 5]);
+        *sd = (cr[0] * xr[0] + cr[1] * xr[1]) + (cr[2] * xr[2] + cr[3] * xr[3]) + cr[4] * xr[4];
+    }
+    s[2] = c[10] * x[i - 2] + c[11] * x[i - 1];
+    (s[0] + s[1]) + s[2]
 }
 
 /// Fine pixel → its coarse bilinear parents: (coarse x, weight) pairs in x (same in y).
