@@ -60,11 +60,14 @@ Examples:
   inpaint --scene scene --masks masks --out inpainted
   inpaint --scene scene --masks masks --out inpainted --height-method biharmonic --guide-height
   inpaint --scene scene --masks masks --out inpainted --truth clean-scene
+  inpaint --scene scene --masks masks --out inpainted --max-window-pixels 1048576 --cache-patches 2
   inpaint --scene scene --masks masks --out inpainted \\
           --color-method onnx --color-model big-lama.onnx --height-method onnx --height-model big-lama.onnx
 
 Every masked region (in world space) is filled once, so overlapping patches agree pixel
-for pixel; pixels outside a patch's mask are copied bit for bit. A table of metrics goes to
+for pixel; pixels outside a patch's mask are copied bit for bit. The scene is processed
+patch by patch: memory follows --max-window-pixels and --cache-patches, not the scene's
+area, and the output bytes do not depend on them. A table of metrics goes to
 stderr and inpainted/metrics.json (see docs/inpaint.md).";
 
 /// Fill the masked colour and height of a bird's-eye-view scene.
