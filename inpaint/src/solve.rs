@@ -108,6 +108,19 @@ pub fn fill_harmonic_channels(
     if n == 0 {
         return Ok(SolveStats::default());
     }
+    if let Some(orphan) = orphans(w, h, first, unknown) {
+        let rest = without(unknown, &orphan);
+        for c in chans.iter_mut() {
+            for (v, _) in c.iter_mut().zip(&orphan).filter(|(_, o)| **o) {
+                *v = f64::NAN;
+            }
+        }
+        let stats = fill_harmonic_channels(w, h, chans, &rest, tol)?;
+        for c in chans.iter_mut() {
+            spread(w, h, c, &orphan)?;
+        }
+        return Ok(stats);
+    }
     check_boundary(w, h, first, unknown)?;
     let avail: Vec<bool> = first.iter().map(|v| v.is_finite()).collect();
     let mut hier: Option<Hierarchy> = None;
@@ -163,6 +176,15 @@ fn fill_with(
     if n == 0 {
         return Ok(SolveStats::default());
     }
+    if let Some(orphan) = orphans(w, h, values, unknown) {
+        let rest = without(unknown, &orphan);
+        for (v, _) in values.iter_mut().zip(&orphan).filter(|(_, o)| **o) {
+            *v = f64::NAN;
+        }
+        let stats = fill_with(w, h, values, &rest, order, stop)?;
+        spread(w, h, values, &orphan)?;
+        return Ok(stats);
+    }
     check_boundary(w, h, values, unknown)?;
     // Solve for the offset from the mean boundary value: keeps f64 cancellation away from
     // heights of a few hundred metres.
@@ -211,6 +233,107 @@ fn neighbours4(w: usize, h: usize, p: usize) -> impl Iterator<Item = usize> {
     ]
     .into_iter()
     .flatten()
+}
+
+/// The unknowns of 4-connected groups with no available known 4-neighbour that touch
+/// another unknown diagonally (`None` when there are none). The 5-point operators cannot
+/// reach them, but an 8-connected masked component has them wherever it narrows to a
+/// diagonal step between pixels masked for other reasons (another instance, a kept level).
+fn orphans(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Option<Vec<bool>> {
+    let mut seen = vec![false; w * h];
+    let mut orphan = vec![false; w * h];
+    let (mut any, mut stack, mut group) = (false, Vec::new(), Vec::new());
+    for start in 0..w * h {
+        if !unknown[start] || seen[start] {
+            continue;
+        }
+        seen[start] = true;
+        stack.push(start);
+        group.clear();
+        let mut ok = false;
+        while let Some(p) = stack.pop() {
+            group.push(p);
+            for q in neighbours4(w, h, p) {
+                if unknown[q] {
+                    if !seen[q] {
+                        seen[q] = true;
+                        stack.push(q);
+                    }
+                } else if values[q].is_finite() {
+                    ok = true;
+                }
+            }
+        }
+        if !ok && group.iter().any(|&p| diagonal_unknown(w, h, unknown, p)) {
+            any = true;
+            for &p in &group {
+                orphan[p] = true;
+            }
+        }
+    }
+    any.then_some(orphan)
+}
+
+fn diagonal_unknown(w: usize, h: usize, unknown: &[bool], p: usize) -> bool {
+    let (x, y) = ((p % w) as i64, (p / w) as i64);
+    [(-1, -1), (1, -1), (-1, 1), (1, 1)]
+        .iter()
+        .any(|&(dx, dy)| {
+            let (nx, ny) = (x + dx, y + dy);
+            nx >= 0
+                && ny >= 0
+                && nx < w as i64
+                && ny < h as i64
+                && unknown[ny as usize * w + nx as usize]
+        })
+}
+
+fn without(unknown: &[bool], orphan: &[bool]) -> Vec<bool> {
+    unknown.iter().zip(orphan).map(|(&u, &o)| u && !o).collect()
+}
+
+/// Gives every `orphan` pixel the mean of its available 8-neighbours, in waves from the
+/// solved region inwards (all of a wave from the previous wave's values, so the result
+/// does not depend on scan order).
+fn spread(w: usize, h: usize, values: &mut [f64], orphan: &[bool]) -> Result<(), SolveError> {
+    let mut left: Vec<usize> = (0..w * h).filter(|&p| orphan[p]).collect();
+    while !left.is_empty() {
+        let wave: Vec<(usize, f64)> = left
+            .iter()
+            .filter_map(|&p| {
+                let (x, y) = ((p % w) as i64, (p / w) as i64);
+                let (mut sum, mut n) = (0.0, 0);
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let (nx, ny) = (x + dx, y + dy);
+                        if (dx, dy) == (0, 0)
+                            || nx < 0
+                            || ny < 0
+                            || nx >= w as i64
+                            || ny >= h as i64
+                        {
+                            continue;
+                        }
+                        let v = values[ny as usize * w + nx as usize];
+                        if v.is_finite() {
+                            sum += v;
+                            n += 1;
+                        }
+                    }
+                }
+                (n > 0).then(|| (p, sum / n as f64))
+            })
+            .collect();
+        if wave.is_empty() {
+            let p = left[0];
+            return Err(SolveError::NoBoundary { x: p % w, y: p / w });
+        }
+        for &(p, v) in &wave {
+            values[p] = v;
+        }
+        left.retain(|&p| !values[p].is_finite());
+    }
+    Ok(())
 }
 
 /// Every 4-connected group of unknowns needs at least one available known neighbour.
@@ -1711,5 +1834,55 @@ mod tests {
             .map(|&u| if u { 0.0 } else { f64::NAN })
             .collect();
         assert!(fill(w, h, &mut v, &unknown, Order::Biharmonic).is_err());
+    }
+
+    /// A group of unknowns linked to the rest of its component only diagonally, with
+    /// unavailable (other-masked) pixels on its four sides: it used to fail the whole
+    /// component ("no known value next to it", seen on a 240 × 160 m port); now it takes
+    /// its solved 8-neighbours' mean, and the rest of the solve is unchanged.
+    #[test]
+    fn diagonally_attached_pixels_are_filled_from_their_neighbours() {
+        let (w, h) = (24, 24);
+        let plane = |x: usize, y: usize| 3.0 + 0.25 * x as f64 - 0.5 * y as f64;
+        let block = |x: usize, y: usize| (6..13).contains(&x) && (6..13).contains(&y);
+        // (13, 13) touches the block's corner (12, 12) diagonally; its 4-neighbours are
+        // masked for another reason (NaN).
+        let nan = |x: usize, y: usize| matches!((x, y), (12, 13) | (14, 13) | (13, 12) | (13, 14));
+        for order in [Order::Harmonic, Order::Biharmonic] {
+            let mut unknown = vec![false; w * h];
+            let mut v = vec![0.0; w * h];
+            for y in 0..h {
+                for x in 0..w {
+                    let p = y * w + x;
+                    unknown[p] = block(x, y) || (x, y) == (13, 13);
+                    v[p] = if unknown[p] {
+                        0.0
+                    } else if nan(x, y) {
+                        f64::NAN
+                    } else {
+                        plane(x, y)
+                    };
+                }
+            }
+            let mut alone = v.clone();
+            let block_only: Vec<bool> = (0..w * h).map(|p| block(p % w, p / w)).collect();
+            alone[13 * w + 13] = f64::NAN;
+            fill(w, h, &mut alone, &block_only, order).unwrap();
+            fill(w, h, &mut v, &unknown, order).unwrap();
+            for p in (0..w * h).filter(|&p| block_only[p]) {
+                assert_eq!(
+                    v[p].to_bits(),
+                    alone[p].to_bits(),
+                    "{order:?}: the block changed"
+                );
+            }
+            // Its available 8-neighbours: (12, 12) (solved), (14, 12), (12, 14), (14, 14).
+            let want = (v[12 * w + 12] + plane(14, 12) + plane(12, 14) + plane(14, 14)) / 4.0;
+            assert!(
+                (v[13 * w + 13] - want).abs() < 1e-4,
+                "{order:?}: {}",
+                v[13 * w + 13]
+            );
+        }
     }
 }
