@@ -126,44 +126,24 @@ fn tileset_round_trips_through_the_pipeline() {
     let scene = json(&d.join("scene/manifest.json"));
     assert_eq!(scene["source"]["format"], "json");
 
-    run_ok(
-        stage("segment")
-            .args(["--ground-window", "12", "--scene"])
-            .arg(d.join("scene"))
-            .arg("--out")
-            .arg(d.join("masks")),
+    let mut seg = stage("segment");
+    seg.args(["--ground-window", "12"]);
+    segment_in(seg, d);
+    let mut inp = stage("inpaint");
+    inp.args(["--step-split", "1.5"]);
+    inpaint_in(inp, d);
+    mesh_stage(
+        "remesh",
+        d,
+        &d.join("tiles/tileset.json"),
+        &d.join("remeshed-tiles"),
     );
-    run_ok(
-        stage("inpaint")
-            .args(["--step-split", "1.5", "--scene"])
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--out")
-            .arg(d.join("inpainted")),
+    mesh_stage(
+        "texture-bake",
+        d,
+        &d.join("remeshed-tiles/tileset.json"),
+        &d.join("baked-tiles"),
     );
-    let common = |c: &mut Command| {
-        c.arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--inpainted")
-            .arg(d.join("inpainted"));
-    };
-    let mut c = stage("remesh");
-    c.arg("--mesh")
-        .arg(d.join("tiles/tileset.json"))
-        .arg("--out")
-        .arg(d.join("remeshed-tiles"));
-    common(&mut c);
-    run_ok(&mut c);
-    let mut c = stage("texture-bake");
-    c.arg("--mesh")
-        .arg(d.join("remeshed-tiles/tileset.json"))
-        .arg("--out")
-        .arg(d.join("baked-tiles"));
-    common(&mut c);
-    run_ok(&mut c);
 
     // Same tree, same geometric errors, 3D Tiles 1.1, GLB content.
     let tin = json(&d.join("tiles/tileset.json"));
@@ -617,49 +597,24 @@ fn chunked_remesh_equals_the_whole_level() {
             .arg(d.join("scene"))
             .args(["--gsd", "0.1", "--patch-size", "256"]),
     );
-    run_ok(
-        stage("segment")
-            .args(["--ground-window", "12", "--scene"])
-            .arg(d.join("scene"))
-            .arg("--out")
-            .arg(d.join("masks")),
-    );
-    run_ok(
-        stage("inpaint")
-            .args(["--step-split", "1.5", "--scene"])
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--out")
-            .arg(d.join("inpainted")),
-    );
-    let with_inputs = |c: &mut Command| {
-        c.arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--inpainted")
-            .arg(d.join("inpainted"));
-    };
+    let mut seg = stage("segment");
+    seg.args(["--ground-window", "12"]);
+    segment_in(seg, d);
+    let mut inp = stage("inpaint");
+    inp.args(["--step-split", "1.5"]);
+    inpaint_in(inp, d);
     let remesh = |out: &str, budget: usize| -> Value {
-        let mut c = stage("remesh");
-        c.arg("--mesh")
-            .arg(d.join("tiles/tileset.json"))
-            .arg("--out")
-            .arg(d.join(out))
-            .args(["--chunk-triangles", &budget.to_string()]);
-        with_inputs(&mut c);
-        run_ok(&mut c);
+        let mut c = mesh_stage_cmd("remesh", d, &d.join("tiles/tileset.json"), &d.join(out));
+        run_ok(c.args(["--chunk-triangles", &budget.to_string()]));
         json(&d.join(out).join("remesh.json"))
     };
     let bake = |from: &str, out: &str| {
-        let mut c = stage("texture-bake");
-        c.arg("--mesh")
-            .arg(d.join(from).join("tileset.json"))
-            .arg("--out")
-            .arg(d.join(out));
-        with_inputs(&mut c);
-        run_ok(&mut c);
+        mesh_stage(
+            "texture-bake",
+            d,
+            &d.join(from).join("tileset.json"),
+            &d.join(out),
+        );
     };
     let whole = remesh("whole", 10_000_000);
     let leaves = &whole["levels"][1];

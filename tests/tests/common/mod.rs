@@ -99,22 +99,26 @@ pub fn inpaint_in(mut cmd: Command, d: &Path) -> Output {
     )
 }
 
-/// Runs remesh or texture-bake (`name`) on `mesh` into `out`, reading d's scene, masks
-/// and inpainted folders.
+/// remesh or texture-bake (`name`) on `mesh` into `out`, reading d's scene, masks and
+/// inpainted folders: the command, for adding flags.
+pub fn mesh_stage_cmd(name: &str, d: &Path, mesh: &Path, out: &Path) -> Command {
+    let mut c = stage(name);
+    c.arg("--mesh")
+        .arg(mesh)
+        .arg("--out")
+        .arg(out)
+        .arg("--scene")
+        .arg(d.join("scene"))
+        .arg("--masks")
+        .arg(d.join("masks"))
+        .arg("--inpainted")
+        .arg(d.join("inpainted"));
+    c
+}
+
+/// Runs [`mesh_stage_cmd`].
 pub fn mesh_stage(name: &str, d: &Path, mesh: &Path, out: &Path) -> Output {
-    run_ok(
-        stage(name)
-            .arg("--mesh")
-            .arg(mesh)
-            .arg("--out")
-            .arg(out)
-            .arg("--scene")
-            .arg(d.join("scene"))
-            .arg("--masks")
-            .arg(d.join("masks"))
-            .arg("--inpainted")
-            .arg(d.join("inpainted")),
-    )
+    run_ok(&mut mesh_stage_cmd(name, d, mesh, out))
 }
 
 /// The stage commands the pipeline runs; each may be swapped for an external tool.
