@@ -242,19 +242,6 @@ fn fmt(path: &Path, msg: impl std::fmt::Display) -> Error {
     Error::format(path, msg)
 }
 
-fn read_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
-    if meta.len() > limit {
-        return Err(Error::Limit {
-            path: path.to_path_buf(),
-            what: "file size",
-            value: meta.len(),
-            limit,
-        });
-    }
-    std::fs::read(path).map_err(|e| Error::io(path, e))
-}
-
 fn numbers<const N: usize>(v: &Value, what: &str, ctx: &Path, ptr: &str) -> Result<[f64; N]> {
     let a = v.as_array().filter(|a| a.len() == N).ok_or_else(|| {
         fmt(
@@ -324,7 +311,7 @@ impl Builder {
         if self.files.len() > MAX_EXTERNAL * 64 {
             return Err(fmt(path, "too many external tilesets"));
         }
-        let bytes = read_limited(path, MAX_JSON_BYTES)?;
+        let bytes = fsx::read_limited(path, MAX_JSON_BYTES, "file size")?;
         let json: Value = serde_json::from_slice(&bytes)
             .map_err(|e| fmt(path, format!("not a tileset: bad JSON: {e}")))?;
         let asset = json
@@ -854,9 +841,11 @@ impl Tileset {
         let up = up.unwrap_or(self.up);
         let limit = limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES);
         let (bytes, rtc) = match c.kind {
-            ContentKind::Glb | ContentKind::Gltf => (read_limited(&c.path, limit)?, None),
+            ContentKind::Glb | ContentKind::Gltf => {
+                (fsx::read_limited(&c.path, limit, "file size")?, None)
+            }
             ContentKind::B3dm => {
-                let bytes = read_limited(&c.path, limit)?;
+                let bytes = fsx::read_limited(&c.path, limit, "file size")?;
                 let (glb, rtc) = unwrap_b3dm(&bytes, &c.path)?;
                 (glb.to_vec(), rtc)
             }
