@@ -162,6 +162,28 @@ struct PatchIn {
     instances: Option<deocclude::raster::Gray16Image>,
 }
 
+/// segment's instance ids of patch `id`, which must be the size of its `mask`.
+fn read_instances(
+    masks: &StageManifest,
+    masks_dir: &Path,
+    id: &str,
+    mask: &GrayImage,
+) -> Result<raster::Gray16Image> {
+    let ipath = masks.file(masks_dir, id, keys::INSTANCES)?;
+    let ids = raster::read_gray16(&ipath)?;
+    if ids.dimensions() != mask.dimensions() {
+        bail!(
+            "{}: instances of patch {id} are {}×{}, its mask is {}×{}",
+            ipath.display(),
+            ids.width(),
+            ids.height(),
+            mask.width(),
+            mask.height()
+        );
+    }
+    Ok(ids)
+}
+
 /// Reads the colour, height and mask of scene patch `p` (and its instance ids when
 /// `instances`), checking that every raster has the grid's patch size.
 fn read_patch(
@@ -179,20 +201,7 @@ fn read_patch(
     let height = raster::read_exr(&hpath)?;
     let mask = raster::read_gray8(&mpath)?;
     let instances = if instances {
-        let ipath = masks.file(masks_dir, &p.id, keys::INSTANCES)?;
-        let ids = raster::read_gray16(&ipath)?;
-        if ids.dimensions() != mask.dimensions() {
-            bail!(
-                "{}: instances of patch {} are {}×{}, its mask is {}×{}",
-                ipath.display(),
-                p.id,
-                ids.width(),
-                ids.height(),
-                mask.width(),
-                mask.height()
-            );
-        }
-        Some(ids)
+        Some(read_instances(masks, masks_dir, &p.id, &mask)?)
     } else {
         None
     };
@@ -340,20 +349,7 @@ impl stream::Source for SceneSource<'_> {
         let mask = raster::read_gray8(&mpath)?;
         check_size("mask", &mpath, &p.id, mask.dimensions(), n)?;
         let ids = if self.with_instances {
-            let ipath = self.masks.file(self.masks_dir, &p.id, keys::INSTANCES)?;
-            let ids = raster::read_gray16(&ipath)?;
-            if ids.dimensions() != mask.dimensions() {
-                bail!(
-                    "{}: instances of patch {} are {}×{}, its mask is {}×{}",
-                    ipath.display(),
-                    p.id,
-                    ids.width(),
-                    ids.height(),
-                    mask.width(),
-                    mask.height()
-                );
-            }
-            Some(ids)
+            Some(read_instances(self.masks, self.masks_dir, &p.id, &mask)?)
         } else {
             None
         };
