@@ -215,6 +215,22 @@ fn fill_with(
     })
 }
 
+/// The end of a CG run that used all `max_iter` iterations at relative residual `rel`.
+fn out_of_iterations(max_iter: usize, rel: f64) -> Result<SolveStats, SolveError> {
+    // Round-off floor: accept a residual that is tight in absolute terms too.
+    if rel < 1e-8 {
+        return Ok(SolveStats {
+            iterations: max_iter,
+            residual: rel,
+            ..Default::default()
+        });
+    }
+    Err(SolveError::NotConverged {
+        iterations: max_iter,
+        residual: rel,
+    })
+}
+
 fn touches_unknown(w: usize, h: usize, unknown: &[bool], p: usize) -> bool {
     let (x, y) = (p % w, p / w);
     (x > 0 && unknown[p - 1])
@@ -710,18 +726,7 @@ fn pcg(
         }
     }
     let rel = dot(&r, &r).sqrt() / bnorm;
-    // Round-off floor: accept a residual that is tight in absolute terms too.
-    if rel < 1e-8 {
-        return Ok(SolveStats {
-            iterations: max_iter,
-            residual: rel,
-            ..Default::default()
-        });
-    }
-    Err(SolveError::NotConverged {
-        iterations: max_iter,
-        residual: rel,
-    })
+    out_of_iterations(max_iter, rel)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1610,18 +1615,7 @@ fn pcg_grid(
             p[i] = z[i] + beta * p[i];
         }
     }
-    // Round-off floor: accept a residual that is tight in absolute terms too.
-    if rel < 1e-8 {
-        return Ok(SolveStats {
-            iterations: max_iter,
-            residual: rel,
-            ..Default::default()
-        });
-    }
-    Err(SolveError::NotConverged {
-        iterations: max_iter,
-        residual: rel,
-    })
+    out_of_iterations(max_iter, rel)
 }
 
 /// The fine level of `order` on a w × h raster and its right-hand side: the known values
