@@ -256,33 +256,12 @@ fn neighbours4(w: usize, h: usize, p: usize) -> impl Iterator<Item = usize> {
 /// reach them, but an 8-connected masked component has them wherever it narrows to a
 /// diagonal step between pixels masked for other reasons (another instance, a kept level).
 fn orphans(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Option<Vec<bool>> {
-    let mut seen = vec![false; w * h];
     let mut orphan = vec![false; w * h];
-    let (mut any, mut stack, mut group) = (false, Vec::new(), Vec::new());
-    for start in 0..w * h {
-        if !unknown[start] || seen[start] {
-            continue;
-        }
-        seen[start] = true;
-        stack.push(start);
-        group.clear();
-        let mut ok = false;
-        while let Some(p) = stack.pop() {
-            group.push(p);
-            for q in neighbours4(w, h, p) {
-                if unknown[q] {
-                    if !seen[q] {
-                        seen[q] = true;
-                        stack.push(q);
-                    }
-                } else if values[q].is_finite() {
-                    ok = true;
-                }
-            }
-        }
-        if !ok && group.iter().any(|&p| diagonal_unknown(w, h, unknown, p)) {
+    let mut any = false;
+    for g in unbounded_groups(w, h, values, unknown) {
+        if g.iter().any(|&p| diagonal_unknown(w, h, unknown, p)) {
             any = true;
-            for &p in &group {
+            for p in g {
                 orphan[p] = true;
             }
         }
@@ -354,16 +333,29 @@ fn spread(w: usize, h: usize, values: &mut [f64], orphan: &[bool]) -> Result<(),
 
 /// Every 4-connected group of unknowns needs at least one available known neighbour.
 fn check_boundary(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Result<(), SolveError> {
+    match unbounded_groups(w, h, values, unknown).first() {
+        Some(g) => Err(SolveError::NoBoundary {
+            x: g[0] % w,
+            y: g[0] / w,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The 4-connected groups of unknowns without an available known 4-neighbour, each
+/// starting with its first pixel in scan order.
+fn unbounded_groups(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Vec<Vec<usize>> {
     let mut seen = vec![false; w * h];
-    let mut stack = Vec::new();
+    let (mut out, mut stack) = (Vec::new(), Vec::new());
     for start in 0..w * h {
         if !unknown[start] || seen[start] {
             continue;
         }
         seen[start] = true;
         stack.push(start);
-        let mut ok = false;
+        let (mut group, mut ok) = (Vec::new(), false);
         while let Some(p) = stack.pop() {
+            group.push(p);
             for q in neighbours4(w, h, p) {
                 if unknown[q] {
                     if !seen[q] {
@@ -376,13 +368,10 @@ fn check_boundary(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Resul
             }
         }
         if !ok {
-            return Err(SolveError::NoBoundary {
-                x: start % w,
-                y: start / w,
-            });
+            out.push(group);
         }
     }
-    Ok(())
+    out
 }
 
 /// 5-point graph Laplacian on the unknowns; unavailable neighbours drop out (Neumann).
