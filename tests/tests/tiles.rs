@@ -126,12 +126,7 @@ fn tileset_round_trips_through_the_pipeline() {
     let scene = json(&d.join("scene/manifest.json"));
     assert_eq!(scene["source"]["format"], "json");
 
-    let mut seg = stage("segment");
-    seg.args(["--ground-window", "12"]);
-    segment_in(seg, d);
-    let mut inp = stage("inpaint");
-    inp.args(["--step-split", "1.5"]);
-    inpaint_in(inp, d);
+    segment_and_inpaint(d);
     mesh_stage(
         "remesh",
         d,
@@ -579,6 +574,16 @@ fn same_but_atlas(a: &Path, b: &Path) -> usize {
     atlas_vertices
 }
 
+/// segment and inpaint on `d/scene` with the flags these small tile ports need.
+fn segment_and_inpaint(d: &Path) {
+    let mut seg = stage("segment");
+    seg.args(["--ground-window", "12"]);
+    segment_in(seg, d);
+    let mut inp = stage("inpaint");
+    inp.args(["--step-split", "1.5"]);
+    inpaint_in(inp, d);
+}
+
 /// Issue 9, the mesh side: a level larger than `--chunk-triangles` is remeshed chunk by
 /// chunk (each chunk with the halo its merges can reach) and every tile is written as it
 /// is finished. The geometry is the whole level's bit for bit and the baked tileset is
@@ -597,12 +602,7 @@ fn chunked_remesh_equals_the_whole_level() {
             .arg(d.join("scene"))
             .args(["--gsd", "0.1", "--patch-size", "256"]),
     );
-    let mut seg = stage("segment");
-    seg.args(["--ground-window", "12"]);
-    segment_in(seg, d);
-    let mut inp = stage("inpaint");
-    inp.args(["--step-split", "1.5"]);
-    inpaint_in(inp, d);
+    segment_and_inpaint(d);
     let remesh = |out: &str, budget: usize| -> Value {
         let mut c = mesh_stage_cmd("remesh", d, &d.join("tiles/tileset.json"), &d.join(out));
         run_ok(c.args(["--chunk-triangles", &budget.to_string()]));
