@@ -17,6 +17,7 @@ pub mod mosaic;
 pub mod onnx;
 pub mod progress;
 pub mod raster;
+pub mod store;
 pub mod tiles;
 
 pub use error::{Error, Result};

@@ -66,6 +66,18 @@ pub fn height_px(grid: &Grid, maps: &[HeightMap], gc: i64, gr: i64) -> Option<f3
 /// (NaN) are left out and the remaining weights renormalized, so a point next to a hole
 /// still gets the nearby surface; `None` if no neighbour has a surface.
 pub fn sample_height(grid: &Grid, maps: &[HeightMap], x: f64, y: f64) -> Option<f32> {
+    sample_height_by(grid, |gc, gr| height_px(grid, maps, gc, gr), x, y)
+}
+
+/// [`sample_height`] over any store of the mosaic: `px(gc, gr)` is global pixel
+/// `(gc, gr)`'s height as [`height_px`] gives it (e.g. [`crate::store::Layer`]).
+#[inline]
+pub fn sample_height_by(
+    grid: &Grid,
+    px: impl Fn(i64, i64) -> Option<f32>,
+    x: f64,
+    y: f64,
+) -> Option<f32> {
     let (u, v) = grid.world_to_pixel(x, y);
     let (u0, v0) = (u.floor(), v.floor());
     let (fu, fv) = (u - u0, v - v0);
@@ -81,7 +93,7 @@ pub fn sample_height(grid: &Grid, maps: &[HeightMap], x: f64, y: f64) -> Option<
         if w <= 0.0 {
             continue;
         }
-        if let Some(h) = height_px(grid, maps, c0 + dc, r0 + dr)
+        if let Some(h) = px(c0 + dc, r0 + dr)
             && !h.is_nan()
         {
             acc += w * h as f64;
@@ -94,6 +106,23 @@ pub fn sample_height(grid: &Grid, maps: &[HeightMap], x: f64, y: f64) -> Option<
 /// Bilinear RGB (0-255 as f32) at scene-frame `(x, y)`; at the lattice border the nearest
 /// pixel inside is used.
 pub fn sample_rgb(grid: &Grid, imgs: &[RgbImage], x: f64, y: f64) -> Option<[f32; 3]> {
+    sample_rgb_by(
+        grid,
+        |gc, gr| locate(grid, gc, gr).map(|(i, px, py)| imgs[i].get_pixel(px, py).0),
+        x,
+        y,
+    )
+}
+
+/// [`sample_rgb`] over any store of the mosaic: `px(gc, gr)` is global pixel `(gc, gr)`'s
+/// color (its owner's, `None` outside the lattice).
+#[inline]
+pub fn sample_rgb_by(
+    grid: &Grid,
+    px: impl Fn(i64, i64) -> Option<[u8; 3]>,
+    x: f64,
+    y: f64,
+) -> Option<[f32; 3]> {
     let (gw, gh) = grid.global_size();
     let (u, v) = grid.world_to_pixel(x, y);
     if u < -0.5 || v < -0.5 || u > gw as f64 - 0.5 || v > gh as f64 - 0.5 {
@@ -115,8 +144,7 @@ pub fn sample_rgb(grid: &Grid, imgs: &[RgbImage], x: f64, y: f64) -> Option<[f32
             continue;
         }
         let (gc, gr) = ((c0 + dc).min(gw as i64 - 1), (r0 + dr).min(gh as i64 - 1));
-        let (i, px, py) = locate(grid, gc, gr)?;
-        let p = imgs[i].get_pixel(px, py).0;
+        let p = px(gc, gr)?;
         for k in 0..3 {
             out[k] += w * p[k] as f32;
         }
@@ -126,9 +154,22 @@ pub fn sample_rgb(grid: &Grid, imgs: &[RgbImage], x: f64, y: f64) -> Option<[f32
 
 /// Mask value (nearest pixel) at scene-frame `(x, y)`; `false` outside the lattice.
 pub fn sample_mask(grid: &Grid, masks: &[GrayImage], x: f64, y: f64) -> bool {
+    sample_mask_by(
+        grid,
+        |gc, gr| {
+            locate(grid, gc, gr).is_some_and(|(i, px, py)| masks[i].get_pixel(px, py).0[0] >= 128)
+        },
+        x,
+        y,
+    )
+}
+
+/// [`sample_mask`] over any store of the mosaic: `masked(gc, gr)` is global pixel
+/// `(gc, gr)`'s mask value (`false` outside the lattice).
+#[inline]
+pub fn sample_mask_by(grid: &Grid, masked: impl Fn(i64, i64) -> bool, x: f64, y: f64) -> bool {
     let (u, v) = grid.world_to_pixel(x, y);
-    let (gc, gr) = (u.round() as i64, v.round() as i64);
-    locate(grid, gc, gr).is_some_and(|(i, px, py)| masks[i].get_pixel(px, py).0[0] >= 128)
+    masked(u.round() as i64, v.round() as i64)
 }
 
 #[cfg(test)]
