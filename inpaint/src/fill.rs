@@ -153,97 +153,32 @@ pub fn components(w: usize, h: usize, mask: &[bool]) -> Vec<Component> {
 /// its own surroundings, the other one left out. A component is kept whole when one of
 /// its parts would touch no unmasked pixel (enclosed by the others: nothing to fill from).
 pub fn components_by(w: usize, h: usize, mask: &[bool], regions: Option<&[u16]>) -> Vec<Component> {
-    let plain = flood(w, h, mask, |_, _| true);
-    let Some(r) = regions else {
-        return plain;
-    };
-    let parts = flood(w, h, mask, |a, b| r[a] == r[b]);
-    let mut owner = vec![usize::MAX; w * h];
-    for (k, c) in plain.iter().enumerate() {
-        for &p in &c.pixels {
-            owner[p] = k;
-        }
-    }
-    let touches_ground = |c: &Component| {
-        c.pixels.iter().any(|&p| {
-            let (x, y) = (p % w, p / w);
-            [
-                (x.wrapping_sub(1), y),
-                (x + 1, y),
-                (x, y.wrapping_sub(1)),
-                (x, y + 1),
-            ]
-            .iter()
-            .any(|&(nx, ny)| nx < w && ny < h && !mask[ny * w + nx])
-        })
-    };
-    let mut split_ok = vec![true; plain.len()];
-    for c in &parts {
-        if !touches_ground(c) {
-            split_ok[owner[c.pixels[0]]] = false;
-        }
-    }
-    let mut out: Vec<Component> = parts
-        .into_iter()
-        .filter(|c| split_ok[owner[c.pixels[0]]])
-        .collect();
-    out.extend(
-        plain
-            .into_iter()
-            .enumerate()
-            .filter(|(k, _)| !split_ok[*k])
-            .map(|(_, c)| c),
-    );
-    out.sort_by_key(|c| c.pixels[0]);
-    out
-}
-
-/// 8-connected flood fill of `mask` where `same(p, q)` allows the step between pixels.
-fn flood(w: usize, h: usize, mask: &[bool], same: impl Fn(usize, usize) -> bool) -> Vec<Component> {
-    let mut seen = vec![false; w * h];
-    let mut out = Vec::new();
-    let mut stack = Vec::new();
-    for start in 0..w * h {
-        if !mask[start] || seen[start] {
-            continue;
-        }
-        seen[start] = true;
-        stack.push(start);
-        let mut px = Vec::new();
-        while let Some(p) = stack.pop() {
-            px.push(p);
-            let (x, y) = (p % w, p / w);
-            for dy in -1i64..=1 {
-                for dx in -1i64..=1 {
-                    let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-                    if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-                        continue;
-                    }
-                    let q = ny as usize * w + nx as usize;
-                    if mask[q] && !seen[q] && same(p, q) {
-                        seen[q] = true;
-                        stack.push(q);
-                    }
-                }
+    // The streamed path's run labelling ([`crate::stream`]): one implementation of the
+    // component rule for both paths, and a scan of runs instead of a per-pixel flood.
+    let mut list = Vec::new();
+    for (y, row) in mask.chunks_exact(w).take(h).enumerate() {
+        let mut x = 0;
+        while let Some(s) = row[x..].iter().position(|&m| m) {
+            let x0 = x + s;
+            let id = regions.map_or(0, |r| r[y * w + x0]);
+            let mut x1 = x0 + 1;
+            while x1 < w && row[x1] && regions.is_none_or(|r| r[y * w + x1] == id) {
+                x1 += 1;
             }
+            list.push(crate::stream::Run {
+                y: y as u32,
+                x0: x0 as u32,
+                x1: x1 as u32,
+                id,
+            });
+            x = x1;
         }
-        px.sort_unstable();
-        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
-        for &p in &px {
-            x0 = x0.min(p % w);
-            x1 = x1.max(p % w);
-            y0 = y0.min(p / w);
-            y1 = y1.max(p / w);
-        }
-        out.push(Component {
-            pixels: px,
-            x0,
-            y0,
-            x1,
-            y1,
-        });
     }
-    out
+    let runs = crate::stream::Runs::new(list, h, regions.is_none());
+    let comps = crate::stream::components(&runs, w, h, regions.is_some());
+    (0..comps.len())
+        .map(|k| comps.component(k, &runs, w))
+        .collect()
 }
 
 /// A window of the mosaic: `[x0, x1) × [y0, y1)`.
@@ -821,5 +756,163 @@ mod step_tests {
         n.extend([0.0, 0.0]);
         let ns: Vec<u8> = (0..100).map(|k| (k * 72 / 100) as u8).collect();
         assert_eq!(step_levels(&n, &ns, 1.0), None);
+    }
+}
+
+#[cfg(test)]
+mod component_tests {
+    //! The run labelling against the per-pixel flood it replaced (commit 89f2273), kept
+    //! here as the reference: same components, same order, same pixels.
+    use super::{Component, components_by};
+
+    fn reference(w: usize, h: usize, mask: &[bool], regions: Option<&[u16]>) -> Vec<Component> {
+        let plain = ref_flood(w, h, mask, |_, _| true);
+        let Some(r) = regions else {
+            return plain;
+        };
+        let parts = ref_flood(w, h, mask, |a, b| r[a] == r[b]);
+        let mut owner = vec![usize::MAX; w * h];
+        for (k, c) in plain.iter().enumerate() {
+            for &p in &c.pixels {
+                owner[p] = k;
+            }
+        }
+        let touches_ground = |c: &Component| {
+            c.pixels.iter().any(|&p| {
+                let (x, y) = (p % w, p / w);
+                [
+                    (x.wrapping_sub(1), y),
+                    (x + 1, y),
+                    (x, y.wrapping_sub(1)),
+                    (x, y + 1),
+                ]
+                .iter()
+                .any(|&(nx, ny)| nx < w && ny < h && !mask[ny * w + nx])
+            })
+        };
+        let mut split_ok = vec![true; plain.len()];
+        for c in &parts {
+            if !touches_ground(c) {
+                split_ok[owner[c.pixels[0]]] = false;
+            }
+        }
+        let mut out: Vec<Component> = parts
+            .into_iter()
+            .filter(|c| split_ok[owner[c.pixels[0]]])
+            .collect();
+        out.extend(
+            plain
+                .into_iter()
+                .enumerate()
+                .filter(|(k, _)| !split_ok[*k])
+                .map(|(_, c)| c),
+        );
+        out.sort_by_key(|c| c.pixels[0]);
+        out
+    }
+
+    fn ref_flood(
+        w: usize,
+        h: usize,
+        mask: &[bool],
+        same: impl Fn(usize, usize) -> bool,
+    ) -> Vec<Component> {
+        let mut seen = vec![false; w * h];
+        let mut out = Vec::new();
+        let mut stack = Vec::new();
+        for start in 0..w * h {
+            if !mask[start] || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push(start);
+            let mut px = Vec::new();
+            while let Some(p) = stack.pop() {
+                px.push(p);
+                let (x, y) = (p % w, p / w);
+                for dy in -1i64..=1 {
+                    for dx in -1i64..=1 {
+                        let (nx, ny) = (x as i64 + dx, y as i64 + dy);
+                        if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                            continue;
+                        }
+                        let q = ny as usize * w + nx as usize;
+                        if mask[q] && !seen[q] && same(p, q) {
+                            seen[q] = true;
+                            stack.push(q);
+                        }
+                    }
+                }
+            }
+            px.sort_unstable();
+            let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+            for &p in &px {
+                x0 = x0.min(p % w);
+                x1 = x1.max(p % w);
+                y0 = y0.min(p / w);
+                y1 = y1.max(p / w);
+            }
+            out.push(Component {
+                pixels: px,
+                x0,
+                y0,
+                x1,
+                y1,
+            });
+        }
+        out
+    }
+
+    fn hash(x: usize, y: usize, s: u64) -> u64 {
+        let mut h = (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+            ^ (y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f)
+            ^ s;
+        h ^= h >> 29;
+        h = h.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        h ^ (h >> 32)
+    }
+
+    #[test]
+    fn run_labelling_equals_the_pixel_flood() {
+        let (w, h) = (97, 61);
+        let mut compared = 0;
+        for seed in 0..12u64 {
+            // Blobs (density rising with the seed) and instance ids in vertical bands, so
+            // regions split components, some parts are enclosed and some touch the edge.
+            let mask: Vec<bool> = (0..w * h)
+                .map(|p| {
+                    let (x, y) = (p % w, p / w);
+                    let blob =
+                        ((x / 7 + y / 5) % 3 == 0) || hash(x / 3, y / 3, seed) % 10 < seed % 8;
+                    blob && hash(x, y, seed + 99) % 13 != 0
+                })
+                .collect();
+            let ids: Vec<u16> = (0..w * h)
+                .map(|p| {
+                    let (x, y) = (p % w, p / w);
+                    if (20..30).contains(&x) && (20..30).contains(&y) {
+                        7
+                    } else {
+                        (x / 11) as u16
+                    }
+                })
+                .collect();
+            for regions in [None, Some(&ids[..])] {
+                let got = components_by(w, h, &mask, regions);
+                let want = reference(w, h, &mask, regions);
+                assert_eq!(
+                    got.len(),
+                    want.len(),
+                    "seed {seed}, regions {}",
+                    regions.is_some()
+                );
+                for (a, b) in got.iter().zip(&want) {
+                    assert_eq!(a.pixels, b.pixels, "seed {seed}");
+                    assert_eq!((a.x0, a.y0, a.x1, a.y1), (b.x0, b.y0, b.x1, b.y1));
+                }
+                compared += got.len();
+            }
+        }
+        assert!(compared > 200, "{compared} components compared");
     }
 }

@@ -93,21 +93,21 @@ pub enum StreamError {
 /// One run of masked pixels of the global mask: row `y`, columns `[x0, x1)`, one
 /// instance id.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-struct Run {
-    y: u32,
-    x0: u32,
-    x1: u32,
-    id: u16,
+pub(crate) struct Run {
+    pub(crate) y: u32,
+    pub(crate) x0: u32,
+    pub(crate) x1: u32,
+    pub(crate) id: u16,
 }
 
 /// The owner-rule global mask as runs, sorted in scan order, indexed by row.
-struct Runs {
+pub(crate) struct Runs {
     runs: Vec<Run>,
     row_start: Vec<usize>,
 }
 
 impl Runs {
-    fn new(mut runs: Vec<Run>, gh: usize, merge_ids: bool) -> Runs {
+    pub(crate) fn new(mut runs: Vec<Run>, gh: usize, merge_ids: bool) -> Runs {
         runs.sort_unstable();
         let mut out: Vec<Run> = Vec::with_capacity(runs.len());
         for r in runs {
@@ -185,7 +185,7 @@ impl UnionFind {
 }
 
 /// The components: each a list of runs (CSR), with its bounding box.
-struct Comps {
+pub(crate) struct Comps {
     /// Component of every run, and the run's offset in its component's pixel order.
     run_comp: Vec<u32>,
     run_off: Vec<u32>,
@@ -195,14 +195,14 @@ struct Comps {
 }
 
 impl Comps {
-    fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.bbox.len()
     }
     fn runs_of(&self, k: usize) -> &[u32] {
         &self.runs[self.start[k]..self.start[k + 1]]
     }
     /// Component `k` in the form the fills take (global pixel indices).
-    fn component(&self, k: usize, runs: &Runs, gw: usize) -> Component {
+    pub(crate) fn component(&self, k: usize, runs: &Runs, gw: usize) -> Component {
         let mut pixels = Vec::new();
         for &r in self.runs_of(k) {
             let r = runs.runs[r as usize];
@@ -222,7 +222,7 @@ impl Comps {
 
 /// 8-connected components of the runs, split by instance id as
 /// [`fill::components_by`] splits them when `regions`, ordered by their first pixel.
-fn components(runs: &Runs, gw: usize, gh: usize, regions: bool) -> Comps {
+pub(crate) fn components(runs: &Runs, gw: usize, gh: usize, regions: bool) -> Comps {
     let rs = &runs.runs;
     let n = rs.len();
     let mut plain = UnionFind::new(n);
