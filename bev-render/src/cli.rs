@@ -2,6 +2,7 @@
 
 use crate::dsm::{self, DsmOptions};
 use crate::scene::{self, GsdSource, RenderOptions};
+use crate::tiled::{StreamOptions, TiledScene};
 use anyhow::{Context, Result};
 use clap::{ArgGroup, Parser, ValueEnum};
 use deocclude::geotiff::Unit;
@@ -116,6 +117,18 @@ pub struct Cli {
     /// Up axis of the input file; default: by format (glTF y, OBJ z).
     #[arg(long, value_enum)]
     pub up: Option<Up>,
+    /// Tileset input: triangles of read tiles kept in memory beyond those the patches
+    /// being drawn need, for the next patches (more: fewer re-reads, more memory).
+    #[arg(long, value_name = "N", default_value_t = 1_000_000)]
+    pub tile_cache_triangles: usize,
+    /// Tileset input: adjacent patches of a row drawn together (default: one per
+    /// worker thread).
+    #[arg(long, value_name = "N", hide = true)]
+    pub block_patches: Option<usize>,
+    /// Tileset input: merge the whole finest level into one mesh first (the previous
+    /// path; same output, memory of the whole tileset). For comparisons.
+    #[arg(long, hide = true)]
+    pub whole_mesh: bool,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
@@ -161,7 +174,33 @@ pub fn run_with(cli: Cli) -> Result<()> {
         Up::Z => UpAxis::Z,
     });
     let format = format_of(&mesh_path);
-    let mesh = pool.install(|| mesh::load(&mesh_path, up, &MeshLimits::default()))?;
+    let streamed = deocclude::tiles::is_tileset(&mesh_path) && !cli.whole_mesh;
+    let mut opts = RenderOptions {
+        gsd: cli.gsd,
+        patch_size: cli.patch_size,
+        overlap: cli.overlap,
+        bounds,
+        quiet: cli.quiet,
+    };
+    let like = cli
+        .like
+        .as_deref()
+        .map(|l| deocclude::manifest::Scene::open(l).map(|s| (l, s.manifest)))
+        .transpose()?;
+    let limits = MeshLimits::default();
+    // A tileset is read tile by tile (`tiled`); anything else as one mesh.
+    let mut input = if streamed {
+        let derive = opts.gsd.is_none() && like.is_none();
+        Input::Tiled(Box::new(
+            pool.install(|| TiledScene::open(&mesh_path, up, &limits, derive))?,
+        ))
+    } else {
+        Input::Whole(pool.install(|| mesh::load(&mesh_path, up, &limits))?)
+    };
+    let origin = match &input {
+        Input::Whole(m) => m.origin,
+        Input::Tiled(t) => t.origin,
+    };
     let up_used = up.unwrap_or_else(|| mesh::default_up(&mesh_path));
     let source = SourceInfo {
         path: mesh_path.display().to_string(),
@@ -170,21 +209,12 @@ pub fn run_with(cli: Cli) -> Result<()> {
         format,
         up_axis: up_used.as_str().into(),
     };
-    let mut opts = RenderOptions {
-        gsd: cli.gsd,
-        patch_size: cli.patch_size,
-        overlap: cli.overlap,
-        bounds,
-        quiet: cli.quiet,
-    };
-    if let Some(like) = &cli.like {
-        let scene = deocclude::manifest::Scene::open(like)?;
-        let m = &scene.manifest;
-        if m.origin != mesh.origin {
+    if let Some((like, m)) = &like {
+        if m.origin != origin {
             anyhow::bail!(
                 "{}: origin {:?} differs from the scene's {:?} in {}: --like needs the same frame",
                 mesh_path.display(),
-                mesh.origin,
+                origin,
                 m.origin,
                 like.display()
             );
@@ -194,10 +224,13 @@ pub fn run_with(cli: Cli) -> Result<()> {
         opts.overlap = m.grid.overlap();
         opts.bounds = Some(m.bounds);
     }
-    let plan = scene::plan(&mesh, &opts)?;
+    let plan = match &mut input {
+        Input::Whole(m) => scene::plan(m, &opts)?,
+        Input::Tiled(t) => pool.install(|| t.plan(&opts))?,
+    };
     let g = plan.grid;
-    if let Some(like) = &cli.like {
-        let want = deocclude::manifest::Scene::open(like)?.manifest.grid;
+    if let Some((like, m)) = &like {
+        let want = m.grid;
         anyhow::ensure!(
             g == want,
             "the grid derived from {} does not reproduce it ({g:?} vs {want:?})",
@@ -212,8 +245,18 @@ pub fn run_with(cli: Cli) -> Result<()> {
             " (derived from the vertex spacing, no texture; set with --gsd)"
         }
     };
-    let (manifest, stats) =
-        pool.install(|| scene::render_plan(&mesh, source, &plan, cli.quiet, &cli.out))?;
+    let (manifest, stats) = match &mut input {
+        Input::Whole(m) => {
+            pool.install(|| scene::render_plan(m, source, &plan, cli.quiet, &cli.out))?
+        }
+        Input::Tiled(t) => {
+            let so = StreamOptions {
+                cache_triangles: cli.tile_cache_triangles,
+                block_patches: cli.block_patches.unwrap_or(0),
+            };
+            pool.install(|| t.render(source, &plan, cli.quiet, &cli.out, &so))?
+        }
+    };
     if !cli.quiet {
         let secs = t0.elapsed().as_secs_f64();
         eprintln!(
@@ -232,8 +275,31 @@ pub fn run_with(cli: Cli) -> Result<()> {
             secs,
             stats.pixels as f64 / 1e6 / secs
         );
+        if let Input::Tiled(t) = &input {
+            let s = &t.stats;
+            eprintln!(
+                "bev-render: tileset read tile by tile: {} contents, {} blocks of patches, \
+                 {} tile reads (statistics {}, GSD {} in {} passes, render {}), at most {} \
+                 tiles / {} triangles held",
+                s.contents,
+                s.blocks,
+                s.stats_loads + s.gsd_loads + s.render_loads,
+                s.stats_loads,
+                s.gsd_loads,
+                s.gsd_passes,
+                s.render_loads,
+                s.tiles_held_max,
+                s.triangles_held_max
+            );
+        }
     }
     Ok(())
+}
+
+/// The mesh input: one mesh in memory, or a tileset read tile by tile.
+enum Input {
+    Whole(deocclude::mesh::Mesh),
+    Tiled(Box<TiledScene>),
 }
 
 fn run_dsm(cli: &Cli, dsm: &Path, bounds: Option<Bounds>, t0: Instant) -> Result<()> {

@@ -24,6 +24,7 @@ pub mod dsm;
 pub mod raster;
 pub mod scene;
 pub mod texture;
+pub mod tiled;
 
 pub use cli::{Cli, run, run_with};
 pub use dsm::{DsmOptions, DsmStats, render_dsm};

@@ -20,7 +20,7 @@ use deocclude::mesh::{Mesh, Primitive, Wrap};
 use deocclude::raster::HeightMap;
 use image::{GrayImage, RgbImage};
 use rayon::prelude::*;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 /// Sub-pixel precision of the coverage test: 1/256 pixel, as Direct3D's.
 const SUB_BITS: u32 = 8;
@@ -46,11 +46,13 @@ struct TexBind {
     wrap_t: Wrap,
 }
 
-/// A mesh prepared for drawing: per-primitive shading and the textures' mip pyramids
-/// (built once, shared by all patches).
+/// Primitives prepared for drawing: per-primitive shading and the textures' mip
+/// pyramids (built once, shared by all patches). Either one whole mesh
+/// ([`Renderer::new`]) or several [`Prepared`] meshes drawn as if concatenated in order
+/// ([`Renderer::from_prepared`]), e.g. the tiles of a tileset under a few patches.
 #[derive(Debug)]
 pub struct Renderer<'a> {
-    mesh: &'a Mesh,
+    prims: Vec<&'a Primitive>,
     shades: Vec<Shade>,
     /// Global triangle id of each primitive's first triangle; one extra entry at the end.
     prim_start: Vec<u32>,
@@ -59,13 +61,18 @@ pub struct Renderer<'a> {
 /// Triangle ids per patch (row-major), ascending within a patch.
 #[derive(Debug, Clone)]
 pub struct Bins {
+    /// Index of the first patch binned (0 for a whole grid).
+    first: usize,
     offsets: Vec<usize>,
     ids: Vec<u32>,
 }
 
 impl Bins {
+    /// The triangles of patch `index` (row-major over the whole grid), which must be one
+    /// of the patches binned.
     pub fn patch(&self, index: usize) -> &[u32] {
-        &self.ids[self.offsets[index]..self.offsets[index + 1]]
+        let i = index - self.first;
+        &self.ids[self.offsets[i]..self.offsets[i + 1]]
     }
     pub fn total_refs(&self) -> usize {
         self.ids.len()
@@ -92,123 +99,238 @@ pub struct DrawOptions {
     pub count_hits: bool,
 }
 
+/// Every image some primitive of `mesh` samples (by [`Mesh::images`] index).
+fn used_images(mesh: &Mesh) -> Vec<bool> {
+    let mut used = vec![false; mesh.images.len()];
+    for p in &mesh.primitives {
+        if let Some(t) = p
+            .material
+            .and_then(|m| mesh.materials.get(m))
+            .and_then(|m| m.base_color_texture.as_ref())
+            && let Some(u) = used.get_mut(t.image)
+        {
+            *u = true;
+        }
+    }
+    used
+}
+
+/// The shading of every primitive of `mesh`, with `mips[i]` the pyramid of image `i`
+/// (present for every image a primitive samples).
+fn shades_of(mesh: &Mesh, mips: &[Option<Arc<MipChain>>]) -> Result<Vec<Shade>> {
+    let clamp0 = |c: f32| c.clamp(0.0, f32::MAX);
+    let mut shades = Vec::with_capacity(mesh.primitives.len());
+    for (pi, p) in mesh.primitives.iter().enumerate() {
+        let mat = p.material.and_then(|m| mesh.materials.get(m));
+        let factor = mat.map_or([1.0; 4], |m| m.base_color_factor);
+        let tex = match mat.and_then(|m| m.base_color_texture.as_ref()) {
+            Some(t) => {
+                let has = match t.tex_coord {
+                    0 => p.uv0.is_some(),
+                    1 => p.uv1.is_some(),
+                    _ => false,
+                };
+                if !has {
+                    return Err(Error::invalid(format!(
+                        "primitive {pi}: its material samples TEXCOORD_{}, which the \
+                         primitive does not have",
+                        t.tex_coord
+                    )));
+                }
+                let mip = mips
+                    .get(t.image)
+                    .cloned()
+                    .flatten()
+                    .ok_or_else(|| Error::invalid(format!("image {} missing", t.image)))?;
+                Some(TexBind {
+                    mip,
+                    uv_set: t.tex_coord,
+                    wrap_s: t.wrap_s,
+                    wrap_t: t.wrap_t,
+                })
+            }
+            None => None,
+        };
+        shades.push(Shade {
+            tex,
+            factor: [clamp0(factor[0]), clamp0(factor[1]), clamp0(factor[2])],
+            vertex_colors: p.colors.is_some(),
+        });
+    }
+    Ok(shades)
+}
+
+/// Mip pyramids shared between meshes that carry the same image (tiles of a tileset
+/// often do): an image equal, texel for texel, to the level 0 of a pyramid still in use
+/// gets that pyramid instead of a new one. Only weak references are kept, so a pyramid
+/// goes with the last mesh that uses it.
+#[derive(Debug, Default)]
+pub struct MipCache {
+    chains: Vec<std::sync::Weak<MipChain>>,
+}
+
+impl MipCache {
+    /// The pyramid of `img`: an existing one when a live one has the same texels. The
+    /// lock is not held while a pyramid is built (the build runs on the rayon pool, whose
+    /// threads may be waiting for the lock); two threads building the same image at once
+    /// keep the first one registered.
+    pub fn pyramid(cache: &Mutex<MipCache>, img: &image::RgbaImage) -> Arc<MipChain> {
+        let lock = || cache.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(m) = lock().find(img) {
+            return m;
+        }
+        let built = Arc::new(MipChain::build(img));
+        let mut c = lock();
+        if let Some(m) = c.find(img) {
+            return m;
+        }
+        c.chains.push(Arc::downgrade(&built));
+        built
+    }
+
+    fn find(&mut self, img: &image::RgbaImage) -> Option<Arc<MipChain>> {
+        self.chains.retain(|w| w.strong_count() > 0);
+        self.chains.iter().filter_map(|w| w.upgrade()).find(|m| {
+            let l0 = &m.levels[0];
+            l0.w == img.width()
+                && l0.h == img.height()
+                && l0.texels.iter().flatten().eq(img.as_raw().iter())
+        })
+    }
+
+    /// Pyramids alive (held by some mesh).
+    pub fn live(&self) -> usize {
+        self.chains.iter().filter(|w| w.strong_count() > 0).count()
+    }
+}
+
+/// One mesh ready to be drawn as part of a [`Renderer::from_prepared`]: its primitives
+/// (normals dropped: a top-down render does not use them) and their shading, with its
+/// images decoded into (shared) mip pyramids and dropped.
+#[derive(Debug)]
+pub struct Prepared {
+    primitives: Vec<Primitive>,
+    shades: Vec<Shade>,
+    triangles: usize,
+}
+
+impl Prepared {
+    /// Prepares `mesh` (which must have passed `Mesh::validate`), taking the pyramids of
+    /// its textures from `cache`.
+    pub fn new(mut mesh: Mesh, cache: &Mutex<MipCache>) -> Result<Prepared> {
+        let used = used_images(&mesh);
+        let mips: Vec<Option<Arc<MipChain>>> = mesh
+            .images
+            .iter()
+            .zip(&used)
+            .map(|(img, &u)| u.then(|| MipCache::pyramid(cache, &img.image)))
+            .collect();
+        let shades = shades_of(&mesh, &mips)?;
+        mesh.images.clear();
+        for p in &mut mesh.primitives {
+            p.normals = None;
+        }
+        Ok(Prepared {
+            triangles: mesh.triangle_count(),
+            primitives: mesh.primitives,
+            shades,
+        })
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.triangles
+    }
+
+    /// The mip pyramids its primitives sample.
+    pub fn pyramids(&self) -> impl Iterator<Item = Arc<MipChain>> + '_ {
+        self.shades
+            .iter()
+            .filter_map(|s| s.tex.as_ref().map(|t| t.mip.clone()))
+    }
+}
+
 impl<'a> Renderer<'a> {
     /// Prepares `mesh` (which must have passed `Mesh::validate`): resolves materials and
     /// builds a mip pyramid for every texture a primitive samples.
     pub fn new(mesh: &'a Mesh) -> Result<Self> {
-        let mut used = vec![false; mesh.images.len()];
-        for p in &mesh.primitives {
-            if let Some(t) = p
-                .material
-                .and_then(|m| mesh.materials.get(m))
-                .and_then(|m| m.base_color_texture.as_ref())
-                && let Some(u) = used.get_mut(t.image)
-            {
-                *u = true;
-            }
-        }
+        let used = used_images(mesh);
         let mips: Vec<Option<Arc<MipChain>>> = mesh
             .images
             .par_iter()
             .zip(used.par_iter())
             .map(|(img, &u)| u.then(|| Arc::new(MipChain::build(&img.image))))
             .collect();
-        let clamp0 = |c: f32| c.clamp(0.0, f32::MAX);
-        let mut shades = Vec::with_capacity(mesh.primitives.len());
-        let mut prim_start = Vec::with_capacity(mesh.primitives.len() + 1);
+        let shades = shades_of(mesh, &mips)?;
+        Self::assemble(mesh.primitives.iter().collect(), shades)
+    }
+
+    /// A renderer over several prepared meshes, drawn as one mesh that concatenates them
+    /// in the order given: triangle ids run through `parts` in that order, so a patch
+    /// drawn from the meshes that reach it is the patch drawn from the concatenation of
+    /// all of them (same triangles, same order).
+    pub fn from_prepared(parts: &[&'a Prepared]) -> Result<Self> {
+        let prims = parts.iter().flat_map(|p| p.primitives.iter()).collect();
+        let shades = parts
+            .iter()
+            .flat_map(|p| p.shades.iter().cloned())
+            .collect();
+        Self::assemble(prims, shades)
+    }
+
+    fn assemble(prims: Vec<&'a Primitive>, shades: Vec<Shade>) -> Result<Self> {
+        let mut prim_start = Vec::with_capacity(prims.len() + 1);
         let mut start = 0u64;
-        for (pi, p) in mesh.primitives.iter().enumerate() {
+        for p in &prims {
             prim_start.push(start as u32);
             start += p.indices.len() as u64;
-            let mat = p.material.and_then(|m| mesh.materials.get(m));
-            let factor = mat.map_or([1.0; 4], |m| m.base_color_factor);
-            let tex = match mat.and_then(|m| m.base_color_texture.as_ref()) {
-                Some(t) => {
-                    let has = match t.tex_coord {
-                        0 => p.uv0.is_some(),
-                        1 => p.uv1.is_some(),
-                        _ => false,
-                    };
-                    if !has {
-                        return Err(Error::invalid(format!(
-                            "primitive {pi}: its material samples TEXCOORD_{}, which the \
-                             primitive does not have",
-                            t.tex_coord
-                        )));
-                    }
-                    let mip = mips
-                        .get(t.image)
-                        .cloned()
-                        .flatten()
-                        .ok_or_else(|| Error::invalid(format!("image {} missing", t.image)))?;
-                    Some(TexBind {
-                        mip,
-                        uv_set: t.tex_coord,
-                        wrap_s: t.wrap_s,
-                        wrap_t: t.wrap_t,
-                    })
-                }
-                None => None,
-            };
-            shades.push(Shade {
-                tex,
-                factor: [clamp0(factor[0]), clamp0(factor[1]), clamp0(factor[2])],
-                vertex_colors: p.colors.is_some(),
-            });
         }
         if start > u32::MAX as u64 {
             return Err(Error::invalid("more than 2^32 triangles"));
         }
         prim_start.push(start as u32);
         Ok(Renderer {
-            mesh,
+            prims,
             shades,
             prim_start,
         })
     }
 
-    pub fn mesh(&self) -> &Mesh {
-        self.mesh
-    }
-
     /// Bins every triangle to the patches whose pixel centres its XY bounding box (plus
     /// one pixel for snapping) can reach.
     pub fn bin(&self, grid: &Grid) -> Bins {
-        let n = grid.patch_count();
-        let (p, s) = (grid.patch_size as i64, grid.step as i64);
-        let (cols, rows) = (grid.cols as i64, grid.rows as i64);
-        let range = |lo: f64, hi: f64, count: i64| -> Option<(i64, i64)> {
-            // Pixel centres k + 0.5 inside [lo, hi], widened by a pixel.
-            let k0 = (lo - 0.5).ceil() as i64 - 1;
-            let k1 = (hi - 0.5).floor() as i64 + 1;
-            // Patches c with c·s ≤ k1 and c·s + p − 1 ≥ k0.
-            let c0 = if k0 < p { 0 } else { (k0 - p + 1 + s - 1) / s };
-            let c1 = if k1 < 0 { -1 } else { (k1 / s).min(count - 1) };
-            (c0 <= c1).then_some((c0, c1))
+        self.bin_patches(grid, 0, grid.cols, 0, grid.rows)
+    }
+
+    /// [`Renderer::bin`] for the patches of rows `r0..r1` and columns `c0..c1` only (by
+    /// the same rule, so each of them gets the triangles [`Renderer::bin`] gives it).
+    /// Binned are those patches of the row-major range from `(r0, c0)` to `(r1 − 1,
+    /// c1 − 1)`; patches of that range outside the columns get nothing.
+    pub fn bin_patches(&self, grid: &Grid, c0: u32, c1: u32, r0: u32, r1: u32) -> Bins {
+        let cols = grid.cols as i64;
+        let (first, last) = if r0 < r1 && c0 < c1 {
+            (
+                (r0 as i64 * cols + c0 as i64) as usize,
+                ((r1 as i64 - 1) * cols + c1 as i64) as usize,
+            )
+        } else {
+            (0, 0)
+        };
+        let n = last - first;
+        let clip = |(a, b): (i64, i64), lo: u32, hi: u32| {
+            let (a, b) = (a.max(lo as i64), b.min(hi as i64 - 1));
+            (a <= b).then_some((a, b))
         };
         let tri_patches = |prim: &Primitive, t: &[u32; 3]| {
-            let mut lo = [f64::INFINITY; 2];
-            let mut hi = [f64::NEG_INFINITY; 2];
-            for &i in t {
-                let v = prim.positions[i as usize];
-                let (gx, gy) = (
-                    (v[0] as f64 - grid.x0) / grid.gsd,
-                    (grid.y0 - v[1] as f64) / grid.gsd,
-                );
-                lo[0] = lo[0].min(gx);
-                hi[0] = hi[0].max(gx);
-                lo[1] = lo[1].min(gy);
-                hi[1] = hi[1].max(gy);
-            }
-            Some((range(lo[0], hi[0], cols)?, range(lo[1], hi[1], rows)?))
+            let (pc, pr) = triangle_patches(grid, t.map(|i| prim.positions[i as usize]))?;
+            Some((clip(pc, c0, c1)?, clip(pr, r0, r1)?))
         };
         let mut counts = vec![0usize; n + 1];
-        for prim in &self.mesh.primitives {
+        for prim in &self.prims {
             for t in &prim.indices {
                 if let Some(((c0, c1), (r0, r1))) = tri_patches(prim, t) {
                     for r in r0..=r1 {
                         for c in c0..=c1 {
-                            counts[(r * cols + c) as usize] += 1;
+                            counts[(r * cols + c) as usize - first] += 1;
                         }
                     }
                 }
@@ -220,13 +342,13 @@ impl<'a> Renderer<'a> {
         }
         let mut fill = offsets.clone();
         let mut ids = vec![0u32; offsets[n]];
-        for (pi, prim) in self.mesh.primitives.iter().enumerate() {
+        for (pi, prim) in self.prims.iter().enumerate() {
             for (ti, t) in prim.indices.iter().enumerate() {
                 if let Some(((c0, c1), (r0, r1))) = tri_patches(prim, t) {
                     let id = self.prim_start[pi] + ti as u32;
                     for r in r0..=r1 {
                         for c in c0..=c1 {
-                            let k = (r * cols + c) as usize;
+                            let k = (r * cols + c) as usize - first;
                             ids[fill[k]] = id;
                             fill[k] += 1;
                         }
@@ -234,7 +356,11 @@ impl<'a> Renderer<'a> {
                 }
             }
         }
-        Bins { offsets, ids }
+        Bins {
+            first,
+            offsets,
+            ids,
+        }
     }
 
     /// Every triangle id, for drawing a patch without binning (tests, small scenes).
@@ -274,7 +400,7 @@ impl<'a> Renderer<'a> {
             while id >= self.prim_start[prim + 1] {
                 prim += 1;
             }
-            let p = &self.mesh.primitives[prim];
+            let p = self.prims[prim];
             let tri = p.indices[(id - self.prim_start[prim]) as usize];
             draw_triangle(&mut t, p, &self.shades[prim], tri);
         }
@@ -298,6 +424,46 @@ impl<'a> Renderer<'a> {
         }
     }
 }
+
+/// Patch columns `(c0, c1)` and rows `(r0, r1)` (inclusive, within the grid) whose
+/// pixel centres the XY box of `points` (plus one pixel for snapping) can reach; `None`
+/// when it reaches none. Monotonic in the box: the patches of a box hold those of every
+/// box inside it, so the box of a whole tile reaches every patch one of its triangles
+/// reaches.
+pub fn triangle_patches(
+    grid: &Grid,
+    points: impl IntoIterator<Item = [f32; 3]>,
+) -> Option<PatchSpan> {
+    let (p, s) = (grid.patch_size as i64, grid.step as i64);
+    let range = |lo: f64, hi: f64, count: i64| -> Option<(i64, i64)> {
+        // Pixel centres k + 0.5 inside [lo, hi], widened by a pixel.
+        let k0 = (lo - 0.5).ceil() as i64 - 1;
+        let k1 = (hi - 0.5).floor() as i64 + 1;
+        // Patches c with c·s ≤ k1 and c·s + p − 1 ≥ k0.
+        let c0 = if k0 < p { 0 } else { (k0 - p + 1 + s - 1) / s };
+        let c1 = if k1 < 0 { -1 } else { (k1 / s).min(count - 1) };
+        (c0 <= c1).then_some((c0, c1))
+    };
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for v in points {
+        let (gx, gy) = (
+            (v[0] as f64 - grid.x0) / grid.gsd,
+            (grid.y0 - v[1] as f64) / grid.gsd,
+        );
+        lo[0] = lo[0].min(gx);
+        hi[0] = hi[0].max(gx);
+        lo[1] = lo[1].min(gy);
+        hi[1] = hi[1].max(gy);
+    }
+    Some((
+        range(lo[0], hi[0], grid.cols as i64)?,
+        range(lo[1], hi[1], grid.rows as i64)?,
+    ))
+}
+
+/// Inclusive patch column range and row range.
+pub type PatchSpan = ((i64, i64), (i64, i64));
 
 struct Target {
     grid: Grid,

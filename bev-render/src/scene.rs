@@ -94,13 +94,17 @@ fn xy_area(p: &[[f32; 3]], t: &[u32; 3]) -> f64 {
     0.5 * (x1 * y2 - x2 * y1).abs()
 }
 
-/// The GSD a mesh deserves: the median over textured triangles of the ground size of one
-/// texel, `sqrt(XY area / texel area)`, so a pixel is about a texel; without textures the
-/// median vertex spacing `sqrt(2 · XY area)` (the cell size of a gridded mesh). Rounded
-/// to two significant digits. `None` when no triangle faces up.
-pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
-    let mut texel = vec![];
-    let mut spacing = vec![];
+/// One triangle's vote for the GSD ([`derive_gsd`]).
+#[derive(Debug, Clone, Copy)]
+pub enum GsdSample {
+    /// The ground size of one texel, `sqrt(XY area / texel area)` (textured triangles).
+    Texel(f64),
+    /// The vertex spacing `sqrt(2 · XY area)` (every triangle facing up).
+    Spacing(f64),
+}
+
+/// Every [`GsdSample`] of `mesh`'s triangles, in order.
+pub fn gsd_samples(mesh: &Mesh, mut f: impl FnMut(GsdSample)) {
     for p in &mesh.primitives {
         let tex = p
             .material
@@ -121,7 +125,7 @@ pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
             if a.is_nan() || a <= 0.0 {
                 continue;
             }
-            spacing.push((2.0 * a).sqrt());
+            f(GsdSample::Spacing((2.0 * a).sqrt()));
             if let (Some(uvs), Some((w, h))) = (uvs, size) {
                 let [u0, u1, u2] = t.map(|i| uvs[i as usize]);
                 let ta = 0.5
@@ -131,15 +135,33 @@ pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
                     * w
                     * h;
                 if ta > 0.0 {
-                    texel.push((a / ta).sqrt());
+                    f(GsdSample::Texel((a / ta).sqrt()));
                 }
             }
         }
     }
+}
+
+/// The GSD a mesh deserves: the median over textured triangles of the ground size of one
+/// texel, `sqrt(XY area / texel area)`, so a pixel is about a texel; without textures the
+/// median vertex spacing `sqrt(2 · XY area)` (the cell size of a gridded mesh). Rounded
+/// to two significant digits ([`round_gsd`]). `None` when no triangle faces up.
+pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
+    let mut texel = vec![];
+    let mut spacing = vec![];
+    gsd_samples(mesh, |s| match s {
+        GsdSample::Texel(v) => texel.push(v),
+        GsdSample::Spacing(v) => spacing.push(v),
+    });
     if let Some(m) = median(texel) {
-        return Some((round_sensible(m), GsdSource::Texture));
+        return Some((round_gsd(m), GsdSource::Texture));
     }
-    median(spacing).map(|m| (round_sensible(m), GsdSource::VertexSpacing))
+    median(spacing).map(|m| (round_gsd(m), GsdSource::VertexSpacing))
+}
+
+/// A median GSD rounded as [`derive_gsd`] does: to two significant digits.
+pub fn round_gsd(x: f64) -> f64 {
+    round_sensible(x)
 }
 
 /// Decides the grid: bounds (default: the mesh's XY extent, which must be met by any
@@ -147,6 +169,18 @@ pub fn derive_gsd(mesh: &Mesh) -> Option<(f64, GsdSource)> {
 pub fn plan(mesh: &Mesh, opts: &RenderOptions) -> Result<Plan> {
     let (lo, hi) =
         mesh::bounding_box(mesh).ok_or_else(|| Error::invalid("the mesh has no triangles"))?;
+    plan_extent(lo, hi, || Ok(derive_gsd(mesh)), opts)
+}
+
+/// [`plan`] from the mesh's bounding box (`mesh::bounding_box`) and, called only when
+/// no GSD is given, its derived GSD ([`derive_gsd`]): what a mesh that is not in memory
+/// as a whole (a tileset read tile by tile) provides.
+pub fn plan_extent(
+    lo: [f32; 3],
+    hi: [f32; 3],
+    derive: impl FnOnce() -> Result<Option<(f64, GsdSource)>>,
+    opts: &RenderOptions,
+) -> Result<Plan> {
     let mesh_xy = Bounds {
         min_x: lo[0] as f64,
         min_y: lo[1] as f64,
@@ -196,7 +230,7 @@ pub fn plan(mesh: &Mesh, opts: &RenderOptions) -> Result<Plan> {
     };
     let (gsd, gsd_source) = match opts.gsd {
         Some(g) => (g, GsdSource::Given),
-        None => derive_gsd(mesh).ok_or_else(|| {
+        None => derive()?.ok_or_else(|| {
             Error::invalid("cannot derive a GSD: no triangle faces up; pass --gsd")
         })?,
     };
@@ -288,21 +322,32 @@ pub fn patch_entries(g: &Grid, eye_z: f64, near: f64, far: f64) -> Vec<PatchEntr
 
 /// The manifest entries of a plan, without touching the disk.
 pub fn manifest_for(plan: &Plan, mesh: &Mesh, source: SourceInfo) -> SceneManifest {
+    // A tileset's scene frame is a local east-north-up frame: record it (as a PROJ
+    // topocentric string) so the manifest says where the scene is.
+    let crs = mesh
+        .extras
+        .as_ref()
+        .and_then(|e| e.pointer("/deocclude_tileset/frame/crs"))
+        .and_then(|v| v.as_str())
+        .map(String::from);
+    manifest_with(plan, mesh.origin, crs, source)
+}
+
+/// [`manifest_for`] given the mesh's origin and CRS rather than the mesh.
+pub fn manifest_with(
+    plan: &Plan,
+    origin: [f64; 3],
+    crs: Option<String>,
+    source: SourceInfo,
+) -> SceneManifest {
     let g = &plan.grid;
     let patches = patch_entries(g, plan.eye_z, plan.near, plan.far);
     SceneManifest {
         version: deocclude::CONTRACT_VERSION,
         tool: ToolInfo::new("bev-render", env!("CARGO_PKG_VERSION")),
         source,
-        origin: mesh.origin,
-        // A tileset's scene frame is a local east-north-up frame: record it (as a PROJ
-        // topocentric string) so the manifest says where the scene is.
-        crs: mesh
-            .extras
-            .as_ref()
-            .and_then(|e| e.pointer("/deocclude_tileset/frame/crs"))
-            .and_then(|v| v.as_str())
-            .map(String::from),
+        origin,
+        crs,
         georef: None,
         bounds: plan.bounds,
         grid: *g,
@@ -411,6 +456,51 @@ pub fn render_plan(
     quiet: bool,
     out: &Path,
 ) -> Result<(SceneManifest, RenderStats)> {
+    let manifest = manifest_for(plan, mesh, source);
+    let draw = |emit: &Emit<'_>| -> Result<usize> {
+        let renderer = Renderer::new(mesh)?;
+        let bins: Bins = renderer.bin(&plan.grid);
+        manifest
+            .patches
+            .par_iter()
+            .enumerate()
+            .try_for_each(|(i, entry)| -> Result<()> {
+                let r = renderer.render_patch(
+                    &plan.grid,
+                    entry.row,
+                    entry.col,
+                    bins.patch(i),
+                    DrawOptions::default(),
+                );
+                emit(i, &r)
+            })?;
+        Ok(bins.total_refs())
+    };
+    let (binned, bytes) = write_scene(&manifest, plan, quiet, out, draw)?;
+    let stats = RenderStats {
+        triangles: mesh.triangle_count(),
+        binned,
+        pixels: manifest.patches.len() as u64 * (plan.grid.patch_size as u64).pow(2),
+        bytes_written: bytes,
+    };
+    Ok((manifest, stats))
+}
+
+/// Hands a finished patch (its index in the manifest, its rasters) to the encoders and
+/// writers of [`write_scene`]; callable from any worker.
+pub(crate) type Emit<'a> = dyn Fn(usize, &PatchRaster) -> Result<()> + Sync + 'a;
+
+/// Writes the scene folder `out` of `manifest`: `draw` renders every patch once, in any
+/// order and on any threads, handing each to the emitter it is given, and returns the
+/// triangle references it binned; then the manifest is written and the folder committed.
+/// Returns (binned references, bytes written). On error `out` is left as it was.
+pub(crate) fn write_scene(
+    manifest: &SceneManifest,
+    plan: &Plan,
+    quiet: bool,
+    out: &Path,
+    draw: impl FnOnce(&Emit<'_>) -> Result<usize>,
+) -> Result<(usize, u64)> {
     // Refuse before the work, not at the final swap.
     if std::fs::symlink_metadata(out).is_ok_and(|m| !m.is_dir()) {
         return Err(Error::invalid(format!(
@@ -418,9 +508,6 @@ pub fn render_plan(
             out.display()
         )));
     }
-    let renderer = Renderer::new(mesh)?;
-    let bins: Bins = renderer.bin(&plan.grid);
-    let manifest = manifest_for(plan, mesh, source);
     let staging = StagingDir::new(out)?;
     let bar = deocclude::progress::bar(manifest.patches.len() as u64, "patches", quiet);
     let (tx, rx) = sync_channel::<Encoded>(IO_QUEUE);
@@ -430,26 +517,19 @@ pub fn render_plan(
         let writers: Vec<_> = (0..IO_THREADS)
             .map(|_| s.spawn(|| write_files(&rx, &failed)))
             .collect();
-        let rendered = manifest.patches.par_iter().enumerate().try_for_each_with(
-            tx,
-            |tx, (i, entry)| -> Result<()> {
-                if failed.load(Ordering::Relaxed) {
-                    // The writer's error is the one reported.
-                    return Err(Error::invalid("a file could not be written"));
-                }
-                let r = renderer.render_patch(
-                    &plan.grid,
-                    entry.row,
-                    entry.col,
-                    bins.patch(i),
-                    DrawOptions::default(),
-                );
-                encode_patch(&staging, entry, &r, plan.height_min, plan.height_max, tx)?;
-                bar.inc(1);
-                Ok(())
-            },
-        );
-        // Every sender is gone now: the writers finish the queue and stop.
+        let emit = |i: usize, r: &PatchRaster| -> Result<()> {
+            if failed.load(Ordering::Relaxed) {
+                // The writer's error is the one reported.
+                return Err(Error::invalid("a file could not be written"));
+            }
+            let entry = &manifest.patches[i];
+            encode_patch(&staging, entry, r, plan.height_min, plan.height_max, &tx)?;
+            bar.inc(1);
+            Ok(())
+        };
+        let rendered = draw(&emit);
+        // The one sender goes: the writers finish the queue and stop.
+        drop(tx);
         let mut written = Ok(0u64);
         for w in writers {
             let r = w.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
@@ -461,19 +541,13 @@ pub fn render_plan(
         (rendered, written)
     });
     let written = written?;
-    rendered?;
+    let binned = rendered?;
     bar.finish_and_clear();
     let mpath = staging.path().join(MANIFEST_FILE);
-    deocclude::fsx::write_json_atomic(&mpath, &manifest)?;
+    deocclude::fsx::write_json_atomic(&mpath, manifest)?;
     let bytes = written + file_len(&mpath);
     staging.commit()?;
-    let stats = RenderStats {
-        triangles: mesh.triangle_count(),
-        binned: bins.total_refs(),
-        pixels: manifest.patches.len() as u64 * (plan.grid.patch_size as u64).pow(2),
-        bytes_written: bytes,
-    };
-    Ok((manifest, stats))
+    Ok((binned, bytes))
 }
 
 #[cfg(test)]
