@@ -146,6 +146,19 @@ pub fn pack(mut crops: Vec<Crop>, max_side: u32) -> Atlas {
     Atlas { crops, pages }
 }
 
+/// The global pixels [`render`] samples for crop `c`, as `[c0, r0, c1, r1]` (inclusive): the
+/// bilinear neighbours of every texel centre.
+pub fn sampled_rect(c: &Crop) -> [i64; 4] {
+    let sc = c.scale as f64;
+    let at = |t: i64| ((t as f64 + 0.5) * sc - 0.5).floor() as i64;
+    [
+        at(c.c0),
+        at(c.r0),
+        at(c.c0 + c.w as i64 - 1) + 1,
+        at(c.r0 + c.h as i64 - 1) + 1,
+    ]
+}
+
 /// Renders every page: inpainted color (alpha 255) and the blend mask (gray, alpha 255).
 pub fn render(atlas: &Atlas, s: &Sampler<'_>) -> Vec<(RgbaImage, RgbaImage)> {
     let mut pages: Vec<(RgbaImage, RgbaImage)> = atlas

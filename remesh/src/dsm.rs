@@ -14,7 +14,6 @@ use crate::inputs::Inputs;
 use anyhow::{Context, Result, bail};
 use deocclude::fsx;
 use deocclude::geotiff::{self, GeoTiff};
-use deocclude::mosaic;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -113,6 +112,7 @@ pub fn run(
         );
     }
     let grid = *inputs.grid();
+    let rs = &inputs.rasters;
     let origin = m.origin;
     let (w, h) = (dsm.width as usize, dsm.height as usize);
     let zm = gref.z_unit_m;
@@ -131,21 +131,16 @@ pub fn run(
             let on_lattice = (u - gc).abs() < 1e-6 && (v - gr).abs() < 1e-6;
             let (masked, height) = if on_lattice {
                 let (gc, gr) = (gc as i64, gr as i64);
-                let masked = mosaic::locate(&grid, gc, gr)
-                    .is_some_and(|(k, px, py)| inputs.masks[k].get_pixel(px, py).0[0] >= 128);
+                let masked = rs.mask.get(gc, gr);
                 (
                     masked,
-                    masked
-                        .then(|| mosaic::height_px(&grid, &inputs.heights, gc, gr))
-                        .flatten(),
+                    masked.then(|| rs.heights.height_px(gc, gr)).flatten(),
                 )
             } else {
-                let masked = mosaic::sample_mask(&grid, &inputs.masks, x, y);
+                let masked = rs.mask.sample(x, y);
                 (
                     masked,
-                    masked
-                        .then(|| mosaic::sample_height(&grid, &inputs.heights, x, y))
-                        .flatten(),
+                    masked.then(|| rs.heights.sample_height(x, y)).flatten(),
                 )
             };
             if !masked {
@@ -154,6 +149,7 @@ pub fn run(
             Some(height.filter(|h| !h.is_nan()).map(|h| h as f64 / zm))
         })
         .collect();
+    rs.check_complete()?;
     let mut samples = dsm.samples.clone();
     let (mut masked, mut kept) = (0u64, 0u64);
     for (i, n) in new.iter().enumerate() {

@@ -619,13 +619,8 @@ mod tests {
         let plane = |x: f64, _y: f64| (0.02 * x) as f32;
         let inside = |x: f64, y: f64| (3.5..7.5).contains(&x) && (4.5..8.5).contains(&y);
         let (grid, masks, heights, colors) = rasters(inside, plane);
-        let s = Sampler {
-            grid,
-            offset: [0.0, 0.0],
-            masks: &masks,
-            heights: &heights,
-            colors: &colors,
-        };
+        let r = crate::Rasters::from_patches(&grid, &masks, heights, colors).unwrap();
+        let s = r.sampler([0.0, 0.0]);
         let mesh = grid_mesh(48, 0.25, bump);
         let g = process(&mesh, &s, &GeometryParams::default()).unwrap();
         let st = &g.stats;
@@ -694,13 +689,8 @@ mod tests {
         // the kink would cut it.
         let truth = |_x: f64, y: f64| if y > 6.0 { 1.2 * (y - 6.0) } else { 0.0 };
         let (grid, masks, heights, colors) = rasters(|_, _| true, |x, y| truth(x, y) as f32);
-        let s = Sampler {
-            grid,
-            offset: [0.0, 0.0],
-            masks: &masks,
-            heights: &heights,
-            colors: &colors,
-        };
+        let r = crate::Rasters::from_patches(&grid, &masks, heights, colors).unwrap();
+        let s = r.sampler([0.0, 0.0]);
         let mesh = grid_mesh(40, 0.25, |_, _| 1.0);
         let tight = process(&mesh, &s, &GeometryParams::default()).unwrap();
         assert!(tight.stats.refused_shape > 0, "{:?}", tight.stats);
@@ -766,13 +756,8 @@ mod tests {
         };
         assert_eq!(edge_stats(&mesh).boundary, 0);
         let (grid, masks, heights, colors) = rasters(|_, _| true, |_, _| 0.5);
-        let s = Sampler {
-            grid,
-            offset: [0.0, 0.0],
-            masks: &masks,
-            heights: &heights,
-            colors: &colors,
-        };
+        let r = crate::Rasters::from_patches(&grid, &masks, heights, colors).unwrap();
+        let s = r.sampler([0.0, 0.0]);
         let g = process(&mesh, &s, &GeometryParams::default()).unwrap();
         assert_eq!(g.stats.boundary_edges_after, 0, "{:?}", g.stats);
         assert_eq!(g.stats.non_manifold_edges_after, 0, "{:?}", g.stats);

@@ -2,23 +2,90 @@
 //! inpainted color and height patches, checked against each other before anything is
 //! computed, and the sampler that looks them up in world space through the contract's
 //! overlap rule ([`deocclude::mosaic`]).
+//!
+//! Nothing is held per patch: the masks are folded into a bit per masked global pixel
+//! ([`MaskStore`]), the inpainted height is kept for the blocks within one pixel of a
+//! masked pixel (every height lookup is at a point inside the mask: elevation
+//! replacement, the tileset's region rule, `--dsm`), and the inpainted color only for the
+//! blocks the output samples, loaded when the output asks ([`Sampler::ensure_rgb_points`]
+//! for recolored vertices, [`Sampler::ensure_rgb_rects`] for the atlas crops). Each patch
+//! is read one at a time per thread and dropped once its owned pixels are copied.
 
 use deocclude::grid::Grid;
 use deocclude::manifest::{MANIFEST_FILE, Scene, StageManifest, keys};
-use deocclude::mosaic;
 use deocclude::raster::{self, HeightMap};
+use deocclude::store::{self, BlockSet, ColorLayer, HeightLayer, MaskStore};
 use deocclude::{Error, Result, fsx};
 use image::{GrayImage, RgbImage};
-use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// Everything remesh reads besides the mesh, in the scene's patch order.
-#[derive(Debug, Clone)]
+/// The mask and inpainted layers as remesh holds them.
+#[derive(Debug)]
+pub struct Rasters {
+    pub mask: MaskStore,
+    pub heights: HeightLayer,
+    pub colors: ColorLayer,
+}
+
+impl Rasters {
+    /// Masks folded, heights loaded for the mask's reach, colors loaded on demand.
+    pub fn new(mask: MaskStore, heights: HeightLayer, colors: ColorLayer) -> Result<Self> {
+        heights.ensure(&mask.reach())?;
+        Ok(Rasters {
+            mask,
+            heights,
+            colors,
+        })
+    }
+
+    /// From in-memory patches (row-major, as the scene lists them).
+    pub fn from_patches(
+        grid: &Grid,
+        masks: &[GrayImage],
+        heights: Vec<HeightMap>,
+        colors: Vec<RgbImage>,
+    ) -> Result<Self> {
+        Self::new(
+            MaskStore::from_masks(grid, masks),
+            HeightLayer::from_height_maps(grid, heights),
+            ColorLayer::from_images(grid, colors),
+        )
+    }
+
+    /// The sampler for points whose frame is `offset` away from the scene frame.
+    pub fn sampler(&self, offset: [f64; 2]) -> Sampler<'_> {
+        Sampler {
+            grid: *self.mask.grid(),
+            offset,
+            mask: &self.mask,
+            heights: &self.heights,
+            colors: &self.colors,
+        }
+    }
+
+    /// Bytes of raster data held now.
+    pub fn bytes(&self) -> usize {
+        self.mask.bytes() + self.heights.bytes() + self.colors.bytes()
+    }
+
+    /// Fails when a lookup fell outside the loaded blocks (the output would differ from
+    /// one sampled from the whole patches).
+    pub fn check_complete(&self) -> Result<()> {
+        let (h, c) = (self.heights.misses(), self.colors.misses());
+        if h + c > 0 {
+            return Err(Error::invalid(format!(
+                "internal error: {h} height and {c} color lookups outside the loaded blocks"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Everything remesh reads besides the mesh.
+#[derive(Debug)]
 pub struct Inputs {
     pub scene: Scene,
-    pub masks: Vec<GrayImage>,
-    pub heights: Vec<HeightMap>,
-    pub colors: Vec<RgbImage>,
+    pub rasters: Rasters,
     pub masks_dir: PathBuf,
     pub inpainted_dir: PathBuf,
     pub masks_sha256: String,
@@ -37,18 +104,18 @@ fn check_size(path: &Path, w: u32, h: u32, want: u32) -> Result<()> {
 
 impl Inputs {
     /// Opens and checks the three folders: manifests of the right kind naming exactly the
-    /// scene's patches, every file present and of the patch size.
+    /// scene's patches, every file present (and, as it is read, of the patch size).
     pub fn load(scene_dir: &Path, masks_dir: &Path, inpainted_dir: &Path) -> Result<Self> {
         let scene = Scene::open(scene_dir)?;
         let sm = &scene.manifest;
         let masks_m = StageManifest::open(masks_dir, "masks", Some(sm))?;
         let inp_m = StageManifest::open(inpainted_dir, "inpainted", Some(sm))?;
         let size = sm.grid.patch_size;
-        let ids: Vec<&str> = (0..sm.grid.rows)
+        let ids: Vec<String> = (0..sm.grid.rows)
             .flat_map(|r| (0..sm.grid.cols).map(move |c| (r, c)))
             .map(|(r, c)| {
                 sm.patch_index(r, c)
-                    .map(|i| sm.patches[i].id.as_str())
+                    .map(|i| sm.patches[i].id.clone())
                     .ok_or_else(|| {
                         Error::format(
                             scene_dir.join(MANIFEST_FILE),
@@ -57,42 +124,46 @@ impl Inputs {
                     })
             })
             .collect::<Result<_>>()?;
-        let loaded: Vec<(GrayImage, HeightMap, RgbImage)> = ids
-            .par_iter()
-            .map(|id| -> Result<_> {
-                let mp = masks_m.file(masks_dir, id, keys::MASK)?;
-                let hp = inp_m.file(inpainted_dir, id, keys::HEIGHT)?;
-                let cp = inp_m.file(inpainted_dir, id, keys::COLOR)?;
-                for p in [&mp, &hp, &cp] {
-                    if !p.is_file() {
-                        return Err(Error::invalid(format!(
-                            "{}: missing (listed for patch {id})",
-                            p.display()
-                        )));
-                    }
+        // Every file is checked up front, so a missing one fails before any work.
+        let mut files: Vec<[PathBuf; 3]> = Vec::with_capacity(ids.len());
+        for id in &ids {
+            let mp = masks_m.file(masks_dir, id, keys::MASK)?;
+            let hp = inp_m.file(inpainted_dir, id, keys::HEIGHT)?;
+            let cp = inp_m.file(inpainted_dir, id, keys::COLOR)?;
+            for p in [&mp, &hp, &cp] {
+                if !p.is_file() {
+                    return Err(Error::invalid(format!(
+                        "{}: missing (listed for patch {id})",
+                        p.display()
+                    )));
                 }
-                let m = raster::read_gray8(&mp)?;
-                check_size(&mp, m.width(), m.height(), size)?;
-                let h = raster::read_exr(&hp)?;
-                check_size(&hp, h.width, h.height, size)?;
-                let c = raster::read_rgb(&cp)?;
-                check_size(&cp, c.width(), c.height(), size)?;
-                Ok((m, h, c))
-            })
-            .collect::<Result<_>>()?;
-        let mut masks = Vec::with_capacity(loaded.len());
-        let mut heights = Vec::with_capacity(loaded.len());
-        let mut colors = Vec::with_capacity(loaded.len());
-        for (m, h, c) in loaded {
-            masks.push(m);
-            heights.push(h);
-            colors.push(c);
+            }
+            files.push([mp, hp, cp]);
         }
+        let grid = sm.grid;
+        let mask = MaskStore::build(&grid, |i| {
+            let p = &files[i][0];
+            let m = raster::read_gray8(p)?;
+            check_size(p, m.width(), m.height(), size)?;
+            Ok(m)
+        })?;
+        let hfiles: Vec<PathBuf> = files.iter().map(|f| f[1].clone()).collect();
+        let heights = HeightLayer::new(&grid, move |i| {
+            let p = &hfiles[i];
+            let h = raster::read_exr(p)?;
+            check_size(p, h.width, h.height, size)?;
+            Ok(h.data)
+        });
+        let cfiles: Vec<PathBuf> = files.iter().map(|f| f[2].clone()).collect();
+        let colors = ColorLayer::new(&grid, move |i| {
+            let p = &cfiles[i];
+            let c = raster::read_rgb(p)?;
+            check_size(p, c.width(), c.height(), size)?;
+            Ok(store::rgb_values(&c))
+        });
         Ok(Inputs {
             scene,
-            masks,
-            heights,
-            colors,
+            rasters: Rasters::new(mask, heights, colors)?,
             masks_dir: masks_dir.to_path_buf(),
             inpainted_dir: inpainted_dir.to_path_buf(),
             masks_sha256: fsx::sha256_file(&masks_dir.join(MANIFEST_FILE))?,
@@ -107,13 +178,8 @@ impl Inputs {
     /// The sampler for a mesh whose scene frame has `mesh_origin`.
     pub fn sampler(&self, mesh_origin: [f64; 3]) -> Sampler<'_> {
         let o = self.scene.manifest.origin;
-        Sampler {
-            grid: *self.grid(),
-            offset: [mesh_origin[0] - o[0], mesh_origin[1] - o[1]],
-            masks: &self.masks,
-            heights: &self.heights,
-            colors: &self.colors,
-        }
+        self.rasters
+            .sampler([mesh_origin[0] - o[0], mesh_origin[1] - o[1]])
     }
 }
 
@@ -124,9 +190,9 @@ pub struct Sampler<'a> {
     pub grid: Grid,
     /// Mesh scene frame → manifest scene frame (horizontal; origins have z = 0).
     pub offset: [f64; 2],
-    pub masks: &'a [GrayImage],
-    pub heights: &'a [HeightMap],
-    pub colors: &'a [RgbImage],
+    pub mask: &'a MaskStore,
+    pub heights: &'a HeightLayer,
+    pub colors: &'a ColorLayer,
 }
 
 impl Sampler<'_> {
@@ -138,19 +204,36 @@ impl Sampler<'_> {
     #[inline]
     pub fn in_mask(&self, x: f64, y: f64) -> bool {
         let (x, y) = self.xy(x, y);
-        mosaic::sample_mask(&self.grid, self.masks, x, y)
+        self.mask.sample(x, y)
     }
-    /// Inpainted height at mesh-frame `(x, y)`.
+    /// Inpainted height at mesh-frame `(x, y)` (held within one pixel of the mask).
     #[inline]
     pub fn height(&self, x: f64, y: f64) -> Option<f32> {
         let (x, y) = self.xy(x, y);
-        mosaic::sample_height(&self.grid, self.heights, x, y)
+        self.heights.sample_height(x, y)
     }
-    /// Inpainted color at mesh-frame `(x, y)`.
+    /// Inpainted color at mesh-frame `(x, y)`, once loaded by an `ensure_rgb_*` call.
     #[inline]
     pub fn rgb(&self, x: f64, y: f64) -> Option<[f32; 3]> {
         let (x, y) = self.xy(x, y);
-        mosaic::sample_rgb(&self.grid, self.colors, x, y)
+        self.colors.sample_rgb(x, y)
+    }
+    /// Loads the color [`Sampler::rgb`] reads at the mesh-frame points.
+    pub fn ensure_rgb_points(&self, pts: impl Iterator<Item = (f64, f64)>) -> Result<()> {
+        let mut set = BlockSet::new(&self.grid);
+        for (x, y) in pts {
+            let (x, y) = self.xy(x, y);
+            set.insert_bilinear(&self.grid, x, y);
+        }
+        self.colors.ensure(&set)
+    }
+    /// Loads the color of the global pixel rectangles `[c0, c1] × [r0, r1]` (inclusive).
+    pub fn ensure_rgb_rects(&self, rects: impl Iterator<Item = [i64; 4]>) -> Result<()> {
+        let mut set = BlockSet::new(&self.grid);
+        for [c0, r0, c1, r1] in rects {
+            set.insert_rect(c0, r0, c1, r1);
+        }
+        self.colors.ensure(&set)
     }
     /// Continuous global pixel coordinates of mesh-frame `(x, y)` with pixel *edges* on
     /// integers (pixel `(gc, gr)` spans `[gc, gc+1) × [gr, gr+1)`).
@@ -169,7 +252,6 @@ impl Sampler<'_> {
     /// Is global pixel `(gc, gr)` masked (owner rule)?
     #[inline]
     pub fn mask_px(&self, gc: i64, gr: i64) -> bool {
-        mosaic::locate(&self.grid, gc, gr)
-            .is_some_and(|(i, px, py)| self.masks[i].get_pixel(px, py).0[0] >= 128)
+        self.mask.get(gc, gr)
     }
 }

@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 pub use geometry::{GeometryParams, GeometryStats};
-pub use inputs::{Inputs, Sampler};
+pub use inputs::{Inputs, Rasters, Sampler};
 pub use output::{AtlasParams, OutputStats};
 
 const EXAMPLES: &str = "\
@@ -228,9 +228,10 @@ pub fn remesh_mesh(
     let g = geometry::process(mesh, &s, &params.geometry)?;
     let geometry_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let (out, ostats) = output::assemble(mesh, &g, &s, &params.atlas);
+    let (out, ostats) = output::assemble(mesh, &g, &s, &params.atlas)?;
     let atlas_s = t.elapsed().as_secs_f64();
     let after = triangles_in_mask(&out, &s);
+    inputs.rasters.check_complete()?;
     let report = Report {
         tool: "remesh".into(),
         version: env!("CARGO_PKG_VERSION").into(),

@@ -78,8 +78,13 @@ fn recolor(
     g: &GeometryOutput,
     pi: usize,
     s: &Sampler<'_>,
-) -> (Vec<[f32; 4]>, usize) {
+) -> deocclude::Result<(Vec<[f32; 4]>, usize)> {
     let cs = prim.colors.as_ref().expect("vertex-colored primitive");
+    s.ensure_rgb_points(
+        (0..cs.len())
+            .filter(|&v| g.in_mask[pi][v])
+            .map(|v| (g.positions[pi][v][0] as f64, g.positions[pi][v][1] as f64)),
+    )?;
     let out: Vec<([f32; 4], bool)> = cs
         .par_iter()
         .enumerate()
@@ -103,97 +108,53 @@ fn recolor(
         })
         .collect();
     let n = out.iter().filter(|x| x.1).count();
-    (out.into_iter().map(|x| x.0).collect(), n)
+    Ok((out.into_iter().map(|x| x.0).collect(), n))
 }
 
-/// Tiles of `TILE`² global pixels that hold at least one masked pixel: lets the footprint
-/// test skip the (many) triangles far from any mask without touching pixels.
-const TILE: i64 = 32;
-
-struct MaskTiles {
-    cols: i64,
-    rows: i64,
-    set: Vec<bool>,
-}
-
-impl MaskTiles {
-    fn new(s: &Sampler<'_>) -> Self {
-        let g = &s.grid;
-        let (gw, gh) = g.global_size();
-        let cols = (gw as i64 + TILE - 1) / TILE;
-        let rows = (gh as i64 + TILE - 1) / TILE;
-        let marks: Vec<Vec<usize>> = (0..g.patch_count())
-            .into_par_iter()
-            .map(|i| {
-                let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
-                let (oc, or) = g.patch_origin_px(row, col);
-                let m = &s.masks[i];
-                let mut out = vec![];
-                for (px, py, v) in m.enumerate_pixels() {
-                    if v.0[0] < 128 {
-                        continue;
-                    }
-                    let (gc, gr) = (oc as i64 + px as i64, or as i64 + py as i64);
-                    if deocclude::mosaic::locate(g, gc, gr).is_some_and(|(j, _, _)| j == i) {
-                        out.push(((gr / TILE) * cols + gc / TILE) as usize);
-                    }
-                }
-                out.sort_unstable();
-                out.dedup();
-                out
-            })
-            .collect();
-        let mut set = vec![false; (cols * rows) as usize];
-        for v in marks {
-            for t in v {
-                set[t] = true;
-            }
-        }
-        MaskTiles { cols, rows, set }
+/// Does the triangle (lattice coordinates, edges on integers) cover the centre of a
+/// masked pixel? Blocks of the mask store without a masked pixel are skipped whole, so
+/// the (many) triangles far from any mask cost no pixel lookups.
+fn covers_mask(s: &Sampler<'_>, t: [(f64, f64); 3]) -> bool {
+    let blocks = s.mask.blocks();
+    const B: i64 = deocclude::store::BLOCK as i64;
+    let umin = t.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+    let umax = t.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    let vmin = t.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    let vmax = t.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+    // Pixels whose centre (c + 0.5) lies in the box.
+    let c0 = ((umin - 0.5).ceil() as i64).max(0);
+    let c1 = ((umax - 0.5).floor() as i64).min(blocks.width - 1);
+    let r0 = ((vmin - 0.5).ceil() as i64).max(0);
+    let r1 = ((vmax - 0.5).floor() as i64).min(blocks.height - 1);
+    if c0 > c1 || r0 > r1 {
+        return false;
     }
-
-    /// Does the triangle (lattice coordinates, edges on integers) cover the centre of a
-    /// masked pixel?
-    fn covers_mask(&self, s: &Sampler<'_>, t: [(f64, f64); 3]) -> bool {
-        let umin = t.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
-        let umax = t.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
-        let vmin = t.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
-        let vmax = t.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
-        // Pixels whose centre (c + 0.5) lies in the box.
-        let c0 = ((umin - 0.5).ceil() as i64).max(0);
-        let c1 = ((umax - 0.5).floor() as i64).min(self.cols * TILE - 1);
-        let r0 = ((vmin - 0.5).ceil() as i64).max(0);
-        let r1 = ((vmax - 0.5).floor() as i64).min(self.rows * TILE - 1);
-        if c0 > c1 || r0 > r1 {
-            return false;
-        }
-        let area = (t[1].0 - t[0].0) * (t[2].1 - t[0].1) - (t[1].1 - t[0].1) * (t[2].0 - t[0].0);
-        if area == 0.0 {
-            return false;
-        }
-        let sgn = area.signum();
-        let inside = |x: f64, y: f64| {
-            (0..3).all(|k| {
-                let (a, b) = (t[k], t[(k + 1) % 3]);
-                sgn * ((b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0)) >= 0.0
-            })
-        };
-        for tr in r0 / TILE..=r1 / TILE {
-            for tc in c0 / TILE..=c1 / TILE {
-                if !self.set[(tr * self.cols + tc) as usize] {
-                    continue;
-                }
-                for gr in (tr * TILE).max(r0)..=((tr + 1) * TILE - 1).min(r1) {
-                    for gc in (tc * TILE).max(c0)..=((tc + 1) * TILE - 1).min(c1) {
-                        if inside(gc as f64 + 0.5, gr as f64 + 0.5) && s.mask_px(gc, gr) {
-                            return true;
-                        }
+    let area = (t[1].0 - t[0].0) * (t[2].1 - t[0].1) - (t[1].1 - t[0].1) * (t[2].0 - t[0].0);
+    if area == 0.0 {
+        return false;
+    }
+    let sgn = area.signum();
+    let inside = |x: f64, y: f64| {
+        (0..3).all(|k| {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            sgn * ((b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0)) >= 0.0
+        })
+    };
+    for br in r0 / B..=r1 / B {
+        for bc in c0 / B..=c1 / B {
+            if !s.mask.block_masked((br * blocks.cols as i64 + bc) as usize) {
+                continue;
+            }
+            for gr in (br * B).max(r0)..=((br + 1) * B - 1).min(r1) {
+                for gc in (bc * B).max(c0)..=((bc + 1) * B - 1).min(c1) {
+                    if inside(gc as f64 + 0.5, gr as f64 + 0.5) && s.mask_px(gc, gr) {
+                        return true;
                     }
                 }
             }
         }
-        false
     }
+    false
 }
 
 fn find(parent: &mut [u32], mut x: u32) -> u32 {
@@ -208,7 +169,6 @@ fn find(parent: &mut [u32], mut x: u32) -> u32 {
 /// Which alive triangles touch the mask: a corner inside it, or a masked pixel centre
 /// under the triangle (what a BEV render of it would show).
 pub fn touching(mesh: &Mesh, g: &GeometryOutput, s: &Sampler<'_>) -> Vec<Vec<bool>> {
-    let tiles = MaskTiles::new(s);
     mesh.primitives
         .iter()
         .enumerate()
@@ -227,7 +187,7 @@ pub fn touching(mesh: &Mesh, g: &GeometryOutput, s: &Sampler<'_>) -> Vec<Vec<boo
                         let p = g.positions[pi][v as usize];
                         s.to_lattice(p[0] as f64, p[1] as f64)
                     });
-                    tiles.covers_mask(s, c)
+                    covers_mask(s, c)
                 })
                 .collect()
         })
@@ -240,14 +200,14 @@ pub fn assemble(
     g: &GeometryOutput,
     s: &Sampler<'_>,
     params: &AtlasParams,
-) -> (Mesh, OutputStats) {
+) -> deocclude::Result<(Mesh, OutputStats)> {
     let mut touch = touching(mesh, g, s);
     let mut stats = OutputStats::default();
     // Vertex-colored primitives: no atlas, the inpainted color goes into COLOR_0.
     let mut colors: Vec<Option<Vec<[f32; 4]>>> = vec![None; mesh.primitives.len()];
     for (pi, prim) in mesh.primitives.iter().enumerate() {
         if vertex_colored(mesh, prim) {
-            let (c, n) = recolor(prim, g, pi, s);
+            let (c, n) = recolor(prim, g, pi, s)?;
             colors[pi] = Some(c);
             stats.vertex_color_primitives += 1;
             stats.vertices_recolored += n;
@@ -382,6 +342,7 @@ pub fn assemble(
     let rendered = if atlas.crops.is_empty() {
         vec![]
     } else {
+        s.ensure_rgb_rects(atlas.crops.iter().map(atlas::sampled_rect))?;
         atlas::render(&atlas, s)
     };
 
@@ -508,7 +469,7 @@ pub fn assemble(
         root.insert("deocclude_blend_mask".into(), desc);
         out.extras = Some(serde_json::Value::Object(root));
     }
-    (out, stats)
+    Ok((out, stats))
 }
 
 /// A primitive made of triangles `tris` of `prim` (indices into `prim.indices`), with the

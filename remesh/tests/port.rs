@@ -4,7 +4,7 @@
 
 mod common;
 
-use deocclude::manifest::Scene;
+use deocclude::manifest::{Scene, StageManifest, keys};
 use deocclude::mesh::{self, MeshLimits};
 use deocclude::mosaic;
 use deocclude::raster;
@@ -142,20 +142,19 @@ fn port_scene_remesh_meets_the_truth() {
     let tr = Scene::open(&fx.truth).unwrap();
     assert_eq!(rs.manifest.grid, inputs.scene.manifest.grid);
     let grid = rs.manifest.grid;
+    let inp = StageManifest::open(&fx.inpainted, "inpainted", None).unwrap();
     let (mut n, mut se, mut worst_d, mut worst_v, mut within) =
         (0u64, 0.0f64, 0.0f64, 0.0f64, 0u64);
     for (i, p) in rs.manifest.patches.iter().enumerate() {
         let h = raster::read_exr(&rs.path(&p.files.height).unwrap()).unwrap();
         let c = raster::read_rgb(&rs.path(&p.files.color).unwrap()).unwrap();
         let th = raster::read_exr(&tr.path(&tr.manifest.patches[i].files.height).unwrap()).unwrap();
-        let ic = &inputs.colors[i];
+        let ic = raster::read_rgb(&inp.file(&fx.inpainted, &p.id, keys::COLOR).unwrap()).unwrap();
         let (oc, or) = grid.patch_origin_px(p.row, p.col);
         for y in 0..grid.patch_size {
             for x in 0..grid.patch_size {
                 let (gc, gr) = (oc as i64 + x as i64, or as i64 + y as i64);
-                if mosaic::locate(&grid, gc, gr).map(|l| l.0) != Some(i)
-                    || inputs.masks[i].get_pixel(x, y).0[0] < 128
-                {
+                if mosaic::locate(&grid, gc, gr).map(|l| l.0) != Some(i) || !s.mask_px(gc, gr) {
                     continue;
                 }
                 let (wx, wy) = grid.pixel_center(gc as f64, gr as f64);

@@ -110,13 +110,9 @@ fn main() {
         })
         .collect();
     let t = Instant::now();
-    let bev = Bev {
-        origin: [0.0; 3],
-        mask: MaskField::new(&grid, &masks, 2.0),
-        colors,
-    };
+    let bev = Bev::from_patches([0.0; 3], MaskField::new(&grid, &masks, 2.0), colors).unwrap();
     eprintln!(
-        "mask field of {} px: {:.2} s",
+        "mask field and colors of {} px: {:.2} s",
         bev.mask.masked_pixels(),
         t.elapsed().as_secs_f64()
     );

@@ -6,7 +6,7 @@
 //! 4. Per texture, the selected triangles are rasterized in UV space at the texture's
 //!    resolution ([`uvraster`], top-left rule at texel centres), in bands of rows in
 //!    parallel. Each covered texel's 3D position (barycentric) is projected into the BEV;
-//!    where the mask weight is positive the inpainted color ([`mosaic::sample_rgb`], the
+//!    where the mask weight is positive the inpainted color ([`deocclude::mosaic::sample_rgb`], the
 //!    overlap rule) is blended in. The color is pre-divided by the material's
 //!    `baseColorFactor` and the vertex colors in linear light, so a renderer that
 //!    multiplies them (glTF's rule) shows the inpainted color.
@@ -26,25 +26,47 @@ use crate::uvraster::{Setup, TexTri, wrap};
 use deocclude::error::{Error, Result};
 use deocclude::grid::Grid;
 use deocclude::mesh::{Mesh, Wrap};
-use deocclude::mosaic;
+use deocclude::store::ColorLayer;
 use image::RgbImage;
 use rayon::prelude::*;
 use serde::Serialize;
 
-/// The BEV side of the bake: mask field and inpainted color patches of one scene.
-#[derive(Debug, Clone)]
+/// The BEV side of the bake: mask field and inpainted color of one scene.
+#[derive(Debug)]
 pub struct Bev {
     /// World position of the scene frame's origin (the scene manifest's `origin`).
     pub origin: [f64; 3],
     pub mask: MaskField,
-    /// Inpainted color per patch, row-major; patches far from the mask may be empty
-    /// (0×0): the bake never reads them.
-    pub colors: Vec<RgbImage>,
+    /// Inpainted color, held for the blocks within one pixel of the mask
+    /// ([`deocclude::store::MaskStore::reach`]): every color the bake reads.
+    pub colors: ColorLayer,
 }
 
 impl Bev {
+    /// From in-memory color patches (row-major), keeping the blocks the bake reads.
+    pub fn from_patches(origin: [f64; 3], mask: MaskField, colors: Vec<RgbImage>) -> Result<Self> {
+        let colors = ColorLayer::from_images(mask.grid(), colors);
+        colors.ensure(&mask.mask().reach())?;
+        Ok(Bev {
+            origin,
+            mask,
+            colors,
+        })
+    }
+
     pub fn grid(&self) -> &Grid {
         self.mask.grid()
+    }
+
+    /// Fails when a color lookup fell outside the held blocks (the bake would differ
+    /// from one sampled from the whole patches).
+    pub fn check_complete(&self) -> Result<()> {
+        match self.colors.misses() {
+            0 => Ok(()),
+            n => Err(Error::invalid(format!(
+                "internal error: {n} color lookups outside the loaded blocks"
+            ))),
+        }
     }
 }
 
@@ -302,7 +324,7 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
                     if w <= 0.0 {
                         return 0;
                     }
-                    let Some(rgb) = mosaic::sample_rgb(bev.grid(), &bev.colors, q[0], q[1]) else {
+                    let Some(rgb) = bev.colors.sample_rgb(q[0], q[1]) else {
                         return 0;
                     };
                     for k in 0..3 {
@@ -416,6 +438,7 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
         stats.gutter_texels += n_gutter;
         stats.images_baked.push(img);
     }
+    bev.check_complete()?;
     Ok((out, stats))
 }
 
@@ -436,7 +459,6 @@ fn bake_image(
         .collect();
     // 0 = untouched, 1 = rasterized (weight 0), 2 = baked.
     let mut flag = vec![0u8; n];
-    let grid = bev.grid();
     let bar =
         deocclude::progress::bar((h as u64).div_ceil(BAND_ROWS as u64), "bands", params.quiet);
     let geo: Vec<(TexTri, Wrap, Wrap)> = tris.iter().map(|t| (t.tex, t.ws, t.wt)).collect();
@@ -451,7 +473,7 @@ fn bake_image(
         if wgt <= 0.0 {
             return;
         }
-        let Some(c) = mosaic::sample_rgb(grid, &bev.colors, x, y) else {
+        let Some(c) = bev.colors.sample_rgb(x, y) else {
             return;
         };
         let target = match &t.shade {

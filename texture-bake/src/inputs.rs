@@ -1,21 +1,19 @@
 //! Reading the BEV inputs: scene manifest, masks and inpainted color patches.
 //!
-//! Masks are read patch by patch (in parallel) and reduced to the global mask window at
-//! once, so only one patch's mask is held per thread. Inpainted color is read only for
-//! the patches the bake can sample: those owning masked pixels and their grid
-//! neighbours (a bilinear sample one pixel away from an owned pixel is owned by the same
-//! patch or by a neighbour, since ownership changes by at most one patch per pixel).
+//! Masks are read patch by patch (in parallel) and folded into the global mask's bits at
+//! once ([`MaskStore`]), so only one patch's mask is held per thread. Inpainted color is
+//! kept only for the blocks of global pixels the bake can sample: every sample is taken
+//! where the mask weight is positive (nearest pixel masked), and its bilinear neighbours
+//! lie within one pixel of that one ([`MaskStore::reach`]). Those blocks are read patch by
+//! patch too, from the patches that own them.
 
 use crate::bake::Bev;
 use crate::maskfield::MaskField;
 use deocclude::error::{Error, Result};
 use deocclude::manifest::{Scene, StageManifest, keys};
-use deocclude::mosaic;
 use deocclude::raster;
-use image::RgbImage;
-use rayon::prelude::*;
-use std::collections::BTreeSet;
-use std::path::Path;
+use deocclude::store::{self, ColorLayer, MaskStore};
+use std::path::{Path, PathBuf};
 
 /// The opened inputs plus what the report records about them.
 #[derive(Debug)]
@@ -37,7 +35,7 @@ pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Resul
     let im = StageManifest::open(inpainted, "inpainted", Some(m))?;
     let g = m.grid;
     let ps = g.patch_size;
-    let check = |path: &Path, w: u32, h: u32| -> Result<()> {
+    let check = move |path: &Path, w: u32, h: u32| -> Result<()> {
         if (w, h) != (ps, ps) {
             return Err(Error::format(
                 path,
@@ -46,69 +44,41 @@ pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Resul
         }
         Ok(())
     };
-    // Patch i of the grid (row-major) → the manifest's entry.
-    let entries: Vec<&deocclude::manifest::PatchEntry> = (0..g.patch_count())
+    // Patch i of the grid (row-major) → its mask and color files.
+    let files: Vec<(PathBuf, PathBuf)> = (0..g.patch_count())
         .map(|i| {
             let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
-            m.patch_index(row, col)
+            let e = m
+                .patch_index(row, col)
                 .map(|k| &m.patches[k])
-                .ok_or_else(|| Error::invalid(format!("scene has no patch at ({row}, {col})")))
+                .ok_or_else(|| Error::invalid(format!("scene has no patch at ({row}, {col})")))?;
+            Ok((
+                mm.file(masks, &e.id, keys::MASK)?,
+                im.file(inpainted, &e.id, keys::COLOR)?,
+            ))
         })
         .collect::<Result<_>>()?;
-    let owned: Vec<Vec<(i64, i64)>> = entries
-        .par_iter()
-        .enumerate()
-        .map(|(i, e)| -> Result<Vec<(i64, i64)>> {
-            let path = mm.file(masks, &e.id, keys::MASK)?;
-            let mask = raster::read_gray8(&path)?;
-            check(&path, mask.width(), mask.height())?;
-            let (pc, pr) = g.patch_origin_px(e.row, e.col);
-            let mut v = vec![];
-            for (x, y, p) in mask.enumerate_pixels() {
-                if p.0[0] >= 128 {
-                    let (gc, gr) = (pc as i64 + x as i64, pr as i64 + y as i64);
-                    if mosaic::locate(&g, gc, gr).is_some_and(|(k, _, _)| k == i) {
-                        v.push((gc, gr));
-                    }
-                }
-            }
-            Ok(v)
-        })
-        .collect::<Result<_>>()?;
-    let mut need: BTreeSet<usize> = BTreeSet::new();
-    for (i, v) in owned.iter().enumerate() {
-        if v.is_empty() {
-            continue;
-        }
-        let (row, col) = ((i as u32 / g.cols) as i64, (i as u32 % g.cols) as i64);
-        for dr in -1..=1 {
-            for dc in -1..=1 {
-                let (r, c) = (row + dr, col + dc);
-                if r >= 0 && c >= 0 && r < g.rows as i64 && c < g.cols as i64 {
-                    need.insert((r * g.cols as i64 + c) as usize);
-                }
-            }
-        }
-    }
-    let pixels: Vec<(i64, i64)> = owned.into_iter().flatten().collect();
-    let mask = MaskField::from_pixels(&g, &pixels, feather);
-    let colors: Vec<RgbImage> = entries
-        .par_iter()
-        .enumerate()
-        .map(|(i, e)| -> Result<RgbImage> {
-            if !need.contains(&i) {
-                return Ok(RgbImage::new(0, 0));
-            }
-            let path = im.file(inpainted, &e.id, keys::COLOR)?;
-            let img = raster::read_rgb(&path)?;
-            check(&path, img.width(), img.height())?;
-            Ok(img)
-        })
-        .collect::<Result<_>>()?;
+    let mask = MaskStore::build(&g, |i| {
+        let path = &files[i].0;
+        let mask = raster::read_gray8(path)?;
+        check(path, mask.width(), mask.height())?;
+        Ok(mask)
+    })?;
+    let reach = mask.reach();
+    let field = MaskField::from_store(mask, feather);
+    let cfiles: Vec<PathBuf> = files.into_iter().map(|f| f.1).collect();
+    let colors = ColorLayer::new(&g, move |i| {
+        let path = &cfiles[i];
+        let img = raster::read_rgb(path)?;
+        check(path, img.width(), img.height())?;
+        Ok(store::rgb_values(&img))
+    });
+    colors.ensure(&reach)?;
+    let color_patches_read = colors.patches_read();
     Ok(Inputs {
         bev: Bev {
             origin: m.origin,
-            mask,
+            mask: field,
             colors,
         },
         scene_sha256: sc.manifest_sha256.clone(),
@@ -116,6 +86,6 @@ pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Resul
         inpainted_sha256: deocclude::fsx::sha256_file(
             &inpainted.join(deocclude::manifest::MANIFEST_FILE),
         )?,
-        color_patches_read: need.len(),
+        color_patches_read,
     })
 }

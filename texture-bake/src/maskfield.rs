@@ -1,216 +1,194 @@
 //! The removal mask as one global field over the BEV lattice, and the blend weight.
 //!
-//! Masks come per patch; through the contract's overlap rule ([`mosaic::locate`]) they form
-//! one global mask. Only the window of global pixels around the masked ones is kept (plus a
-//! margin), so a city-sized scene with a few vehicles costs a few megabytes.
+//! Masks come per patch; through the contract's overlap rule they form one global mask,
+//! held as a bit per pixel of the blocks that hold a masked pixel
+//! ([`deocclude::store::MaskStore`]), so a scene costs ~1 bit per pixel of its masked
+//! blocks and nothing elsewhere.
 //!
 //! Support and weight. A texel takes part in the blend exactly where
-//! [`mosaic::sample_mask`] would say "masked" at its position (nearest global pixel), so
+//! [`deocclude::mosaic::sample_mask`] would say "masked" at its position (nearest global pixel), so
 //! texels outside the mask stay bit for bit. Inside, the weight ramps with the Euclidean
 //! distance `d` (BEV pixels) from the pixel centre to the nearest unmasked pixel centre:
 //! `w = min(1, d / feather)`; `feather ≤ 1` gives a hard mask (`d ≥ 1` inside). The ramp is
 //! the feather: the inpainted color fades in over the mask's first `feather` pixels rather
-//! than starting with a step at its border.
+//! than starting with a step at its border. The distance is only needed below `feather`,
+//! so it is computed block by block on the block plus a halo of `ceil(feather)` pixels
+//! (an unmasked pixel nearer than `feather` lies inside it; a farther one gives 1 either
+//! way), and weights are kept only for blocks where one is below 1.
 //!
 //! [`MaskField::touches`] is the conservative triangle test: a triangle is baked when its
 //! footprint (XY) meets the closed square of any masked pixel, whichever part of it does.
 
 use deocclude::grid::Grid;
-use deocclude::mosaic;
+use deocclude::store::{BLOCK, MaskStore};
 use image::GrayImage;
+use rayon::prelude::*;
 
-/// The global mask window with blend weights.
+const B: i64 = BLOCK as i64;
+
+/// The global mask with blend weights.
 #[derive(Debug, Clone)]
 pub struct MaskField {
-    grid: Grid,
-    /// Global pixel of the window's top-left pixel.
-    gc0: i64,
-    gr0: i64,
-    w: usize,
-    h: usize,
-    /// Blend weight per window pixel, 0 where unmasked.
-    weight: Vec<f32>,
-    /// Summed-area table of "masked" over the window, `(w + 1)·(h + 1)`.
-    sat: Vec<u32>,
-    masked: u64,
+    mask: MaskStore,
+    /// Per block: index into `ramp`, or `u32::MAX` where every masked pixel weighs 1.
+    ramp_of: Vec<u32>,
+    /// Weights of a block's pixels (`BLOCK²`, row by row), 0 where unmasked.
+    ramp: Vec<Box<[f32]>>,
 }
-
-/// Pixels of margin around the masked pixels: keeps every window border pixel unmasked,
-/// so the distance transform needs no special case at the window edge.
-const MARGIN: i64 = 2;
 
 impl MaskField {
     /// Builds the field from the per-patch masks (row-major, as the scene lists patches;
-    /// value ≥ 128 = masked, as [`mosaic::sample_mask`] reads them).
+    /// value ≥ 128 = masked, as [`deocclude::mosaic::sample_mask`] reads them).
     pub fn new(grid: &Grid, masks: &[GrayImage], feather: f64) -> Self {
-        // The owned masked pixels, found patch by patch.
-        let mut owned: Vec<(i64, i64)> = vec![];
-        for row in 0..grid.rows {
-            for col in 0..grid.cols {
-                let idx = (row * grid.cols + col) as usize;
-                let m = &masks[idx];
-                let (pc0, pr0) = grid.patch_origin_px(row, col);
-                for (x, y, p) in m.enumerate_pixels() {
-                    if p.0[0] < 128 {
-                        continue;
-                    }
-                    let (gc, gr) = (pc0 as i64 + x as i64, pr0 as i64 + y as i64);
-                    if mosaic::locate(grid, gc, gr).is_some_and(|(i, _, _)| i == idx) {
-                        owned.push((gc, gr));
-                    }
-                }
-            }
-        }
-        Self::from_pixels(grid, &owned, feather)
+        Self::from_store(MaskStore::from_masks(grid, masks), feather)
     }
 
     /// Builds the field from a list of masked global pixels.
     pub fn from_pixels(grid: &Grid, owned: &[(i64, i64)], feather: f64) -> Self {
-        if owned.is_empty() {
-            return MaskField {
-                grid: *grid,
-                gc0: 0,
-                gr0: 0,
-                w: 0,
-                h: 0,
-                weight: vec![],
-                sat: vec![0],
-                masked: 0,
-            };
-        }
-        let (mut c_lo, mut r_lo, mut c_hi, mut r_hi) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
-        for &(c, r) in owned {
-            c_lo = c_lo.min(c);
-            r_lo = r_lo.min(r);
-            c_hi = c_hi.max(c);
-            r_hi = r_hi.max(r);
-        }
-        let (gc0, gr0) = (c_lo - MARGIN, r_lo - MARGIN);
-        let w = (c_hi - c_lo + 1 + 2 * MARGIN) as usize;
-        let h = (r_hi - r_lo + 1 + 2 * MARGIN) as usize;
-        let mut inside = vec![false; w * h];
-        for &(c, r) in owned {
-            inside[(r - gr0) as usize * w + (c - gc0) as usize] = true;
-        }
-        let d2 = edt_squared(&inside, w, h);
-        let weight = inside
-            .iter()
-            .zip(&d2)
-            .map(|(&m, &d2)| {
-                if !m {
-                    0.0
-                } else if feather <= 1.0 {
-                    1.0
-                } else {
-                    ((d2 as f64).sqrt() / feather).min(1.0) as f32
-                }
-            })
-            .collect();
-        let mut sat = vec![0u32; (w + 1) * (h + 1)];
-        for y in 0..h {
-            let mut run = 0u32;
-            for x in 0..w {
-                run += inside[y * w + x] as u32;
-                sat[(y + 1) * (w + 1) + x + 1] = sat[y * (w + 1) + x + 1] + run;
+        Self::from_store(MaskStore::from_pixels(grid, owned), feather)
+    }
+
+    /// Builds the field (its weights) over a folded mask.
+    pub fn from_store(mask: MaskStore, feather: f64) -> Self {
+        let blocks = *mask.blocks();
+        let mut ramp_of = vec![u32::MAX; blocks.count()];
+        let mut ramp = vec![];
+        if feather > 1.0 {
+            let halo = feather.ceil() as i64;
+            let ramps: Vec<(usize, Box<[f32]>)> = (0..blocks.count())
+                .into_par_iter()
+                .filter(|&b| mask.block_masked(b))
+                .filter_map(|b| block_ramp(&mask, b, halo, feather).map(|r| (b, r)))
+                .collect();
+            for (b, r) in ramps {
+                ramp_of[b] = ramp.len() as u32;
+                ramp.push(r);
             }
         }
         MaskField {
-            grid: *grid,
-            gc0,
-            gr0,
-            w,
-            h,
-            weight,
-            sat,
-            masked: owned.len() as u64,
+            mask,
+            ramp_of,
+            ramp,
         }
     }
 
     pub fn grid(&self) -> &Grid {
-        &self.grid
+        self.mask.grid()
+    }
+
+    /// The folded mask.
+    pub fn mask(&self) -> &MaskStore {
+        &self.mask
     }
 
     /// Number of masked global pixels.
     pub fn masked_pixels(&self) -> u64 {
-        self.masked
+        self.mask.masked_pixels()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.masked == 0
+        self.mask.masked_pixels() == 0
+    }
+
+    /// Bytes held: mask bits and the kept weights.
+    pub fn bytes(&self) -> usize {
+        self.mask.bytes() + self.ramp_of.len() * 4 + self.ramp.len() * (B * B) as usize * 4
+    }
+
+    /// Blocks whose weights are kept (a masked pixel below weight 1).
+    pub fn ramp_blocks(&self) -> usize {
+        self.ramp.len()
     }
 
     /// Blend weight at scene-frame `(x, y)` (0 outside the mask).
     #[inline]
     pub fn weight(&self, x: f64, y: f64) -> f32 {
-        let (u, v) = self.grid.world_to_pixel(x, y);
+        let (u, v) = self.grid().world_to_pixel(x, y);
         // The same rounding as `mosaic::sample_mask`.
-        let (gc, gr) = (u.round() as i64 - self.gc0, v.round() as i64 - self.gr0);
-        if gc < 0 || gr < 0 || gc >= self.w as i64 || gr >= self.h as i64 {
+        let (gc, gr) = (u.round() as i64, v.round() as i64);
+        if !self.mask.get(gc, gr) {
             return 0.0;
         }
-        self.weight[gr as usize * self.w + gc as usize]
-    }
-
-    /// Masked pixels in the window-clipped global pixel rectangle `[c0, c1] × [r0, r1]`.
-    fn count(&self, c0: i64, r0: i64, c1: i64, r1: i64) -> u32 {
-        let c0 = (c0 - self.gc0).max(0);
-        let r0 = (r0 - self.gr0).max(0);
-        let c1 = (c1 - self.gc0).min(self.w as i64 - 1);
-        let r1 = (r1 - self.gr0).min(self.h as i64 - 1);
-        if c0 > c1 || r0 > r1 {
-            return 0;
+        let b = (gr / B) as usize * self.mask.blocks().cols as usize + (gc / B) as usize;
+        match self.ramp_of[b] {
+            u32::MAX => 1.0,
+            k => self.ramp[k as usize][((gr % B) * B + gc % B) as usize],
         }
-        let s = self.w + 1;
-        let (c0, r0, c1, r1) = (c0 as usize, r0 as usize, c1 as usize + 1, r1 as usize + 1);
-        self.sat[r1 * s + c1] + self.sat[r0 * s + c0]
-            - self.sat[r0 * s + c1]
-            - self.sat[r1 * s + c0]
-    }
-
-    #[inline]
-    fn masked_at(&self, gc: i64, gr: i64) -> bool {
-        let (c, r) = (gc - self.gc0, gr - self.gr0);
-        c >= 0
-            && r >= 0
-            && c < self.w as i64
-            && r < self.h as i64
-            && self.weight[r as usize * self.w + c as usize] > 0.0
     }
 
     /// Whether a triangle given by scene-frame XY corners meets the closed square of any
     /// masked pixel (conservative: any part of the triangle, not just its vertices).
     pub fn touches(&self, xy: [[f64; 2]; 3]) -> bool {
-        if self.masked == 0 {
+        if self.is_empty() {
             return false;
         }
+        let g = self.grid();
         let p: [[f64; 2]; 3] = xy.map(|q| {
-            let (u, v) = self.grid.world_to_pixel(q[0], q[1]);
+            let (u, v) = g.world_to_pixel(q[0], q[1]);
             [u, v]
         });
         let lo = |k: usize| p[0][k].min(p[1][k]).min(p[2][k]);
         let hi = |k: usize| p[0][k].max(p[1][k]).max(p[2][k]);
         // Pixel squares [g − 0.5, g + 0.5] meeting the bounding box.
         const EPS: f64 = 1e-6;
-        let c0 = (lo(0) - 0.5 - EPS).ceil() as i64;
-        let c1 = (hi(0) + 0.5 + EPS).floor() as i64;
-        let r0 = (lo(1) - 0.5 - EPS).ceil() as i64;
-        let r1 = (hi(1) + 0.5 + EPS).floor() as i64;
-        if self.count(c0, r0, c1, r1) == 0 {
+        let blocks = self.mask.blocks();
+        let c0 = ((lo(0) - 0.5 - EPS).ceil() as i64).max(0);
+        let c1 = ((hi(0) + 0.5 + EPS).floor() as i64).min(blocks.width - 1);
+        let r0 = ((lo(1) - 0.5 - EPS).ceil() as i64).max(0);
+        let r1 = ((hi(1) + 0.5 + EPS).floor() as i64).min(blocks.height - 1);
+        if c0 > c1 || r0 > r1 {
             return false;
         }
-        let c0 = c0.max(self.gc0);
-        let r0 = r0.max(self.gr0);
-        let c1 = c1.min(self.gc0 + self.w as i64 - 1);
-        let r1 = r1.min(self.gr0 + self.h as i64 - 1);
-        for gr in r0..=r1 {
-            for gc in c0..=c1 {
-                if self.masked_at(gc, gr) && tri_meets_square(&p, gc as f64, gr as f64, 0.5 + EPS) {
-                    return true;
+        for br in r0 / B..=r1 / B {
+            for bc in c0 / B..=c1 / B {
+                if !self
+                    .mask
+                    .block_masked((br * blocks.cols as i64 + bc) as usize)
+                {
+                    continue;
+                }
+                for gr in (br * B).max(r0)..=((br + 1) * B - 1).min(r1) {
+                    for gc in (bc * B).max(c0)..=((bc + 1) * B - 1).min(c1) {
+                        if self.mask.get(gc, gr)
+                            && tri_meets_square(&p, gc as f64, gr as f64, 0.5 + EPS)
+                        {
+                            return true;
+                        }
+                    }
                 }
             }
         }
         false
     }
+}
+
+/// The weights of block `b` from the distance transform of the block grown by `halo`
+/// pixels (outside the lattice counts as unmasked, as it is); `None` when every masked
+/// pixel of the block weighs 1.
+fn block_ramp(mask: &MaskStore, b: usize, halo: i64, feather: f64) -> Option<Box<[f32]>> {
+    let (c0, c1, r0, r1) = mask.blocks().rect(b);
+    let (wc0, wr0) = (c0 - halo, r0 - halo);
+    let w = (c1 - c0 + 2 * halo) as usize;
+    let h = (r1 - r0 + 2 * halo) as usize;
+    let mut inside = vec![false; w * h];
+    for (i, m) in inside.iter_mut().enumerate() {
+        *m = mask.get(wc0 + (i % w) as i64, wr0 + (i / w) as i64);
+    }
+    let d2 = edt_squared(&inside, w, h);
+    let mut out = vec![0f32; (B * B) as usize].into_boxed_slice();
+    let mut below = false;
+    for gr in r0..r1 {
+        for gc in c0..c1 {
+            let i = (gr - wr0) as usize * w + (gc - wc0) as usize;
+            if !inside[i] {
+                continue;
+            }
+            let wgt = ((d2[i] as f64).sqrt() / feather).min(1.0) as f32;
+            below |= wgt < 1.0;
+            out[((gr % B) * B + gc % B) as usize] = wgt;
+        }
+    }
+    below.then_some(out)
 }
 
 /// Separating-axis test of a (possibly degenerate) triangle against the square of half
@@ -314,6 +292,7 @@ fn dt1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
 mod tests {
     use super::*;
     use deocclude::grid::Bounds;
+    use deocclude::mosaic;
 
     fn grid() -> Grid {
         let b = Bounds {

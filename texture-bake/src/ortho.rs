@@ -11,7 +11,6 @@ use crate::inputs;
 use anyhow::{Context, Result, bail};
 use deocclude::geotiff::{self, Samples};
 use deocclude::manifest::Scene;
-use deocclude::mosaic;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -91,7 +90,6 @@ pub fn run(
     };
     let unit_m = geo.xy_unit.map(|u| u.metres()).unwrap_or(gref.xy_unit_m);
     let bev = &inp.bev;
-    let grid = *bev.grid();
     let (w, b) = (img.width as usize, img.bands as usize);
     let color_bands = if b == 1 { 1 } else { 3 };
     // Per masked pixel: its index and new color-band values.
@@ -107,7 +105,7 @@ pub fn run(
             if wgt <= 0.0 {
                 return None;
             }
-            let rgb = mosaic::sample_rgb(&grid, &bev.colors, x, y)?;
+            let rgb = bev.colors.sample_rgb(x, y)?;
             let target: [f64; 3] = if color_bands == 1 {
                 let l = 0.299 * rgb[0] as f64 + 0.587 * rgb[1] as f64 + 0.114 * rgb[2] as f64;
                 [l, 0.0, 0.0]
@@ -122,6 +120,7 @@ pub fn run(
             Some((i, v))
         })
         .collect();
+    bev.check_complete().map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut samples = img.samples.clone();
     for (i, v) in &updates {
         for (k, x) in v.iter().enumerate().take(color_bands) {

@@ -49,11 +49,12 @@ fn values(
 }
 
 fn bev(grid: &Grid, clean: &Mesh) -> Bev {
-    Bev {
-        origin: ORIGIN,
-        mask: MaskField::new(grid, &masks(grid), 2.0),
-        colors: render(clean, grid),
-    }
+    Bev::from_patches(
+        ORIGIN,
+        MaskField::new(grid, &masks(grid), 2.0),
+        render(clean, grid),
+    )
+    .unwrap()
 }
 
 #[test]
@@ -64,7 +65,7 @@ fn baked_render_matches_inpainted_inside_and_original_outside() {
     let b = bev(&g, &clean);
     let (baked, stats) = bake(&dirty, &b, &Params::default()).unwrap();
     let before = mosaic_pixels(&g, &render(&dirty, &g));
-    let inp = mosaic_pixels(&g, &b.colors);
+    let inp = mosaic_pixels(&g, &render(&clean, &g));
     let after = mosaic_pixels(&g, &render(&baked, &g));
     let (inside, outside) = regions(&g, 4);
     assert!(inside.len() > 1500 && outside.len() > 15000);
@@ -194,7 +195,7 @@ fn cross_chart_triangles_from_a_merge_are_repaired() {
     let (clean, _) = mesh(false);
     let g = grid();
     let b = bev(&g, &clean);
-    let inp = mosaic_pixels(&g, &b.colors);
+    let inp = mosaic_pixels(&g, &render(&clean, &g));
     let (inside, _) = regions(&g, 4);
     let merged_render = mosaic_pixels(&g, &render(&dirty, &g));
     let (baked, stats) = bake(&dirty, &b, &Params::default()).unwrap();
@@ -250,7 +251,7 @@ fn base_color_factor_is_compensated_in_linear_light() {
     let g = grid();
     let b = bev(&g, &clean);
     let (baked, _) = bake(&dirty, &b, &Params::default()).unwrap();
-    let inp = mosaic_pixels(&g, &b.colors);
+    let inp = mosaic_pixels(&g, &render(&clean, &g));
     let after = mosaic_pixels(&g, &render(&baked, &g));
     let (inside, _) = regions(&g, 4);
     let p = psnr(&values(&after, &inside), &values(&inp, &inside));
