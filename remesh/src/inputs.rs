@@ -17,6 +17,7 @@ use deocclude::raster::{self, HeightMap};
 use deocclude::store::{self, BlockSet, ColorLayer, HeightLayer, MaskStore};
 use deocclude::{Error, Result, fsx};
 use image::{GrayImage, RgbImage};
+use serde::Serialize;
 use std::path::{Path, PathBuf};
 
 /// The mask and inpainted layers as remesh holds them.
@@ -68,6 +69,21 @@ impl Rasters {
         self.mask.bytes() + self.heights.bytes() + self.colors.bytes()
     }
 
+    /// What is held now, for the report.
+    pub fn stats(&self) -> RasterStats {
+        let b = self.mask.blocks();
+        RasterStats {
+            block_side: store::BLOCK,
+            blocks: b.count(),
+            masked_pixels: self.mask.masked_pixels(),
+            mask_blocks: self.mask.masked_blocks(),
+            height_blocks: self.heights.blocks_held(),
+            color_blocks: self.colors.blocks_held(),
+            patch_reads: self.heights.patches_read() + self.colors.patches_read(),
+            bytes_held: self.bytes() as u64,
+        }
+    }
+
     /// Fails when a lookup fell outside the loaded blocks (the output would differ from
     /// one sampled from the whole patches).
     pub fn check_complete(&self) -> Result<()> {
@@ -79,6 +95,23 @@ impl Rasters {
         }
         Ok(())
     }
+}
+
+/// The rasters held (`remesh.json`, `rasters`): blocks of `block_side`² global pixels.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct RasterStats {
+    pub block_side: u32,
+    /// Blocks of the scene's lattice.
+    pub blocks: usize,
+    pub masked_pixels: u64,
+    /// Blocks holding a masked pixel (1 bit per pixel each).
+    pub mask_blocks: usize,
+    /// Blocks of inpainted height (4 bytes per pixel) and color (3 bytes) held.
+    pub height_blocks: usize,
+    pub color_blocks: usize,
+    /// Patch files decoded for height and color (a patch can be read for both).
+    pub patch_reads: usize,
+    pub bytes_held: u64,
 }
 
 /// Everything remesh reads besides the mesh.

@@ -29,7 +29,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 pub use geometry::{GeometryParams, GeometryStats};
-pub use inputs::{Inputs, Rasters, Sampler};
+pub use inputs::{Inputs, RasterStats, Rasters, Sampler};
 pub use output::{AtlasParams, OutputStats};
 
 const EXAMPLES: &str = "\
@@ -153,6 +153,8 @@ pub struct Report {
     pub triangles_in_mask_before: usize,
     pub triangles_in_mask_after: usize,
     pub triangles_removed: usize,
+    /// The mask and inpainted rasters held at the end.
+    pub rasters: RasterStats,
     pub timing: Timing,
 }
 
@@ -242,6 +244,7 @@ pub fn remesh_mesh(
         output: ostats,
         triangles_in_mask_before: before,
         triangles_in_mask_after: after,
+        rasters: inputs.rasters.stats(),
         timing: Timing {
             geometry_s,
             atlas_s,

@@ -58,6 +58,11 @@ impl Bev {
         self.mask.grid()
     }
 
+    /// Bytes held: mask bits, kept weights and color blocks.
+    pub fn bytes(&self) -> usize {
+        self.mask.bytes() + self.colors.bytes()
+    }
+
     /// Fails when a color lookup fell outside the held blocks (the bake would differ
     /// from one sampled from the whole patches).
     pub fn check_complete(&self) -> Result<()> {

@@ -108,6 +108,12 @@ struct Report {
     #[serde(flatten)]
     stats: Stats,
     color_patches_read: usize,
+    /// Blocks of inpainted color held (64² global pixels, 3 bytes each).
+    color_blocks_held: usize,
+    /// Blocks whose blend weights are kept (a masked pixel below weight 1).
+    weight_blocks_held: usize,
+    /// Mask bits, weights and color held.
+    bev_bytes_held: usize,
     seconds: f64,
 }
 
@@ -226,6 +232,9 @@ fn run_inner(cli: &Cli) -> Result<()> {
         params: params_json,
         stats: stats.clone(),
         color_patches_read: inp.color_patches_read,
+        color_blocks_held: inp.bev.colors.blocks_held(),
+        weight_blocks_held: inp.bev.mask.ramp_blocks(),
+        bev_bytes_held: inp.bev.bytes(),
         seconds,
     };
     let report_path = report_path(&cli.out);

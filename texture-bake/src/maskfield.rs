@@ -397,4 +397,75 @@ mod tests {
             [cx + 0.05, cy + 1.0]
         ]));
     }
+
+    /// The weight by its definition: distance to the nearest unmasked pixel (outside the
+    /// lattice counts as unmasked), over `feather`, capped at 1.
+    fn brute_weight(masked: &dyn Fn(i64, i64) -> bool, c: i64, r: i64, feather: f64) -> f32 {
+        if !masked(c, r) {
+            return 0.0;
+        }
+        if feather <= 1.0 {
+            return 1.0;
+        }
+        let reach = feather.ceil() as i64 + 1;
+        let mut best = f64::INFINITY;
+        for dr in -reach..=reach {
+            for dc in -reach..=reach {
+                if !masked(c + dc, r + dr) {
+                    best = best.min((dc * dc + dr * dr) as f64);
+                }
+            }
+        }
+        ((best as f32 as f64).sqrt() / feather).min(1.0) as f32
+    }
+
+    #[test]
+    fn block_weights_are_the_distance_ramp_bit_for_bit_and_kept_only_on_the_ramp() {
+        let b = Bounds {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: 25.0,
+            max_y: 22.0,
+        };
+        let g = Grid::covering(&b, 0.1, 64, 0.5).unwrap();
+        let (gw, gh) = g.global_size();
+        // A large square (interior blocks all at weight 1), a ring, specks, and mask on
+        // the lattice border.
+        let m = |c: i64, r: i64| {
+            c >= 0
+                && r >= 0
+                && c < gw as i64
+                && r < gh as i64
+                && ((10..150).contains(&c) && (20..170).contains(&r)
+                    || ((c - 170).pow(2) + (r - 60).pow(2)) % 300 < 120
+                    || (c * 7 + r * 3) % 101 == 0
+                    || c < 3)
+        };
+        let px: Vec<(i64, i64)> = (0..gh as i64)
+            .flat_map(|r| (0..gw as i64).map(move |c| (c, r)))
+            .filter(|&(c, r)| m(c, r))
+            .collect();
+        for feather in [0.5, 1.0, 2.0, 2.5, 7.3] {
+            let f = MaskField::from_pixels(&g, &px, feather);
+            for gr in -1..gh as i64 + 1 {
+                for gc in -1..gw as i64 + 1 {
+                    let (x, y) = g.pixel_center(gc as f64, gr as f64);
+                    let want = brute_weight(&m, gc, gr, feather);
+                    assert_eq!(
+                        f.weight(x, y).to_bits(),
+                        want.to_bits(),
+                        "feather {feather} at ({gc}, {gr})"
+                    );
+                }
+            }
+            let masked = f.mask().masked_blocks();
+            if feather <= 1.0 {
+                assert_eq!(f.ramp_blocks(), 0);
+            } else {
+                // The square's interior blocks keep no weights.
+                assert!(f.ramp_blocks() < masked, "{} of {masked}", f.ramp_blocks());
+                assert!(f.ramp_blocks() > 0);
+            }
+        }
+    }
 }

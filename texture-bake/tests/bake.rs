@@ -265,3 +265,45 @@ fn base_color_factor_is_compensated_in_linear_light() {
     eprintln!("factor compensated: {p:.1} dB; texels shown without the factor: {p_plain:.1} dB");
     assert!(p >= 30.0 && p - p_plain > 10.0, "{p} {p_plain}");
 }
+
+#[test]
+fn bev_holds_the_mask_reach_only_and_bakes_as_the_whole_mosaic() {
+    use deocclude::store::{BLOCK, BlockSet, Blocks};
+    let (dirty, _) = mesh(true);
+    let (clean, _) = mesh(false);
+    let g = grid();
+    let b = bev(&g, &clean);
+    // Color held: exactly the blocks within one pixel of a masked pixel (brute force).
+    let (inside, _) = regions(&g, 0);
+    let mut reach = BlockSet::new(&g);
+    for &(c, r) in &inside {
+        reach.insert_rect(c - 1, r - 1, c + 1, r + 1);
+    }
+    assert_eq!(b.mask.masked_pixels(), inside.len() as u64);
+    let blocks = Blocks::of(&g);
+    for k in 0..blocks.count() {
+        assert_eq!(b.colors.is_held(k), reach.contains(k), "block {k}");
+    }
+    assert!(reach.len() < blocks.count(), "the mask reaches every block");
+    assert_eq!(b.colors.bytes(), reach.len() * (BLOCK * BLOCK) as usize * 3);
+    let (baked, stats) = bake(&dirty, &b, &Params::default()).unwrap();
+    assert!(stats.texels_baked > 1000, "{stats:?}");
+    assert_eq!(b.colors.misses(), 0);
+    // Every color block loaded: the same bytes.
+    let all = bev(&g, &clean);
+    all.colors.ensure_all().unwrap();
+    assert_eq!(all.colors.blocks_held(), blocks.count());
+    let (baked_all, _) = bake(&dirty, &all, &Params::default()).unwrap();
+    let (x, y) = (
+        deocclude::mesh::glb::to_bytes(&baked).unwrap(),
+        deocclude::mesh::glb::to_bytes(&baked_all).unwrap(),
+    );
+    assert!(x == y, "bakes differ");
+    eprintln!(
+        "{} of {} color blocks held, {} weight blocks, {} bytes held",
+        reach.len(),
+        blocks.count(),
+        b.mask.ramp_blocks(),
+        b.bytes()
+    );
+}
