@@ -108,7 +108,8 @@ pub fn fill_harmonic_channels(
     if n == 0 {
         return Ok(SolveStats::default());
     }
-    if let Some(orphan) = orphans(w, h, first, unknown) {
+    let groups = unbounded_groups(w, h, first, unknown);
+    if let Some(orphan) = orphans(w, h, unknown, &groups) {
         let rest = without(unknown, &orphan);
         for c in chans.iter_mut() {
             for (v, _) in c.iter_mut().zip(&orphan).filter(|(_, o)| **o) {
@@ -121,7 +122,7 @@ pub fn fill_harmonic_channels(
         }
         return Ok(stats);
     }
-    check_boundary(w, h, first, unknown)?;
+    check_boundary(w, &groups)?;
     let avail: Vec<bool> = first.iter().map(|v| v.is_finite()).collect();
     let mut hier: Option<Hierarchy> = None;
     let mut stats = SolveStats::default();
@@ -176,7 +177,8 @@ fn fill_with(
     if n == 0 {
         return Ok(SolveStats::default());
     }
-    if let Some(orphan) = orphans(w, h, values, unknown) {
+    let groups = unbounded_groups(w, h, values, unknown);
+    if let Some(orphan) = orphans(w, h, unknown, &groups) {
         let rest = without(unknown, &orphan);
         for (v, _) in values.iter_mut().zip(&orphan).filter(|(_, o)| **o) {
             *v = f64::NAN;
@@ -185,7 +187,7 @@ fn fill_with(
         spread(w, h, values, &orphan)?;
         return Ok(stats);
     }
-    check_boundary(w, h, values, unknown)?;
+    check_boundary(w, &groups)?;
     // Solve for the offset from the mean boundary value: keeps f64 cancellation away from
     // heights of a few hundred metres.
     let (mut sum, mut cnt) = (0.0, 0usize);
@@ -198,9 +200,9 @@ fn fill_with(
     let offset = if cnt > 0 { sum / cnt as f64 } else { 0.0 };
     let (fine, b) = grid_system(w, h, values, unknown, order, offset);
     let lat = fine.lat;
-    let mut mg = GridMg::build(fine);
+    let mut mg = GridMg::build(&fine);
     let mut x = vec![0.0; lat.len];
-    let stats = pcg_grid(&mut mg, &b, &mut x, stop)?;
+    let stats = pcg_grid(&fine, &mut mg, &b, &mut x, stop)?;
     for y in 0..h {
         for xx in 0..w {
             if unknown[y * w + xx] {
@@ -251,17 +253,17 @@ fn neighbours4(w: usize, h: usize, p: usize) -> impl Iterator<Item = usize> {
     .flatten()
 }
 
-/// The unknowns of 4-connected groups with no available known 4-neighbour that touch
-/// another unknown diagonally (`None` when there are none). The 5-point operators cannot
-/// reach them, but an 8-connected masked component has them wherever it narrows to a
-/// diagonal step between pixels masked for other reasons (another instance, a kept level).
-fn orphans(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Option<Vec<bool>> {
+/// The unknowns of the [`unbounded_groups`] that touch another unknown diagonally (`None`
+/// when there are none). The 5-point operators cannot reach them, but an 8-connected
+/// masked component has them wherever it narrows to a diagonal step between pixels masked
+/// for other reasons (another instance, a kept level).
+fn orphans(w: usize, h: usize, unknown: &[bool], groups: &[Vec<usize>]) -> Option<Vec<bool>> {
     let mut orphan = vec![false; w * h];
     let mut any = false;
-    for g in unbounded_groups(w, h, values, unknown) {
+    for g in groups {
         if g.iter().any(|&p| diagonal_unknown(w, h, unknown, p)) {
             any = true;
-            for p in g {
+            for &p in g {
                 orphan[p] = true;
             }
         }
@@ -331,9 +333,10 @@ fn spread(w: usize, h: usize, values: &mut [f64], orphan: &[bool]) -> Result<(),
     Ok(())
 }
 
-/// Every 4-connected group of unknowns needs at least one available known neighbour.
-fn check_boundary(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Result<(), SolveError> {
-    match unbounded_groups(w, h, values, unknown).first() {
+/// Every 4-connected group of unknowns needs at least one available known neighbour: an
+/// error naming the first of the [`unbounded_groups`] left.
+fn check_boundary(w: usize, groups: &[Vec<usize>]) -> Result<(), SolveError> {
+    match groups.first() {
         Some(g) => Err(SolveError::NoBoundary {
             x: g[0] % w,
             y: g[0] / w,
@@ -722,7 +725,10 @@ fn pcg(
 // Grid multigrid for `fill` (heights): vectors and operators live on the padded pixel
 // lattice of each level, so the fine operator is applied matrix-free as two (bi-Laplace)
 // or one (Laplace) 5-point pass that the compiler vectorises, and coarse operators are
-// 25-point stencil grids (one coefficient array per offset).
+// 25-point stencil grids (one coefficient array per offset). Every pass runs only over
+// each lattice row's span of unknowns (or of the bi-Laplacian's rows S). CG and its fine
+// operator are f64; the V-cycle that preconditions it is f32 (twice the SIMD lanes; it
+// only has to be a good approximate inverse), with its setup computed in f64.
 // ---------------------------------------------------------------------------------------
 
 /// Border of zeros around every level's lattice: every stencil reaches ±2 pixels, so no
@@ -735,6 +741,52 @@ const NOFF: usize = 25;
 pub const ERROR_TOLERANCE: f64 = 1e-5;
 /// Chebyshev smoothing steps on the fine level before and after each coarse correction.
 const CHEB_DEGREE: usize = 2;
+
+/// The float types the grid solver runs in: f64 for CG, f32 for the V-cycle.
+trait Real:
+    Copy
+    + Default
+    + PartialEq
+    + Send
+    + Sync
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::AddAssign
+    + std::ops::SubAssign
+{
+    const ZERO: Self;
+    fn of(v: f64) -> Self;
+    fn f64(self) -> f64;
+}
+
+impl Real for f64 {
+    const ZERO: f64 = 0.0;
+    #[inline(always)]
+    fn of(v: f64) -> f64 {
+        v
+    }
+    #[inline(always)]
+    fn f64(self) -> f64 {
+        self
+    }
+}
+
+impl Real for f32 {
+    const ZERO: f32 = 0.0;
+    #[inline(always)]
+    fn of(v: f64) -> f32 {
+        v as f32
+    }
+    #[inline(always)]
+    fn f64(self) -> f64 {
+        self as f64
+    }
+}
+
+fn to<U: Real, T: Real>(v: &[T]) -> Vec<U> {
+    v.iter().map(|&x| U::of(x.f64())).collect()
+}
 
 /// How [`pcg_grid`] decides it is done.
 #[derive(Debug, Clone, Copy)]
@@ -780,25 +832,40 @@ impl Lattice {
     fn off(&self, o: usize) -> isize {
         ((o / 5) as isize - 2) * self.stride as isize + (o % 5) as isize - 2
     }
+    /// Per lattice row, the index range from the first to the last pixel where `on` is
+    /// non-zero (rows without one are left out), in row order.
+    fn rows<T: Real>(&self, on: &[T]) -> Vec<std::ops::Range<usize>> {
+        (0..self.h)
+            .filter_map(|y| {
+                let r = self.at(0, y)..self.at(0, y) + self.w;
+                let first = r.clone().find(|&i| on[i] != T::ZERO)?;
+                let last = r.rev().find(|&i| on[i] != T::ZERO)?;
+                Some(first..last + 1)
+            })
+            .collect()
+    }
 }
 
 /// The operator of one level.
-enum GridOp {
+enum GridOp<T> {
     /// −Δ on the unknowns, Dirichlet at known and zero flux at unavailable neighbours:
-    /// y = deg·x − Σ₄x (x is zero off the unknowns).
-    Laplace { udeg: Vec<f64>, avail: Vec<f64> },
+    /// y = deg·x − Σ₄x (x is zero off the unknowns). `avail` is kept for the setup only.
+    Laplace { udeg: Vec<T>, avail: Vec<T> },
     /// Lᵀ L over the rows S (available pixels that are or touch an unknown), L the graph
     /// Laplacian of the available pixels: v = s·(Σ₄x − deg·x), y = Σ₄v − deg·v on the
     /// unknowns — the 13-point bi-Laplacian away from the boundary, applied as two
     /// 5-point passes.
     BiLaplace {
-        s: Vec<f64>,
-        sdeg: Vec<f64>,
-        udeg: Vec<f64>,
+        s: Vec<T>,
+        sdeg: Vec<T>,
+        udeg: Vec<T>,
     },
-    /// A 25-point stencil: `coef[25 i + o]` couples pixel i with i + off(o); `idx` lists
-    /// the unknowns (rows elsewhere are zero).
-    Stencil { coef: Vec<f64>, idx: Vec<u32> },
+    /// A 25-point stencil by pixel (the f64 setup levels): `coef[25 i + o]` couples pixel
+    /// i with i + off(o); only the rows of the unknowns are meaningful.
+    Stencil { coef: Vec<T> },
+    /// The same stencil by offset (the f32 cycle levels), `coef[o · len + i]`, zero in the
+    /// rows of pixels that are not unknown, so whole row spans run as vector passes.
+    Planes { coef: Vec<T> },
 }
 
 /// Smoothing parameters of a hierarchy (tuned on the bench, see docs/inpaint.md).
@@ -826,30 +893,38 @@ impl Smoothing {
     }
 }
 
-struct GridLevel {
+struct GridLevel<T> {
     smoothing: Smoothing,
     lat: Lattice,
     /// 1 at the unknowns, 0 elsewhere.
-    unk: Vec<f64>,
+    unk: Vec<T>,
     n: usize,
-    op: GridOp,
-    inv_diag: Vec<f64>,
+    op: GridOp<T>,
+    inv_diag: Vec<T>,
     /// Upper bound of the spectrum of D⁻¹A (Gershgorin).
     lmax: f64,
-    // Work arrays.
-    res: Vec<f64>,
-    dir: Vec<f64>,
-    tmp: Vec<f64>,
-    scratch: Vec<f64>,
-    rhs: Vec<f64>,
-    sol: Vec<f64>,
+    /// The span of unknowns of every row that has one.
+    rows: Vec<std::ops::Range<usize>>,
+    /// The span of the rows S of every row that has one (bi-Laplace only).
+    srows: Vec<std::ops::Range<usize>>,
+    // Work arrays (empty on the f64 levels, which only apply their operator).
+    res: Vec<T>,
+    dir: Vec<T>,
+    tmp: Vec<T>,
+    scratch: Vec<T>,
+    rhs: Vec<T>,
+    sol: Vec<T>,
     /// Fine rows × coarse columns, for the separable transfers to the next level.
-    transfer: Vec<f64>,
+    transfer: Vec<T>,
 }
 
 /// Sum of the four neighbours of every index of `span`, written densely from 0.
 #[inline(always)]
-fn four(x: &[f64], span: &std::ops::Range<usize>, stride: usize) -> impl Iterator<Item = f64> {
+fn four<'a, T: Real>(
+    x: &'a [T],
+    span: &std::ops::Range<usize>,
+    stride: usize,
+) -> impl Iterator<Item = T> + 'a {
     let n = span.len();
     let a = span.start;
     let (l, r) = (&x[a - 1..a - 1 + n], &x[a + 1..a + 1 + n]);
@@ -860,17 +935,97 @@ fn four(x: &[f64], span: &std::ops::Range<usize>, stride: usize) -> impl Iterato
     l.iter()
         .zip(r)
         .zip(u.iter().zip(d))
-        .map(|((l, r), (u, d))| (l + r) + (u + d))
+        .map(|((&l, &r), (&u, &d))| (l + r) + (u + d))
 }
 
-impl GridLevel {
-    fn new(lat: Lattice, unk: Vec<f64>, op: GridOp, smoothing: Smoothing) -> Self {
+/// The terms of a stencil pass: (start of the coefficient plane, lattice offset) of each
+/// offset in `sel`.
+fn terms<const K: usize>(lat: &Lattice, sel: &[usize; K]) -> [(usize, isize); K] {
+    sel.map(|o| (o * lat.len, lat.off(o)))
+}
+
+/// out[k] = Σ_{(p, d) ∈ terms} coef[p + a + k] · x[a + k + d] for k < out.len(), added in
+/// the order of `terms`, the same for every pixel: in blocks of 32, 16, 8 or 4 pixels
+/// kept in registers (the last block of a span overlaps the one before and recomputes
+/// the same values), one by one in spans shorter than 4.
+#[inline(always)]
+fn stencil_sum<T: Real>(coef: &[T], terms: &[(usize, isize)], x: &[T], a: usize, out: &mut [T]) {
+    match out.len() {
+        n if n >= 32 => stencil_blocks::<T, 32>(coef, terms, x, a, out),
+        n if n >= 16 => stencil_blocks::<T, 16>(coef, terms, x, a, out),
+        n if n >= 8 => stencil_blocks::<T, 8>(coef, terms, x, a, out),
+        n if n >= 4 => stencil_blocks::<T, 4>(coef, terms, x, a, out),
+        _ => {
+            for (k, v) in out.iter_mut().enumerate() {
+                let i = a + k;
+                let mut acc = T::ZERO;
+                for &(p, d) in terms {
+                    acc += coef[p + i] * x[i.wrapping_add_signed(d)];
+                }
+                *v = acc;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn stencil_blocks<T: Real, const B: usize>(
+    coef: &[T],
+    terms: &[(usize, isize)],
+    x: &[T],
+    a: usize,
+    out: &mut [T],
+) {
+    let n = out.len();
+    let mut k = 0;
+    loop {
+        let i0 = a + k.min(n - B);
+        let mut acc = [T::ZERO; B];
+        for &(p, d) in terms {
+            let c: &[T; B] = coef[p + i0..][..B].try_into().expect("block");
+            let xs: &[T; B] = x[i0.wrapping_add_signed(d)..][..B]
+                .try_into()
+                .expect("block");
+            for j in 0..B {
+                acc[j] += c[j] * xs[j];
+            }
+        }
+        out[i0 - a..i0 - a + B].copy_from_slice(&acc);
+        k = i0 - a + B;
+        if k >= n {
+            break;
+        }
+    }
+}
+
+/// All 25 offsets.
+const ALL: [usize; 25] = [
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+];
+/// A forward Gauss-Seidel row: everything but the two left neighbours in the row, which
+/// are updated one by one.
+const FORWARD: [usize; 23] = [
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+];
+/// A backward row: everything but the two right neighbours.
+const BACKWARD: [usize; 23] = [
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24,
+];
+/// A forward row from zero: only the rows above contribute (the two left neighbours are
+/// updated one by one, the rest is still zero).
+const ABOVE: [usize; 10] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9];
+
+impl GridLevel<f64> {
+    /// A level in f64 with its diagonal and spectral bound; no work arrays (see
+    /// [`GridLevel::to_f32`]).
+    fn new(lat: Lattice, unk: Vec<f64>, op: GridOp<f64>, smoothing: Smoothing) -> Self {
         let n = unk.iter().filter(|&&u| u != 0.0).count();
         let len = lat.len;
         let span = lat.span();
         let s = lat.stride;
         let mut diag = vec![0.0; len];
         let mut rowabs = vec![0.0; len];
+        let mut srows = Vec::new();
         match &op {
             GridOp::Laplace { udeg, avail: _ } => {
                 for i in span.clone() {
@@ -892,15 +1047,16 @@ impl GridLevel {
                     diag[i] = unk[i] * (d * d + sm[i - 1] + sm[i + 1] + sm[i - s] + sm[i + s]);
                     rowabs[i] = unk[i] * (t[i - 1] + t[i + 1] + t[i - s] + t[i + s] + d * t[i]);
                 }
+                srows = lat.rows(sm);
             }
-            GridOp::Stencil { coef, idx } => {
-                for &i in idx {
-                    let i = i as usize;
+            GridOp::Stencil { coef } => {
+                for i in span.clone().filter(|&i| unk[i] != 0.0) {
                     let row = &coef[NOFF * i..NOFF * i + NOFF];
                     diag[i] = row[12];
                     rowabs[i] = row.iter().map(|c| c.abs()).sum();
                 }
             }
+            GridOp::Planes { .. } => unreachable!("f64 levels hold stencils by pixel"),
         }
         let mut lmax: f64 = 0.0;
         let inv_diag: Vec<f64> = diag
@@ -915,6 +1071,7 @@ impl GridLevel {
                 }
             })
             .collect();
+        let rows = lat.rows(&unk);
         GridLevel {
             smoothing,
             lat,
@@ -923,6 +1080,53 @@ impl GridLevel {
             op,
             inv_diag,
             lmax: lmax.max(1e-300),
+            rows,
+            srows,
+            res: Vec::new(),
+            dir: Vec::new(),
+            tmp: Vec::new(),
+            scratch: Vec::new(),
+            rhs: Vec::new(),
+            sol: Vec::new(),
+            transfer: Vec::new(),
+        }
+    }
+
+    /// The same level in f32, with its work arrays (the setup-only `avail` dropped).
+    fn to_f32(&self) -> GridLevel<f32> {
+        let op = match &self.op {
+            GridOp::Laplace { udeg, .. } => GridOp::Laplace {
+                udeg: to(udeg),
+                avail: Vec::new(),
+            },
+            GridOp::BiLaplace { s, sdeg, udeg } => GridOp::BiLaplace {
+                s: to(s),
+                sdeg: to(sdeg),
+                udeg: to(udeg),
+            },
+            GridOp::Stencil { coef } => {
+                let (len, lat) = (self.lat.len, self.lat);
+                let mut planes = vec![0.0f32; NOFF * len];
+                for i in lat.span().filter(|&i| self.unk[i] != 0.0) {
+                    for o in 0..NOFF {
+                        planes[o * len + i] = coef[NOFF * i + o] as f32;
+                    }
+                }
+                GridOp::Planes { coef: planes }
+            }
+            GridOp::Planes { .. } => unreachable!("f64 levels hold stencils by pixel"),
+        };
+        let len = self.lat.len;
+        GridLevel {
+            smoothing: self.smoothing,
+            lat: self.lat,
+            unk: to(&self.unk),
+            n: self.n,
+            op,
+            inv_diag: to(&self.inv_diag),
+            lmax: self.lmax,
+            rows: self.rows.clone(),
+            srows: self.srows.clone(),
             res: vec![0.0; len],
             dir: vec![0.0; len],
             tmp: vec![0.0; len],
@@ -932,148 +1136,179 @@ impl GridLevel {
             transfer: Vec::new(),
         }
     }
+}
 
-    /// y = A x on the span (x must be zero off the unknowns, except for the right-hand
-    /// side, where x holds the known values). `scratch` must be zero on the border.
-    fn apply(&self, x: &[f64], y: &mut [f64], scratch: &mut [f64]) {
-        let span = self.lat.span();
+impl<T: Real> GridLevel<T> {
+    /// y = A x on the rows (x must be zero off the unknowns, except for the right-hand
+    /// side, where x holds the known values). `scratch` must be zero off `srows`.
+    fn apply(&self, x: &[T], y: &mut [T], scratch: &mut [T]) {
         let s = self.lat.stride;
-        let (a, n) = (span.start, span.len());
         match &self.op {
             GridOp::Laplace { udeg, .. } => {
-                let (yv, xc) = (&mut y[a..a + n], &x[a..a + n]);
-                let (ud, un) = (&udeg[a..a + n], &self.unk[a..a + n]);
-                for ((((yi, f), &xi), &d), &u) in
-                    yv.iter_mut().zip(four(x, &span, s)).zip(xc).zip(ud).zip(un)
-                {
-                    *yi = d * xi - u * f;
+                for span in &self.rows {
+                    let (a, n) = (span.start, span.len());
+                    let (yv, xc) = (&mut y[a..a + n], &x[a..a + n]);
+                    let (ud, un) = (&udeg[a..a + n], &self.unk[a..a + n]);
+                    for ((((yi, f), &xi), &d), &u) in
+                        yv.iter_mut().zip(four(x, span, s)).zip(xc).zip(ud).zip(un)
+                    {
+                        *yi = d * xi - u * f;
+                    }
                 }
             }
             GridOp::BiLaplace { s: sm, sdeg, udeg } => {
-                {
+                for span in &self.srows {
+                    let (a, n) = (span.start, span.len());
                     let (v, xc) = (&mut scratch[a..a + n], &x[a..a + n]);
                     let (sv, sd) = (&sm[a..a + n], &sdeg[a..a + n]);
                     for ((((vi, f), &xi), &si), &di) in
-                        v.iter_mut().zip(four(x, &span, s)).zip(xc).zip(sv).zip(sd)
+                        v.iter_mut().zip(four(x, span, s)).zip(xc).zip(sv).zip(sd)
                     {
                         *vi = si * f - di * xi;
                     }
                 }
-                let (yv, vc) = (&mut y[a..a + n], &scratch[a..a + n]);
-                let (ud, un) = (&udeg[a..a + n], &self.unk[a..a + n]);
-                for ((((yi, f), &vi), &d), &u) in yv
-                    .iter_mut()
-                    .zip(four(scratch, &span, s))
-                    .zip(vc)
-                    .zip(ud)
-                    .zip(un)
-                {
-                    *yi = u * f - d * vi;
+                for span in &self.rows {
+                    let (a, n) = (span.start, span.len());
+                    let (yv, vc) = (&mut y[a..a + n], &scratch[a..a + n]);
+                    let (ud, un) = (&udeg[a..a + n], &self.unk[a..a + n]);
+                    for ((((yi, f), &vi), &d), &u) in yv
+                        .iter_mut()
+                        .zip(four(scratch, span, s))
+                        .zip(vc)
+                        .zip(ud)
+                        .zip(un)
+                    {
+                        *yi = u * f - d * vi;
+                    }
                 }
             }
-            GridOp::Stencil { coef, idx } => {
-                for &i in idx {
-                    let i = i as usize;
-                    y[i] = stencil_row(&coef[NOFF * i..NOFF * i + NOFF], x, i, s);
+            GridOp::Stencil { .. } => unreachable!("setup levels are not applied"),
+            GridOp::Planes { coef } => {
+                let all = terms(&self.lat, &ALL);
+                for span in &self.rows {
+                    stencil_sum(coef, &all, x, span.start, &mut y[span.clone()]);
                 }
             }
         }
     }
 
-    /// `CHEB_DEGREE` Chebyshev steps (Jacobi-scaled) on A z = r, from zero when `zero`;
+    /// Smooths A z = r from zero when `zero` (coarse levels: Gauss-Seidel, forward when
+    /// `zero`, else backward; fine level: `CHEB_DEGREE` Jacobi-scaled Chebyshev steps);
     /// leaves r − A z in `self.res` when `want_res`.
-    fn smooth(&mut self, r: &[f64], z: &mut [f64], zero: bool, want_res: bool) {
-        if let GridOp::Stencil { coef, idx } = &self.op {
+    fn smooth(&mut self, r: &[T], z: &mut [T], zero: bool, want_res: bool) {
+        if let GridOp::Planes { coef } = &self.op {
             // Coarse levels: symmetric Gauss-Seidel (forward before, backward after the
             // coarse correction). Jacobi-type smoothing is weak on the Galerkin stencils
             // of coarse pixels with few unknown children (tiny diagonal, large rows).
-            let s = self.lat.stride;
-            let step = |i: u32, z: &mut [f64]| {
-                let i = i as usize;
-                let t = r[i] - stencil_row(&coef[NOFF * i..NOFF * i + NOFF], z, i, s);
-                z[i] += t * self.inv_diag[i];
-            };
+            // Row by row: the terms of pixels not updated in this row in one vector pass,
+            // then the two same-row neighbours already updated, pixel by pixel.
+            let len = self.lat.len;
+            let (above, forward, backward) = (
+                terms(&self.lat, &ABOVE),
+                terms(&self.lat, &FORWARD),
+                terms(&self.lat, &BACKWARD),
+            );
+            let inv = &self.inv_diag;
+            let t = &mut self.tmp;
             for sweep in 0..self.smoothing.gs_sweeps {
-                if zero && sweep == 0 {
-                    // From zero, the pixels after i in the sweep are still zero: only the
-                    // 12 offsets before the centre contribute.
-                    for &i in idx {
-                        let i = i as usize;
-                        let t =
-                            r[i] - stencil_row_before(&coef[NOFF * i..NOFF * i + NOFF], z, i, s);
-                        z[i] += t * self.inv_diag[i];
+                if zero {
+                    let sel: &[(usize, isize)] = if sweep == 0 { &above } else { &forward };
+                    for span in &self.rows {
+                        stencil_sum(coef, sel, z, span.start, &mut t[span.clone()]);
+                        let (c10, c11) = (&coef[10 * len..], &coef[11 * len..]);
+                        for i in span.clone() {
+                            let u = r[i] - t[i] - c10[i] * z[i - 2] - c11[i] * z[i - 1];
+                            z[i] += u * inv[i];
+                        }
                     }
-                } else if zero {
-                    idx.iter().for_each(|&i| step(i, z));
                 } else {
-                    idx.iter().rev().for_each(|&i| step(i, z));
+                    for span in self.rows.iter().rev() {
+                        stencil_sum(coef, &backward, z, span.start, &mut t[span.clone()]);
+                        let (c13, c14) = (&coef[13 * len..], &coef[14 * len..]);
+                        for i in span.clone().rev() {
+                            let u = r[i] - t[i] - c13[i] * z[i + 1] - c14[i] * z[i + 2];
+                            z[i] += u * inv[i];
+                        }
+                    }
                 }
             }
             if want_res {
                 let mut res = std::mem::take(&mut self.res);
                 let mut scratch = std::mem::take(&mut self.scratch);
                 self.apply(z, &mut res, &mut scratch);
-                for &i in idx {
-                    res[i as usize] = r[i as usize] - res[i as usize];
+                for span in &self.rows {
+                    for i in span.clone() {
+                        res[i] = r[i] - res[i];
+                    }
                 }
                 self.res = res;
                 self.scratch = scratch;
             }
             return;
         }
-        let span = self.lat.span();
         let (lmax, lmin) = (self.lmax, self.lmax / self.smoothing.cheb_ratio);
         let degree = CHEB_DEGREE;
         let theta = 0.5 * (lmax + lmin);
         let delta = 0.5 * (lmax - lmin);
         let sigma = theta / delta;
-        let inv_theta = 1.0 / theta;
+        let inv_theta = T::of(1.0 / theta);
         let mut rho = 1.0 / sigma;
         let mut res = std::mem::take(&mut self.res);
         let mut dir = std::mem::take(&mut self.dir);
         let mut tmp = std::mem::take(&mut self.tmp);
         let mut scratch = std::mem::take(&mut self.scratch);
         if zero {
-            res[span.clone()].copy_from_slice(&r[span.clone()]);
+            for span in &self.rows {
+                res[span.clone()].copy_from_slice(&r[span.clone()]);
+            }
         } else {
             self.apply(z, &mut tmp, &mut scratch);
-            for i in span.clone() {
-                res[i] = r[i] - tmp[i];
+            for span in &self.rows {
+                for i in span.clone() {
+                    res[i] = r[i] - tmp[i];
+                }
             }
         }
-        for i in span.clone() {
-            dir[i] = self.inv_diag[i] * res[i] * inv_theta;
+        for span in &self.rows {
+            for i in span.clone() {
+                dir[i] = self.inv_diag[i] * res[i] * inv_theta;
+            }
         }
-        let (a, n) = (span.start, span.len());
         for k in 0..degree {
             let last = k + 1 == degree;
             if last && !want_res {
-                for (zi, &di) in z[a..a + n].iter_mut().zip(&dir[a..a + n]) {
-                    *zi += di;
+                for span in &self.rows {
+                    let (a, n) = (span.start, span.len());
+                    for (zi, &di) in z[a..a + n].iter_mut().zip(&dir[a..a + n]) {
+                        *zi += di;
+                    }
                 }
                 break;
             }
             self.apply(&dir, &mut tmp, &mut scratch);
             // z += dir, res −= A dir and the next direction in one pass.
             let (c1, c2) = if last {
-                (1.0, 0.0)
+                (T::of(1.0), T::ZERO)
             } else {
                 let rho_new = 1.0 / (2.0 * sigma - rho);
-                let c = (rho_new * rho, 2.0 * rho_new / delta);
+                let c = (T::of(rho_new * rho), T::of(2.0 * rho_new / delta));
                 rho = rho_new;
                 c
             };
-            for ((((zi, di), ri), &ti), &inv) in z[a..a + n]
-                .iter_mut()
-                .zip(&mut dir[a..a + n])
-                .zip(&mut res[a..a + n])
-                .zip(&tmp[a..a + n])
-                .zip(&self.inv_diag[a..a + n])
-            {
-                *zi += *di;
-                *ri -= ti;
-                if !last {
-                    *di = c1 * *di + c2 * inv * *ri;
+            for span in &self.rows {
+                let (a, n) = (span.start, span.len());
+                for ((((zi, di), ri), &ti), &inv) in z[a..a + n]
+                    .iter_mut()
+                    .zip(&mut dir[a..a + n])
+                    .zip(&mut res[a..a + n])
+                    .zip(&tmp[a..a + n])
+                    .zip(&self.inv_diag[a..a + n])
+                {
+                    *zi += *di;
+                    *ri -= ti;
+                    if !last {
+                        *di = c1 * *di + c2 * inv * *ri;
+                    }
                 }
             }
         }
@@ -1082,32 +1317,6 @@ impl GridLevel {
         self.tmp = tmp;
         self.scratch = scratch;
     }
-}
-
-/// Row `c` of a stencil (25 coefficients by offset) times `x` around pixel i.
-#[inline(always)]
-fn stencil_row(c: &[f64], x: &[f64], i: usize, stride: usize) -> f64 {
-    // Five independent row sums: no 25-long chain of dependent additions.
-    let mut s = [0.0f64; 5];
-    for (dy, sd) in s.iter_mut().enumerate() {
-        let b = i + dy * stride - 2 * stride - 2;
-        let (cr, xr) = (&c[5 * dy..5 * dy + 5], &x[b..b + 5]);
-        *sd = (cr[0] * xr[0] + cr[1] * xr[1]) + (cr[2] * xr[2] + cr[3] * xr[3]) + cr[4] * xr[4];
-    }
-    (s[0] + s[1]) + (s[2] + s[3]) + s[4]
-}
-
-/// [`stencil_row`] over the offsets before the centre only (rows dy < 0, then dx < 0).
-#[inline(always)]
-fn stencil_row_before(c: &[f64], x: &[f64], i: usize, stride: usize) -> f64 {
-    let mut s = [0.0f64; 3];
-    for (dy, sd) in s.iter_mut().enumerate().take(2) {
-        let b = i + dy * stride - 2 * stride - 2;
-        let (cr, xr) = (&c[5 * dy..5 * dy + 5], &x[b..b + 5]);
-        *sd = (cr[0] * xr[0] + cr[1] * xr[1]) + (cr[2] * xr[2] + cr[3] * xr[3]) + cr[4] * xr[4];
-    }
-    s[2] = c[10] * x[i - 2] + c[11] * x[i - 1];
-    (s[0] + s[1]) + s[2]
 }
 
 /// Fine pixel → its coarse bilinear parents: (coarse x, weight) pairs in x (same in y).
@@ -1123,51 +1332,53 @@ fn parents(x: isize) -> [(isize, f64); 2] {
 /// rc = Pᵀ r (bilinear restriction), zero off the coarse unknowns. P is a tensor product
 /// (weights 3/4 and 1/4 in x and in y), so the restriction runs in x into `t` (fine rows,
 /// coarse columns) and then in y, row by row.
-fn restrict(f: &GridLevel, r: &[f64], c: &GridLevel, rc: &mut [f64], t: &mut [f64]) {
+fn restrict<T: Real>(f: &GridLevel<T>, r: &[T], c: &GridLevel<T>, rc: &mut [T], t: &mut [T]) {
     let (fl, cl) = (f.lat, c.lat);
     let cs = cl.stride;
+    let (q, tq) = (T::of(0.25), T::of(0.75));
     for y in 0..fl.h {
         let row = &r[fl.at(0, y)..fl.at(0, y) + fl.w];
         let tr = &mut t[y * cs..y * cs + cs];
-        tr.fill(0.0);
+        tr.fill(T::ZERO);
         // Fine pixels 2X and 2X + 1 share the parent X; 2X also feeds X − 1, 2X + 1 feeds
         // X + 1.
         for (k, pair) in row.chunks(2).enumerate() {
             let cx = k + PAD;
-            let (v0, v1) = (pair[0], pair.get(1).copied().unwrap_or(0.0));
-            tr[cx - 1] += 0.25 * v0;
-            tr[cx] += 0.75 * (v0 + v1);
-            tr[cx + 1] += 0.25 * v1;
+            let (v0, v1) = (pair[0], pair.get(1).copied().unwrap_or(T::ZERO));
+            tr[cx - 1] += q * v0;
+            tr[cx] += tq * (v0 + v1);
+            tr[cx + 1] += q * v1;
         }
     }
-    rc.fill(0.0);
+    rc.fill(T::ZERO);
     for y in 0..fl.h {
         let cy = y / 2 + PAD;
         let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
         let tr = &t[y * cs..y * cs + cs];
         for (a, &v) in rc[cy * cs..cy * cs + cs].iter_mut().zip(tr) {
-            *a += 0.75 * v;
+            *a += tq * v;
         }
         for (a, &v) in rc[nb * cs..nb * cs + cs].iter_mut().zip(tr) {
-            *a += 0.25 * v;
+            *a += q * v;
         }
     }
     for (a, &u) in rc.iter_mut().zip(&c.unk) {
-        *a *= u;
+        *a = *a * u;
     }
 }
 
 /// z += P zc on the fine unknowns (zc is zero off the coarse unknowns): in y into `t`,
 /// then in x.
-fn prolong_add(f: &GridLevel, c: &GridLevel, zc: &[f64], z: &mut [f64], t: &mut [f64]) {
+fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T], t: &mut [T]) {
     let (fl, cl) = (f.lat, c.lat);
     let cs = cl.stride;
+    let (q, tq) = (T::of(0.25), T::of(0.75));
     for y in 0..fl.h {
         let cy = y / 2 + PAD;
         let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
         let (a, b) = (&zc[cy * cs..cy * cs + cs], &zc[nb * cs..nb * cs + cs]);
         for ((ti, &a), &b) in t[y * cs..y * cs + cs].iter_mut().zip(a).zip(b) {
-            *ti = 0.75 * a + 0.25 * b;
+            *ti = tq * a + q * b;
         }
     }
     for y in 0..fl.h {
@@ -1176,9 +1387,9 @@ fn prolong_add(f: &GridLevel, c: &GridLevel, zc: &[f64], z: &mut [f64], t: &mut 
         let (zr, ur) = (&mut z[i0..i0 + fl.w], &f.unk[i0..i0 + fl.w]);
         for (k, (zp, up)) in zr.chunks_mut(2).zip(ur.chunks(2)).enumerate() {
             let cx = k + PAD;
-            zp[0] += up[0] * (0.75 * tr[cx] + 0.25 * tr[cx - 1]);
+            zp[0] += up[0] * (tq * tr[cx] + q * tr[cx - 1]);
             if zp.len() > 1 {
-                zp[1] += up[1] * (0.75 * tr[cx] + 0.25 * tr[cx + 1]);
+                zp[1] += up[1] * (tq * tr[cx] + q * tr[cx + 1]);
             }
         }
     }
@@ -1237,7 +1448,7 @@ impl SquareSum {
 
 /// The fine operator as a sum of squares, projected by P (bilinear onto the coarse
 /// lattice `lat` with unknowns `unk`) or, when `bilinear` is false, as is.
-fn fine_square_sum(f: &GridLevel, lat: Lattice, unk: &[f64], bilinear: bool) -> Vec<f64> {
+fn fine_square_sum(f: &GridLevel<f64>, lat: Lattice, unk: &[f64], bilinear: bool) -> Vec<f64> {
     let mut acc = SquareSum {
         lat,
         bilinear,
@@ -1304,7 +1515,9 @@ fn fine_square_sum(f: &GridLevel, lat: Lattice, unk: &[f64], bilinear: bool) -> 
                 }
             }
         }
-        GridOp::Stencil { .. } => unreachable!("a stencil level is projected by galerkin_stencil"),
+        GridOp::Stencil { .. } | GridOp::Planes { .. } => {
+            unreachable!("a stencil level is projected by galerkin_stencil")
+        }
     }
     let mut coef = acc.coef;
     mask_columns(&mut coef, lat, unk);
@@ -1314,8 +1527,8 @@ fn fine_square_sum(f: &GridLevel, lat: Lattice, unk: &[f64], bilinear: bool) -> 
 /// Pᵀ A P for a stencil level A and bilinear P onto (`lat`, `unk`). A couples pixels at
 /// most 2 apart, so Pᵀ A P does too (a coarse pixel's bilinear support spans fine pixels
 /// 2c − 1 ..= 2c + 2); rows of A P are gathered in a 5×5 window around the parent.
-fn galerkin_stencil(f: &GridLevel, lat: Lattice, unk: &[f64]) -> Vec<f64> {
-    let GridOp::Stencil { coef, .. } = &f.op else {
+fn galerkin_stencil(f: &GridLevel<f64>, lat: Lattice, unk: &[f64]) -> Vec<f64> {
+    let GridOp::Stencil { coef } = &f.op else {
         unreachable!("fine operators are projected by fine_square_sum")
     };
     let mut out = vec![0.0; NOFF * lat.len];
@@ -1356,9 +1569,9 @@ fn galerkin_stencil(f: &GridLevel, lat: Lattice, unk: &[f64]) -> Vec<f64> {
                     }
                     let (sx, sy) = (px - cx, py - cy);
                     let wc = wx * wy;
+                    let row = &mut out[NOFF * ci..NOFF * ci + NOFF];
                     // Window offsets relative to c: shifted by (sx, sy) ∈ {−1, 0, 1}²; what
                     // falls outside is zero (the support argument above).
-                    let row = &mut out[NOFF * ci..NOFF * ci + NOFF];
                     for oy in 0..5isize {
                         let ty = oy + sy;
                         if !(0..5).contains(&ty) {
@@ -1404,10 +1617,10 @@ struct Coarsest {
 }
 
 impl Coarsest {
-    fn new(lev: &GridLevel) -> Self {
+    fn new(lev: &GridLevel<f64>) -> Self {
         let owned;
         let coef = match &lev.op {
-            GridOp::Stencil { coef, .. } => coef,
+            GridOp::Stencil { coef } => coef,
             _ => {
                 owned = fine_square_sum(lev, lev.lat, &lev.unk, false);
                 &owned
@@ -1434,38 +1647,40 @@ impl Coarsest {
         }
     }
 
-    fn solve(&self, r: &[f64], z: &mut [f64]) {
+    fn solve<T: Real>(&self, r: &[T], z: &mut [T]) {
         let n = self.idx.len();
-        let b: Vec<f64> = self.idx.iter().map(|&i| r[i]).collect();
+        let b: Vec<f64> = self.idx.iter().map(|&i| r[i].f64()).collect();
         let mut x = vec![0.0; n];
         cholesky_solve(&self.chol, n, &b, &mut x);
-        z.fill(0.0);
+        z.fill(T::ZERO);
         for (&i, &v) in self.idx.iter().zip(&x) {
-            z[i] = v;
+            z[i] = T::of(v);
         }
     }
 }
 
+/// The V-cycle preconditioner (f32), built from the fine level in f64.
 struct GridMg {
-    levels: Vec<GridLevel>,
+    levels: Vec<GridLevel<f32>>,
     coarsest: Coarsest,
 }
 
 impl GridMg {
-    fn build(fine: GridLevel) -> Self {
-        let mut levels = vec![fine];
+    fn build(fine: &GridLevel<f64>) -> Self {
+        let mut levels = vec![fine.to_f32()];
+        // The last level in f64, for the next Galerkin product and the dense solve.
+        let mut last: Option<GridLevel<f64>> = None;
         loop {
-            let f = levels.last().expect("one level");
+            let f = last.as_ref().unwrap_or(fine);
             if f.n <= COARSEST || (f.lat.w == 1 && f.lat.h == 1) {
                 break;
             }
             let lat = Lattice::new(f.lat.w.div_ceil(2), f.lat.h.div_ceil(2));
             let mut unk = vec![0.0; lat.len];
-            for y in 0..f.lat.h {
-                for x in 0..f.lat.w {
-                    if f.unk[f.lat.at(x, y)] != 0.0 {
-                        unk[lat.at(x / 2, y / 2)] = 1.0;
-                    }
+            for span in &f.rows {
+                for i in span.clone().filter(|&i| f.unk[i] != 0.0) {
+                    let (x, y) = (i % f.lat.stride - PAD, i / f.lat.stride - PAD);
+                    unk[lat.at(x / 2, y / 2)] = 1.0;
                 }
             }
             let coef = if matches!(f.op, GridOp::Stencil { .. }) {
@@ -1473,27 +1688,18 @@ impl GridMg {
             } else {
                 fine_square_sum(f, lat, &unk, true)
             };
-            let idx = lat
-                .span()
-                .filter(|&i| unk[i] != 0.0)
-                .map(|i| i as u32)
-                .collect();
-            let smoothing = f.smoothing;
             let fh = f.lat.h;
+            let c = GridLevel::new(lat, unk, GridOp::Stencil { coef }, f.smoothing);
             levels.last_mut().expect("one level").transfer = vec![0.0; fh * lat.stride];
-            levels.push(GridLevel::new(
-                lat,
-                unk,
-                GridOp::Stencil { coef, idx },
-                smoothing,
-            ));
+            levels.push(c.to_f32());
+            last = Some(c);
         }
-        let coarsest = Coarsest::new(levels.last().expect("one level"));
+        let coarsest = Coarsest::new(last.as_ref().unwrap_or(fine));
         GridMg { levels, coarsest }
     }
 
     /// z = B r, one V-cycle (symmetric: the same Chebyshev polynomial before and after).
-    fn cycle(levels: &mut [GridLevel], coarsest: &Coarsest, r: &[f64], z: &mut [f64]) {
+    fn cycle(levels: &mut [GridLevel<f32>], coarsest: &Coarsest, r: &[f32], z: &mut [f32]) {
         let (lev, rest) = levels.split_first_mut().expect("one level");
         if rest.is_empty() {
             coarsest.solve(r, z);
@@ -1534,16 +1740,22 @@ fn dot8(a: &[f64], b: &[f64]) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
-/// Preconditioned conjugate gradients on the fine level of `mg`, from x = 0.
+/// Preconditioned conjugate gradients on `fine` (f64), preconditioned by `mg`, from x = 0.
 fn pcg_grid(
+    fine: &GridLevel<f64>,
     mg: &mut GridMg,
     b: &[f64],
     x: &mut [f64],
     stop: Stop,
 ) -> Result<SolveStats, SolveError> {
-    let lat = mg.levels[0].lat;
-    let span = lat.span();
-    let dotg = |a: &[f64], b: &[f64]| dot8(&a[span.clone()], &b[span.clone()]);
+    let lat = fine.lat;
+    let rows = &fine.rows;
+    // Everything is zero off the rows' spans.
+    let dotg = |a: &[f64], b: &[f64]| -> f64 {
+        rows.iter()
+            .map(|s| dot8(&a[s.clone()], &b[s.clone()]))
+            .sum()
+    };
     let bnorm = dotg(b, b).sqrt();
     x.fill(0.0);
     if bnorm == 0.0 {
@@ -1559,8 +1771,22 @@ fn pcg_grid(
     let mut z = vec![0.0; len];
     let mut ap = vec![0.0; len];
     let mut scratch = vec![0.0; len];
+    let (mut r32, mut z32) = (vec![0.0f32; len], vec![0.0f32; len]);
     let (levels, coarsest) = (&mut mg.levels, &mg.coarsest);
-    GridMg::cycle(levels, coarsest, &r, &mut z);
+    let mut precond = |r: &[f64], z: &mut [f64]| {
+        for s in rows {
+            for i in s.clone() {
+                r32[i] = r[i] as f32;
+            }
+        }
+        GridMg::cycle(levels, coarsest, &r32, &mut z32);
+        for s in rows {
+            for i in s.clone() {
+                z[i] = z32[i] as f64;
+            }
+        }
+    };
+    precond(&r, &mut z);
     let mut p = z.clone();
     let mut rz = dotg(&r, &z);
     let mut last_upd = f64::INFINITY;
@@ -1568,17 +1794,19 @@ fn pcg_grid(
     let max_iter = 500;
     let mut rel = 1.0;
     for it in 1..=max_iter {
-        levels[0].apply(&p, &mut ap, &mut scratch);
+        fine.apply(&p, &mut ap, &mut scratch);
         let pap = dotg(&p, &ap);
         if pap <= 0.0 {
             break;
         }
         let alpha = rz / pap;
         let mut pmax: f64 = 0.0;
-        for i in span.clone() {
-            x[i] += alpha * p[i];
-            r[i] -= alpha * ap[i];
-            pmax = pmax.max(p[i].abs());
+        for s in rows {
+            for i in s.clone() {
+                x[i] += alpha * p[i];
+                r[i] -= alpha * ap[i];
+                pmax = pmax.max(p[i].abs());
+            }
         }
         rel = dotg(&r, &r).sqrt() / bnorm;
         // The largest change of any unknown in this step, and the geometric tail of the
@@ -1596,12 +1824,14 @@ fn pcg_grid(
                 ..Default::default()
             });
         }
-        GridMg::cycle(levels, coarsest, &r, &mut z);
+        precond(&r, &mut z);
         let rz_new = dotg(&r, &z);
         let beta = rz_new / rz;
         rz = rz_new;
-        for i in span.clone() {
-            p[i] = z[i] + beta * p[i];
+        for s in rows {
+            for i in s.clone() {
+                p[i] = z[i] + beta * p[i];
+            }
         }
     }
     out_of_iterations(max_iter, rel)
@@ -1616,7 +1846,7 @@ fn grid_system(
     unknown: &[bool],
     order: Order,
     offset: f64,
-) -> (GridLevel, Vec<f64>) {
+) -> (GridLevel<f64>, Vec<f64>) {
     let lat = Lattice::new(w, h);
     let len = lat.len;
     let s = lat.stride;
