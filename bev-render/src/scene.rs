@@ -104,7 +104,19 @@ pub enum GsdSample {
 }
 
 /// Every [`GsdSample`] of `mesh`'s triangles, in order.
-pub fn gsd_samples(mesh: &Mesh, mut f: impl FnMut(GsdSample)) {
+pub fn gsd_samples(mesh: &Mesh, f: impl FnMut(GsdSample)) {
+    let sizes: Vec<(u32, u32)> = mesh
+        .images
+        .iter()
+        .map(|i| (i.image.width(), i.image.height()))
+        .collect();
+    gsd_samples_sized(mesh, &sizes, f)
+}
+
+/// [`gsd_samples`] with the images' (width, height) given by image index instead of
+/// taken from the decoded images (which may be placeholders,
+/// `deocclude::tiles::Tileset::load_content_geometry`).
+pub fn gsd_samples_sized(mesh: &Mesh, sizes: &[(u32, u32)], mut f: impl FnMut(GsdSample)) {
     for p in &mesh.primitives {
         let tex = p
             .material
@@ -118,8 +130,8 @@ pub fn gsd_samples(mesh: &Mesh, mut f: impl FnMut(GsdSample)) {
             }
         });
         let size = tex
-            .and_then(|t| mesh.images.get(t.image))
-            .map(|i| (i.image.width() as f64, i.image.height() as f64));
+            .and_then(|t| sizes.get(t.image))
+            .map(|&(w, h)| (w as f64, h as f64));
         for t in &p.indices {
             let a = xy_area(&p.positions, t);
             if a.is_nan() || a <= 0.0 {

@@ -32,7 +32,8 @@
 
 use crate::raster::{DrawOptions, MipCache, PatchSpan, Prepared, Renderer};
 use crate::scene::{
-    self, Emit, GsdSample, GsdSource, Plan, RenderOptions, RenderStats, gsd_samples, round_gsd,
+    self, Emit, GsdSample, GsdSource, Plan, RenderOptions, RenderStats, gsd_samples_sized,
+    round_gsd,
 };
 use crate::texture::MipChain;
 use deocclude::error::{Error, Result};
@@ -268,7 +269,7 @@ impl TiledScene {
         let Some(&r0) = refs.first() else {
             return Err(Error::format(&ts.path, "the tileset has no mesh content"));
         };
-        let first = ts.load_content(r0, up, limits)?;
+        let (first, first_sizes) = ts.load_content_geometry(r0, up, limits)?;
         let origin = first.origin;
         let hists = Mutex::new(
             derive_gsd.then(|| (Hist::new(0, 63 - HIST_BITS), Hist::new(0, 63 - HIST_BITS))),
@@ -290,7 +291,7 @@ impl TiledScene {
                 ..Default::default()
             },
         };
-        let entry = |r: ContentRef, m: Mesh| -> Result<Entry> {
+        let entry = |r: ContentRef, (m, sizes): (Mesh, Vec<(u32, u32)>)| -> Result<Entry> {
             let (lo, hi) = mesh::bounding_box(&m).unwrap_or(([0.0; 3], [0.0; 3]));
             let mut e = Entry {
                 r,
@@ -306,7 +307,7 @@ impl TiledScene {
                     *b = Some(b.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))));
                 };
                 let shift = 63 - HIST_BITS;
-                gsd_samples(&m, |s| match s {
+                gsd_samples_sized(&m, &sizes, |s| match s {
                     GsdSample::Texel(v) => {
                         tk.push((v.to_bits() >> shift) as u32);
                         grow(&mut e.texel_bits, v.to_bits());
@@ -323,11 +324,11 @@ impl TiledScene {
             }
             Ok(e)
         };
-        let mut entries = vec![entry(r0, scene.checked(r0, first)?)?];
+        let mut entries = vec![entry(r0, (scene.checked(r0, first)?, first_sizes))?];
         entries.extend(
             refs[1..]
                 .par_iter()
-                .map(|&r| entry(r, scene.read(r)?))
+                .map(|&r| entry(r, scene.read_geometry(r)?))
                 .collect::<Result<Vec<_>>>()?,
         );
         for e in &entries {
@@ -360,6 +361,13 @@ impl TiledScene {
     fn read(&self, r: ContentRef) -> Result<Mesh> {
         let m = self.ts.load_content(r, self.up, &self.limits)?;
         self.checked(r, tiles::reorigin(m, self.origin))
+    }
+
+    /// [`TiledScene::read`] without decoding embedded images (placeholders), with the
+    /// images' sizes: all the statistics need.
+    fn read_geometry(&self, r: ContentRef) -> Result<(Mesh, Vec<(u32, u32)>)> {
+        let (m, sizes) = self.ts.load_content_geometry(r, self.up, &self.limits)?;
+        Ok((self.checked(r, tiles::reorigin(m, self.origin))?, sizes))
     }
 
     fn checked(&self, r: ContentRef, m: Mesh) -> Result<Mesh> {
@@ -412,9 +420,9 @@ impl TiledScene {
             loads += wanted.len();
             let votes = Mutex::new(f);
             wanted.par_iter().try_for_each(|&r| -> Result<()> {
-                let m = this.read(r)?;
+                let (m, sizes) = this.read_geometry(r)?;
                 let mut mine = vec![];
-                gsd_samples(&m, |s| match (s, texel) {
+                gsd_samples_sized(&m, &sizes, |s| match (s, texel) {
                     (GsdSample::Texel(v), true) | (GsdSample::Spacing(v), false) => {
                         let b = v.to_bits();
                         if sel.contains(b) {

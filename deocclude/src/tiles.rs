@@ -691,6 +691,75 @@ fn strip_root_translation(bytes: &[u8], up: UpAxis) -> Option<(Vec<u8>, DVec3)> 
     Some((out, t))
 }
 
+/// (width, height) of each image of a content, by image index.
+pub type ImageSizes = Vec<(u32, u32)>;
+
+/// A 1 × 1 white PNG.
+const PLACEHOLDER_PNG: &str = "data:image/png;base64,iVBORw0KGgoAAAANSUhEUgAAAAEAAAABCAYAAAAfFcSJAAAAC0lEQVR4nGP4DwQACfsD/fteaysAAAAASUVORK5CYII=";
+
+/// A GLB whose images, all embedded in its binary chunk, are replaced by
+/// [`PLACEHOLDER_PNG`], with the images' sizes read from their headers; `None` when the
+/// bytes are not such a GLB or an image cannot be sized that way (the caller then reads
+/// the content in full, where any error is reported).
+fn placeholder_images(bytes: &[u8]) -> Option<(Vec<u8>, ImageSizes)> {
+    if bytes.len() < 20 || !bytes.starts_with(b"glTF") || &bytes[16..20] != b"JSON" {
+        return None;
+    }
+    let json_len = u32::from_le_bytes(bytes[12..16].try_into().ok()?) as usize;
+    let end = 20usize.checked_add(json_len)?;
+    let mut v: Value = serde_json::from_slice(bytes.get(20..end)?).ok()?;
+    let images = v.get("images")?.as_array()?.clone();
+    if images.is_empty() {
+        return None;
+    }
+    // The binary chunk: buffer 0 without a URI.
+    let bin_len = u32::from_le_bytes(bytes.get(end..end + 4)?.try_into().ok()?) as usize;
+    if bytes.get(end + 4..end + 8)? != b"BIN\0" {
+        return None;
+    }
+    let bin = bytes.get(end + 8..(end + 8).checked_add(bin_len)?)?;
+    let mut sizes = vec![];
+    let mut placeholders = vec![];
+    for img in &images {
+        let bv = img.get("bufferView")?.as_u64()? as usize;
+        let view = v.pointer(&format!("/bufferViews/{bv}"))?;
+        if view.get("buffer").and_then(|b| b.as_u64()) != Some(0)
+            || v.pointer("/buffers/0/uri").is_some()
+        {
+            return None;
+        }
+        let off = view.get("byteOffset").map_or(Some(0), |o| o.as_u64())? as usize;
+        let len = view.get("byteLength")?.as_u64()? as usize;
+        let data = bin.get(off..off.checked_add(len)?)?;
+        let dims = image::ImageReader::new(std::io::Cursor::new(data))
+            .with_guessed_format()
+            .ok()?
+            .into_dimensions()
+            .ok()?;
+        sizes.push(dims);
+        let mut p = json!({ "uri": PLACEHOLDER_PNG });
+        if let Some(n) = img.get("name") {
+            p["name"] = n.clone();
+        }
+        placeholders.push(p);
+    }
+    v["images"] = Value::Array(placeholders);
+    let mut json = serde_json::to_vec(&v).ok()?;
+    while !json.len().is_multiple_of(4) {
+        json.push(b' ');
+    }
+    let rest = bytes.get(end..)?;
+    let total = u32::try_from(12 + 8 + json.len() + rest.len()).ok()?;
+    let mut out = Vec::with_capacity(total as usize);
+    out.extend_from_slice(&bytes[..8]);
+    out.extend_from_slice(&total.to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json);
+    out.extend_from_slice(rest);
+    Some((out, sizes))
+}
+
 fn is_identity(m: &DMat4) -> bool {
     *m == DMat4::IDENTITY
 }
@@ -837,6 +906,31 @@ impl Tileset {
         up: Option<UpAxis>,
         limits: &MeshLimits,
     ) -> Result<Mesh> {
+        self.load_content_with(r, up, limits, false).map(|(m, _)| m)
+    }
+
+    /// [`Tileset::load_content`] without decoding the images embedded in a GLB (or
+    /// b3dm): each becomes a 1 × 1 placeholder, and its width and height, read from the
+    /// image header, are returned by image index. Geometry, materials and extras are
+    /// exactly `load_content`'s. For what needs a content's extent and texel sizes but
+    /// not its texels (e.g. planning a render of a whole tileset); content whose images
+    /// are not all embedded is read in full (then the sizes are the decoded ones).
+    pub fn load_content_geometry(
+        &self,
+        r: ContentRef,
+        up: Option<UpAxis>,
+        limits: &MeshLimits,
+    ) -> Result<(Mesh, ImageSizes)> {
+        self.load_content_with(r, up, limits, true)
+    }
+
+    fn load_content_with(
+        &self,
+        r: ContentRef,
+        up: Option<UpAxis>,
+        limits: &MeshLimits,
+        geometry_only: bool,
+    ) -> Result<(Mesh, ImageSizes)> {
         let c = &self.tiles[r.0].contents[r.1];
         let up = up.unwrap_or(self.up);
         let limit = limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES);
@@ -849,6 +943,10 @@ impl Tileset {
                 let (glb, rtc) = unwrap_b3dm(&bytes, &c.path)?;
                 (glb.to_vec(), rtc)
             }
+        };
+        let (bytes, sizes) = match geometry_only.then(|| placeholder_images(&bytes)).flatten() {
+            Some((b, sizes)) => (b, Some(sizes)),
+            None => (bytes, None),
         };
         // A GLB placed by a large root-node translation (content in ECEF without
         // RTC_CENTER) would put the vertical part into f32 positions (the mesh origin
@@ -870,10 +968,16 @@ impl Tileset {
         if let Some(t) = lift {
             m *= DMat4::from_translation(t);
         }
+        let sizes = sizes.unwrap_or_else(|| {
+            mesh.images
+                .iter()
+                .map(|i| (i.image.width(), i.image.height()))
+                .collect()
+        });
         if is_identity(&m) {
-            return Ok(mesh);
+            return Ok((mesh, sizes));
         }
-        Ok(transform_mesh(&mesh, &m, [0.0; 3]))
+        Ok((transform_mesh(&mesh, &m, [0.0; 3]), sizes))
     }
 
     /// A scene-frame mesh of content `r` expressed in its tile's frame, as written.
@@ -1566,6 +1670,62 @@ mod tests {
                 "height {z}, want 41 (ENU at h = 0)"
             );
         }
+    }
+
+    /// The geometry-only read gives `load_content`'s mesh with placeholder images and
+    /// the real image sizes.
+    #[test]
+    fn geometry_read_skips_the_texels_only() {
+        use crate::mesh::{Material, Mesh, Primitive, Texture, TextureRef, Wrap};
+        let dir = tempfile::tempdir().unwrap();
+        let img = image::RgbaImage::from_fn(37, 23, |x, y| image::Rgba([x as u8, y as u8, 7, 255]));
+        let mesh = Mesh {
+            origin: [10.0, -4.0, 0.0],
+            primitives: vec![Primitive {
+                positions: vec![[0.0, 0.0, 1.0], [3.0, 0.0, 1.5], [0.0, 2.0, 2.0]],
+                uv0: Some(vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]),
+                indices: vec![[0, 1, 2]],
+                material: Some(0),
+                ..Default::default()
+            }],
+            materials: vec![Material {
+                base_color_texture: Some(TextureRef {
+                    image: 0,
+                    tex_coord: 0,
+                    wrap_s: Wrap::Repeat,
+                    wrap_t: Wrap::Repeat,
+                }),
+                ..Default::default()
+            }],
+            images: vec![Texture {
+                name: Some("atlas".into()),
+                image: img,
+            }],
+            extras: None,
+        };
+        glb::write(&dir.path().join("c.glb"), &mesh).unwrap();
+        let ts_json = json!({
+            "asset": {"version": "1.1"},
+            "geometricError": 1.0,
+            "root": {
+                "boundingVolume": {"box": [11.5, -3.0, 1.5, 2.0, 0.0, 0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 1.0]},
+                "geometricError": 0.0,
+                "content": {"uri": "c.glb"},
+            },
+        });
+        std::fs::write(dir.path().join("tileset.json"), ts_json.to_string()).unwrap();
+        let ts = Tileset::open(dir.path()).unwrap();
+        let lim = MeshLimits::default();
+        let full = ts.load_content((0, 0), None, &lim).unwrap();
+        let (geo, sizes) = ts.load_content_geometry((0, 0), None, &lim).unwrap();
+        assert_eq!(sizes, vec![(37, 23)]);
+        assert_eq!(geo.primitives, full.primitives);
+        assert_eq!(geo.materials, full.materials);
+        assert_eq!(geo.origin, full.origin);
+        assert_eq!(geo.images.len(), 1);
+        assert_eq!(geo.images[0].name.as_deref(), Some("atlas"));
+        assert_eq!(geo.images[0].image.dimensions(), (1, 1));
+        assert_eq!(full.images[0].image.dimensions(), (37, 23));
     }
 
     #[test]
