@@ -1397,13 +1397,15 @@ fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T
 
 /// Accumulates Σ_rows (Pᵀ r)(Pᵀ r)ᵀ into a 25-point stencil grid, for a fine operator
 /// given as a sum of squares of sparse rows r (P bilinear, or the identity).
-struct SquareSum {
+struct SquareSum<'a> {
     lat: Lattice,
     bilinear: bool,
     coef: Vec<f64>,
+    /// Coarse rows that get the interior template afterwards: nothing is added to them.
+    deep: &'a [bool],
 }
 
-impl SquareSum {
+impl SquareSum<'_> {
     /// One row anchored at fine pixel (ax, ay), entries (fine x, fine y, coefficient):
     /// every entry lies within ±1 of the anchor.
     fn add(&mut self, ax: isize, ay: isize, entries: &[(isize, isize, f64)]) {
@@ -1434,6 +1436,9 @@ impl SquareSum {
             let ti = self
                 .lat
                 .at_i(cx0 + (a % 3) as isize - 1, cy0 + (a / 3) as isize - 1);
+            if self.deep[ti] {
+                continue;
+            }
             // Offsets of the window's pixels from pixel a: a 3×3 block of the 5×5 row.
             let row = &mut self.coef[NOFF * ti..NOFF * ti + NOFF];
             let base = (2 - a / 3) * 5 + 2 - a % 3;
@@ -1447,12 +1452,35 @@ impl SquareSum {
 }
 
 /// The fine operator as a sum of squares, projected by P (bilinear onto the coarse
-/// lattice `lat` with unknowns `unk`) or, when `bilinear` is false, as is.
-fn fine_square_sum(f: &GridLevel<f64>, lat: Lattice, unk: &[f64], bilinear: bool) -> Vec<f64> {
+/// lattice `lat` with unknowns `unk`) or, when `bilinear` is false, as is. Rows of
+/// `interior` (coarse pixels, bilinear only) get `template` instead: the fine rows whose
+/// every coarse target is such a row are skipped.
+fn fine_square_sum(
+    f: &GridLevel<f64>,
+    lat: Lattice,
+    unk: &[f64],
+    bilinear: bool,
+    interior: Option<(&[bool], &[f64; NOFF])>,
+) -> Vec<f64> {
+    let none = vec![false; if interior.is_some() { 0 } else { lat.len }];
+    let deep = interior.map_or(&none[..], |(d, _)| d);
+    // Coarse pixels whose 3 × 3 neighbourhood is all interior: a fine row anchored under
+    // one of them adds nothing.
+    let mut skip = vec![false; if interior.is_some() { lat.len } else { 0 }];
+    if interior.is_some() {
+        for i in lat.span() {
+            skip[i] = (0..9).all(|a| {
+                deep[(i as isize + (a / 3 - 1) as isize * lat.stride as isize + (a % 3) as isize
+                    - 1) as usize]
+            });
+        }
+    }
+    let skipped = |x: usize, y: usize| !skip.is_empty() && skip[lat.at(x / 2, y / 2)];
     let mut acc = SquareSum {
         lat,
         bilinear,
         coef: vec![0.0; NOFF * lat.len],
+        deep,
     };
     let fl = f.lat;
     let s = fl.stride;
@@ -1463,7 +1491,7 @@ fn fine_square_sum(f: &GridLevel<f64>, lat: Lattice, unk: &[f64], bilinear: bool
             for y in 0..fl.h {
                 for x in 0..fl.w {
                     let p = fl.at(x, y);
-                    if avail[p] == 0.0 {
+                    if avail[p] == 0.0 || skipped(x, y) {
                         continue;
                     }
                     let (xi, yi) = (x as isize, y as isize);
@@ -1490,7 +1518,7 @@ fn fine_square_sum(f: &GridLevel<f64>, lat: Lattice, unk: &[f64], bilinear: bool
             for y in 0..fl.h {
                 for x in 0..fl.w {
                     let p = fl.at(x, y);
-                    if sm[p] == 0.0 {
+                    if sm[p] == 0.0 || skipped(x, y) {
                         continue;
                     }
                     let (xi, yi) = (x as isize, y as isize);
@@ -1520,19 +1548,37 @@ fn fine_square_sum(f: &GridLevel<f64>, lat: Lattice, unk: &[f64], bilinear: bool
         }
     }
     let mut coef = acc.coef;
+    if let Some((deep, template)) = interior {
+        set_template(&mut coef, lat, deep, template);
+    }
     mask_columns(&mut coef, lat, unk);
     coef
+}
+
+/// Writes `template` into the rows of the `deep` pixels of a stencil grid.
+fn set_template(coef: &mut [f64], lat: Lattice, deep: &[bool], template: &[f64; NOFF]) {
+    for i in lat.span().filter(|&i| deep[i]) {
+        coef[NOFF * i..NOFF * i + NOFF].copy_from_slice(template);
+    }
 }
 
 /// Pᵀ A P for a stencil level A and bilinear P onto (`lat`, `unk`). A couples pixels at
 /// most 2 apart, so Pᵀ A P does too (a coarse pixel's bilinear support spans fine pixels
 /// 2c − 1 ..= 2c + 2); rows of A P are gathered in a 5×5 window around the parent.
-fn galerkin_stencil(f: &GridLevel<f64>, lat: Lattice, unk: &[f64]) -> Vec<f64> {
+/// Rows of `interior` (coarse) get `template`; fine rows whose four bilinear parents are
+/// all such rows are skipped.
+fn galerkin_stencil(
+    f: &GridLevel<f64>,
+    lat: Lattice,
+    unk: &[f64],
+    interior: Option<(&[bool], &[f64; NOFF])>,
+) -> Vec<f64> {
     let GridOp::Stencil { coef } = &f.op else {
         unreachable!("fine operators are projected by fine_square_sum")
     };
     let mut out = vec![0.0; NOFF * lat.len];
     let fl = f.lat;
+    let deep = |c: usize| interior.is_some_and(|(d, _)| d[c]);
     for y in 0..fl.h {
         for x in 0..fl.w {
             let i = fl.at(x, y);
@@ -1541,6 +1587,17 @@ fn galerkin_stencil(f: &GridLevel<f64>, lat: Lattice, unk: &[f64]) -> Vec<f64> {
             }
             let (xi, yi) = (x as isize, y as isize);
             let (px, py) = (xi.div_euclid(2), yi.div_euclid(2));
+            if interior.is_some() {
+                let [(y0, _), (y1, _)] = parents(yi);
+                let [(x0, _), (x1, _)] = parents(xi);
+                if deep(lat.at_i(x0, y0))
+                    && deep(lat.at_i(x1, y0))
+                    && deep(lat.at_i(x0, y1))
+                    && deep(lat.at_i(x1, y1))
+                {
+                    continue;
+                }
+            }
             // Row i of A P, by coarse offset from i's parent. Coarse pixels that are not
             // unknown are masked out of the result afterwards (`mask_columns`).
             let mut ap = [0.0f64; NOFF];
@@ -1564,7 +1621,7 @@ fn galerkin_stencil(f: &GridLevel<f64>, lat: Lattice, unk: &[f64]) -> Vec<f64> {
             for (cy, wy) in parents(yi) {
                 for (cx, wx) in parents(xi) {
                     let ci = lat.at_i(cx, cy);
-                    if unk[ci] == 0.0 {
+                    if unk[ci] == 0.0 || deep(ci) {
                         continue;
                     }
                     let (sx, sy) = (px - cx, py - cy);
@@ -1591,8 +1648,114 @@ fn galerkin_stencil(f: &GridLevel<f64>, lat: Lattice, unk: &[f64]) -> Vec<f64> {
             }
         }
     }
+    if let Some((deep, template)) = interior {
+        set_template(&mut out, lat, deep, template);
+    }
     mask_columns(&mut out, lat, unk);
     out
+}
+
+/// The coarse pixels of `lat` whose Galerkin row is the interior template, from the fine
+/// level `f` and its own interior rows `fine_deep` (`None` on the finest level).
+///
+/// Finest level: the row of coarse pixel c sums the fine rows (Laplacian rows of S, or
+/// edges) that reach c's bilinear support, fine pixels 2c − 1 ..= 2c + 2; each depends only
+/// on which of its pixels and their neighbours are unknown. So when every fine pixel of
+/// 2c − 3 ..= 2c + 4 (in x and y) is unknown, the row is the same as anywhere deep inside a
+/// hole — and it couples only to unknowns, so no column is masked. Coarser: the row of c
+/// depends only on the fine rows 2c − 1 ..= 2c + 2; when they are all interior, so is c's.
+/// Either way the row equals the template bit for bit (same terms in the same order).
+fn interior_rows(f: &GridLevel<f64>, fine_deep: Option<&[bool]>, lat: Lattice) -> Vec<bool> {
+    let fl = f.lat;
+    let mut deep = vec![false; lat.len];
+    let (lo, hi) = if fine_deep.is_some() { (1, 2) } else { (3, 4) };
+    // Fine pixels (lattice index) that qualify: unknown, or interior one level down.
+    let ok = |i: usize| match fine_deep {
+        Some(d) => d[i],
+        None => f.unk[i] != 0.0,
+    };
+    // run[i]: how many qualifying pixels end at i along the row.
+    let mut run = vec![0u32; fl.len];
+    for y in 0..fl.h {
+        let mut n = 0;
+        for x in 0..fl.w {
+            let i = fl.at(x, y);
+            n = if ok(i) { n + 1 } else { 0 };
+            run[i] = n;
+        }
+    }
+    let need = (lo + hi + 1) as u32;
+    for cy in 0..lat.h {
+        for cx in 0..lat.w {
+            let (x1, y0, y1) = (2 * cx + hi, (2 * cy) as isize - lo as isize, 2 * cy + hi);
+            if x1 >= fl.w || y0 < 0 || y1 >= fl.h {
+                continue;
+            }
+            deep[lat.at(cx, cy)] = (y0 as usize..=y1).all(|y| run[fl.at(x1, y)] >= need);
+        }
+    }
+    deep
+}
+
+/// The Galerkin rows deep inside a hole, level by level (index 0: the first coarse
+/// level), computed once per order on a small all-unknown raster by the same code.
+fn templates(order: Order) -> &'static [[f64; NOFF]] {
+    static HARMONIC: std::sync::OnceLock<Vec<[f64; NOFF]>> = std::sync::OnceLock::new();
+    static BIHARMONIC: std::sync::OnceLock<Vec<[f64; NOFF]>> = std::sync::OnceLock::new();
+    let cell = match order {
+        Order::Harmonic => &HARMONIC,
+        Order::Biharmonic => &BIHARMONIC,
+    };
+    cell.get_or_init(|| {
+        // 16 × 16 with a known ring: coarse pixel (4, 4) of the 8 × 8 coarse lattice is
+        // interior (fine 5 ..= 12 unknown).
+        let n = 16;
+        let unknown: Vec<bool> = (0..n * n)
+            .map(|p| (1..n - 1).contains(&(p % n)) && (1..n - 1).contains(&(p / n)))
+            .collect();
+        let values = vec![0.0; n * n];
+        let (fine, _) = grid_system(n, n, &values, &unknown, order, 0.0);
+        let lat = Lattice::new(n / 2, n / 2);
+        let mut unk = vec![0.0; lat.len];
+        for y in 0..n / 2 {
+            for x in 0..n / 2 {
+                unk[lat.at(x, y)] = 1.0;
+            }
+        }
+        let coef = fine_square_sum(&fine, lat, &unk, true, None);
+        let at = lat.at(4, 4);
+        let mut out =
+            vec![<[f64; NOFF]>::try_from(&coef[NOFF * at..NOFF * at + NOFF]).expect("row")];
+        // Deeper: a 12 × 12 stencil level whose rows are all the template above; the row of
+        // coarse pixel (3, 3) sums fine rows 5 ..= 8 only.
+        let (fl, cl) = (Lattice::new(12, 12), Lattice::new(6, 6));
+        let mut funk = vec![0.0; fl.len];
+        for i in fl
+            .span()
+            .filter(|i| (i % fl.stride) >= PAD && (i % fl.stride) < PAD + 12)
+        {
+            funk[i] = 1.0;
+        }
+        let mut cunk = vec![0.0; cl.len];
+        for y in 0..6 {
+            for x in 0..6 {
+                cunk[cl.at(x, y)] = 1.0;
+            }
+        }
+        let smoothing = Smoothing::of(order);
+        for _ in 1..24 {
+            let last = *out.last().expect("one template");
+            let mut coef = vec![0.0; NOFF * fl.len];
+            for i in fl.span().filter(|&i| funk[i] != 0.0) {
+                coef[NOFF * i..NOFF * i + NOFF].copy_from_slice(&last);
+            }
+            let f = GridLevel::new(fl, funk.clone(), GridOp::Stencil { coef }, smoothing);
+            let c = galerkin_stencil(&f, cl, &cunk, None);
+            let at = cl.at(3, 3);
+            out.push(c[NOFF * at..NOFF * at + NOFF].try_into().expect("row"));
+        }
+        out
+    })
 }
 
 /// Zeroes the coefficients of a stencil grid that couple to pixels that are not unknown
@@ -1622,7 +1785,7 @@ impl Coarsest {
         let coef = match &lev.op {
             GridOp::Stencil { coef } => coef,
             _ => {
-                owned = fine_square_sum(lev, lev.lat, &lev.unk, false);
+                owned = fine_square_sum(lev, lev.lat, &lev.unk, false, None);
                 &owned
             }
         };
@@ -1667,9 +1830,22 @@ struct GridMg {
 
 impl GridMg {
     fn build(fine: &GridLevel<f64>) -> Self {
+        Self::build_with(fine, true)
+    }
+
+    /// `interior`: rows deep inside the hole from the precomputed templates (the same
+    /// values; false only to test that).
+    fn build_with(fine: &GridLevel<f64>, interior: bool) -> Self {
         let mut levels = vec![fine.to_f32()];
-        // The last level in f64, for the next Galerkin product and the dense solve.
+        // The last level in f64, for the next Galerkin product and the dense solve, and its
+        // interior rows.
         let mut last: Option<GridLevel<f64>> = None;
+        let mut deep: Option<Vec<bool>> = None;
+        let order = match fine.op {
+            GridOp::Laplace { .. } => Order::Harmonic,
+            _ => Order::Biharmonic,
+        };
+        let templates = templates(order);
         loop {
             let f = last.as_ref().unwrap_or(fine);
             if f.n <= COARSEST || (f.lat.w == 1 && f.lat.h == 1) {
@@ -1683,11 +1859,16 @@ impl GridMg {
                     unk[lat.at(x / 2, y / 2)] = 1.0;
                 }
             }
+            let cdeep = interior_rows(f, deep.as_deref(), lat);
+            let template = &templates[(levels.len() - 1).min(templates.len() - 1)];
+            let interior =
+                (interior && levels.len() <= templates.len()).then_some((&cdeep[..], template));
             let coef = if matches!(f.op, GridOp::Stencil { .. }) {
-                galerkin_stencil(f, lat, &unk)
+                galerkin_stencil(f, lat, &unk, interior)
             } else {
-                fine_square_sum(f, lat, &unk, true)
+                fine_square_sum(f, lat, &unk, true, interior)
             };
+            deep = Some(cdeep);
             let fh = f.lat.h;
             let c = GridLevel::new(lat, unk, GridOp::Stencil { coef }, f.smoothing);
             levels.last_mut().expect("one level").transfer = vec![0.0; fh * lat.stride];
@@ -2028,6 +2209,53 @@ mod tests {
                 .map(|((a, b), _)| (a - b).abs())
                 .fold(0.0, f64::max);
             assert!(diff < ERROR_TOLERANCE, "{order:?}: {diff} {s:?}");
+        }
+    }
+
+    /// The Galerkin rows deep inside a hole are written from templates instead of being
+    /// summed: every coarse operator is bit-identical to the summed one (holes of several
+    /// shapes, NaN pixels, a hole on the raster edge, both orders).
+    #[test]
+    fn interior_templates_match_the_summed_galerkin_rows() {
+        let (w, h) = (150, 110);
+        let mut unknown = disc(w, h, 60.0, 55.0, 40.0);
+        for (p, u) in unknown.iter_mut().enumerate() {
+            let (x, y) = (p % w, p / w);
+            *u |= (90..148).contains(&x) && (10..40).contains(&y);
+            *u |= (100..125).contains(&x) && (30..105).contains(&y);
+            *u |= x < 20 && (80..110).contains(&y);
+            *u &= !((50..54).contains(&x) && (50..70).contains(&y));
+        }
+        let v: Vec<f64> = (0..w * h)
+            .map(|p| {
+                let (x, y) = (p % w, p / w);
+                if unknown[p] {
+                    0.0
+                } else if (30..34).contains(&x) && (10..14).contains(&y) {
+                    f64::NAN
+                } else {
+                    (x as f64 * 0.1).sin() + 0.01 * y as f64
+                }
+            })
+            .collect();
+        for order in [Order::Harmonic, Order::Biharmonic] {
+            let (fine, _) = grid_system(w, h, &v, &unknown, order, 0.0);
+            let (a, b) = (GridMg::build(&fine), GridMg::build_with(&fine, false));
+            assert!(a.levels.len() >= 4, "{order:?}: {} levels", a.levels.len());
+            let deep = interior_rows(&fine, None, a.levels[1].lat);
+            let n = deep.iter().filter(|&&d| d).count();
+            assert!(n > 500, "{order:?}: {n} interior rows on level 1");
+            for (k, (la, lb)) in a.levels.iter().zip(&b.levels).enumerate().skip(1) {
+                let (GridOp::Planes { coef: ca }, GridOp::Planes { coef: cb }) = (&la.op, &lb.op)
+                else {
+                    panic!("level {k} is not a stencil");
+                };
+                let same = ca.iter().zip(cb).all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(same, "{order:?}: level {k} differs");
+            }
+            assert_eq!(a.coarsest.chol.len(), b.coarsest.chol.len());
+            let same = a.coarsest.chol.iter().zip(&b.coarsest.chol);
+            assert!(same.into_iter().all(|(x, y)| x.to_bits() == y.to_bits()));
         }
     }
 
