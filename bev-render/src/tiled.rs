@@ -74,9 +74,11 @@ impl Default for StreamOptions {
 pub struct StreamStats {
     /// Finest contents of the tileset.
     pub contents: usize,
-    /// Content reads: statistics pass, GSD refinement passes, render.
+    /// Content reads by the statistics pass (geometry only), ...
     pub stats_loads: usize,
+    /// ... by the GSD refinement passes (geometry only), ...
     pub gsd_loads: usize,
+    /// ... and by the render (in full).
     pub render_loads: usize,
     /// GSD refinement passes (0 when the first histogram settled it or no GSD was
     /// derived).
@@ -479,25 +481,23 @@ impl TiledScene {
                 c += per_block;
             }
         }
-        let reaches = |s: &PatchSpan, (r, c0, c1): (u32, u32, u32)| {
-            let ((a, b), (ra, rb)) = *s;
-            ra <= r as i64 && r as i64 <= rb && a < c1 as i64 && c0 as i64 <= b
-        };
-        // Blocks needing each content, in order (for "needed next").
+        // The blocks each content reaches (ascending) and the contents each block needs
+        // (ascending: content order), from the spans rather than by testing every pair.
+        let per_row = g.cols.div_ceil(per_block) as usize;
         let mut uses: Vec<Vec<usize>> = vec![vec![]; self.entries.len()];
-        let needs: Vec<Vec<usize>> = blocks
-            .iter()
-            .enumerate()
-            .map(|(bi, &blk)| {
-                let need: Vec<usize> = (0..self.entries.len())
-                    .filter(|&i| spans[i].as_ref().is_some_and(|s| reaches(s, blk)))
-                    .collect();
-                for &i in &need {
+        let mut needs: Vec<Vec<usize>> = vec![vec![]; blocks.len()];
+        for (i, s) in spans.iter().enumerate() {
+            let Some(((c0, c1), (r0, r1))) = *s else {
+                continue;
+            };
+            for r in r0..=r1 {
+                for cb in c0 / per_block as i64..=c1 / per_block as i64 {
+                    let bi = r as usize * per_row + cb as usize;
                     uses[i].push(bi);
+                    needs[bi].push(i);
                 }
-                need
-            })
-            .collect();
+            }
+        }
         let mut cursor = vec![0usize; self.entries.len()];
         let mips = Mutex::new(MipCache::default());
         let mut held: Vec<Option<Prepared>> = (0..self.entries.len()).map(|_| None).collect();
