@@ -55,6 +55,7 @@ impl From<UnitArg> for Unit {
   bev-render --mesh lot.glb --out scene --gsd 0.25 --patch-size 1024 --overlap 0.5
   bev-render --mesh tile.obj --out scene --bounds 0,0,500,300 --up z --jobs 2 --quiet
   bev-render --mesh cleaned.glb --like scene --out after   # same grid as scene/
+  bev-render --mesh tiles/tileset.json --out scene --patch-size 512   # tile by tile
   bev-render --dsm dsm.tif --ortho ortho.tif --out scene --patch-size 512
   bev-render --dsm dsm.tif --out scene --z-unit ft --crs-wkt dsm-srs.wkt
 
