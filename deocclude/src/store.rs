@@ -386,8 +386,6 @@ pub struct Layer<T> {
     slots: Vec<OnceLock<Box<[T]>>>,
     /// Patch `i` (row-major) as `patch_size²` values, row by row.
     read: Reader<T>,
-    /// Serializes [`Layer::ensure`] (lookups never wait on it).
-    loading: Mutex<()>,
     held: AtomicUsize,
     patches_read: AtomicUsize,
     misses: AtomicU64,
@@ -415,7 +413,6 @@ impl<T: Copy + Default + Send + Sync + 'static> Layer<T> {
             blocks,
             slots: (0..blocks.count()).map(|_| OnceLock::new()).collect(),
             read: Box::new(read),
-            loading: Mutex::new(()),
             held: AtomicUsize::new(0),
             patches_read: AtomicUsize::new(0),
             misses: AtomicU64::new(0),
@@ -427,9 +424,10 @@ impl<T: Copy + Default + Send + Sync + 'static> Layer<T> {
     }
 
     /// Loads every block of `set` not held yet, reading each patch that owns a pixel of
-    /// them once (in parallel, one patch per thread at a time).
+    /// them once (in parallel, one patch per thread at a time). Takes no lock: two calls
+    /// at once may both read a block, and the first one stored is kept (the values are
+    /// the same).
     pub fn ensure(&self, set: &BlockSet) -> Result<()> {
-        let _guard = self.loading.lock().unwrap_or_else(|e| e.into_inner());
         let missing: Vec<usize> = set
             .iter()
             .filter(|&b| self.slots[b].get().is_none())
