@@ -118,8 +118,9 @@ pub struct Cli {
     /// Up axis of the input file; default: by format (glTF y, OBJ z).
     #[arg(long, value_enum)]
     pub up: Option<Up>,
-    /// Tileset input: triangles of read tiles kept in memory beyond those the patches
-    /// being drawn need, for the next patches (more: fewer re-reads, more memory).
+    /// Tileset input: triangles of read tiles kept in memory, beyond those the patches
+    /// being drawn and the next ones need, for later patches (more: fewer re-reads, more
+    /// memory).
     #[arg(long, value_name = "N", default_value_t = 1_000_000)]
     pub tile_cache_triangles: usize,
     /// Tileset input: adjacent patches of a row drawn together (default: one per

@@ -22,8 +22,9 @@
 //!    one of its patches (by the binning rule, which is monotonic in the box); those not
 //!    in memory are read and prepared (textures into mip pyramids shared by equal
 //!    images, normals dropped), the block is binned and drawn from them in content order,
-//!    and afterwards contents no later block needs are dropped, and of the rest those
-//!    needed soonest are kept up to `cache_triangles`.
+//!    and afterwards contents no later block needs are dropped; those the next block
+//!    needs are kept (it holds them anyway), and of the rest those needed soonest up to
+//!    `cache_triangles`.
 //!
 //! A patch then gets the triangles of the merged mesh that reach it, in the merged
 //! mesh's order (contents in order, their primitives in order), with the same positions,
@@ -53,8 +54,8 @@ const HIST_BITS: u32 = 20;
 /// How the render streams.
 #[derive(Debug, Clone, Copy)]
 pub struct StreamOptions {
-    /// Triangles of read contents kept, beyond those the current block needs, for later
-    /// blocks (those needed soonest first).
+    /// Triangles of read contents kept for later blocks beyond those the next block
+    /// needs (which are always kept), those needed soonest first.
     pub cache_triangles: usize,
     /// Patches per block; 0: one per worker thread.
     pub block_patches: usize,
@@ -551,7 +552,9 @@ impl TiledScene {
                         }
                     }
                 }
-                // Keep what later blocks need, soonest first, within the budget.
+                // Keep what the next block needs (it would be read again at once, and
+                // held then anyway), and of what later blocks need the soonest needed,
+                // within the budget.
                 let mut keep: Vec<(usize, usize)> = vec![];
                 for (i, h) in held.iter_mut().enumerate() {
                     if h.is_none() {
@@ -568,8 +571,11 @@ impl TiledScene {
                 }
                 keep.sort_unstable();
                 let mut budget = so.cache_triangles;
-                for (_, i) in keep {
+                for (next, i) in keep {
                     let n = held[i].as_ref().map_or(0, |p| p.triangle_count());
+                    if next == bi + 1 {
+                        continue;
+                    }
                     if n <= budget {
                         budget -= n;
                     } else {

@@ -343,16 +343,13 @@ fn tile_by_tile_render_is_byte_identical_to_the_merged_mesh() {
             assert_eq!(s.stats_loads, 9);
             eprintln!("gsd {gsd:?} {so:?}: {s:?}");
             if k == 1 {
-                // One patch of about 8 × 8 m reaches at most 2 × 2 leaves of 12 × 16 m (1 536 triangles each) plus
-                // the root: never more than 5 of the 9 contents, and every block reads
-                // its own.
+                // One patch of about 8 × 8 m reaches at most 2 × 2 leaves of 12 × 16 m
+                // (1 536 triangles each) plus the root: never more than 5 of the 9
+                // contents held, kept only for the next patch, so some are read again.
                 assert!(s.tiles_held_max <= 5, "{s:?}");
                 assert!(s.triangles_held_max <= 4 * 1536 + 4, "{s:?}");
                 assert_eq!(s.blocks, mw.patches.len());
                 assert!(s.render_loads > 2 * s.contents, "{s:?}");
-            }
-            if k == 2 {
-                assert!(s.triangles_held_max < total, "{s:?}");
             }
             // Equal images share one pyramid: the six west leaves' texture and the two
             // east ones' own: at most 3 alive.
