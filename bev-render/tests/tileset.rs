@@ -374,7 +374,7 @@ fn command_line_streams_unless_told_to_merge() {
             .arg(&ts)
             .arg("--out")
             .arg(d.join(out))
-            .args(["--patch-size", "96", "--gsd", "0.2", "--jobs", "2"])
+            .args(["--patch-size", "96", "--gsd", "0.2"])
             .args(extra)
             .output()
             .unwrap();
@@ -382,9 +382,13 @@ fn command_line_streams_unless_told_to_merge() {
         assert!(o.status.success(), "{err}");
         err
     };
-    let whole = run("whole", &["--whole-mesh"]);
-    let tiled = run("tiled", &["--tile-cache-triangles", "0"]);
+    let whole = run("whole", &["--whole-mesh", "--jobs", "2"]);
+    let tiled = run("tiled", &["--tile-cache-triangles", "0", "--jobs", "2"]);
+    // One worker: blocks of one patch, other reads, the same files.
+    let one = run("tiled-1", &["--jobs", "1"]);
     assert!(!whole.contains("tile by tile"), "{whole}");
     assert!(tiled.contains("tile by tile: 9 contents"), "{tiled}");
+    assert!(one.contains("tile by tile: 9 contents"), "{one}");
     assert_same_files(&d.join("whole"), &d.join("tiled"));
+    assert_same_files(&d.join("whole"), &d.join("tiled-1"));
 }
