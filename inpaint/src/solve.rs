@@ -190,14 +190,7 @@ fn fill_with(
     check_boundary(w, &groups)?;
     // Solve for the offset from the mean boundary value: keeps f64 cancellation away from
     // heights of a few hundred metres.
-    let (mut sum, mut cnt) = (0.0, 0usize);
-    for p in 0..w * h {
-        if !unknown[p] && values[p].is_finite() && touches_unknown(w, h, unknown, p) {
-            sum += values[p];
-            cnt += 1;
-        }
-    }
-    let offset = if cnt > 0 { sum / cnt as f64 } else { 0.0 };
+    let offset = boundary_mean(w, h, values, unknown);
     let (fine, b) = grid_system(w, h, values, unknown, order, offset);
     let lat = fine.lat;
     let mut mg = GridMg::build(&fine);
@@ -345,36 +338,85 @@ fn check_boundary(w: usize, groups: &[Vec<usize>]) -> Result<(), SolveError> {
     }
 }
 
+/// States of the pixels of a raster on a lattice with a one-pixel border of
+/// [`UNAVAILABLE`], so that 4-neighbours need no bounds check.
+const UNAVAILABLE: u8 = 0;
+const KNOWN: u8 = 1;
+const UNKNOWN: u8 = 2;
+
+fn states(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Vec<u8> {
+    let s = w + 2;
+    let mut st = vec![UNAVAILABLE; s * (h + 2)];
+    for y in 0..h {
+        let row = &mut st[(y + 1) * s + 1..(y + 1) * s + 1 + w];
+        for ((t, &u), &v) in row.iter_mut().zip(&unknown[y * w..]).zip(&values[y * w..]) {
+            *t = if u {
+                UNKNOWN
+            } else if v.is_finite() {
+                KNOWN
+            } else {
+                UNAVAILABLE
+            };
+        }
+    }
+    st
+}
+
 /// The 4-connected groups of unknowns without an available known 4-neighbour, each
-/// starting with its first pixel in scan order.
+/// starting with its first pixel in scan order (raster indices).
 fn unbounded_groups(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Vec<Vec<usize>> {
-    let mut seen = vec![false; w * h];
-    let (mut out, mut stack) = (Vec::new(), Vec::new());
-    for start in 0..w * h {
-        if !unknown[start] || seen[start] {
+    let st = states(w, h, values, unknown);
+    let s = w + 2;
+    let mut seen = vec![false; st.len()];
+    let (mut out, mut stack, mut group) = (Vec::new(), Vec::new(), Vec::new());
+    for start in s..s * (h + 1) {
+        if st[start] != UNKNOWN || seen[start] {
             continue;
         }
         seen[start] = true;
         stack.push(start);
-        let (mut group, mut ok) = (Vec::new(), false);
+        group.clear();
+        let mut ok = false;
         while let Some(p) = stack.pop() {
             group.push(p);
-            for q in neighbours4(w, h, p) {
-                if unknown[q] {
-                    if !seen[q] {
+            for q in [p - 1, p + 1, p - s, p + s] {
+                match st[q] {
+                    UNKNOWN if !seen[q] => {
                         seen[q] = true;
                         stack.push(q);
                     }
-                } else if values[q].is_finite() {
-                    ok = true;
+                    KNOWN => ok = true,
+                    _ => {}
                 }
             }
         }
         if !ok {
-            out.push(group);
+            out.push(group.iter().map(|&p| (p / s - 1) * w + p % s - 1).collect());
         }
     }
     out
+}
+
+/// The mean of the available known values 4-adjacent to an unknown (0 without any).
+fn boundary_mean(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> f64 {
+    let st = states(w, h, values, unknown);
+    let s = w + 2;
+    let (mut sum, mut cnt) = (0.0, 0usize);
+    for y in 0..h {
+        for x in 0..w {
+            let i = (y + 1) * s + x + 1;
+            if st[i] == KNOWN
+                && (st[i - 1] == UNKNOWN
+                    || st[i + 1] == UNKNOWN
+                    || st[i - s] == UNKNOWN
+                    || st[i + s] == UNKNOWN)
+            {
+                sum += values[y * w + x];
+                cnt += 1;
+            }
+        }
+    }
+    if cnt > 0 { sum / cnt as f64 } else { 0.0 }
 }
 
 /// 5-point graph Laplacian on the unknowns; unavailable neighbours drop out (Neumann).
@@ -1117,6 +1159,10 @@ impl GridLevel<f64> {
             GridOp::Planes { .. } => unreachable!("f64 levels hold stencils by pixel"),
         };
         let len = self.lat.len;
+        // The work arrays each kind of level uses (Chebyshev: res, dir, tmp, scratch;
+        // Gauss-Seidel: res, tmp and the coarse right-hand side and solution).
+        let stencil = matches!(op, GridOp::Planes { .. });
+        let work = |used: bool| if used { vec![0.0; len] } else { Vec::new() };
         GridLevel {
             smoothing: self.smoothing,
             lat: self.lat,
@@ -1127,12 +1173,12 @@ impl GridLevel<f64> {
             lmax: self.lmax,
             rows: self.rows.clone(),
             srows: self.srows.clone(),
-            res: vec![0.0; len],
-            dir: vec![0.0; len],
-            tmp: vec![0.0; len],
-            scratch: vec![0.0; len],
-            rhs: vec![0.0; len],
-            sol: vec![0.0; len],
+            res: work(true),
+            dir: work(!stencil),
+            tmp: work(true),
+            scratch: work(!stencil),
+            rhs: work(stencil),
+            sol: work(stencil),
             transfer: Vec::new(),
         }
     }
@@ -1336,22 +1382,25 @@ fn restrict<T: Real>(f: &GridLevel<T>, r: &[T], c: &GridLevel<T>, rc: &mut [T], 
     let (fl, cl) = (f.lat, c.lat);
     let cs = cl.stride;
     let (q, tq) = (T::of(0.25), T::of(0.75));
-    for y in 0..fl.h {
+    // r is zero off the fine unknowns: only the rows' spans of unknowns contribute.
+    for span in &f.rows {
+        let (y, x0, x1) = row_span(&fl, span);
         let row = &r[fl.at(0, y)..fl.at(0, y) + fl.w];
         let tr = &mut t[y * cs..y * cs + cs];
         tr.fill(T::ZERO);
         // Fine pixels 2X and 2X + 1 share the parent X; 2X also feeds X − 1, 2X + 1 feeds
         // X + 1.
-        for (k, pair) in row.chunks(2).enumerate() {
+        for k in x0 / 2..x1.div_ceil(2) {
             let cx = k + PAD;
-            let (v0, v1) = (pair[0], pair.get(1).copied().unwrap_or(T::ZERO));
+            let (v0, v1) = (row[2 * k], row.get(2 * k + 1).copied().unwrap_or(T::ZERO));
             tr[cx - 1] += q * v0;
             tr[cx] += tq * (v0 + v1);
             tr[cx + 1] += q * v1;
         }
     }
     rc.fill(T::ZERO);
-    for y in 0..fl.h {
+    for span in &f.rows {
+        let y = span.start / fl.stride - PAD;
         let cy = y / 2 + PAD;
         let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
         let tr = &t[y * cs..y * cs + cs];
@@ -1373,7 +1422,9 @@ fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T
     let (fl, cl) = (f.lat, c.lat);
     let cs = cl.stride;
     let (q, tq) = (T::of(0.25), T::of(0.75));
-    for y in 0..fl.h {
+    // Only the fine unknowns change: the rows' spans of unknowns.
+    for span in &f.rows {
+        let y = span.start / fl.stride - PAD;
         let cy = y / 2 + PAD;
         let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
         let (a, b) = (&zc[cy * cs..cy * cs + cs], &zc[nb * cs..nb * cs + cs]);
@@ -1381,18 +1432,24 @@ fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T
             *ti = tq * a + q * b;
         }
     }
-    for y in 0..fl.h {
+    for span in &f.rows {
+        let (y, x0, x1) = row_span(&fl, span);
         let tr = &t[y * cs..y * cs + cs];
         let i0 = fl.at(0, y);
         let (zr, ur) = (&mut z[i0..i0 + fl.w], &f.unk[i0..i0 + fl.w]);
-        for (k, (zp, up)) in zr.chunks_mut(2).zip(ur.chunks(2)).enumerate() {
-            let cx = k + PAD;
-            zp[0] += up[0] * (tq * tr[cx] + q * tr[cx - 1]);
-            if zp.len() > 1 {
-                zp[1] += up[1] * (tq * tr[cx] + q * tr[cx + 1]);
-            }
+        for x in x0..x1 {
+            let cx = x / 2 + PAD;
+            let nb = if x % 2 == 0 { cx - 1 } else { cx + 1 };
+            zr[x] += ur[x] * (tq * tr[cx] + q * tr[nb]);
         }
     }
+}
+
+/// The row and the x range of a lattice row span.
+fn row_span(lat: &Lattice, span: &std::ops::Range<usize>) -> (usize, usize, usize) {
+    let y = span.start / lat.stride - PAD;
+    let x0 = span.start % lat.stride - PAD;
+    (y, x0, x0 + span.len())
 }
 
 /// Accumulates Σ_rows (Pᵀ r)(Pᵀ r)ᵀ into a 25-point stencil grid, for a fine operator
@@ -1551,7 +1608,7 @@ fn fine_square_sum(
     if let Some((deep, template)) = interior {
         set_template(&mut coef, lat, deep, template);
     }
-    mask_columns(&mut coef, lat, unk);
+    mask_columns(&mut coef, lat, unk, interior.map(|(d, _)| d));
     coef
 }
 
@@ -1579,6 +1636,15 @@ fn galerkin_stencil(
     let mut out = vec![0.0; NOFF * lat.len];
     let fl = f.lat;
     let deep = |c: usize| interior.is_some_and(|(d, _)| d[c]);
+    // By the parity of a fine coordinate: for each stencil offset −2 ..= 2, its two
+    // bilinear parents as offsets (0 ..= 4) from the pixel's own parent − 2.
+    let targets: [[(usize, usize); 5]; 2] = std::array::from_fn(|par| {
+        std::array::from_fn(|d| {
+            let x = par as isize + d as isize - 2;
+            let [(c0, _), (c1, _)] = parents(x);
+            ((c0 + 2) as usize, (c1 + 2) as usize)
+        })
+    });
     for y in 0..fl.h {
         for x in 0..fl.w {
             let i = fl.at(x, y);
@@ -1602,20 +1668,18 @@ fn galerkin_stencil(
             // unknown are masked out of the result afterwards (`mask_columns`).
             let mut ap = [0.0f64; NOFF];
             let row = &coef[NOFF * i..NOFF * i + NOFF];
-            for dy in 0..5 {
-                let [(cy0, _), (cy1, _)] = parents(yi + dy as isize - 2);
-                let (oy0, oy1) = ((cy0 - py + 2) * 5, (cy1 - py + 2) * 5);
-                for dx in 0..5 {
+            let (tx, ty) = (&targets[(xi & 1) as usize], &targets[(yi & 1) as usize]);
+            for (dy, &(oy0, oy1)) in ty.iter().enumerate() {
+                let (oy0, oy1) = (oy0 * 5, oy1 * 5);
+                for (dx, &(ox0, ox1)) in tx.iter().enumerate() {
                     let a = row[dy * 5 + dx];
                     if a == 0.0 {
                         continue;
                     }
-                    let [(cx0, _), (cx1, _)] = parents(xi + dx as isize - 2);
-                    let (ox0, ox1) = (cx0 - px + 2, cx1 - px + 2);
-                    ap[(oy0 + ox0) as usize] += 0.5625 * a;
-                    ap[(oy0 + ox1) as usize] += 0.1875 * a;
-                    ap[(oy1 + ox0) as usize] += 0.1875 * a;
-                    ap[(oy1 + ox1) as usize] += 0.0625 * a;
+                    ap[oy0 + ox0] += 0.5625 * a;
+                    ap[oy0 + ox1] += 0.1875 * a;
+                    ap[oy1 + ox0] += 0.1875 * a;
+                    ap[oy1 + ox1] += 0.0625 * a;
                 }
             }
             for (cy, wy) in parents(yi) {
@@ -1651,7 +1715,7 @@ fn galerkin_stencil(
     if let Some((deep, template)) = interior {
         set_template(&mut out, lat, deep, template);
     }
-    mask_columns(&mut out, lat, unk);
+    mask_columns(&mut out, lat, unk, interior.map(|(d, _)| d));
     out
 }
 
@@ -1759,10 +1823,11 @@ fn templates(order: Order) -> &'static [[f64; NOFF]] {
 }
 
 /// Zeroes the coefficients of a stencil grid that couple to pixels that are not unknown
-/// (the masked prolongation, applied after accumulating with the plain one).
-fn mask_columns(coef: &mut [f64], lat: Lattice, unk: &[f64]) {
+/// (the masked prolongation, applied after accumulating with the plain one). Interior
+/// rows couple to unknowns only (see [`interior_rows`]) and are skipped.
+fn mask_columns(coef: &mut [f64], lat: Lattice, unk: &[f64], interior: Option<&[bool]>) {
     for i in lat.span() {
-        if unk[i] == 0.0 {
+        if unk[i] == 0.0 || interior.is_some_and(|d| d[i]) {
             continue;
         }
         for (o, c) in coef[NOFF * i..NOFF * i + NOFF].iter_mut().enumerate() {
