@@ -675,7 +675,13 @@ fn strip_root_translation(bytes: &[u8], up: UpAxis) -> Option<(Vec<u8>, DVec3)> 
             .as_object_mut()?
             .remove("translation");
     }
-    let mut json = serde_json::to_vec(&v).ok()?;
+    Some((with_json(bytes, end, &v)?, t))
+}
+
+/// The GLB `bytes` (header checked by the caller, JSON chunk ending at `end`) with its JSON
+/// chunk replaced by `v`, padded to 4 bytes; the chunks after it are kept as they are.
+fn with_json(bytes: &[u8], end: usize, v: &Value) -> Option<Vec<u8>> {
+    let mut json = serde_json::to_vec(v).ok()?;
     while !json.len().is_multiple_of(4) {
         json.push(b' ');
     }
@@ -688,7 +694,7 @@ fn strip_root_translation(bytes: &[u8], up: UpAxis) -> Option<(Vec<u8>, DVec3)> 
     out.extend_from_slice(b"JSON");
     out.extend_from_slice(&json);
     out.extend_from_slice(rest);
-    Some((out, t))
+    Some(out)
 }
 
 /// (width, height) of each image of a content, by image index.
@@ -744,20 +750,7 @@ fn placeholder_images(bytes: &[u8]) -> Option<(Vec<u8>, ImageSizes)> {
         placeholders.push(p);
     }
     v["images"] = Value::Array(placeholders);
-    let mut json = serde_json::to_vec(&v).ok()?;
-    while !json.len().is_multiple_of(4) {
-        json.push(b' ');
-    }
-    let rest = bytes.get(end..)?;
-    let total = u32::try_from(12 + 8 + json.len() + rest.len()).ok()?;
-    let mut out = Vec::with_capacity(total as usize);
-    out.extend_from_slice(&bytes[..8]);
-    out.extend_from_slice(&total.to_le_bytes());
-    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&json);
-    out.extend_from_slice(rest);
-    Some((out, sizes))
+    Some((with_json(bytes, end, &v)?, sizes))
 }
 
 fn is_identity(m: &DMat4) -> bool {
