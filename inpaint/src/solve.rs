@@ -194,7 +194,7 @@ fn fill_with(
     let (fine, b) = grid_system(w, h, values, unknown, order, offset);
     let lat = fine.lat;
     let mut mg = GridMg::build(&fine);
-    let mut x = vec![0.0; lat.len];
+    let mut x = Vec::new();
     let stats = pcg_grid(&fine, &mut mg, &b, &mut x, stop)?;
     for y in 0..h {
         for xx in 0..w {
@@ -1065,15 +1065,22 @@ impl GridLevel<f64> {
         let len = lat.len;
         let span = lat.span();
         let s = lat.stride;
-        let mut diag = vec![0.0; len];
-        let mut rowabs = vec![0.0; len];
+        // 1 / diagonal and the Gershgorin bound of D⁻¹A from each row's diagonal d and
+        // absolute sum r.
+        let mut inv_diag = vec![0.0; len];
+        let mut lmax: f64 = 0.0;
+        let mut set = |i: usize, d: f64, r: f64| {
+            if d > 0.0 {
+                lmax = lmax.max(r / d);
+                inv_diag[i] = 1.0 / d;
+            }
+        };
         let mut srows = Vec::new();
         match &op {
             GridOp::Laplace { udeg, avail: _ } => {
                 for i in span.clone() {
-                    diag[i] = udeg[i];
                     let nu = unk[i - 1] + unk[i + 1] + unk[i - s] + unk[i + s];
-                    rowabs[i] = unk[i] * (udeg[i] + nu);
+                    set(i, udeg[i], unk[i] * (udeg[i] + nu));
                 }
             }
             GridOp::BiLaplace { s: sm, sdeg, udeg } => {
@@ -1086,33 +1093,22 @@ impl GridLevel<f64> {
                 }
                 for i in span.clone() {
                     let d = udeg[i];
-                    diag[i] = unk[i] * (d * d + sm[i - 1] + sm[i + 1] + sm[i - s] + sm[i + s]);
-                    rowabs[i] = unk[i] * (t[i - 1] + t[i + 1] + t[i - s] + t[i + s] + d * t[i]);
+                    set(
+                        i,
+                        unk[i] * (d * d + sm[i - 1] + sm[i + 1] + sm[i - s] + sm[i + s]),
+                        unk[i] * (t[i - 1] + t[i + 1] + t[i - s] + t[i + s] + d * t[i]),
+                    );
                 }
                 srows = lat.rows(sm);
             }
             GridOp::Stencil { coef } => {
                 for i in span.clone().filter(|&i| unk[i] != 0.0) {
                     let row = &coef[NOFF * i..NOFF * i + NOFF];
-                    diag[i] = row[12];
-                    rowabs[i] = row.iter().map(|c| c.abs()).sum();
+                    set(i, row[12], row.iter().map(|c| c.abs()).sum());
                 }
             }
             GridOp::Planes { .. } => unreachable!("f64 levels hold stencils by pixel"),
         }
-        let mut lmax: f64 = 0.0;
-        let inv_diag: Vec<f64> = diag
-            .iter()
-            .zip(&rowabs)
-            .map(|(&d, &r)| {
-                if d > 0.0 {
-                    lmax = lmax.max(r / d);
-                    1.0 / d
-                } else {
-                    0.0
-                }
-            })
-            .collect();
         let rows = lat.rows(&unk);
         GridLevel {
             smoothing,
@@ -1986,12 +1982,13 @@ fn dot8(a: &[f64], b: &[f64]) -> f64 {
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
 }
 
-/// Preconditioned conjugate gradients on `fine` (f64), preconditioned by `mg`, from x = 0.
+/// Preconditioned conjugate gradients on `fine` (f64), preconditioned by `mg`, from x = 0
+/// (`x` is resized to the lattice).
 fn pcg_grid(
     fine: &GridLevel<f64>,
     mg: &mut GridMg,
     b: &[f64],
-    x: &mut [f64],
+    x: &mut Vec<f64>,
     stop: Stop,
 ) -> Result<SolveStats, SolveError> {
     let lat = fine.lat;
@@ -2003,7 +2000,8 @@ fn pcg_grid(
             .sum()
     };
     let bnorm = dotg(b, b).sqrt();
-    x.fill(0.0);
+    x.clear();
+    x.resize(lat.len, 0.0);
     if bnorm == 0.0 {
         return Ok(SolveStats::default());
     }
