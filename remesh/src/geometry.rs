@@ -339,6 +339,7 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
             None => {}
         }
     }
+    drop(looked);
 
     // 2. Clusters among the changed points.
     let active: Vec<u32> = (0..np as u32).filter(|&p| changed_pt[p as usize]).collect();
@@ -437,12 +438,22 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
     }
     stats.boundary_edges_after = st.counts.values().filter(|&&c| c == 1).count();
     stats.non_manifold_edges_after = st.counts.values().filter(|&&c| c > 2).count();
+    // What only the collapse needed goes before the per-vertex output is built.
+    drop(clusters);
+    drop(inc);
 
     // 4. Final positions, normals, per-primitive layout.
-    let rep = st.rep;
-    let alive_all = st.alive;
-    let cur = st.cur;
+    let State {
+        rep,
+        alive: alive_all,
+        cur,
+        counts,
+        mover,
+        ..
+    } = st;
+    drop((counts, mover));
     let fpos: Vec<[f32; 3]> = (0..np).map(|p| pos[rep[p] as usize]).collect();
+    drop(pos);
     for (t, tri) in cur.iter().enumerate() {
         if !alive_all[t] {
             continue;
@@ -462,6 +473,7 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
             stats.flipped_triangles += 1;
         }
     }
+    drop(tris0);
     let any_normals = mesh.primitives.iter().any(|p| p.normals.is_some());
     let pnormal: Vec<[f32; 3]> = if any_normals {
         let mut acc = vec![[0.0f64; 3]; np];

@@ -224,13 +224,39 @@ pub fn remesh_mesh(
     inputs: &Inputs,
     params: &Params,
 ) -> deocclude::Result<(Mesh, Report)> {
+    remesh_cow(std::borrow::Cow::Borrowed(mesh), inputs, params)
+}
+
+/// [`remesh_mesh`] consuming the input: its images move into the output instead of being
+/// copied, and the rest of it is freed as soon as the output is assembled. Same output.
+pub fn remesh_mesh_owned(
+    mesh: Mesh,
+    inputs: &Inputs,
+    params: &Params,
+) -> deocclude::Result<(Mesh, Report)> {
+    remesh_cow(std::borrow::Cow::Owned(mesh), inputs, params)
+}
+
+fn remesh_cow(
+    mut mesh: std::borrow::Cow<'_, Mesh>,
+    inputs: &Inputs,
+    params: &Params,
+) -> deocclude::Result<(Mesh, Report)> {
     let s = inputs.sampler(mesh.origin);
     let t = Instant::now();
-    let before = triangles_in_mask(mesh, &s);
-    let g = geometry::process(mesh, &s, &params.geometry)?;
+    let before = triangles_in_mask(&mesh, &s);
+    let g = geometry::process(&mesh, &s, &params.geometry)?;
     let geometry_s = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let (out, ostats) = output::assemble(mesh, &g, &s, &params.atlas)?;
+    let images = match &mut mesh {
+        std::borrow::Cow::Borrowed(m) => m.images.clone(),
+        std::borrow::Cow::Owned(m) => std::mem::take(&mut m.images),
+    };
+    let (out, ostats) = output::assemble_with_images(&mesh, images, &g, &s, &params.atlas)?;
+    let triangles_in = mesh.triangle_count();
+    let gstats = g.stats.clone();
+    drop(g);
+    drop(mesh);
     let atlas_s = t.elapsed().as_secs_f64();
     let after = triangles_in_mask(&out, &s);
     inputs.rasters.check_complete()?;
@@ -239,8 +265,8 @@ pub fn remesh_mesh(
         version: env!("CARGO_PKG_VERSION").into(),
         inputs: vec![],
         merge_distance: params.geometry.merge_distance,
-        triangles_removed: mesh.triangle_count() - out.triangle_count(),
-        geometry: g.stats,
+        triangles_removed: triangles_in - out.triangle_count(),
+        geometry: gstats,
         output: ostats,
         triangles_in_mask_before: before,
         triangles_in_mask_after: after,
@@ -350,11 +376,9 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
                 margin: args.atlas_margin,
             },
         };
-        let (out, mut report) = remesh_mesh(&mesh, &inputs, &params)?;
+        let (out, mut report) = remesh_mesh_owned(mesh, &inputs, &params)?;
         pb.inc(1);
         let t = Instant::now();
-        let bytes = mesh::glb::to_bytes(&out)
-            .with_context(|| format!("{}: cannot encode the GLB", args.out.display()))?;
         report.inputs = vec![
             InputInfo {
                 role: "mesh".into(),
@@ -377,6 +401,8 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
                 sha256: inputs.inpainted_sha256.clone(),
             },
         ];
+        // The rasters are not read past this point: free them before the GLB is encoded.
+        drop(inputs);
         report.timing.load_s = load_s;
         let json_path = args
             .out
@@ -384,7 +410,10 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."))
             .join("remesh.json");
-        fsx::write_bytes_atomic(&args.out, &bytes)?;
+        // Written as encoded, so the file's bytes are not held twice.
+        mesh::glb::write_streamed(&args.out, &out)
+            .with_context(|| format!("{}: cannot write the GLB", args.out.display()))?;
+        drop(out);
         report.timing.write_s = t.elapsed().as_secs_f64();
         report.timing.total_s = t_all.elapsed().as_secs_f64();
         if let Err(e) = fsx::write_json_atomic(&json_path, &report) {

@@ -267,82 +267,66 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
     let ncells = b.cell_count();
 
     // 2. Pairs closer than the distance, in slot indices: each cell with itself and with
-    //    its 4 forward neighbours (+x; −x+y, y, +x+y), so every pair is seen once.
+    //    its 4 forward neighbours (+x; −x+y, y, +x+y), so every pair is seen once. They are
+    //    counted and joined by union-find as they are found, not stored: step 4 finds a
+    //    seed's neighbours again in the 3 × 3 cells around it, which are the same points
+    //    (the pair list and its adjacency took 16 B per pair, 27.6 M pairs on a 0.05 m
+    //    mesh).
     let d2 = distance * distance;
-    let pairs: Vec<(u32, u32)> = (0..ncells)
-        .into_par_iter()
-        .with_min_len(1024)
-        .fold(Vec::new, |mut out, c| {
-            let ra = b.range(c);
-            if ra.is_empty() {
-                return out;
-            }
-            let pos = &b.pos;
-            for s in ra.clone() {
-                for t in s + 1..ra.end {
-                    if dist2(pos[s], pos[t]) < d2 {
-                        out.push((s as u32, t as u32));
-                    }
+    let mut uf = UnionFind::new(n);
+    let mut paired = vec![false; n];
+    let mut npairs = 0usize;
+    let mut found = |s: usize, t: usize, uf: &mut UnionFind| {
+        npairs += 1;
+        uf.union(s as u32, t as u32);
+        paired[s] = true;
+        paired[t] = true;
+    };
+    for c in 0..ncells {
+        let ra = b.range(c);
+        if ra.is_empty() {
+            continue;
+        }
+        let pos = &b.pos;
+        for s in ra.clone() {
+            for t in s + 1..ra.end {
+                if dist2(pos[s], pos[t]) < d2 {
+                    found(s, t, &mut uf);
                 }
             }
-            let k = b.key(c);
-            for o in [[1, 0], [-1, 1], [0, 1], [1, 1]] {
-                if let Some(nc) = b.cell([k[0] + o[0], k[1] + o[1]]) {
-                    let rb = b.range(nc);
-                    for s in ra.clone() {
-                        for t in rb.clone() {
-                            if dist2(pos[s], pos[t]) < d2 {
-                                out.push((s as u32, t as u32));
-                            }
+        }
+        let k = b.key(c);
+        for o in [[1, 0], [-1, 1], [0, 1], [1, 1]] {
+            if let Some(nc) = b.cell([k[0] + o[0], k[1] + o[1]]) {
+                let rb = b.range(nc);
+                for s in ra.clone() {
+                    for t in rb.clone() {
+                        if dist2(pos[s], pos[t]) < d2 {
+                            found(s, t, &mut uf);
                         }
                     }
                 }
             }
-            out
-        })
-        .reduce(Vec::new, |mut a, mut b| {
-            if a.len() < b.len() {
-                std::mem::swap(&mut a, &mut b);
-            }
-            a.extend_from_slice(&b);
-            a
-        });
-    if pairs.is_empty() {
+        }
+    }
+    if npairs == 0 {
         return Ok(Clusters::default());
     }
 
-    // 3. Union-find: connected components of the pair graph; adjacency (CSR) for step 4.
-    let mut uf = UnionFind::new(n);
-    let mut deg = vec![0u32; n];
-    for &(s, t) in &pairs {
-        uf.union(s, t);
-        deg[s as usize] += 1;
-        deg[t as usize] += 1;
-    }
-    let mut adj_start = vec![0u32; n + 1];
-    for s in 0..n {
-        adj_start[s + 1] = adj_start[s] + deg[s];
-    }
-    let mut fill = adj_start.clone();
-    let mut adj = vec![0u32; pairs.len() * 2];
-    for &(s, t) in &pairs {
-        adj[fill[s as usize] as usize] = t;
-        fill[s as usize] += 1;
-        adj[fill[t as usize] as usize] = s;
-        fill[t as usize] += 1;
-    }
-    // Components as runs, by a counting sort on the root visiting points in ascending
-    // index order: the claim order inside a component is point index order, as in
-    // Open3D's loop over vertices.
+    // 3. Connected components of the pair graph as runs, by a counting sort on the root
+    // visiting points in ascending index order: the claim order inside a component is
+    // point index order, as in Open3D's loop over vertices.
     let roots: Vec<u32> = (0..n as u32)
         .map(|s| {
-            if deg[s as usize] > 0 {
+            if paired[s as usize] {
                 uf.find(s)
             } else {
                 u32::MAX
             }
         })
         .collect();
+    drop(uf);
+    drop(paired);
     let mut comp_start = vec![0u32; n + 1];
     for &r in &roots {
         if r != u32::MAX {
@@ -362,6 +346,14 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
             fill[r as usize] += 1;
         }
     }
+    drop(fill);
+    drop(roots);
+    let mut cell_of = vec![0u32; n];
+    for c in 0..ncells {
+        for s in b.range(c) {
+            cell_of[s] = c as u32;
+        }
+    }
     let runs: Vec<std::ops::Range<usize>> = (0..n)
         .filter(|&r| comp_start[r + 1] > comp_start[r])
         .map(|r| comp_start[r] as usize..comp_start[r + 1] as usize)
@@ -379,9 +371,23 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
                     continue;
                 }
                 let mut cl = vec![b.order[s as usize]];
-                for &t in &adj[adj_start[s as usize] as usize..adj_start[s as usize + 1] as usize] {
-                    if !claimed[t as usize].swap(true, Ordering::Relaxed) {
-                        cl.push(b.order[t as usize]);
+                // The pairs of s: the points closer than the distance in the 3 × 3 cells
+                // around its own (the cells step 2 paired its cell with).
+                let ps = b.pos[s as usize];
+                let k = b.key(cell_of[s as usize] as usize);
+                for oy in -1..=1 {
+                    for ox in -1..=1 {
+                        let Some(nc) = b.cell([k[0] + ox, k[1] + oy]) else {
+                            continue;
+                        };
+                        for t in b.range(nc) {
+                            if t != s as usize
+                                && dist2(ps, b.pos[t]) < d2
+                                && !claimed[t].swap(true, Ordering::Relaxed)
+                            {
+                                cl.push(b.order[t]);
+                            }
+                        }
                     }
                 }
                 if cl.len() > 1 {
@@ -395,7 +401,7 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
     clusters.par_sort_unstable_by_key(|c| c[0]);
     Ok(Clusters {
         clusters,
-        pairs: pairs.len(),
+        pairs: npairs,
         components,
     })
 }

@@ -201,6 +201,18 @@ pub fn assemble(
     s: &Sampler<'_>,
     params: &AtlasParams,
 ) -> deocclude::Result<(Mesh, OutputStats)> {
+    assemble_with_images(mesh, mesh.images.clone(), g, s, params)
+}
+
+/// [`assemble`] with the input's images given (moved) instead of copied from `mesh`, whose
+/// own `images` are not read: the output keeps them in front of the atlas pages.
+pub fn assemble_with_images(
+    mesh: &Mesh,
+    images: Vec<Texture>,
+    g: &GeometryOutput,
+    s: &Sampler<'_>,
+    params: &AtlasParams,
+) -> deocclude::Result<(Mesh, OutputStats)> {
     let mut touch = touching(mesh, g, s);
     let mut stats = OutputStats::default();
     // Vertex-colored primitives: no atlas, the inpainted color goes into COLOR_0.
@@ -351,12 +363,13 @@ pub fn assemble(
         origin: mesh.origin,
         primitives: vec![],
         materials: mesh.materials.clone(),
-        images: mesh.images.clone(),
+        images,
         extras: mesh.extras.clone(),
     };
     for (pi, prim) in mesh.primitives.iter().enumerate() {
-        let tris: Vec<usize> = (0..prim.indices.len())
+        let tris: Vec<u32> = (0..prim.indices.len())
             .filter(|&t| g.alive[pi][t] && !touch[pi][t])
+            .map(|t| t as u32)
             .collect();
         if !tris.is_empty() {
             let cs = colors[pi].as_deref().or(prim.colors.as_deref());
@@ -419,7 +432,7 @@ pub fn assemble(
                 m
             }
         };
-        let tris: Vec<usize> = list.iter().map(|&(t, _)| t).collect();
+        let tris: Vec<u32> = list.iter().map(|&(t, _)| t as u32).collect();
         let crop_list: Vec<usize> = list.iter().map(|&(_, k)| crop_of[k]).collect();
         let mut p = subset(
             prim,
@@ -484,21 +497,16 @@ fn subset(
     colors: Option<&[[f32; 4]]>,
     g: &GeometryOutput,
     pi: usize,
-    tris: &[usize],
+    tris: &[u32],
     crops: Option<&[usize]>,
     atlas: &Atlas,
     s: &Sampler<'_>,
 ) -> Primitive {
-    // (vertex, crop) → new index.
-    let mut slot: crate::fxhash::FxHashMap<(u32, u32), u32> =
-        crate::fxhash::map_with_capacity(tris.len() * 2);
     let mut dedup: crate::fxhash::FxHashMap<Vec<u32>, u32> = crate::fxhash::map_with_capacity(64);
     let mut order: Vec<(u32, u32)> = vec![];
+    // The new index of the use (v, c), in first-use order.
     let mut new_index = |v: u32, c: u32, order: &mut Vec<(u32, u32)>| -> u32 {
-        if let Some(&i) = slot.get(&(v, c)) {
-            return i;
-        }
-        let i = if g.changed[pi][v as usize] {
+        if g.changed[pi][v as usize] {
             let key = attr_key(prim, colors, g, pi, v, c);
             *dedup.entry(key).or_insert_with(|| {
                 order.push((v, c));
@@ -507,33 +515,53 @@ fn subset(
         } else {
             order.push((v, c));
             order.len() as u32 - 1
-        };
-        slot.insert((v, c), i);
-        i
+        }
     };
-    // First-use order of vertices follows the original vertex order: visit vertices in
-    // index order by sorting the (vertex, crop) uses.
-    let mut uses: Vec<(u32, u32)> = tris
-        .iter()
-        .enumerate()
-        .flat_map(|(k, &t)| {
-            let c = crops.map_or(u32::MAX, |cs| cs[k] as u32);
-            prim.indices[t].iter().map(move |&v| (v, c))
-        })
-        .collect();
-    uses.sort_unstable();
-    uses.dedup();
-    for &(v, c) in &uses {
-        new_index(v, c, &mut order);
-    }
-    let indices: Vec<[u32; 3]> = tris
-        .iter()
-        .enumerate()
-        .map(|(k, &t)| {
-            let c = crops.map_or(u32::MAX, |cs| cs[k] as u32);
-            prim.indices[t].map(|v| slot[&(v, c)])
-        })
-        .collect();
+    // First-use order of vertices follows the original vertex order: visit the (vertex,
+    // crop) uses sorted.
+    let indices: Vec<[u32; 3]> = match crops {
+        None => {
+            // One crop (none): a slot per vertex of the primitive instead of a map of the
+            // uses, in ascending vertex order, which is the sorted order of the uses.
+            const UNUSED: u32 = u32::MAX;
+            const USED: u32 = u32::MAX - 1;
+            let mut slot = vec![UNUSED; prim.positions.len()];
+            for &t in tris {
+                for &v in &prim.indices[t as usize] {
+                    slot[v as usize] = USED;
+                }
+            }
+            for (v, sl) in slot.iter_mut().enumerate() {
+                if *sl == USED {
+                    *sl = new_index(v as u32, u32::MAX, &mut order);
+                }
+            }
+            tris.iter()
+                .map(|&t| prim.indices[t as usize].map(|v| slot[v as usize]))
+                .collect()
+        }
+        Some(cs) => {
+            // (vertex, crop) → new index.
+            let mut slot: crate::fxhash::FxHashMap<(u32, u32), u32> =
+                crate::fxhash::map_with_capacity(tris.len() * 2);
+            let mut uses: Vec<(u32, u32)> = tris
+                .iter()
+                .zip(cs)
+                .flat_map(|(&t, &c)| prim.indices[t as usize].iter().map(move |&v| (v, c as u32)))
+                .collect();
+            uses.sort_unstable();
+            uses.dedup();
+            for &(v, c) in &uses {
+                let i = new_index(v, c, &mut order);
+                slot.insert((v, c), i);
+            }
+            drop(uses);
+            tris.iter()
+                .zip(cs)
+                .map(|(&t, &c)| prim.indices[t as usize].map(|v| slot[&(v, c as u32)]))
+                .collect()
+        }
+    };
     let positions = order
         .iter()
         .map(|&(v, _)| g.positions[pi][v as usize])

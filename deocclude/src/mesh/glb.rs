@@ -150,7 +150,34 @@ fn png_bytes(img: &RgbaImage, ctx: &Path) -> Result<Vec<u8>> {
     Ok(out)
 }
 
+/// Writes `mesh` to `path` atomically, the same bytes as [`write`], without holding the
+/// whole file in memory a second time: the GLB header, JSON chunk and binary chunk go to
+/// the file one after the other (what [`to_bytes`] returns is their concatenation).
+pub fn write_streamed(path: &Path, mesh: &Mesh) -> Result<()> {
+    let (header, json_bytes, bin) = encode_parts(mesh, path)?;
+    crate::fsx::write_atomic(path, |w| {
+        w.write_all(&header)?;
+        w.write_all(&json_bytes)?;
+        w.write_all(&(bin.len() as u32).to_le_bytes())?;
+        w.write_all(b"BIN\0")?;
+        w.write_all(&bin)
+    })
+}
+
 fn encode(mesh: &Mesh, ctx: &Path) -> Result<Vec<u8>> {
+    let (header, json_bytes, bin) = encode_parts(mesh, ctx)?;
+    let mut out = Vec::with_capacity(header.len() + json_bytes.len() + 8 + bin.len());
+    out.extend_from_slice(&header);
+    out.extend_from_slice(&json_bytes);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    Ok(out)
+}
+
+/// The GLB in parts: the 20 header bytes up to the JSON chunk's data, the padded JSON
+/// chunk data, the padded binary chunk data.
+fn encode_parts(mesh: &Mesh, ctx: &Path) -> Result<([u8; 20], Vec<u8>, Vec<u8>)> {
     mesh.validate(ctx)?;
     let mut bin = Bin::default();
 
@@ -287,15 +314,11 @@ fn encode(mesh: &Mesh, ctx: &Path) -> Result<Vec<u8>> {
             format!("mesh needs {total} bytes, more than a GLB can hold (4 GiB)"),
         ));
     }
-    let mut out = Vec::with_capacity(total as usize);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(json_bytes.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&json_bytes);
-    out.extend_from_slice(&(bin.data.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(&bin.data);
-    Ok(out)
+    let mut header = [0u8; 20];
+    header[0..4].copy_from_slice(b"glTF");
+    header[4..8].copy_from_slice(&2u32.to_le_bytes());
+    header[8..12].copy_from_slice(&(total as u32).to_le_bytes());
+    header[12..16].copy_from_slice(&(json_bytes.len() as u32).to_le_bytes());
+    header[16..20].copy_from_slice(b"JSON");
+    Ok((header, json_bytes, bin.data))
 }
