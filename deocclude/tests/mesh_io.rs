@@ -1230,3 +1230,188 @@ fn sparse_accessors_matrices_and_f64_translations() {
         load_gltf_bytes(&serde_json::to_vec(&j).unwrap(), "sparse.gltf", UpAxis::Y).unwrap_err();
     assert!(matches!(e, deocclude::Error::Limit { .. }), "{e}");
 }
+
+/// A GLB from a JSON document and its BIN chunk (both padded to 4 bytes).
+fn glb_of(mut j: Value, bin: &[u8]) -> Vec<u8> {
+    let mut bin = bin.to_vec();
+    while !bin.len().is_multiple_of(4) {
+        bin.push(0);
+    }
+    j["buffers"] = json!([{ "byteLength": bin.len() }]);
+    let mut js = serde_json::to_vec(&j).unwrap();
+    while !js.len().is_multiple_of(4) {
+        js.push(b' ');
+    }
+    let mut out = b"glTF".to_vec();
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&((28 + js.len() + bin.len()) as u32).to_le_bytes());
+    out.extend_from_slice(&(js.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&js);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    out
+}
+
+/// `mesh::load` reads a GLB from the open file (the BIN chunk in blocks of 1 MiB) and an
+/// external `.bin` the same way: both must give exactly what the in-memory reader gives
+/// on the file's bytes, and the known values. The accessors here cross block borders:
+/// 100 000 interleaved POSITION + TEXCOORD_0 vertices (stride 20, 2 MB), a sparse
+/// substitution on top, 1.2 MB of u32 indices read straight into triangles.
+#[test]
+fn large_glb_read_from_the_file_equals_its_bytes_and_the_truth() {
+    let n = 100_000usize;
+    let pos = |i: usize| {
+        [
+            (i % 317) as f32 * 0.25,
+            (i / 317) as f32 * 0.5,
+            -(i as f32) * 1e-3,
+        ]
+    };
+    let uv = |i: usize| [(i % 1000) as f32 / 1000.0, (i / 1000) as f32 / 100.0];
+    let mut bin = Vec::new();
+    for i in 0..n {
+        for c in pos(i).into_iter().chain(uv(i)) {
+            bin.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    let tris: Vec<[u32; 3]> = (0..n as u32 - 2).map(|i| [i, i + 1, i + 2]).collect();
+    let idx_at = bin.len();
+    for t in &tris {
+        for i in t {
+            bin.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    // Sparse: vertices 7 and 99 998 replaced.
+    let sp_at = bin.len();
+    for i in [7u32, 99_998] {
+        bin.extend_from_slice(&i.to_le_bytes());
+    }
+    let sv_at = bin.len();
+    let subst = [[1.0f32, 2.0, 3.0], [-4.0, 5.5, -6.25]];
+    for c in subst.iter().flatten() {
+        bin.extend_from_slice(&c.to_le_bytes());
+    }
+    let j = json!({
+        "asset": {"version": "2.0"},
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": idx_at, "byteStride": 20},
+            {"buffer": 0, "byteOffset": idx_at, "byteLength": sp_at - idx_at},
+            {"buffer": 0, "byteOffset": sp_at, "byteLength": 8},
+            {"buffer": 0, "byteOffset": sv_at, "byteLength": 24},
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": n, "type": "VEC3",
+             "min": [0.0, 0.0, -100.0], "max": [80.0, 160.0, 0.0],
+             "sparse": {"count": 2, "indices": {"bufferView": 2, "componentType": 5125},
+                        "values": {"bufferView": 3}}},
+            {"bufferView": 0, "byteOffset": 12, "componentType": 5126, "count": n, "type": "VEC2"},
+            {"bufferView": 1, "componentType": 5125, "count": tris.len() * 3, "type": "SCALAR"},
+        ],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "TEXCOORD_0": 1}, "indices": 2}]}],
+        "nodes": [{"mesh": 0}],
+    });
+    let bytes = glb_of(j.clone(), &bin);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("big.glb");
+    std::fs::write(&p, &bytes).unwrap();
+    let from_file = mesh::load(&p, None, &limits()).unwrap();
+    let from_bytes = gltf_read::load_from_bytes(&bytes, &p, UpAxis::Y, &limits()).unwrap();
+    assert_bits_eq(&from_file, &from_bytes);
+    let prim = &from_file.primitives[0];
+    assert_eq!(prim.indices, tris);
+    assert_eq!(prim.positions.len(), n);
+    let scene = |q: [f32; 3]| [q[0], -q[2], q[1]];
+    for i in [0, 1, 7, 52_428, 52_429, 99_998, 99_999] {
+        let want = match i {
+            7 => scene(subst[0]),
+            99_998 => scene(subst[1]),
+            _ => scene(pos(i)),
+        };
+        assert_eq!(prim.positions[i], want, "vertex {i}");
+        assert_eq!(prim.uv0.as_ref().unwrap()[i], uv(i), "uv {i}");
+    }
+    // The same buffer as an external file of a `.gltf`.
+    let mut g = j;
+    std::fs::write(
+        dir.path().join("big.bin"),
+        &bytes[bytes.len() - bin.len().next_multiple_of(4)..],
+    )
+    .unwrap();
+    g["buffers"] = json!([{ "byteLength": bin.len().next_multiple_of(4), "uri": "big.bin" }]);
+    let gp = dir.path().join("big.gltf");
+    std::fs::write(&gp, serde_json::to_vec(&g).unwrap()).unwrap();
+    assert_bits_eq(&mesh::load(&gp, None, &limits()).unwrap(), &from_file);
+    // An external file longer than its byteLength is refused as before.
+    g["buffers"][0]["byteLength"] = json!(1000);
+    std::fs::write(&gp, serde_json::to_vec(&g).unwrap()).unwrap();
+    let e = mesh::load(&gp, None, &limits()).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            deocclude::Error::Limit {
+                value: 1001,
+                limit: 1000,
+                ..
+            }
+        ),
+        "{e}"
+    );
+}
+
+/// Damaged GLB files read from disk fail (or load) exactly as their bytes do in memory:
+/// same mesh bit for bit, or the same error message.
+#[test]
+fn damaged_glb_files_fail_like_their_bytes() {
+    let good = glb::to_bytes(&rich_mesh()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("fuzz.glb");
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let jlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
+    let (mut oks, mut errs) = (0, 0);
+    for round in 0..600 {
+        let mut b = good.clone();
+        match round % 4 {
+            // Cut anywhere.
+            0 => b.truncate((next() as usize) % b.len()),
+            // Damage the header and JSON chunk, or anywhere.
+            r => {
+                for _ in 0..1 + next() % 3 {
+                    let at = if r == 1 {
+                        (next() as usize) % b.len()
+                    } else {
+                        (next() as usize) % (20 + jlen)
+                    };
+                    b[at] = next() as u8;
+                }
+            }
+        }
+        std::fs::write(&p, &b).unwrap();
+        let file = gltf_read::load(&p, UpAxis::Y, &limits());
+        let bytes = gltf_read::load_from_bytes(&b, &p, UpAxis::Y, &limits());
+        match (file, bytes) {
+            (Ok(a), Ok(m)) => {
+                assert_bits_eq(&a, &m);
+                oks += 1;
+            }
+            (Err(a), Err(m)) => {
+                assert_eq!(a.to_string(), m.to_string(), "round {round}");
+                errs += 1;
+            }
+            (a, m) => panic!(
+                "round {round}: file {:?} vs bytes {:?}",
+                a.map(|m| m.triangle_count()),
+                m.map(|m| m.triangle_count())
+            ),
+        }
+    }
+    eprintln!("{oks} loaded, {errs} refused");
+    assert!(oks > 0 && errs > 100, "{oks} loaded, {errs} refused");
+}

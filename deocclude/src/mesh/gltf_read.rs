@@ -26,8 +26,12 @@ use glam::{DMat3, DMat4, DQuat, DVec3};
 use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::{Mode, Semantic};
 use std::borrow::Cow;
-use std::io::Read;
+use std::cell::{Cell, RefCell};
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Largest JSON part a glTF may have, on top of its buffers.
 const MAX_JSON_BYTES: u64 = 256 << 20;
@@ -37,13 +41,73 @@ const MAX_VIEWLESS_BYTES: u64 = 64 << 20;
 
 /// Reads a `.gltf` or `.glb` file (the content decides: GLB starts with `glTF`).
 /// `up` names the file's up axis; external files are resolved against `path`'s folder.
+///
+/// A GLB file is not read whole: its JSON chunk is, while accessors and images are read
+/// from the BIN chunk's byte range of the open file as they are decoded, so the file's
+/// bytes are never held next to the mesh made of them. External buffer files are read
+/// the same way. Either gives the mesh and the errors of [`load_from_bytes`] on the
+/// file's bytes.
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
-    let bytes = fsx::read_limited(
-        path,
-        limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES),
-        "file size",
-    )?;
+    let limit = limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES);
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    if len > limit {
+        return Err(Error::Limit {
+            path: path.to_path_buf(),
+            what: "file size",
+            value: len,
+            limit,
+        });
+    }
+    let mut magic = Vec::with_capacity(4);
+    (&file)
+        .take(4)
+        .read_to_end(&mut magic)
+        .map_err(|e| Error::io(path, e))?;
+    if magic == b"glTF"
+        && let Ok(len) = usize::try_from(len)
+    {
+        return load_glb_file(file, len, path, up, limits);
+    }
+    drop(file);
+    // glTF JSON (buffers external or data URIs) or not glTF at all: read whole.
+    let bytes = fsx::read_limited(path, limit, "file size")?;
     load_from_bytes(&bytes, path, up, limits)
+}
+
+/// [`load`] for a file that starts with the GLB magic.
+fn load_glb_file(
+    file: File,
+    len: usize,
+    path: &Path,
+    up: UpAxis,
+    limits: &MeshLimits,
+) -> Result<Mesh> {
+    let words = FileWords::new(&file, len);
+    let chunks = glb_chunks(len, |at| words.u32_at(at), path);
+    if let Some(e) = words.error.take() {
+        return Err(Error::io(path, e));
+    }
+    let (json, bin) = chunks?;
+    let file = Arc::new(file);
+    let whole = FileRange {
+        file,
+        start: 0,
+        len,
+        path: path.to_path_buf(),
+    };
+    let mut json_bytes = Vec::new();
+    whole
+        .read_into(json.start, json.len(), &mut json_bytes)
+        .map_err(|e| Error::io(path, e))?;
+    let bin = bin.map(|r| {
+        Buf::File(FileRange {
+            start: r.start as u64,
+            len: r.len(),
+            ..whole.clone()
+        })
+    });
+    from_parts(&json_bytes, bin, path, up, limits)
 }
 
 /// Reads glTF or GLB bytes as if they had been read from `path` (which names the file in
@@ -66,11 +130,22 @@ pub fn load_from_bytes(bytes: &[u8], path: &Path, up: UpAxis, limits: &MeshLimit
             ),
         ));
     }
-    let (json, bin) = if is_glb {
-        split_glb(bytes, path)?
-    } else {
-        (bytes, None)
-    };
+    if !is_glb {
+        return from_parts(bytes, None, path, up, limits);
+    }
+    let (json, bin) = glb_chunks(bytes.len(), |at| le_u32(bytes, at), path)?;
+    let bin = bin.map(|r| Buf::Mem(Cow::Borrowed(&bytes[r])));
+    from_parts(&bytes[json], bin, path, up, limits)
+}
+
+/// Parses the JSON part and decodes the mesh; `bin` is the GLB BIN chunk, if any.
+fn from_parts(
+    json: &[u8],
+    bin: Option<Buf<'_>>,
+    path: &Path,
+    up: UpAxis,
+    limits: &MeshLimits,
+) -> Result<Mesh> {
     let raw: serde_json::Value = serde_json::from_slice(json)
         .map_err(|e| Error::format(path, format!("invalid glTF JSON: {e}")))?;
     precheck(&raw, path)?;
@@ -133,26 +208,30 @@ fn le_u32(b: &[u8], at: usize) -> Option<u32> {
     Some(u32::from_le_bytes([s[0], s[1], s[2], s[3]]))
 }
 
-/// Splits a GLB into its JSON chunk and optional BIN chunk, checking every length.
-fn split_glb<'a>(b: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [u8]>)> {
+/// Splits a GLB of `len` bytes into its JSON chunk's and optional BIN chunk's byte ranges,
+/// checking every length; `word(at)` is the little-endian u32 at byte `at` (`None` past
+/// the end), so that a file can be walked without being read.
+fn glb_chunks(
+    len: usize,
+    word: impl Fn(usize) -> Option<u32>,
+    path: &Path,
+) -> Result<(Range<usize>, Option<Range<usize>>)> {
     let bad = |msg: String| Error::format(path, msg);
-    if b.len() < 12 {
+    if len < 12 {
         return Err(bad(format!(
-            "truncated GLB: {} bytes, the header alone has 12",
-            b.len()
+            "truncated GLB: {len} bytes, the header alone has 12"
         )));
     }
-    let version = le_u32(b, 4).unwrap_or(0);
+    let version = word(4).unwrap_or(0);
     if version != 2 {
         return Err(bad(format!(
             "unsupported GLB version {version} (expected 2)"
         )));
     }
-    let length = le_u32(b, 8).unwrap_or(0) as usize;
-    if length > b.len() {
+    let length = word(8).unwrap_or(0) as usize;
+    if length > len {
         return Err(bad(format!(
-            "truncated GLB: the header says {length} bytes, the file has {}",
-            b.len()
+            "truncated GLB: the header says {length} bytes, the file has {len}"
         )));
     }
     if length < 20 {
@@ -160,25 +239,31 @@ fn split_glb<'a>(b: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [u8]>
             "GLB too short ({length} bytes) for a JSON chunk"
         )));
     }
-    let body = &b[..length];
+    // Only the first `length` bytes are the GLB.
+    let body = |at: usize| {
+        at.checked_add(4)
+            .is_some_and(|e| e <= length)
+            .then(|| word(at))
+            .flatten()
+    };
     let mut at = 12usize;
     let mut json = None;
     let mut bin = None;
-    while at < body.len() {
-        let (Some(clen), Some(ctype)) = (le_u32(body, at), le_u32(body, at + 4)) else {
+    while at < length {
+        let (Some(clen), Some(ctype)) = (body(at), body(at + 4)) else {
             return Err(bad(format!("truncated GLB: chunk header at byte {at}")));
         };
         let start = at + 8;
         let end = start
             .checked_add(clen as usize)
-            .filter(|&e| e <= body.len())
+            .filter(|&e| e <= length)
             .ok_or_else(|| {
                 bad(format!(
                     "truncated GLB: chunk at byte {at} has {clen} bytes, only {} remain",
-                    body.len().saturating_sub(start)
+                    length.saturating_sub(start)
                 ))
             })?;
-        let data = &body[start..end];
+        let data = start..end;
         match &ctype.to_le_bytes() {
             b"JSON" if json.is_none() && at == 12 => json = Some(data),
             b"BIN\0" if json.is_some() && bin.is_none() => bin = Some(data),
@@ -193,6 +278,128 @@ fn split_glb<'a>(b: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [u8]>
     }
     let json = json.ok_or_else(|| bad("GLB without a JSON chunk".into()))?;
     Ok((json, bin))
+}
+
+/// How many bytes of a file [`FileWords`] reads at a time.
+const WORD_WINDOW: usize = 64 << 10;
+
+/// Little-endian u32s of an open file through a small window, to walk GLB chunk headers
+/// without reading the chunks. A read error is kept in `error` and ends the walk.
+struct FileWords<'f> {
+    file: &'f File,
+    len: usize,
+    /// File offset of `buf[0]`, and the window's bytes.
+    window: RefCell<(usize, Vec<u8>)>,
+    error: Cell<Option<std::io::Error>>,
+}
+
+impl<'f> FileWords<'f> {
+    fn new(file: &'f File, len: usize) -> Self {
+        FileWords {
+            file,
+            len,
+            window: RefCell::new((0, Vec::new())),
+            error: Cell::new(None),
+        }
+    }
+
+    fn u32_at(&self, at: usize) -> Option<u32> {
+        let end = at.checked_add(4).filter(|&e| e <= self.len)?;
+        let mut w = self.window.borrow_mut();
+        let (base, buf) = &mut *w;
+        if at < *base || end > *base + buf.len() {
+            buf.resize(WORD_WINDOW.min(self.len - at), 0);
+            let read = (&*self.file)
+                .seek(SeekFrom::Start(at as u64))
+                .and_then(|_| (&*self.file).read_exact(buf));
+            if let Err(e) = read {
+                buf.clear();
+                self.error.set(Some(e));
+                return None;
+            }
+            *base = at;
+        }
+        le_u32(buf, at - *base)
+    }
+}
+
+/// A byte range of an open file, read on demand.
+#[derive(Clone)]
+struct FileRange {
+    file: Arc<File>,
+    start: u64,
+    len: usize,
+    /// Names the file in read errors.
+    path: PathBuf,
+}
+
+impl FileRange {
+    /// Reads `len` bytes at `at` (relative to the range, inside it) into `buf`.
+    fn read_into<'b>(
+        &self,
+        at: usize,
+        len: usize,
+        buf: &'b mut Vec<u8>,
+    ) -> std::io::Result<&'b [u8]> {
+        debug_assert!(at + len <= self.len);
+        buf.clear();
+        buf.resize(len, 0);
+        (&*self.file).seek(SeekFrom::Start(self.start + at as u64))?;
+        (&*self.file).read_exact(buf)?;
+        Ok(buf)
+    }
+}
+
+/// Bytes read from a file per step while decoding an accessor from a [`Buf::File`].
+const READ_BLOCK: usize = 1 << 20;
+
+/// A glTF buffer's bytes: in memory (a GLB given as bytes, a data URI, a special file),
+/// or a range of an open file (a GLB's BIN chunk, an external `.bin`) read as needed.
+#[derive(Clone)]
+enum Buf<'a> {
+    Mem(Cow<'a, [u8]>),
+    File(FileRange),
+}
+
+impl Buf<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Buf::Mem(m) => m.len(),
+            Buf::File(f) => f.len,
+        }
+    }
+
+    /// The first `len` bytes (`len` ≤ [`Buf::len`]).
+    fn truncated(self, len: usize) -> Self {
+        match self {
+            Buf::Mem(Cow::Borrowed(d)) => Buf::Mem(Cow::Borrowed(&d[..len])),
+            Buf::Mem(Cow::Owned(mut d)) => {
+                d.truncate(len);
+                Buf::Mem(Cow::Owned(d))
+            }
+            Buf::File(f) => Buf::File(FileRange { len, ..f }),
+        }
+    }
+
+    /// `len` bytes at `at` (inside the buffer): borrowed from memory, or read into
+    /// `scratch`.
+    fn read<'s>(&'s self, at: usize, len: usize, scratch: &'s mut Vec<u8>) -> Result<&'s [u8]> {
+        match self {
+            Buf::Mem(m) => Ok(&m[at..at + len]),
+            Buf::File(f) => f
+                .read_into(at, len, scratch)
+                .map_err(|e| Error::io(&f.path, e)),
+        }
+    }
+
+    /// How many elements of `stride` bytes to read per step: all at once from memory,
+    /// about [`READ_BLOCK`] bytes' worth from a file.
+    fn block_elems(&self, stride: usize) -> usize {
+        match self {
+            Buf::Mem(_) => usize::MAX,
+            Buf::File(_) => (READ_BLOCK / stride.max(1)).max(1),
+        }
+    }
 }
 
 /// Decodes `%XX` escapes of a URI reference (glTF URIs are RFC 3986 references).
@@ -213,9 +420,18 @@ fn percent_decode(s: &str) -> Option<String> {
     String::from_utf8(out).ok()
 }
 
-/// A URI's bytes: a base64 `data:` URI, or a relative file inside the glTF's folder.
-/// `what` names the referencing object in errors; at most `max` bytes are read.
-fn uri_bytes(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<(Vec<u8>, PathBuf)> {
+/// Where a URI's bytes are.
+enum UriData {
+    /// A decoded base64 `data:` URI.
+    Inline(Vec<u8>),
+    /// A file inside the glTF's folder.
+    File(PathBuf),
+}
+
+/// Resolves a URI: a base64 `data:` URI is decoded (refused when it would exceed `max`
+/// bytes), a relative path is joined to the glTF's folder through [`fsx::safe_join`].
+/// `what` names the referencing object in errors.
+fn resolve_uri(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<UriData> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let (header, payload) = rest
             .split_once(',')
@@ -238,7 +454,7 @@ fn uri_bytes(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<(Vec<u
         let bytes = base64::engine::general_purpose::STANDARD
             .decode(payload.trim_end())
             .map_err(|e| Error::format(gltf_path, format!("{what}: bad base64 data URI: {e}")))?;
-        return Ok((bytes, gltf_path.to_path_buf()));
+        return Ok(UriData::Inline(bytes));
     }
     let scheme_end = uri.find(':');
     if let Some(k) = scheme_end
@@ -262,28 +478,80 @@ fn uri_bytes(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<(Vec<u
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let file = fsx::safe_join(dir, &rel, gltf_path)?;
+    Ok(UriData::File(fsx::safe_join(dir, &rel, gltf_path)?))
+}
+
+fn cannot_read(gltf_path: &Path, what: &str, file: &Path, e: std::io::Error) -> Error {
+    Error::format(
+        gltf_path,
+        format!("{what}: cannot read {}: {e}", file.display()),
+    )
+}
+
+fn too_large(file: &Path, value: u64, max: u64) -> Error {
+    Error::Limit {
+        path: file.to_path_buf(),
+        what: "external file size",
+        value,
+        limit: max,
+    }
+}
+
+/// A whole referenced file, at most `max` bytes of it (more is an error).
+fn read_capped(file: &Path, gltf_path: &Path, what: &str, max: u64) -> Result<Vec<u8>> {
     let read = || -> std::io::Result<Vec<u8>> {
-        let f = std::fs::File::open(&file)?;
-        let mut v = Vec::new();
+        let f = File::open(file)?;
+        let cap = f
+            .metadata()
+            .map_or(0, |m| m.len().min(max.saturating_add(1)));
+        let mut v = Vec::with_capacity(usize::try_from(cap).unwrap_or(0));
         f.take(max.saturating_add(1)).read_to_end(&mut v)?;
         Ok(v)
     };
-    let bytes = read().map_err(|e| {
-        Error::format(
-            gltf_path,
-            format!("{what}: cannot read {}: {e}", file.display()),
-        )
-    })?;
+    let bytes = read().map_err(|e| cannot_read(gltf_path, what, file, e))?;
     if bytes.len() as u64 > max {
-        return Err(Error::Limit {
-            path: file,
-            what: "external file size",
-            value: bytes.len() as u64,
-            limit: max,
-        });
+        return Err(too_large(file, bytes.len() as u64, max));
     }
-    Ok((bytes, file))
+    Ok(bytes)
+}
+
+/// A URI's bytes: a base64 `data:` URI, or a relative file inside the glTF's folder.
+/// `what` names the referencing object in errors; at most `max` bytes are read.
+fn uri_bytes(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<(Vec<u8>, PathBuf)> {
+    match resolve_uri(uri, gltf_path, what, max)? {
+        UriData::Inline(bytes) => Ok((bytes, gltf_path.to_path_buf())),
+        UriData::File(file) => Ok((read_capped(&file, gltf_path, what, max)?, file)),
+    }
+}
+
+/// A buffer's URI as a [`Buf`]: a regular file stays on disk and is read as accessors
+/// need it; a data URI (or a special file) is read into memory. Same checks and errors
+/// as [`uri_bytes`].
+fn uri_buffer(uri: &str, gltf_path: &Path, what: &str, max: u64) -> Result<Buf<'static>> {
+    let file = match resolve_uri(uri, gltf_path, what, max)? {
+        UriData::Inline(bytes) => return Ok(Buf::Mem(Cow::Owned(bytes))),
+        UriData::File(file) => file,
+    };
+    let f = File::open(&file).map_err(|e| cannot_read(gltf_path, what, &file, e))?;
+    let meta = f
+        .metadata()
+        .map_err(|e| cannot_read(gltf_path, what, &file, e))?;
+    if !meta.is_file() {
+        return Ok(Buf::Mem(Cow::Owned(read_capped(
+            &file, gltf_path, what, max,
+        )?)));
+    }
+    let len = meta.len();
+    if len > max {
+        // The value a capped read would have seen.
+        return Err(too_large(&file, len.min(max.saturating_add(1)), max));
+    }
+    Ok(Buf::File(FileRange {
+        file: Arc::new(f),
+        start: 0,
+        len: len as usize,
+        path: file,
+    }))
 }
 
 fn wrap(w: gltf::texture::WrappingMode) -> Wrap {
@@ -310,16 +578,25 @@ fn raw_f64s<const N: usize>(v: Option<&serde_json::Value>) -> Option<[f64; N]> {
 struct Reader<'a> {
     doc: &'a gltf::Document,
     raw: &'a serde_json::Value,
-    buffers: Vec<Cow<'a, [u8]>>,
+    buffers: Vec<Buf<'a>>,
     path: &'a Path,
     limits: &'a MeshLimits,
+}
+
+/// An accessor's dense part: its buffer, where its bufferView starts in it, the element
+/// stride and the accessor's offset in the view.
+struct Dense<'r, 'a> {
+    buf: &'r Buf<'a>,
+    view_start: usize,
+    stride: usize,
+    offset: usize,
 }
 
 impl<'a> Reader<'a> {
     fn new(
         doc: &'a gltf::Document,
         raw: &'a serde_json::Value,
-        bin: Option<&'a [u8]>,
+        bin: Option<Buf<'a>>,
         path: &'a Path,
         limits: &'a MeshLimits,
     ) -> Result<Self> {
@@ -335,15 +612,15 @@ impl<'a> Reader<'a> {
                     limit: limits.max_buffer_bytes,
                 });
             }
-            let data: Cow<'a, [u8]> = match b.source() {
-                gltf::buffer::Source::Bin => Cow::Borrowed(bin.ok_or_else(|| {
+            let data = match b.source() {
+                gltf::buffer::Source::Bin => bin.clone().ok_or_else(|| {
                     Error::format(
                         path,
                         format!("buffer {i} refers to the GLB BIN chunk, which is missing"),
                     )
-                })?),
+                })?,
                 gltf::buffer::Source::Uri(uri) => {
-                    Cow::Owned(uri_bytes(uri, path, &format!("buffer {i}"), declared)?.0)
+                    uri_buffer(uri, path, &format!("buffer {i}"), declared)?
                 }
             };
             if (data.len() as u64) < declared {
@@ -355,14 +632,7 @@ impl<'a> Reader<'a> {
                     ),
                 ));
             }
-            let data = match data {
-                Cow::Borrowed(d) => Cow::Borrowed(&d[..declared as usize]),
-                Cow::Owned(mut d) => {
-                    d.truncate(declared as usize);
-                    Cow::Owned(d)
-                }
-            };
-            buffers.push(data);
+            buffers.push(data.truncated(declared as usize));
         }
         Ok(Reader {
             doc,
@@ -377,12 +647,13 @@ impl<'a> Reader<'a> {
         Error::format(self.path, msg)
     }
 
-    fn view_bytes(&self, view: &gltf::buffer::View) -> Result<&[u8]> {
+    /// A bufferView's buffer and byte range in it, checked to lie inside the buffer.
+    fn view_range(&self, view: &gltf::buffer::View) -> Result<(&Buf<'a>, Range<usize>)> {
         let buf = &self.buffers[view.buffer().index()];
         view.offset()
             .checked_add(view.length())
             .filter(|&end| end <= buf.len())
-            .map(|end| &buf[view.offset()..end])
+            .map(|end| (buf, view.offset()..end))
             .ok_or_else(|| {
                 self.err(format!(
                     "bufferView {} (bytes {}..+{}) lies outside buffer {} ({} bytes)",
@@ -396,13 +667,16 @@ impl<'a> Reader<'a> {
     }
 
     /// Reads every component of an accessor (dense part, then sparse substitution),
-    /// checking all ranges first. Returns the values, `count × components` long.
-    fn gather<T: Copy + Default, F: Fn(&[u8]) -> T>(
+    /// checking all ranges first, straight into groups of `K` components (`K` = the
+    /// element's component count for attributes, 3 for a triangle list's indices): the
+    /// result is `count × components / K` long, allocated once at its final size, and
+    /// a file-backed buffer is read about [`READ_BLOCK`] bytes at a time.
+    fn gather<T: Copy + Default, const K: usize>(
         &self,
         acc: &gltf::Accessor,
         what: &str,
-        conv: F,
-    ) -> Result<Vec<T>> {
+        conv: impl Fn(&[u8]) -> T,
+    ) -> Result<Vec<[T; K]>> {
         let ai = acc.index();
         let bad = |msg: String| self.err(format!("accessor {ai} ({what}): {msg}"));
         if matches!(
@@ -434,11 +708,16 @@ impl<'a> Reader<'a> {
                 limit: MAX_VIEWLESS_BYTES,
             });
         }
+        if !(n * comps).is_multiple_of(K) {
+            return Err(bad(format!(
+                "{n} × {comps} components do not form groups of {K}"
+            )));
+        }
         // Every range is checked before the output is allocated: a count the file's bytes
         // cannot back must not cost memory (a 1 KB file may claim 3.6 GB of positions).
         let dense = match acc.view() {
             Some(view) => {
-                let data = self.view_bytes(&view)?;
+                let (buf, range) = self.view_range(&view)?;
                 let stride = view.stride().unwrap_or(elem);
                 if stride < elem {
                     return Err(bad(format!(
@@ -450,59 +729,85 @@ impl<'a> Reader<'a> {
                     let need = (n as u64 - 1)
                         .checked_mul(stride as u64)
                         .and_then(|x| x.checked_add(off as u64 + elem as u64));
-                    if need.is_none_or(|need| need > data.len() as u64) {
+                    if need.is_none_or(|need| need > range.len() as u64) {
                         return Err(bad(format!(
                             "{n} elements at offset {off} with stride {stride} read past bufferView {} ({} bytes)",
                             view.index(),
-                            data.len()
+                            range.len()
                         )));
                     }
                 }
-                Some((data, stride, off))
+                Some(Dense {
+                    buf,
+                    view_start: range.start,
+                    stride,
+                    offset: off,
+                })
             }
             None => None,
         };
-        let mut out = vec![T::default(); n * comps];
-        if let Some((data, stride, off)) = dense {
-            if stride == elem {
-                let dense = &data[off..off + n * elem];
-                for (v, b) in out.iter_mut().zip(dense.chunks_exact(csize)) {
-                    *v = conv(b);
+        // The sparse part's ranges too, before anything is allocated or read.
+        let sparse = match acc.sparse() {
+            Some(sp) => {
+                let sc = sp.count();
+                if sc > n {
+                    return Err(bad(format!("sparse count {sc} exceeds count {n}")));
                 }
-            } else {
-                for (i, o) in out.chunks_exact_mut(comps).enumerate() {
-                    let base = off + i * stride;
-                    for (c, v) in o.iter_mut().enumerate() {
-                        let p = base + c * csize;
-                        *v = conv(&data[p..p + csize]);
+                let iv = sp.indices();
+                let isize_ = match iv.index_type() {
+                    gltf::accessor::sparse::IndexType::U8 => 1,
+                    gltf::accessor::sparse::IndexType::U16 => 2,
+                    gltf::accessor::sparse::IndexType::U32 => 4,
+                };
+                let (ibuf, irange) = self.view_range(&iv.view())?;
+                let ioff = iv.offset();
+                if ioff as u64 + (sc * isize_) as u64 > irange.len() as u64 {
+                    return Err(bad("sparse indices read past their bufferView".into()));
+                }
+                let vv = sp.values();
+                let (vbuf, vrange) = self.view_range(&vv.view())?;
+                let voff = vv.offset();
+                if voff as u64 + (sc as u64) * (elem as u64) > vrange.len() as u64 {
+                    return Err(bad("sparse values read past their bufferView".into()));
+                }
+                let ibytes = (ibuf, irange.start + ioff, sc * isize_);
+                let vbytes = (vbuf, vrange.start + voff, sc * elem);
+                Some((sc, isize_, ibytes, vbytes))
+            }
+            None => None,
+        };
+        let mut out = vec![[T::default(); K]; n * comps / K];
+        let flat = out.as_flattened_mut();
+        let (mut scratch, mut scratch2) = (Vec::new(), Vec::new());
+        if let Some(d) = dense {
+            let per = d.buf.block_elems(d.stride);
+            let mut first = 0;
+            while first < n {
+                let k = per.min(n - first);
+                let at = d.view_start + d.offset + first * d.stride;
+                let data = d.buf.read(at, (k - 1) * d.stride + elem, &mut scratch)?;
+                let dst = &mut flat[first * comps..(first + k) * comps];
+                if d.stride == elem {
+                    for (v, b) in dst.iter_mut().zip(data.chunks_exact(csize)) {
+                        *v = conv(b);
+                    }
+                } else {
+                    for (i, o) in dst.chunks_exact_mut(comps).enumerate() {
+                        let base = i * d.stride;
+                        for (c, v) in o.iter_mut().enumerate() {
+                            let p = base + c * csize;
+                            *v = conv(&data[p..p + csize]);
+                        }
                     }
                 }
+                first += k;
             }
         }
-        if let Some(sp) = acc.sparse() {
-            let sc = sp.count();
-            if sc > n {
-                return Err(bad(format!("sparse count {sc} exceeds count {n}")));
-            }
-            let iv = sp.indices();
-            let isize_ = match iv.index_type() {
-                gltf::accessor::sparse::IndexType::U8 => 1,
-                gltf::accessor::sparse::IndexType::U16 => 2,
-                gltf::accessor::sparse::IndexType::U32 => 4,
-            };
-            let idata = self.view_bytes(&iv.view())?;
-            let ioff = iv.offset();
-            if ioff as u64 + (sc * isize_) as u64 > idata.len() as u64 {
-                return Err(bad("sparse indices read past their bufferView".into()));
-            }
-            let vv = sp.values();
-            let vdata = self.view_bytes(&vv.view())?;
-            let voff = vv.offset();
-            if voff as u64 + (sc as u64) * (elem as u64) > vdata.len() as u64 {
-                return Err(bad("sparse values read past their bufferView".into()));
-            }
+        if let Some((sc, isize_, (ibuf, iat, ilen), (vbuf, vat, vlen))) = sparse {
+            let idata = ibuf.read(iat, ilen, &mut scratch2)?;
+            let vdata = vbuf.read(vat, vlen, &mut scratch)?;
             for k in 0..sc {
-                let ib = &idata[ioff + k * isize_..];
+                let ib = &idata[k * isize_..];
                 let idx = match isize_ {
                     1 => ib[0] as usize,
                     2 => u16::from_le_bytes([ib[0], ib[1]]) as usize,
@@ -514,16 +819,21 @@ impl<'a> Reader<'a> {
                     )));
                 }
                 for c in 0..comps {
-                    let p = voff + k * elem + c * csize;
-                    out[idx * comps + c] = conv(&vdata[p..p + csize]);
+                    let p = k * elem + c * csize;
+                    flat[idx * comps + c] = conv(&vdata[p..p + csize]);
                 }
             }
         }
         Ok(out)
     }
 
-    /// An accessor's components as f32, normalized integers mapped as glTF says.
-    fn float_components(&self, acc: &gltf::Accessor, what: &str) -> Result<Vec<f32>> {
+    /// An accessor's components as f32 in groups of `K`, normalized integers mapped as
+    /// glTF says.
+    fn float_groups<const K: usize>(
+        &self,
+        acc: &gltf::Accessor,
+        what: &str,
+    ) -> Result<Vec<[f32; K]>> {
         let u16_ = |b: &[u8]| u16::from_le_bytes([b[0], b[1]]);
         let i16_ = |b: &[u8]| i16::from_le_bytes([b[0], b[1]]);
         let u32_ = |b: &[u8]| u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
@@ -561,11 +871,37 @@ impl<'a> Reader<'a> {
                 acc.dimensions()
             )));
         }
-        let flat = self.float_components(acc, what)?;
-        Ok(flat
-            .chunks_exact(N)
-            .map(|c| std::array::from_fn(|k| c[k]))
-            .collect())
+        self.float_groups::<N>(acc, what)
+    }
+
+    /// An index accessor's values in groups of `K` (3: a triangle list's triangles, 1:
+    /// a strip's or fan's sequence), each checked to be below `n`.
+    fn index_groups<const K: usize>(&self, a: &gltf::Accessor, n: usize) -> Result<Vec<[u32; K]>> {
+        if a.dimensions() != Dimensions::Scalar {
+            return Err(self.err(format!("accessor {} (indices) is not SCALAR", a.index())));
+        }
+        let v = match a.data_type() {
+            DataType::U8 => self.gather(a, "indices", |b| b[0] as u32)?,
+            DataType::U16 => {
+                self.gather(a, "indices", |b| u16::from_le_bytes([b[0], b[1]]) as u32)?
+            }
+            DataType::U32 => self.gather(a, "indices", |b| {
+                u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+            })?,
+            t => {
+                return Err(self.err(format!(
+                    "accessor {} (indices): component type {t:?} is not an unsigned integer",
+                    a.index()
+                )));
+            }
+        };
+        if let Some(bad) = v.as_flattened().iter().find(|&&i| i as usize >= n) {
+            return Err(self.err(format!(
+                "accessor {} (indices): vertex index {bad} out of range ({n} vertices)",
+                a.index()
+            )));
+        }
+        Ok(v)
     }
 
     /// A vertex attribute with `n` elements, or `None` when the primitive lacks it.
@@ -669,14 +1005,16 @@ impl<'a> Reader<'a> {
         let mut out = Vec::with_capacity(json.images.len());
         for (i, img) in json.images.iter().enumerate() {
             let what = format!("image {i}");
+            let mut scratch = Vec::new();
             let (bytes, ctx): (Cow<[u8]>, PathBuf) = match (&img.buffer_view, &img.uri) {
                 (Some(v), _) => {
                     let view =
                         self.doc.views().nth(v.value()).ok_or_else(|| {
                             self.err(format!("{what}: no bufferView {}", v.value()))
                         })?;
+                    let (buf, range) = self.view_range(&view)?;
                     (
-                        Cow::Borrowed(self.view_bytes(&view)?),
+                        Cow::Borrowed(buf.read(range.start, range.len(), &mut scratch)?),
                         PathBuf::from(format!("{} ({what})", self.path.display())),
                     )
                 }
@@ -702,9 +1040,13 @@ impl<'a> Reader<'a> {
                 )));
             }
             let decoded = crate::raster::decode_image(&bytes, &ctx)?;
+            // The encoded bytes are not needed next to the RGBA8 copy; an RGBA8 image
+            // is moved, not copied.
+            drop(bytes);
+            drop(scratch);
             out.push(Texture {
                 name: img.name.clone(),
-                image: decoded.to_rgba8(),
+                image: decoded.into_rgba8(),
             });
         }
         Ok(out)
@@ -835,52 +1177,37 @@ impl<'a> Reader<'a> {
                 limit: self.limits.max_triangles,
             });
         }
-        let flat: Vec<u32> = match &idx_acc {
-            Some(a) => {
-                if a.dimensions() != Dimensions::Scalar {
-                    return Err(self.err(format!("accessor {} (indices) is not SCALAR", a.index())));
-                }
-                let v = match a.data_type() {
-                    DataType::U8 => self.gather(a, "indices", |b| b[0] as u32)?,
-                    DataType::U16 => {
-                        self.gather(a, "indices", |b| u16::from_le_bytes([b[0], b[1]]) as u32)?
-                    }
-                    DataType::U32 => self.gather(a, "indices", |b| {
-                        u32::from_le_bytes([b[0], b[1], b[2], b[3]])
-                    })?,
-                    t => {
-                        return Err(self.err(format!(
-                            "accessor {} (indices): component type {t:?} is not an unsigned integer",
-                            a.index()
-                        )));
-                    }
+        // A triangle list's indices are read straight into triangles; strips and fans
+        // go through the flat sequence.
+        let mut indices: Vec<[u32; 3]> = match (mode, &idx_acc) {
+            (Mode::Triangles, Some(a)) => self.index_groups::<3>(a, n)?,
+            (Mode::Triangles, None) => (0..(n / 3) as u32)
+                .map(|t| [3 * t, 3 * t + 1, 3 * t + 2])
+                .collect(),
+            _ => {
+                let seq: Vec<[u32; 1]> = match &idx_acc {
+                    Some(a) => self.index_groups::<1>(a, n)?,
+                    None => (0..n as u32).map(|i| [i]).collect(),
                 };
-                if let Some(bad) = v.iter().find(|&&i| i as usize >= n) {
-                    return Err(self.err(format!(
-                        "accessor {} (indices): vertex index {bad} out of range ({n} vertices)",
-                        a.index()
-                    )));
+                let flat = seq.as_flattened();
+                let mut tris = Vec::with_capacity(flat.len().saturating_sub(2));
+                if mode == Mode::TriangleStrip {
+                    tris.extend((0..flat.len().saturating_sub(2)).map(|i| {
+                        if i % 2 == 0 {
+                            [flat[i], flat[i + 1], flat[i + 2]]
+                        } else {
+                            [flat[i], flat[i + 2], flat[i + 1]]
+                        }
+                    }));
+                } else {
+                    tris.extend(
+                        (0..flat.len().saturating_sub(2))
+                            .map(|i| [flat[i + 1], flat[i + 2], flat[0]]),
+                    );
                 }
-                v
+                tris.retain(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2]);
+                tris
             }
-            None => (0..n as u32).collect(),
-        };
-        let mut indices: Vec<[u32; 3]> = match mode {
-            Mode::Triangles => flat.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect(),
-            Mode::TriangleStrip => (0..flat.len().saturating_sub(2))
-                .map(|i| {
-                    if i % 2 == 0 {
-                        [flat[i], flat[i + 1], flat[i + 2]]
-                    } else {
-                        [flat[i], flat[i + 2], flat[i + 1]]
-                    }
-                })
-                .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
-                .collect(),
-            _ => (0..flat.len().saturating_sub(2))
-                .map(|i| [flat[i + 1], flat[i + 2], flat[0]])
-                .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
-                .collect(),
         };
         if det < 0.0 {
             for t in &mut indices {
@@ -893,30 +1220,23 @@ impl<'a> Reader<'a> {
             let s = to_scene(p.to_array(), up);
             [s[0] as f32, s[1] as f32, s[2] as f32]
         };
-        let raw_pos = self.floats::<3>(&pos_acc, "POSITION", Dimensions::Vec3)?;
-        let positions = raw_pos
-            .iter()
-            .map(|p| {
-                let p = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                // Skipping the product keeps the identity case bit-exact (−0.0 included).
-                scene(if identity { p } else { m.transform_point3(p) })
-            })
-            .collect();
+        // Converted in place: one array per attribute, at its final size.
+        let mut positions = self.floats::<3>(&pos_acc, "POSITION", Dimensions::Vec3)?;
+        for p in &mut positions {
+            let q = DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            // Skipping the product keeps the identity case bit-exact (−0.0 included).
+            *p = scene(if identity { q } else { m.transform_point3(q) });
+        }
         let normal_m = linear.inverse().transpose();
-        let normals = self
-            .attribute::<3>(prim, Semantic::Normals, n, Dimensions::Vec3)?
-            .map(|v| {
-                v.iter()
-                    .map(|q| {
-                        let q = DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
-                        if identity {
-                            scene(q)
-                        } else {
-                            scene((normal_m * q).normalize_or_zero())
-                        }
-                    })
-                    .collect()
-            });
+        let mut normals = self.attribute::<3>(prim, Semantic::Normals, n, Dimensions::Vec3)?;
+        for q in normals.iter_mut().flatten() {
+            let d = DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+            *q = if identity {
+                scene(d)
+            } else {
+                scene((normal_m * d).normalize_or_zero())
+            };
+        }
         let mut uv0 = self.attribute::<2>(prim, Semantic::TexCoords(0), n, Dimensions::Vec2)?;
         let mut uv1 = self.attribute::<2>(prim, Semantic::TexCoords(1), n, Dimensions::Vec2)?;
         // KHR_texture_transform on the base color texture is baked into the UV set it
