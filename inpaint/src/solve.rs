@@ -11,7 +11,8 @@
 //! [`ERROR_TOLERANCE`] (metres for heights). [`fill_harmonic_channels`] (colour) keeps the
 //! compressed-row hierarchy over 2×2 aggregates with a W-cycle and a relative-residual
 //! stop. Work per iteration is O(unknowns) and the iteration count grows only slowly with
-//! the hole size, so a fill costs O(N) in practice. Everything is f64.
+//! the hole size, so a fill costs O(N) in practice. CG runs in f64; [`fill`]'s V-cycle
+//! runs in f32 (its operators set up in f64), everything else is f64.
 //!
 //! Pixels whose value is NaN and that are not unknown are *not available*: they are left
 //! out of the stencil (a natural, zero-flux boundary). A connected group of unknowns with
