@@ -226,7 +226,12 @@ fn banded<A: Send, B: Send, F>(
 
 /// Bakes `bev` into `mesh`'s textures; returns the new mesh and the figures.
 pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
-    let mut out = mesh.clone();
+    bake_owned(mesh.clone(), bev, params)
+}
+
+/// [`bake`] into the given mesh itself (folded and baked in place, not copied first).
+pub fn bake_owned(mesh: Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
+    let mut out = mesh;
     let folded = fold::fold(&mut out)?;
     let mut stats = Stats {
         triangles: out.triangle_count(),
@@ -270,9 +275,9 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
         ));
     }
     let off = [
-        mesh.origin[0] - bev.origin[0],
-        mesh.origin[1] - bev.origin[1],
-        mesh.origin[2] - bev.origin[2],
+        out.origin[0] - bev.origin[0],
+        out.origin[1] - bev.origin[1],
+        out.origin[2] - bev.origin[2],
     ];
     let world = |p: [f32; 3]| {
         [
@@ -416,28 +421,33 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
     }
     stats.triangles_baked = per_image.iter().map(|v| v.len()).sum();
 
-    for (img, tris) in per_image.iter().enumerate() {
+    for (img, tris) in per_image.into_iter().enumerate() {
         if tris.is_empty() {
             continue;
         }
         // The other triangles drawing from this image, for the gutter's notion of
-        // "covered" (the baked ones' texels are known from the bake itself).
-        let mut all: Vec<(TexTri, Wrap, Wrap)> = vec![];
-        for (pi, p) in out.primitives.iter().enumerate() {
-            if let (Some((i, _, ws, wt)), Some(uv)) = (texture_of(&out, pi), &p.uv0)
-                && i == img
-            {
-                let (w, h) = out.images[img].image.dimensions();
-                for (ti, t) in p.indices.iter().enumerate() {
-                    if touched[pi][ti] && !skip[pi][ti] {
-                        continue;
+        // "covered" (the baked ones' texels are known from the bake itself). Listed only
+        // once the bake is done (the image is taken out meanwhile, so `out` can be read).
+        let (w, h) = out.images[img].image.dimensions();
+        let mut image = std::mem::take(&mut out.images[img].image);
+        let others = || {
+            let mut all: Vec<(TexTri, Wrap, Wrap)> = vec![];
+            for (pi, p) in out.primitives.iter().enumerate() {
+                if let (Some((i, _, ws, wt)), Some(uv)) = (texture_of(&out, pi), &p.uv0)
+                    && i == img
+                {
+                    for (ti, t) in p.indices.iter().enumerate() {
+                        if touched[pi][ti] && !skip[pi][ti] {
+                            continue;
+                        }
+                        all.push((TexTri::from_uv(t.map(|k| uv[k as usize]), w, h), ws, wt));
                     }
-                    all.push((TexTri::from_uv(t.map(|k| uv[k as usize]), w, h), ws, wt));
                 }
             }
-        }
-        let image = &mut out.images[img].image;
-        let (n_baked, n_rast, n_gutter) = bake_image(image, tris, &all, bev, params);
+            all
+        };
+        let (n_baked, n_rast, n_gutter) = bake_image(&mut image, tris, others, bev, params);
+        out.images[img].image = image;
         stats.texels_baked += n_baked;
         stats.texels_rasterized += n_rast;
         stats.gutter_texels += n_gutter;
@@ -447,27 +457,26 @@ pub fn bake(mesh: &Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats)> {
     Ok((out, stats))
 }
 
-/// Bakes one image; returns (texels baked, texels rasterized, gutter texels).
+/// Bakes one image in place; `others` lists the triangles drawing from it that are not
+/// baked (called once the bake is done, for the gutter). Returns (texels baked, texels
+/// rasterized, gutter texels).
 fn bake_image(
     image: &mut image::RgbaImage,
-    tris: &[BakeTri],
-    all: &[(TexTri, Wrap, Wrap)],
+    tris: Vec<BakeTri>,
+    others: impl FnOnce() -> Vec<(TexTri, Wrap, Wrap)>,
     bev: &Bev,
     params: &Params,
 ) -> (u64, u64, u64) {
     let (w, h) = image.dimensions();
     let n = w as usize * h as usize;
-    let mut px: Vec<[u8; 4]> = image
-        .as_raw()
-        .chunks_exact(4)
-        .map(|c| [c[0], c[1], c[2], c[3]])
-        .collect();
+    // The texels themselves, not a copy.
+    let (px, _) = image.as_mut().as_chunks_mut::<4>();
     // 0 = untouched, 1 = rasterized (weight 0), 2 = baked.
     let mut flag = vec![0u8; n];
     let bar =
         deocclude::progress::bar((h as u64).div_ceil(BAND_ROWS as u64), "bands", params.quiet);
     let geo: Vec<(TexTri, Wrap, Wrap)> = tris.iter().map(|t| (t.tex, t.ws, t.wt)).collect();
-    banded(w, h, &geo, &mut px, &mut flag, &bar, |ti, b, texel, fl| {
+    banded(w, h, &geo, px, &mut flag, &bar, |ti, b, texel, fl| {
         let t = &tris[ti];
         let p = |k: usize| b[0] * t.pos[0][k] + b[1] * t.pos[1][k] + b[2] * t.pos[2][k];
         let (x, y) = (p(0), p(1));
@@ -505,17 +514,15 @@ fn bake_image(
         *fl = 2;
     });
     bar.finish_and_clear();
+    // The gutter needs neither: free them before its buffers.
+    drop((geo, tris));
     let baked = flag.iter().filter(|&&f| f == 2).count() as u64;
     let rast = flag.iter().filter(|&&f| f != 0).count() as u64;
     let gutter = if params.gutter > 0 && baked > 0 {
-        pad_gutter(&mut px, &flag, w, h, all, params.gutter)
+        pad_gutter(px, &flag, w, h, others(), params.gutter)
     } else {
         0
     };
-    let raw = image.as_mut();
-    for (dst, src) in raw.chunks_exact_mut(4).zip(&px) {
-        dst.copy_from_slice(src);
-    }
     (baked, rast, gutter)
 }
 
@@ -526,7 +533,7 @@ fn pad_gutter(
     flag: &[u8],
     w: u32,
     h: u32,
-    all: &[(TexTri, Wrap, Wrap)],
+    mut all: Vec<(TexTri, Wrap, Wrap)>,
     rings: u32,
 ) -> u64 {
     let (wu, hu) = (w as usize, h as usize);
@@ -544,25 +551,22 @@ fn pad_gutter(
     let r = rings as usize + 1;
     let (bx0, by0) = (x0.saturating_sub(r) as f64, y0.saturating_sub(r) as f64);
     let (bx1, by1) = ((x1 + r + 1).min(wu) as f64, (y1 + r + 1).min(hu) as f64);
-    let near: Vec<(TexTri, Wrap, Wrap)> = all
-        .iter()
-        .filter(|(t, _, _)| {
-            let (c0, c1) = t.col_range();
-            let (r0, r1) = t.row_range();
-            let wraps = c0 < 0 || r0 < 0 || c1 >= wu as i64 || r1 >= hu as i64;
-            wraps
-                || ((c1 as f64) >= bx0
-                    && (c0 as f64) <= bx1
-                    && (r1 as f64) >= by0
-                    && (r0 as f64) <= by1)
-        })
-        .copied()
-        .collect();
+    // The triangles near that region, kept in place (in their order) rather than copied.
+    all.retain(|(t, _, _)| {
+        let (c0, c1) = t.col_range();
+        let (r0, r1) = t.row_range();
+        let wraps = c0 < 0 || r0 < 0 || c1 >= wu as i64 || r1 >= hu as i64;
+        wraps
+            || ((c1 as f64) >= bx0
+                && (c0 as f64) <= bx1
+                && (r1 as f64) >= by0
+                && (r0 as f64) <= by1)
+    });
     // 0 = empty, 1 = covered, 2 = padded, 3 = candidate of the current ring.
     let mut state = vec![0u8; wu * hu];
     let mut unit = vec![(); wu * hu];
     let hidden = indicatif::ProgressBar::hidden();
-    banded(w, h, &near, &mut state, &mut unit, &hidden, |_, _, s, _| {
+    banded(w, h, &all, &mut state, &mut unit, &hidden, |_, _, s, _| {
         *s = 1
     });
     for (st, &f) in state.iter_mut().zip(flag) {

@@ -178,7 +178,8 @@ fn run_inner(cli: &Cli) -> Result<()> {
         gutter: cli.gutter,
         quiet: cli.quiet,
     };
-    let (mut baked, stats) = bake::bake(&mesh, &inp.bev, &params)
+    // Baked in place: the input mesh is not read past the bake.
+    let (mut baked, stats) = bake::bake_owned(mesh, &inp.bev, &params)
         .map_err(flat)
         .with_context(|| format!("baking into {}", cli.mesh.display()))?;
     let params_json = serde_json::json!({
@@ -206,7 +207,19 @@ fn run_inner(cli: &Cli) -> Result<()> {
         }),
     );
     baked.extras = Some(serde_json::Value::Object(root));
+    let color_blocks_held = inp.bev.colors.blocks_held();
+    let weight_blocks_held = inp.bev.mask.ramp_blocks();
+    let bev_bytes_held = inp.bev.bytes();
+    let (scene_sha256, masks_sha256, inpainted_sha256, color_patches_read) = (
+        inp.scene_sha256.clone(),
+        inp.masks_sha256.clone(),
+        inp.inpainted_sha256.clone(),
+        inp.color_patches_read,
+    );
+    // Nor are the rasters: both go before the GLB is encoded, and the mesh once it is.
+    drop(inp);
     let bytes = mesh::glb::to_bytes(&baked).map_err(flat)?;
+    drop(baked);
     let seconds = t0.elapsed().as_secs_f64();
     let report = Report {
         tool: deocclude::manifest::ToolInfo::new("texture-bake", env!("CARGO_PKG_VERSION")),
@@ -215,26 +228,26 @@ fn run_inner(cli: &Cli) -> Result<()> {
             InputRecord {
                 role: "scene",
                 path: cli.scene.display().to_string(),
-                sha256: inp.scene_sha256.clone(),
+                sha256: scene_sha256,
             },
             InputRecord {
                 role: "masks",
                 path: cli.masks.display().to_string(),
-                sha256: inp.masks_sha256.clone(),
+                sha256: masks_sha256,
             },
             InputRecord {
                 role: "inpainted",
                 path: cli.inpainted.display().to_string(),
-                sha256: inp.inpainted_sha256.clone(),
+                sha256: inpainted_sha256,
             },
         ],
         output: cli.out.display().to_string(),
         params: params_json,
         stats: stats.clone(),
-        color_patches_read: inp.color_patches_read,
-        color_blocks_held: inp.bev.colors.blocks_held(),
-        weight_blocks_held: inp.bev.mask.ramp_blocks(),
-        bev_bytes_held: inp.bev.bytes(),
+        color_patches_read,
+        color_blocks_held,
+        weight_blocks_held,
+        bev_bytes_held,
         seconds,
     };
     let report_path = report_path(&cli.out);

@@ -95,7 +95,7 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
             .load_content(r, up, &limits)
             .map_err(flat)
             .with_context(ctx)?;
-        let (mut baked, stats) = bake::bake(&mesh, &inp.bev, &params)
+        let (mut baked, stats) = bake::bake_owned(mesh, &inp.bev, &params)
             .map_err(flat)
             .with_context(ctx)?;
         // remesh's blend-mask description no longer applies once folded back.
