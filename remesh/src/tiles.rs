@@ -1,6 +1,6 @@
 //! `remesh` on a 3D Tiles tileset (`remesh --mesh IN/tileset.json --out DIR`): every
-//! tile's content goes through [`remesh_mesh`] at its own level of detail and the cleaned
-//! tileset, with the same tree, is written to the folder `DIR` (`docs/3d-tiles.md`).
+//! tile's content goes through [`crate::remesh_mesh`] at its own level of detail and the
+//! cleaned tileset, with the same tree, is written to the folder `DIR` (`docs/3d-tiles.md`).
 //!
 //! Each content is read into the scene frame ([`deocclude::tiles`]), so the masks and
 //! inpainted heights and colours of the one scene apply to every level: a coarse tile
@@ -44,7 +44,7 @@
 
 use crate::topology::Welded;
 use crate::{
-    AtlasParams, GeometryParams, InputInfo, Inputs, Params, Sampler, Up, remesh_mesh,
+    AtlasParams, GeometryParams, InputInfo, Inputs, Params, Sampler, Up, remesh_mesh_owned,
     triangles_in_mask,
 };
 use anyhow::{Context, bail};
@@ -736,7 +736,7 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                 planned_triangles,
                 triangles_held: mesh.triangle_count(),
             });
-            let (out, rep) = remesh_mesh(&mesh, &inputs, &params).with_context(|| {
+            let (out, rep) = remesh_mesh_owned(mesh, &inputs, &params).with_context(|| {
                 format!(
                     "level {} ({} tiles, chunk of {})",
                     tile.depth,
@@ -744,7 +744,6 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
                     own.len()
                 )
             })?;
-            drop(mesh);
             let lb: Vec<Box2> = loaded.iter().map(|&i| boxes[i]).collect();
             let assigned = (loaded.len() > 1).then(|| assign(&out, &lb));
             let mut whole = Some(out);
