@@ -1258,19 +1258,45 @@ impl<T: Real> GridLevel<T> {
                     let sel: &[(usize, isize)] = if sweep == 0 { &above } else { &forward };
                     for span in &self.rows {
                         stencil_sum(coef, sel, z, span.start, &mut t[span.clone()]);
-                        let (c10, c11) = (&coef[10 * len..], &coef[11 * len..]);
-                        for i in span.clone() {
-                            let u = r[i] - t[i] - c10[i] * z[i - 2] - c11[i] * z[i - 1];
-                            z[i] += u * inv[i];
+                        let (a, b) = (span.start, span.end);
+                        let (c10, c11) = (
+                            &coef[10 * len + a..10 * len + b],
+                            &coef[11 * len + a..11 * len + b],
+                        );
+                        // The two left neighbours just updated, carried in registers.
+                        let (mut z2, mut z1) = (z[a - 2], z[a - 1]);
+                        for ((((zi, &ri), &ti), (&ca, &cb)), &d) in z[a..b]
+                            .iter_mut()
+                            .zip(&r[a..b])
+                            .zip(&t[a..b])
+                            .zip(c10.iter().zip(c11))
+                            .zip(&inv[a..b])
+                        {
+                            let u = ri - ti - ca * z2 - cb * z1;
+                            *zi += u * d;
+                            (z2, z1) = (z1, *zi);
                         }
                     }
                 } else {
                     for span in self.rows.iter().rev() {
                         stencil_sum(coef, &backward, z, span.start, &mut t[span.clone()]);
-                        let (c13, c14) = (&coef[13 * len..], &coef[14 * len..]);
-                        for i in span.clone().rev() {
-                            let u = r[i] - t[i] - c13[i] * z[i + 1] - c14[i] * z[i + 2];
-                            z[i] += u * inv[i];
+                        let (a, b) = (span.start, span.end);
+                        let (c13, c14) = (
+                            &coef[13 * len + a..13 * len + b],
+                            &coef[14 * len + a..14 * len + b],
+                        );
+                        let (mut z2, mut z1) = (z[b + 1], z[b]);
+                        for ((((zi, &ri), &ti), (&ca, &cb)), &d) in z[a..b]
+                            .iter_mut()
+                            .zip(&r[a..b])
+                            .zip(&t[a..b])
+                            .zip(c13.iter().zip(c14))
+                            .zip(&inv[a..b])
+                            .rev()
+                        {
+                            let u = ri - ti - ca * z1 - cb * z2;
+                            *zi += u * d;
+                            (z2, z1) = (z1, *zi);
                         }
                     }
                 }
