@@ -406,7 +406,10 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let mesh = parse(&bytes, path, Some(dir), up, limits)?;
+    let (verts, faces, texture_files) = read_body(&bytes, path, limits)?;
+    // Everything the mesh is built from is decoded: the file's bytes can go.
+    drop(bytes);
+    let mesh = build(verts, faces, &texture_files, path, Some(dir), up, limits)?;
     mesh.validate(path)?;
     Ok(mesh)
 }
@@ -420,6 +423,17 @@ pub fn parse(
     up: UpAxis,
     limits: &MeshLimits,
 ) -> Result<Mesh> {
+    let (verts, faces, texture_files) = read_body(bytes, path, limits)?;
+    build(verts, faces, &texture_files, path, dir, up, limits)
+}
+
+/// The header's checks and the vertex and face elements, decoded and checked (indices in
+/// range, some triangle), with the header's `TextureFile` names.
+fn read_body(
+    bytes: &[u8],
+    path: &Path,
+    limits: &MeshLimits,
+) -> Result<(Vertices, Faces, Vec<String>)> {
     let h = parse_header(bytes, path)?;
     let bad = |msg: String| Error::format(path, msg);
     let rest = &bytes[h.body..];
@@ -516,7 +530,7 @@ pub fn parse(
             "PLY faces make no triangle (all have fewer than 3 corners)".into(),
         ));
     }
-    build(verts, faces, &h.texture_files, path, dir, up, limits)
+    Ok((verts, faces, h.texture_files))
 }
 
 fn read_vertices(
@@ -761,7 +775,7 @@ fn read_faces(
 
 fn build(
     verts: Vertices,
-    faces: Faces,
+    mut faces: Faces,
     texture_files: &[String],
     path: &Path,
     dir: Option<&Path>,
@@ -769,8 +783,17 @@ fn build(
     limits: &MeshLimits,
 ) -> Result<Mesh> {
     let bad = |msg: String| Error::format(path, msg);
-    // Origin: the scene-frame bounding box minimum of all vertices, floored.
-    let scene: Vec<[f64; 3]> = verts.pos.iter().map(|&p| to_scene(p, up)).collect();
+    let Vertices {
+        pos: mut scene,
+        normals: vert_normals,
+        colors: vert_colors,
+        uv: vert_uv,
+    } = verts;
+    // Origin: the scene-frame bounding box minimum of all vertices, floored. The file's
+    // f64 positions become scene-frame ones in place.
+    for p in &mut scene {
+        *p = to_scene(*p, up);
+    }
     let mut lo = [f64::INFINITY; 2];
     for s in &scene {
         lo[0] = lo[0].min(s[0]);
@@ -795,7 +818,7 @@ fn build(
     };
 
     // Textures (only used when some texture coordinates exist).
-    let has_uv = faces.texcoords.is_some() || verts.uv.is_some();
+    let has_uv = faces.texcoords.is_some() || vert_uv.is_some();
     let mut images = vec![];
     let mut materials = vec![];
     if has_uv && let Some(dir) = dir {
@@ -803,9 +826,10 @@ fn build(
             let file = fsx::safe_join(dir, name, path)?;
             let bytes = fsx::read_referenced(&file, limits.max_buffer_bytes, path, "TextureFile")?;
             let img = crate::raster::decode_image(&bytes, &file)?;
+            drop(bytes);
             images.push(Texture {
                 name: Some(name.clone()),
-                image: img.to_rgba8(),
+                image: img.into_rgba8(),
             });
             materials.push(Material {
                 name: Some(name.clone()),
@@ -823,23 +847,30 @@ fn build(
 
     let primitives = match &faces.texcoords {
         None => {
-            let mut indices = Vec::with_capacity(faces.corners.len());
             let c = &faces.corners;
+            let fans = faces
+                .starts
+                .windows(2)
+                .map(|w| (w[1] - w[0]).saturating_sub(2));
+            let mut indices = Vec::with_capacity(fans.sum());
             for f in 0..faces.starts.len() - 1 {
                 let (s, e) = (faces.starts[f], faces.starts[f + 1]);
                 for k in s + 1..e.saturating_sub(1) {
                     indices.push([c[s], c[k], c[k + 1]]);
                 }
             }
+            // The polygons are triangles now.
+            drop(std::mem::take(&mut faces.corners));
+            drop(std::mem::take(&mut faces.starts));
+            let positions = scene.iter().map(|&s| rel(s)).collect();
+            drop(scene);
+            // The per-vertex arrays are moved, not copied.
             vec![Primitive {
-                positions: scene.iter().map(|&s| rel(s)).collect(),
-                normals: verts
-                    .normals
-                    .as_ref()
-                    .map(|ns| ns.iter().map(|&n| normal(n)).collect()),
-                uv0: verts.uv.clone(),
+                positions,
+                normals: vert_normals.map(|ns| ns.iter().map(|&n| normal(n)).collect()),
+                uv0: vert_uv,
                 uv1: None,
-                colors: if textured { None } else { verts.colors.clone() },
+                colors: if textured { None } else { vert_colors },
                 indices,
                 material: textured.then_some(0),
             }]
@@ -887,8 +918,7 @@ fn build(
                 }
                 prims.push(Primitive {
                     positions: order.iter().map(|&(v, _)| rel(scene[v as usize])).collect(),
-                    normals: verts
-                        .normals
+                    normals: vert_normals
                         .as_ref()
                         .map(|ns| order.iter().map(|&(v, _)| normal(ns[v as usize])).collect()),
                     uv0: Some(order.iter().map(|&(_, t)| t).collect()),
@@ -896,8 +926,7 @@ fn build(
                     colors: if textured {
                         None
                     } else {
-                        verts
-                            .colors
+                        vert_colors
                             .as_ref()
                             .map(|cs| order.iter().map(|&(v, _)| cs[v as usize]).collect())
                     },
