@@ -1990,6 +1990,20 @@ impl GridMg {
     }
 }
 
+/// The largest |v| (0 for none; the values are finite), in four lanes.
+fn abs_max(v: &[f64]) -> f64 {
+    let mut m = [0.0f64; 4];
+    let c = v.chunks_exact(4);
+    let tail = c.remainder().iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+    for q in c {
+        for k in 0..4 {
+            let a = q[k].abs();
+            m[k] = if a > m[k] { a } else { m[k] };
+        }
+    }
+    m.iter().fold(tail, |a, &b| a.max(b))
+}
+
 /// Dot product in eight interleaved partial sums (vectorisable; a fixed order, so the
 /// same on every run).
 fn dot8(a: &[f64], b: &[f64]) -> f64 {
@@ -2046,14 +2060,14 @@ fn pcg_grid(
     let (levels, coarsest) = (&mut mg.levels, &mg.coarsest);
     let mut precond = |r: &[f64], z: &mut [f64]| {
         for s in rows {
-            for i in s.clone() {
-                r32[i] = r[i] as f32;
+            for (a, &b) in r32[s.clone()].iter_mut().zip(&r[s.clone()]) {
+                *a = b as f32;
             }
         }
         GridMg::cycle(levels, coarsest, &r32, &mut z32);
         for s in rows {
-            for i in s.clone() {
-                z[i] = z32[i] as f64;
+            for (a, &b) in z[s.clone()].iter_mut().zip(&z32[s.clone()]) {
+                *a = b as f64;
             }
         }
     };
@@ -2073,11 +2087,16 @@ fn pcg_grid(
         let alpha = rz / pap;
         let mut pmax: f64 = 0.0;
         for s in rows {
-            for i in s.clone() {
-                x[i] += alpha * p[i];
-                r[i] -= alpha * ap[i];
-                pmax = pmax.max(p[i].abs());
+            let (ps, aps) = (&p[s.clone()], &ap[s.clone()]);
+            for ((xi, ri), (&pi, &ai)) in x[s.clone()]
+                .iter_mut()
+                .zip(&mut r[s.clone()])
+                .zip(ps.iter().zip(aps))
+            {
+                *xi += alpha * pi;
+                *ri -= alpha * ai;
             }
+            pmax = pmax.max(abs_max(ps));
         }
         rel = dotg(&r, &r).sqrt() / bnorm;
         // The largest change of any unknown in this step, and the geometric tail of the
@@ -2100,8 +2119,8 @@ fn pcg_grid(
         let beta = rz_new / rz;
         rz = rz_new;
         for s in rows {
-            for i in s.clone() {
-                p[i] = z[i] + beta * p[i];
+            for (pi, &zi) in p[s.clone()].iter_mut().zip(&z[s.clone()]) {
+                *pi = zi + beta * *pi;
             }
         }
     }
