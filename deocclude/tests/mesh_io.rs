@@ -1415,3 +1415,25 @@ fn damaged_glb_files_fail_like_their_bytes() {
     eprintln!("{oks} loaded, {errs} refused");
     assert!(oks > 0 && errs > 100, "{oks} loaded, {errs} refused");
 }
+
+/// A GLB that is not a regular file (a named pipe) cannot be read at offsets: it is read
+/// whole, as before, instead of losing its first bytes to the magic check.
+#[test]
+fn glb_from_a_named_pipe_is_read_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("pipe.glb");
+    let made = std::process::Command::new("mkfifo").arg(&p).status();
+    if !made.is_ok_and(|s| s.success()) {
+        eprintln!("skipping: mkfifo is not available");
+        return;
+    }
+    let m = rich_mesh();
+    let bytes = glb::to_bytes(&m).unwrap();
+    let writer = {
+        let p = p.clone();
+        std::thread::spawn(move || std::fs::write(&p, &bytes).unwrap())
+    };
+    let back = mesh::load(&p, None, &limits()).unwrap();
+    writer.join().unwrap();
+    assert_bits_eq(&m, &back);
+}

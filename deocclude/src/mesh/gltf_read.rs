@@ -50,7 +50,8 @@ const MAX_VIEWLESS_BYTES: u64 = 64 << 20;
 pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
     let limit = limits.max_buffer_bytes.saturating_add(MAX_JSON_BYTES);
     let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let len = file.metadata().map_err(|e| Error::io(path, e))?.len();
+    let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+    let len = meta.len();
     if len > limit {
         return Err(Error::Limit {
             path: path.to_path_buf(),
@@ -59,18 +60,22 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
             limit,
         });
     }
-    let mut magic = Vec::with_capacity(4);
-    (&file)
-        .take(4)
-        .read_to_end(&mut magic)
-        .map_err(|e| Error::io(path, e))?;
-    if magic == b"glTF"
-        && let Ok(len) = usize::try_from(len)
-    {
-        return load_glb_file(file, len, path, up, limits);
+    // Only a regular file can be read at offsets (a pipe would lose its magic here).
+    if meta.is_file() {
+        let mut magic = Vec::with_capacity(4);
+        (&file)
+            .take(4)
+            .read_to_end(&mut magic)
+            .map_err(|e| Error::io(path, e))?;
+        if magic == b"glTF"
+            && let Ok(len) = usize::try_from(len)
+        {
+            return load_glb_file(file, len, path, up, limits);
+        }
     }
     drop(file);
-    // glTF JSON (buffers external or data URIs) or not glTF at all: read whole.
+    // glTF JSON (buffers external or data URIs), not glTF at all, or not a regular file:
+    // read whole.
     let bytes = fsx::read_limited(path, limit, "file size")?;
     load_from_bytes(&bytes, path, up, limits)
 }
