@@ -1306,8 +1306,8 @@ impl<T: Real> GridLevel<T> {
                 let mut scratch = std::mem::take(&mut self.scratch);
                 self.apply(z, &mut res, &mut scratch);
                 for span in &self.rows {
-                    for i in span.clone() {
-                        res[i] = r[i] - res[i];
+                    for (a, &b) in res[span.clone()].iter_mut().zip(&r[span.clone()]) {
+                        *a = b - *a;
                     }
                 }
                 self.res = res;
@@ -1333,14 +1333,16 @@ impl<T: Real> GridLevel<T> {
         } else {
             self.apply(z, &mut tmp, &mut scratch);
             for span in &self.rows {
-                for i in span.clone() {
-                    res[i] = r[i] - tmp[i];
+                let (rs, ts) = (&r[span.clone()], &tmp[span.clone()]);
+                for (a, (&b, &c)) in res[span.clone()].iter_mut().zip(rs.iter().zip(ts)) {
+                    *a = b - c;
                 }
             }
         }
         for span in &self.rows {
-            for i in span.clone() {
-                dir[i] = self.inv_diag[i] * res[i] * inv_theta;
+            let (ds, rs) = (&self.inv_diag[span.clone()], &res[span.clone()]);
+            for (a, (&d, &q)) in dir[span.clone()].iter_mut().zip(ds.iter().zip(rs)) {
+                *a = d * q * inv_theta;
             }
         }
         for k in 0..degree {
