@@ -1415,12 +1415,21 @@ fn restrict<T: Real>(f: &GridLevel<T>, r: &[T], c: &GridLevel<T>, rc: &mut [T], 
         tr.fill(T::ZERO);
         // Fine pixels 2X and 2X + 1 share the parent X; 2X also feeds X − 1, 2X + 1 feeds
         // X + 1.
-        for k in x0 / 2..x1.div_ceil(2) {
-            let cx = k + PAD;
-            let (v0, v1) = (row[2 * k], row.get(2 * k + 1).copied().unwrap_or(T::ZERO));
+        // Pairs k0..kf are whole; a last pixel without its pair (odd width) follows.
+        let (k0, k1) = (x0 / 2, x1.div_ceil(2));
+        let kf = k1.min(fl.w / 2);
+        let ts = &mut tr[k0 + PAD - 1..kf + PAD + 1];
+        for (j, pair) in row[2 * k0..2 * kf].chunks_exact(2).enumerate() {
+            let (v0, v1) = (pair[0], pair[1]);
+            ts[j] += q * v0;
+            ts[j + 1] += tq * (v0 + v1);
+            ts[j + 2] += q * v1;
+        }
+        if kf < k1 {
+            let (cx, v0) = (kf + PAD, row[2 * kf]);
             tr[cx - 1] += q * v0;
-            tr[cx] += tq * (v0 + v1);
-            tr[cx + 1] += q * v1;
+            tr[cx] += tq * (v0 + T::ZERO);
+            tr[cx + 1] += q * T::ZERO;
         }
     }
     rc.fill(T::ZERO);
@@ -1462,10 +1471,23 @@ fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T
         let tr = &t[y * cs..y * cs + cs];
         let i0 = fl.at(0, y);
         let (zr, ur) = (&mut z[i0..i0 + fl.w], &f.unk[i0..i0 + fl.w]);
-        for x in x0..x1 {
-            let cx = x / 2 + PAD;
-            let nb = if x % 2 == 0 { cx - 1 } else { cx + 1 };
-            zr[x] += ur[x] * (tq * tr[cx] + q * tr[nb]);
+        // Whole pairs 2k, 2k + 1 (parent k, neighbours k − 1 and k + 1), then a last
+        // pixel without its pair (odd width). Pixels of a pair outside the span are not
+        // unknown (u = 0).
+        let (k0, k1) = (x0 / 2, x1.div_ceil(2));
+        let kf = k1.min(fl.w / 2);
+        let ts = &tr[k0 + PAD - 1..kf + PAD + 1];
+        for ((zp, up), tw) in zr[2 * k0..2 * kf]
+            .chunks_exact_mut(2)
+            .zip(ur[2 * k0..2 * kf].chunks_exact(2))
+            .zip(ts.windows(3))
+        {
+            zp[0] += up[0] * (tq * tw[1] + q * tw[0]);
+            zp[1] += up[1] * (tq * tw[1] + q * tw[2]);
+        }
+        if kf < k1 {
+            let cx = kf + PAD;
+            zr[2 * kf] += ur[2 * kf] * (tq * tr[cx] + q * tr[cx - 1]);
         }
     }
 }
