@@ -1144,12 +1144,14 @@ impl GridLevel<f64> {
                 udeg: to(udeg),
             },
             GridOp::Stencil { coef } => {
-                let (len, lat) = (self.lat.len, self.lat);
-                let mut planes = vec![0.0f32; NOFF * len];
-                for i in lat.span().filter(|&i| self.unk[i] != 0.0) {
-                    for o in 0..NOFF {
-                        planes[o * len + i] = coef[NOFF * i + o] as f32;
-                    }
+                // Plane by plane, zero in the rows of pixels that are not unknown.
+                let mut planes = Vec::with_capacity(NOFF * self.lat.len);
+                for o in 0..NOFF {
+                    planes.extend(
+                        coef.chunks_exact(NOFF)
+                            .zip(&self.unk)
+                            .map(|(row, &u)| if u != 0.0 { row[o] as f32 } else { 0.0 }),
+                    );
                 }
                 GridOp::Planes { coef: planes }
             }
