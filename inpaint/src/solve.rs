@@ -1438,7 +1438,7 @@ fn restrict<T: Real>(f: &GridLevel<T>, r: &[T], c: &GridLevel<T>, rc: &mut [T], 
     for span in &f.rows {
         let y = span.start / fl.stride - PAD;
         let cy = y / 2 + PAD;
-        let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
+        let nb = if y.is_multiple_of(2) { cy - 1 } else { cy + 1 };
         let tr = &t[y * cs..y * cs + cs];
         for (a, &v) in rc[cy * cs..cy * cs + cs].iter_mut().zip(tr) {
             *a += tq * v;
@@ -1462,7 +1462,7 @@ fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T
     for span in &f.rows {
         let y = span.start / fl.stride - PAD;
         let cy = y / 2 + PAD;
-        let nb = if y % 2 == 0 { cy - 1 } else { cy + 1 };
+        let nb = if y.is_multiple_of(2) { cy - 1 } else { cy + 1 };
         let (a, b) = (&zc[cy * cs..cy * cs + cs], &zc[nb * cs..nb * cs + cs]);
         for ((ti, &a), &b) in t[y * cs..y * cs + cs].iter_mut().zip(a).zip(b) {
             *ti = tq * a + q * b;
