@@ -366,24 +366,26 @@ fn states(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Vec<u8> {
 /// The 4-connected groups of unknowns without an available known 4-neighbour, each
 /// starting with its first pixel in scan order (raster indices).
 fn unbounded_groups(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Vec<Vec<usize>> {
-    let st = states(w, h, values, unknown);
+    let mut st = states(w, h, values, unknown);
     let s = w + 2;
-    let mut seen = vec![false; st.len()];
-    let (mut out, mut stack, mut group) = (Vec::new(), Vec::new(), Vec::new());
+    // Visited unknowns are marked in place; a group's pixels are collected (by a second
+    // flood, marked again) only when it turns out to have no boundary, which is rare.
+    const SEEN: u8 = 3;
+    const TAKEN: u8 = 4;
+    let mut out = Vec::new();
+    let mut stack = Vec::new();
     for start in s..s * (h + 1) {
-        if st[start] != UNKNOWN || seen[start] {
+        if st[start] != UNKNOWN {
             continue;
         }
-        seen[start] = true;
+        st[start] = SEEN;
         stack.push(start);
-        group.clear();
         let mut ok = false;
         while let Some(p) = stack.pop() {
-            group.push(p);
             for q in [p - 1, p + 1, p - s, p + s] {
                 match st[q] {
-                    UNKNOWN if !seen[q] => {
-                        seen[q] = true;
+                    UNKNOWN => {
+                        st[q] = SEEN;
                         stack.push(q);
                     }
                     KNOWN => ok = true,
@@ -392,7 +394,19 @@ fn unbounded_groups(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> Vec
             }
         }
         if !ok {
-            out.push(group.iter().map(|&p| (p / s - 1) * w + p % s - 1).collect());
+            let mut group = Vec::new();
+            st[start] = TAKEN;
+            stack.push(start);
+            while let Some(p) = stack.pop() {
+                group.push((p / s - 1) * w + p % s - 1);
+                for q in [p - 1, p + 1, p - s, p + s] {
+                    if st[q] == SEEN {
+                        st[q] = TAKEN;
+                        stack.push(q);
+                    }
+                }
+            }
+            out.push(group);
         }
     }
     out
