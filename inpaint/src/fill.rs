@@ -884,7 +884,7 @@ mod component_tests {
                     let (x, y) = (p % w, p / w);
                     let blob =
                         ((x / 7 + y / 5) % 3 == 0) || hash(x / 3, y / 3, seed) % 10 < seed % 8;
-                    blob && hash(x, y, seed + 99) % 13 != 0
+                    blob && !hash(x, y, seed + 99).is_multiple_of(13)
                 })
                 .collect();
             let ids: Vec<u16> = (0..w * h)
