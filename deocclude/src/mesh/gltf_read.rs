@@ -73,10 +73,28 @@ pub fn load(path: &Path, up: UpAxis, limits: &MeshLimits) -> Result<Mesh> {
             return load_glb_file(file, len, path, up, limits);
         }
     }
-    drop(file);
     // glTF JSON (buffers external or data URIs), not glTF at all, or not a regular file:
-    // read whole.
-    let bytes = fsx::read_limited(path, limit, "file size")?;
+    // read whole, from the same handle (a pipe cannot be opened twice), capped as
+    // `fsx::read_limited` caps.
+    if meta.is_file() {
+        (&file)
+            .seek(SeekFrom::Start(0))
+            .map_err(|e| Error::io(path, e))?;
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+    (&file)
+        .take(limit.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(|e| Error::io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(Error::Limit {
+            path: path.to_path_buf(),
+            what: "file size",
+            value: bytes.len() as u64,
+            limit,
+        });
+    }
+    drop(file);
     load_from_bytes(&bytes, path, up, limits)
 }
 
