@@ -20,7 +20,6 @@
 use crate::onnx_fill::OnnxFiller;
 use crate::patchmatch;
 use crate::solve;
-use rayon::prelude::*;
 use std::sync::Mutex;
 
 /// A global raster: colour, height and the fill mask, row-major.
@@ -357,15 +356,15 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
     };
     if opts.do_height {
         let crop = Crop::whole(m);
-        let results: Vec<Result<(Vec<f32>, usize), FillError>> = comps
-            .par_iter()
-            .enumerate()
-            .map(|(i, c)| {
-                let r = fill_height(&crop, &labels, i as u32, c, opts);
+        let order = largest_first(&comps, |c| height_window(c, opts, m.w, m.h).area());
+        let results = in_order_of(
+            &order,
+            claim_in_order(&order, |i| {
+                let r = fill_height(&crop, &labels, i as u32, &comps[i], opts);
                 tick();
                 r
-            })
-            .collect();
+            }),
+        );
         for (c, r) in comps.iter().zip(results) {
             let (vals, iters) = r?;
             stats.solver_iterations_max = stats.solver_iterations_max.max(iters);
@@ -376,10 +375,14 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
     }
     if opts.do_color {
         let crop = Crop::whole(m);
-        let results: Vec<Result<ColorFill, FillError>> = comps
-            .par_iter()
-            .map(|c| fill_color(&crop, c, opts, color_margin(c, opts.patchmatch.patch)))
-            .collect();
+        let order = largest_first(&comps, |c| color_window(c, opts, m.w, m.h).area());
+        let results = in_order_of(
+            &order,
+            claim_in_order(&order, |i| {
+                let c = &comps[i];
+                fill_color(&crop, c, opts, color_margin(c, opts.patchmatch.patch))
+            }),
+        );
         for (c, r) in comps.iter().zip(results) {
             let ColorFill::Filled(vals) = r? else {
                 unreachable!("the whole mosaic holds every window");
@@ -390,6 +393,55 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
         }
     }
     Ok(stats)
+}
+
+/// Indices of `items`, largest `size` first (ties in item order).
+pub(crate) fn largest_first<T>(items: &[T], size: impl Fn(&T) -> usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..items.len()).collect();
+    order.sort_by_key(|&i| (std::cmp::Reverse(size(&items[i])), i));
+    order
+}
+
+/// Runs `f(i)` for every `i` of `order` on the current rayon pool, each worker taking the
+/// next item of `order` as soon as it is free; results in the order of `order`. With the
+/// largest items first this is longest-processing-time scheduling: a parallel iterator
+/// splits the list into ranges up front, and a large component left at the end of one
+/// range keeps that worker busy while the others idle (2 threads gave only ~1.6× on the
+/// bench's 61 components). Each item's result does not depend on the worker that ran it.
+pub(crate) fn claim_in_order<T: Send>(order: &[usize], f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<T>>> = order.iter().map(|_| Mutex::new(None)).collect();
+    let workers = rayon::current_num_threads().min(order.len());
+    rayon::scope(|s| {
+        for _ in 0..workers {
+            s.spawn(|_| {
+                loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&i) = order.get(k) else { break };
+                    let r = f(i);
+                    *slots[k].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+                }
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .map(|m| {
+            m.into_inner()
+                .unwrap_or_else(|e| e.into_inner())
+                .expect("every item ran")
+        })
+        .collect()
+}
+
+/// `results[k]` belongs to item `order[k]`: back into item order.
+fn in_order_of<T>(order: &[usize], results: Vec<T>) -> Vec<T> {
+    let mut out: Vec<Option<T>> = (0..order.len()).map(|_| None).collect();
+    for (&i, r) in order.iter().zip(results) {
+        out[i] = Some(r);
+    }
+    out.into_iter().map(|r| r.expect("a permutation")).collect()
 }
 
 /// The window [`fill_height`] reads around `c` on a `gw × gh` mosaic.

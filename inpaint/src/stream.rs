@@ -471,8 +471,7 @@ fn in_waves<T: Send>(
     stats: &mut StreamStats,
     f: impl Fn(usize) -> T + Sync,
 ) -> Vec<T> {
-    let mut order: Vec<usize> = (0..items.len()).collect();
-    order.sort_by_key(|&i| (std::cmp::Reverse(items[i].1.area()), i));
+    let order = fill::largest_first(items, |it| it.1.area());
     let mut out: Vec<Option<T>> = (0..items.len()).map(|_| None).collect();
     let mut at = 0;
     while at < order.len() {
@@ -484,7 +483,7 @@ fn in_waves<T: Send>(
         }
         stats.max_fill_px = stats.max_fill_px.max(sum);
         let wave = &order[at..end];
-        let got: Vec<T> = wave.par_iter().map(|&i| f(i)).collect();
+        let got: Vec<T> = fill::claim_in_order(wave, &f);
         for (&i, r) in wave.iter().zip(got) {
             out[i] = Some(r);
         }
