@@ -1433,7 +1433,17 @@ fn glb_from_a_named_pipe_is_read_whole() {
         let p = p.clone();
         std::thread::spawn(move || std::fs::write(&p, &bytes).unwrap())
     };
-    let back = mesh::load(&p, None, &limits()).unwrap();
+    // A reader that opens the pipe a second time waits for a writer forever: fail, not hang.
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = {
+        let p = p.clone();
+        std::thread::spawn(move || tx.send(mesh::load(&p, None, &limits())).unwrap())
+    };
+    let back = rx
+        .recv_timeout(std::time::Duration::from_secs(60))
+        .expect("mesh::load did not return within 60 s: did it open the pipe twice?")
+        .unwrap();
+    reader.join().unwrap();
     writer.join().unwrap();
     assert_bits_eq(&m, &back);
 }
