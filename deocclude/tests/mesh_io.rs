@@ -838,30 +838,40 @@ fn unsafe_and_missing_uris_are_refused() {
     assert!(err_of(mesh::load(&p, None, &limits())).contains("symlink"));
 }
 
-/// Random byte damage to a small GLB must give an error or a mesh, never a panic.
-#[test]
-fn random_damage_never_panics() {
-    let good = glb::to_bytes(&rich_mesh()).unwrap();
-    let mut state = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
+/// xorshift64: a reproducible stream of damage.
+fn xorshift(mut state: u64) -> impl FnMut() -> u64 {
+    move || {
         state ^= state << 13;
         state ^= state >> 7;
         state ^= state << 17;
         state
-    };
+    }
+}
+
+/// Overwrites `n` random bytes of the GLB `b`: anywhere, or only in its header and JSON
+/// chunk (the first `20 + jlen` bytes), where the structure lives.
+fn scramble(b: &mut [u8], n: usize, anywhere: bool, jlen: usize, next: &mut impl FnMut() -> u64) {
+    for _ in 0..n {
+        let at = if anywhere {
+            (next() as usize) % b.len()
+        } else {
+            (next() as usize) % (20 + jlen)
+        };
+        b[at] = next() as u8;
+    }
+}
+
+/// Random byte damage to a small GLB must give an error or a mesh, never a panic.
+#[test]
+fn random_damage_never_panics() {
+    let good = glb::to_bytes(&rich_mesh()).unwrap();
+    let mut next = xorshift(0x2545_f491_4f6c_dd1d);
     let jlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
     for round in 0..3000 {
         let mut b = good.clone();
+        // Mostly hit the header and JSON.
         let flips = 1 + (next() % 4) as usize;
-        for _ in 0..flips {
-            // Mostly hit the header and JSON, where the structure lives.
-            let at = if round % 3 == 0 {
-                (next() as usize) % b.len()
-            } else {
-                (next() as usize) % (20 + jlen)
-            };
-            b[at] = next() as u8;
-        }
+        scramble(&mut b, flips, round % 3 == 0, jlen, &mut next);
         let _ = load_gltf_bytes(&b, "fuzz.glb", UpAxis::Y);
     }
 }
@@ -1367,13 +1377,7 @@ fn damaged_glb_files_fail_like_their_bytes() {
     let good = glb::to_bytes(&rich_mesh()).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("fuzz.glb");
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        state
-    };
+    let mut next = xorshift(0x9e37_79b9_7f4a_7c15);
     let jlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
     let (mut oks, mut errs) = (0, 0);
     for round in 0..600 {
@@ -1383,14 +1387,8 @@ fn damaged_glb_files_fail_like_their_bytes() {
             0 => b.truncate((next() as usize) % b.len()),
             // Damage the header and JSON chunk, or anywhere.
             r => {
-                for _ in 0..1 + next() % 3 {
-                    let at = if r == 1 {
-                        (next() as usize) % b.len()
-                    } else {
-                        (next() as usize) % (20 + jlen)
-                    };
-                    b[at] = next() as u8;
-                }
+                let n = 1 + (next() % 3) as usize;
+                scramble(&mut b, n, r == 1, jlen, &mut next);
             }
         }
         std::fs::write(&p, &b).unwrap();
