@@ -187,6 +187,11 @@ fn glb_round_trip_is_bit_exact() {
         assert_bits_eq(&m, &back);
         // Writing the read mesh again gives the same bytes: the writer is deterministic.
         assert_eq!(glb::to_bytes(&m).unwrap(), glb::to_bytes(&back).unwrap());
+        // The streamed writer (remesh's) writes those bytes too.
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("streamed.glb");
+        glb::write_streamed(&p, &m).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), glb::to_bytes(&m).unwrap());
     }
 }
 

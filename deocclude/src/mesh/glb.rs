@@ -154,25 +154,29 @@ fn png_bytes(img: &RgbaImage, ctx: &Path) -> Result<Vec<u8>> {
 /// whole file in memory a second time: the GLB header, JSON chunk and binary chunk go to
 /// the file one after the other (what [`to_bytes`] returns is their concatenation).
 pub fn write_streamed(path: &Path, mesh: &Mesh) -> Result<()> {
-    let (header, json_bytes, bin) = encode_parts(mesh, path)?;
-    crate::fsx::write_atomic(path, |w| {
-        w.write_all(&header)?;
-        w.write_all(&json_bytes)?;
-        w.write_all(&(bin.len() as u32).to_le_bytes())?;
-        w.write_all(b"BIN\0")?;
-        w.write_all(&bin)
-    })
+    let parts = encode_parts(mesh, path)?;
+    crate::fsx::write_atomic(path, |w| write_parts(w, &parts))
 }
 
 fn encode(mesh: &Mesh, ctx: &Path) -> Result<Vec<u8>> {
-    let (header, json_bytes, bin) = encode_parts(mesh, ctx)?;
+    let parts = encode_parts(mesh, ctx)?;
+    let (header, json_bytes, bin) = &parts;
     let mut out = Vec::with_capacity(header.len() + json_bytes.len() + 8 + bin.len());
-    out.extend_from_slice(&header);
-    out.extend_from_slice(&json_bytes);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(&bin);
+    write_parts(&mut out, &parts).expect("writing to a Vec cannot fail");
     Ok(out)
+}
+
+/// The file from [`encode_parts`]' pieces: header and JSON chunk, then the BIN chunk's
+/// header and data.
+fn write_parts(
+    w: &mut (impl std::io::Write + ?Sized),
+    (header, json_bytes, bin): &([u8; 20], Vec<u8>, Vec<u8>),
+) -> std::io::Result<()> {
+    w.write_all(header)?;
+    w.write_all(json_bytes)?;
+    w.write_all(&(bin.len() as u32).to_le_bytes())?;
+    w.write_all(b"BIN\0")?;
+    w.write_all(bin)
 }
 
 /// The GLB in parts: the 20 header bytes up to the JSON chunk's data, the padded JSON
