@@ -345,22 +345,13 @@ pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillE
     if let Some(pb) = &opts.progress {
         pb.set_length((comps.len() * (opts.do_height as usize + opts.do_color as usize)) as u64);
     }
-    let labels = {
-        let mut l = vec![u32::MAX; m.w * m.h];
-        for (i, c) in comps.iter().enumerate() {
-            for &p in &c.pixels {
-                l[p] = i as u32;
-            }
-        }
-        l
-    };
     if opts.do_height {
         let crop = Crop::whole(m);
         let order = largest_first(&comps, |c| height_window(c, opts, m.w, m.h).area());
         let results = in_order_of(
             &order,
             claim_in_order(&order, |i| {
-                let r = fill_height(&crop, &labels, i as u32, &comps[i], opts);
+                let r = fill_height(&crop, &comps[i], opts);
                 tick();
                 r
             }),
@@ -458,13 +449,11 @@ pub fn color_window(c: &Component, opts: &Options, gw: usize, gh: usize) -> Wind
     Window::around(c, color_margin(c, opts.patchmatch.patch), gw, gh)
 }
 
-/// Fills the heights of component `id` (`c`, in global pixel indices) from `cr`, which
-/// must hold [`height_window`]; `labels` (one per crop pixel) names the component of
-/// every masked crop pixel that belongs to a component being filled, `u32::MAX` elsewhere.
+/// Fills the heights of component `c` (in global pixel indices) from `cr`, which must
+/// hold [`height_window`]. The other masked pixels of the window are left out of the
+/// boundary (they are occluders too).
 pub fn fill_height(
     cr: &Crop,
-    labels: &[u32],
-    id: u32,
     c: &Component,
     opts: &Options,
 ) -> Result<(Vec<f32>, usize), FillError> {
@@ -536,18 +525,20 @@ pub fn fill_height(
     let solve_with = |keep: Option<(f64, f64)>| {
         let mut vals = vec![f64::NAN; cw * ch];
         let mut unknown = vec![false; cw * ch];
-        for (i, (v, u)) in vals.iter_mut().zip(unknown.iter_mut()).enumerate() {
-            let (x, y) = win.xy(i);
-            let p = cr.at(x, y);
-            if labels[p] == id {
-                *u = true;
-                *v = 0.0;
-            } else if !m.mask[p]
-                && keep.is_none_or(|(lo, hi)| (lo..=hi).contains(&(m.height[p] as f64)))
-            {
-                // Off the kept level a border pixel is left out (zero flux), as NaN is.
-                *v = m.height[p] as f64;
+        for (y, row) in vals.chunks_exact_mut(cw).enumerate() {
+            let p0 = cr.at(win.x0, win.y0 + y);
+            let (hs, ms) = (&m.height[p0..p0 + cw], &m.mask[p0..p0 + cw]);
+            for ((v, &hp), &mp) in row.iter_mut().zip(hs).zip(ms) {
+                if !mp && keep.is_none_or(|(lo, hi)| (lo..=hi).contains(&(hp as f64))) {
+                    // Off the kept level a border pixel is left out (zero flux), as NaN is.
+                    *v = hp as f64;
+                }
             }
+        }
+        for &p in &c.pixels {
+            let i = win.local(p, gw);
+            unknown[i] = true;
+            vals[i] = 0.0;
         }
         solve::fill(cw, ch, &mut vals, &unknown, order).map(|s| (vals, s))
     };

@@ -686,16 +686,10 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
         let mut first_err: Option<(u32, FillError)> = None;
         for (u, list) in plan {
             let m = d.crop(&u, None)?;
-            let mut labels = vec![u32::MAX; m.w * m.h];
             let comps: Vec<(u32, Component)> = list
                 .iter()
                 .map(|&(k, _)| (k, d.comps.component(k as usize, &d.runs, gw)))
                 .collect();
-            for (k, c) in &comps {
-                for &p in &c.pixels {
-                    labels[(p / gw - u.y0) * m.w + p % gw - u.x0] = *k;
-                }
-            }
             let crop = Crop {
                 m: &m,
                 x0: u.x0,
@@ -704,8 +698,8 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
                 gh,
             };
             let res = in_waves(&list, budget.window_px, &mut d.cache.stats, |i| {
-                let (k, c) = &comps[i];
-                let r = fill::fill_height(&crop, &labels, *k, c, opts);
+                let (_, c) = &comps[i];
+                let r = fill::fill_height(&crop, c, opts);
                 tick();
                 r
             });
