@@ -16,7 +16,9 @@
 //!
 //! Pixels whose value is NaN and that are not unknown are *not available*: they are left
 //! out of the stencil (a natural, zero-flux boundary). A connected group of unknowns with
-//! no available known neighbour has no solution and is an error.
+//! no available known neighbour has no solution and is an error. A biharmonic hole that
+//! reaches the raster's edge is solved on the raster mirrored across that edge (see
+//! `solve_grid`).
 
 use std::fmt;
 
@@ -172,11 +174,79 @@ fn fill_with(
     order: Order,
     stop: Stop,
 ) -> Result<SolveStats, SolveError> {
+    solve_grid(w, h, values, unknown, order, stop, true)
+}
+
+/// The raster edges (left, right, top, bottom) that an unknown comes within 2 pixels of
+/// (the reach of the bi-Laplacian's rows).
+fn edges_reached(w: usize, h: usize, unknown: &[bool]) -> [bool; 4] {
+    let mut e = [false; 4];
+    for (y, row) in unknown.chunks_exact(w).enumerate() {
+        let near = |r: &[bool]| r.iter().any(|&u| u);
+        let (a, b) = (w.min(2), w.saturating_sub(2));
+        e[0] |= near(&row[..a]);
+        e[1] |= near(&row[b..]);
+        if y < 2 || y + 2 >= h {
+            let side = if y < 2 { 2 } else { 3 };
+            e[side] |= near(row);
+        }
+    }
+    e
+}
+
+/// Where pixel `i` of a raster extended by mirror images lies in the original of size
+/// `n`: `before` (0 or 1) mirrored copies come first, then the original, then the rest
+/// mirrored. Half-sample symmetric: the edge pixel is repeated, as across the zero-flux
+/// edge of the graph Laplacian.
+fn unmirror(i: usize, n: usize, before: usize) -> usize {
+    let (seg, k) = (i / n, i % n);
+    if seg == before { k } else { n - 1 - k }
+}
+
+fn solve_grid(
+    w: usize,
+    h: usize,
+    values: &mut [f64],
+    unknown: &[bool],
+    order: Order,
+    stop: Stop,
+    mirror: bool,
+) -> Result<SolveStats, SolveError> {
     assert_eq!(values.len(), w * h);
     assert_eq!(unknown.len(), w * h);
     let n = unknown.iter().filter(|&&u| u).count();
     if n == 0 {
         return Ok(SolveStats::default());
+    }
+    // A biharmonic hole that reaches the raster's edge is solved on the raster mirrored
+    // across that edge. Left free, the edge makes Σ(Δu)² a Cauchy problem (a harmonic
+    // function with zero value and slope on the rest of the boundary has nearly no
+    // energy), and the V-cycle, whose bilinear prolongation drops the weight of parents
+    // off the raster, does not reach those modes: CG took 300-500+ iterations on a
+    // vessel at the demo map's edge, against ~10 for the same hole mirrored. Mirrored,
+    // the edge gets zero slope and the hole is clamped all round.
+    let reach = edges_reached(w, h, unknown);
+    if mirror && order == Order::Biharmonic && reach.iter().any(|&e| e) {
+        let [l, r, t, b] = reach.map(usize::from);
+        let (ew, eh) = (w * (1 + l + r), h * (1 + t + b));
+        let src = |i: usize| {
+            let (x, y) = (unmirror(i % ew, w, l), unmirror(i / ew, h, t));
+            y * w + x
+        };
+        let mut ev: Vec<f64> = (0..ew * eh).map(|i| values[src(i)]).collect();
+        let eu: Vec<bool> = (0..ew * eh).map(|i| unknown[src(i)]).collect();
+        let stats = solve_grid(ew, eh, &mut ev, &eu, order, stop, false)?;
+        for y in 0..h {
+            for x in 0..w {
+                if unknown[y * w + x] {
+                    values[y * w + x] = ev[(y + t * h) * ew + x + l * w];
+                }
+            }
+        }
+        return Ok(SolveStats {
+            unknowns: n,
+            ..stats
+        });
     }
     let groups = unbounded_groups(w, h, values, unknown);
     if let Some(orphan) = orphans(w, h, unknown, &groups) {
@@ -184,7 +254,7 @@ fn fill_with(
         for (v, _) in values.iter_mut().zip(&orphan).filter(|(_, o)| **o) {
             *v = f64::NAN;
         }
-        let stats = fill_with(w, h, values, &rest, order, stop)?;
+        let stats = solve_grid(w, h, values, &rest, order, stop, mirror)?;
         spread(w, h, values, &orphan)?;
         return Ok(stats);
     }
@@ -194,9 +264,10 @@ fn fill_with(
     let offset = boundary_mean(w, h, values, unknown);
     let (fine, b) = grid_system(w, h, values, unknown, order, offset);
     let lat = fine.lat;
-    let mut mg = GridMg::build(&fine);
     let mut x = Vec::new();
+    let mut mg = GridMg::<f32>::build(&fine);
     let stats = pcg_grid(&fine, &mut mg, &b, &mut x, stop)?;
+    let levels = mg.levels.len();
     for y in 0..h {
         for xx in 0..w {
             if unknown[y * w + xx] {
@@ -206,7 +277,7 @@ fn fill_with(
     }
     Ok(SolveStats {
         unknowns: n,
-        levels: mg.levels.len(),
+        levels,
         ..stats
     })
 }
@@ -1074,7 +1145,7 @@ const ABOVE: [usize; 10] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9];
 
 impl GridLevel<f64> {
     /// A level in f64 with its diagonal and spectral bound; no work arrays (see
-    /// [`GridLevel::to_f32`]).
+    /// [`GridLevel::to_real`]).
     fn new(lat: Lattice, unk: Vec<f64>, op: GridOp<f64>, smoothing: Smoothing) -> Self {
         let n = unk.iter().filter(|&&u| u != 0.0).count();
         let len = lat.len;
@@ -1146,7 +1217,7 @@ impl GridLevel<f64> {
     }
 
     /// The same level in f32, with its work arrays (the setup-only `avail` dropped).
-    fn to_f32(&self) -> GridLevel<f32> {
+    fn to_real<U: Real>(&self) -> GridLevel<U> {
         let op = match &self.op {
             GridOp::Laplace { udeg, .. } => GridOp::Laplace {
                 udeg: to(udeg),
@@ -1164,7 +1235,7 @@ impl GridLevel<f64> {
                     planes.extend(
                         coef.chunks_exact(NOFF)
                             .zip(&self.unk)
-                            .map(|(row, &u)| if u != 0.0 { row[o] as f32 } else { 0.0 }),
+                            .map(|(row, &u)| if u != 0.0 { U::of(row[o]) } else { U::ZERO }),
                     );
                 }
                 GridOp::Planes { coef: planes }
@@ -1175,7 +1246,7 @@ impl GridLevel<f64> {
         // The work arrays each kind of level uses (Chebyshev: res, dir, tmp, scratch;
         // Gauss-Seidel: res, tmp and the coarse right-hand side and solution).
         let stencil = matches!(op, GridOp::Planes { .. });
-        let work = |used: bool| if used { vec![0.0; len] } else { Vec::new() };
+        let work = |used: bool| if used { vec![U::ZERO; len] } else { Vec::new() };
         GridLevel {
             smoothing: self.smoothing,
             lat: self.lat,
@@ -1951,12 +2022,12 @@ impl Coarsest {
 }
 
 /// The V-cycle preconditioner (f32), built from the fine level in f64.
-struct GridMg {
-    levels: Vec<GridLevel<f32>>,
+struct GridMg<T> {
+    levels: Vec<GridLevel<T>>,
     coarsest: Coarsest,
 }
 
-impl GridMg {
+impl<T: Real> GridMg<T> {
     fn build(fine: &GridLevel<f64>) -> Self {
         Self::build_with(fine, true)
     }
@@ -1964,7 +2035,7 @@ impl GridMg {
     /// `interior`: rows deep inside the hole from the precomputed templates (the same
     /// values; false only to test that).
     fn build_with(fine: &GridLevel<f64>, interior: bool) -> Self {
-        let mut levels = vec![fine.to_f32()];
+        let mut levels = vec![fine.to_real()];
         // The last level in f64, for the next Galerkin product and the dense solve, and its
         // interior rows.
         let mut last: Option<GridLevel<f64>> = None;
@@ -1999,8 +2070,8 @@ impl GridMg {
             deep = Some(cdeep);
             let fh = f.lat.h;
             let c = GridLevel::new(lat, unk, GridOp::Stencil { coef }, f.smoothing);
-            levels.last_mut().expect("one level").transfer = vec![0.0; fh * lat.stride];
-            levels.push(c.to_f32());
+            levels.last_mut().expect("one level").transfer = vec![T::ZERO; fh * lat.stride];
+            levels.push(c.to_real());
             last = Some(c);
         }
         let coarsest = Coarsest::new(last.as_ref().unwrap_or(fine));
@@ -2008,13 +2079,13 @@ impl GridMg {
     }
 
     /// z = B r, one V-cycle (symmetric: the same Chebyshev polynomial before and after).
-    fn cycle(levels: &mut [GridLevel<f32>], coarsest: &Coarsest, r: &[f32], z: &mut [f32]) {
+    fn cycle(levels: &mut [GridLevel<T>], coarsest: &Coarsest, r: &[T], z: &mut [T]) {
         let (lev, rest) = levels.split_first_mut().expect("one level");
         if rest.is_empty() {
             coarsest.solve(r, z);
             return;
         }
-        z.fill(0.0);
+        z.fill(T::ZERO);
         lev.smooth(r, z, true, true);
         let c = &mut rest[0];
         let mut rc = std::mem::take(&mut c.rhs);
@@ -2065,9 +2136,9 @@ fn dot8(a: &[f64], b: &[f64]) -> f64 {
 
 /// Preconditioned conjugate gradients on `fine` (f64), preconditioned by `mg`, from x = 0
 /// (`x` is resized to the lattice).
-fn pcg_grid(
+fn pcg_grid<T: Real>(
     fine: &GridLevel<f64>,
-    mg: &mut GridMg,
+    mg: &mut GridMg<T>,
     b: &[f64],
     x: &mut Vec<f64>,
     stop: Stop,
@@ -2096,18 +2167,18 @@ fn pcg_grid(
     let mut z = vec![0.0; len];
     let mut ap = vec![0.0; len];
     let mut scratch = vec![0.0; len];
-    let (mut r32, mut z32) = (vec![0.0f32; len], vec![0.0f32; len]);
+    let (mut r32, mut z32) = (vec![T::ZERO; len], vec![T::ZERO; len]);
     let (levels, coarsest) = (&mut mg.levels, &mg.coarsest);
     let mut precond = |r: &[f64], z: &mut [f64]| {
         for s in rows {
             for (a, &b) in r32[s.clone()].iter_mut().zip(&r[s.clone()]) {
-                *a = b as f32;
+                *a = T::of(b);
             }
         }
         GridMg::cycle(levels, coarsest, &r32, &mut z32);
         for s in rows {
             for (a, &b) in z[s.clone()].iter_mut().zip(&z32[s.clone()]) {
-                *a = b as f64;
+                *a = b.f64();
             }
         }
     };
@@ -2307,6 +2378,66 @@ mod tests {
         }
     }
 
+    /// Holes that reach the raster's edge (one side, a corner, the full width) are solved
+    /// mirrored across it: a cubic field symmetric about each such edge (half a pixel
+    /// beyond the edge pixel) is biharmonic on the mirrored raster too, so it comes back
+    /// to the error tolerance, in as few iterations as an enclosed hole. Left free, the
+    /// top-edge hole took 300+ iterations.
+    #[test]
+    fn biharmonic_holes_on_the_raster_edge_are_solved_mirrored() {
+        let (w, h) = (120, 90);
+        // Fields symmetric about x = −½ and y = −½ where the hole reaches that edge;
+        // every polynomial of degree ≤ 3 is biharmonic, on the lattice too.
+        type Field = fn(f64, f64) -> f64;
+        type Hole = fn(usize, usize) -> bool;
+        let cases: [(&str, Hole, Field, bool); 3] = [
+            (
+                "top edge",
+                |x, y| (20..90).contains(&x) && y < 50,
+                |x, y| {
+                    let b = y + 0.5;
+                    1e-2 * b * b + 2e-5 * (x - 50.0).powi(3) - 3e-4 * (x - 50.0) * b * b + 1.5
+                },
+                false,
+            ),
+            (
+                "top-left corner",
+                |x, y| x < 70 && y < 50,
+                |x, y| 1e-2 * (y + 0.5).powi(2) + 2e-3 * (x + 0.5).powi(2) + 1.5,
+                false,
+            ),
+            (
+                "full width",
+                |_, y| (10..40).contains(&y),
+                |_, y| 1e-4 * (y - 25.0).powi(3) + 1.5,
+                true,
+            ),
+        ];
+        for (name, hole, f, corner_free) in cases {
+            let truth: Vec<f64> = (0..w * h)
+                .map(|p| f((p % w) as f64, (p / w) as f64))
+                .collect();
+            let unknown: Vec<bool> = (0..w * h).map(|p| hole(p % w, p / w)).collect();
+            let mut v: Vec<f64> = truth
+                .iter()
+                .zip(&unknown)
+                .map(|(&t, &u)| if u { 0.0 } else { t })
+                .collect();
+            let s = fill(w, h, &mut v, &unknown, Order::Biharmonic).unwrap();
+            let err = v
+                .iter()
+                .zip(&truth)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert_eq!(s.unknowns, unknown.iter().filter(|&&u| u).count(), "{name}");
+            // The full-width band keeps free ends where the mirror images end, far from
+            // the original: slower, but it still converges.
+            let max_iter = if corner_free { 200 } else { 30 };
+            assert!(s.iterations < max_iter, "{name}: {s:?}");
+            assert!(err < 2.0 * ERROR_TOLERANCE, "{name}: max error {err} {s:?}");
+        }
+    }
+
     /// A rough field (a bench-like terrain plus noise), several holes of different sizes,
     /// unavailable (NaN) pixels and a hole on the raster edge: the default error-based stop
     /// lands within ERROR_TOLERANCE of the converged solution of the same system.
@@ -2389,7 +2520,10 @@ mod tests {
             .collect();
         for order in [Order::Harmonic, Order::Biharmonic] {
             let (fine, _) = grid_system(w, h, &v, &unknown, order, 0.0);
-            let (a, b) = (GridMg::build(&fine), GridMg::build_with(&fine, false));
+            let (a, b) = (
+                GridMg::<f32>::build(&fine),
+                GridMg::<f32>::build_with(&fine, false),
+            );
             assert!(a.levels.len() >= 4, "{order:?}: {} levels", a.levels.len());
             let deep = interior_rows(&fine, None, a.levels[1].lat);
             let n = deep.iter().filter(|&&d| d).count();
