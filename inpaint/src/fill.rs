@@ -157,8 +157,7 @@ pub fn components_by(w: usize, h: usize, mask: &[bool], regions: Option<&[u16]>)
     let mut list = Vec::new();
     for (y, row) in mask.chunks_exact(w).take(h).enumerate() {
         let mut x = 0;
-        while let Some(s) = row[x..].iter().position(|&m| m) {
-            let x0 = x + s;
+        while let Some(x0) = next_masked(row, x) {
             let id = regions.map_or(0, |r| r[y * w + x0]);
             let mut x1 = x0 + 1;
             while x1 < w && row[x1] && regions.is_none_or(|r| r[y * w + x1] == id) {
@@ -178,6 +177,21 @@ pub fn components_by(w: usize, h: usize, mask: &[bool], regions: Option<&[u16]>)
     (0..comps.len())
         .map(|k| comps.component(k, &runs, w))
         .collect()
+}
+
+/// The first masked pixel of `row` at or after `from`. Most of a mask is unmasked: those
+/// stretches are skipped 32 pixels at a time by an OR over the block, which compiles to
+/// a few vector instructions (a byte-by-byte search was 2.7 % of a biharmonic bench call,
+/// run before the workers start).
+fn next_masked(row: &[bool], from: usize) -> Option<usize> {
+    let mut x = from;
+    while let Some(block) = row.get(x..x + 32) {
+        if block.iter().fold(false, |a, &b| a | b) {
+            break;
+        }
+        x += 32;
+    }
+    row[x..].iter().position(|&m| m).map(|s| x + s)
 }
 
 /// A window of the mosaic: `[x0, x1) × [y0, y1)`.
