@@ -16,9 +16,9 @@
 //!
 //! Pixels whose value is NaN and that are not unknown are *not available*: they are left
 //! out of the stencil (a natural, zero-flux boundary). A connected group of unknowns with
-//! no available known neighbour has no solution and is an error. A biharmonic hole that
-//! reaches the raster's edge is solved on the raster mirrored across that edge (see
-//! `solve_grid`).
+//! no available known neighbour has no solution and is an error. Next to such pixels the
+//! prolongation moves the weight of coarse parents without an available child onto the
+//! pixel's other parents ([`Fold`]), so the cycle corrects along zero-flux edges too.
 
 use std::fmt;
 
@@ -174,79 +174,11 @@ fn fill_with(
     order: Order,
     stop: Stop,
 ) -> Result<SolveStats, SolveError> {
-    solve_grid(w, h, values, unknown, order, stop, true)
-}
-
-/// The raster edges (left, right, top, bottom) that an unknown comes within 2 pixels of
-/// (the reach of the bi-Laplacian's rows).
-fn edges_reached(w: usize, h: usize, unknown: &[bool]) -> [bool; 4] {
-    let mut e = [false; 4];
-    for (y, row) in unknown.chunks_exact(w).enumerate() {
-        let near = |r: &[bool]| r.iter().any(|&u| u);
-        let (a, b) = (w.min(2), w.saturating_sub(2));
-        e[0] |= near(&row[..a]);
-        e[1] |= near(&row[b..]);
-        if y < 2 || y + 2 >= h {
-            let side = if y < 2 { 2 } else { 3 };
-            e[side] |= near(row);
-        }
-    }
-    e
-}
-
-/// Where pixel `i` of a raster extended by mirror images lies in the original of size
-/// `n`: `before` (0 or 1) mirrored copies come first, then the original, then the rest
-/// mirrored. Half-sample symmetric: the edge pixel is repeated, as across the zero-flux
-/// edge of the graph Laplacian.
-fn unmirror(i: usize, n: usize, before: usize) -> usize {
-    let (seg, k) = (i / n, i % n);
-    if seg == before { k } else { n - 1 - k }
-}
-
-fn solve_grid(
-    w: usize,
-    h: usize,
-    values: &mut [f64],
-    unknown: &[bool],
-    order: Order,
-    stop: Stop,
-    mirror: bool,
-) -> Result<SolveStats, SolveError> {
     assert_eq!(values.len(), w * h);
     assert_eq!(unknown.len(), w * h);
     let n = unknown.iter().filter(|&&u| u).count();
     if n == 0 {
         return Ok(SolveStats::default());
-    }
-    // A biharmonic hole that reaches the raster's edge is solved on the raster mirrored
-    // across that edge. Left free, the edge makes Σ(Δu)² a Cauchy problem (a harmonic
-    // function with zero value and slope on the rest of the boundary has nearly no
-    // energy), and the V-cycle, whose bilinear prolongation drops the weight of parents
-    // off the raster, does not reach those modes: CG took 300-500+ iterations on a
-    // vessel at the demo map's edge, against ~10 for the same hole mirrored. Mirrored,
-    // the edge gets zero slope and the hole is clamped all round.
-    let reach = edges_reached(w, h, unknown);
-    if mirror && order == Order::Biharmonic && reach.iter().any(|&e| e) {
-        let [l, r, t, b] = reach.map(usize::from);
-        let (ew, eh) = (w * (1 + l + r), h * (1 + t + b));
-        let src = |i: usize| {
-            let (x, y) = (unmirror(i % ew, w, l), unmirror(i / ew, h, t));
-            y * w + x
-        };
-        let mut ev: Vec<f64> = (0..ew * eh).map(|i| values[src(i)]).collect();
-        let eu: Vec<bool> = (0..ew * eh).map(|i| unknown[src(i)]).collect();
-        let stats = solve_grid(ew, eh, &mut ev, &eu, order, stop, false)?;
-        for y in 0..h {
-            for x in 0..w {
-                if unknown[y * w + x] {
-                    values[y * w + x] = ev[(y + t * h) * ew + x + l * w];
-                }
-            }
-        }
-        return Ok(SolveStats {
-            unknowns: n,
-            ..stats
-        });
     }
     let groups = unbounded_groups(w, h, values, unknown);
     if let Some(orphan) = orphans(w, h, unknown, &groups) {
@@ -254,7 +186,7 @@ fn solve_grid(
         for (v, _) in values.iter_mut().zip(&orphan).filter(|(_, o)| **o) {
             *v = f64::NAN;
         }
-        let stats = solve_grid(w, h, values, &rest, order, stop, mirror)?;
+        let stats = fill_with(w, h, values, &rest, order, stop)?;
         spread(w, h, values, &orphan)?;
         return Ok(stats);
     }
@@ -982,11 +914,12 @@ enum GridOp<T> {
     /// Lᵀ L over the rows S (available pixels that are or touch an unknown), L the graph
     /// Laplacian of the available pixels: v = s·(Σ₄x − deg·x), y = Σ₄v − deg·v on the
     /// unknowns — the 13-point bi-Laplacian away from the boundary, applied as two
-    /// 5-point passes.
+    /// 5-point passes. `avail` is kept for the setup only.
     BiLaplace {
         s: Vec<T>,
         sdeg: Vec<T>,
         udeg: Vec<T>,
+        avail: Vec<T>,
     },
     /// A 25-point stencil by pixel (the f64 setup levels): `coef[25 i + o]` couples pixel
     /// i with i + off(o); only the rows of the unknowns are meaningful.
@@ -1044,6 +977,9 @@ struct GridLevel<T> {
     sol: Vec<T>,
     /// Fine rows × coarse columns, for the separable transfers to the next level.
     transfer: Vec<T>,
+    /// The prolongation's folded weights to the next level ([`Fold`]): (fine pixel,
+    /// coarse pixel, weight), added to the separable bilinear transfers.
+    folds: Vec<(u32, u32, T)>,
 }
 
 /// Sum of the four neighbours of every index of `span`, written densely from 0.
@@ -1169,7 +1105,9 @@ impl GridLevel<f64> {
                     set(i, udeg[i], unk[i] * (udeg[i] + nu));
                 }
             }
-            GridOp::BiLaplace { s: sm, sdeg, udeg } => {
+            GridOp::BiLaplace {
+                s: sm, sdeg, udeg, ..
+            } => {
                 // |L| applied to the indicator of the unknowns bounds each row's absolute
                 // sum: Σⱼ|aᵢⱼ| ≤ (|L|ᵀ|L| 1)ᵢ.
                 let mut t = vec![0.0; len];
@@ -1213,6 +1151,7 @@ impl GridLevel<f64> {
             rhs: Vec::new(),
             sol: Vec::new(),
             transfer: Vec::new(),
+            folds: Vec::new(),
         }
     }
 
@@ -1223,10 +1162,11 @@ impl GridLevel<f64> {
                 udeg: to(udeg),
                 avail: Vec::new(),
             },
-            GridOp::BiLaplace { s, sdeg, udeg } => GridOp::BiLaplace {
+            GridOp::BiLaplace { s, sdeg, udeg, .. } => GridOp::BiLaplace {
                 s: to(s),
                 sdeg: to(sdeg),
                 udeg: to(udeg),
+                avail: Vec::new(),
             },
             GridOp::Stencil { coef } => {
                 // Plane by plane, zero in the rows of pixels that are not unknown.
@@ -1264,6 +1204,7 @@ impl GridLevel<f64> {
             rhs: work(stencil),
             sol: work(stencil),
             transfer: Vec::new(),
+            folds: Vec::new(),
         }
     }
 }
@@ -1286,7 +1227,9 @@ impl<T: Real> GridLevel<T> {
                     }
                 }
             }
-            GridOp::BiLaplace { s: sm, sdeg, udeg } => {
+            GridOp::BiLaplace {
+                s: sm, sdeg, udeg, ..
+            } => {
                 for span in &self.srows {
                     let (a, n) = (span.start, span.len());
                     let (v, xc) = (&mut scratch[a..a + n], &x[a..a + n]);
@@ -1487,6 +1430,133 @@ fn parents(x: isize) -> [(isize, f64); 2] {
     [(p, 0.75), (nb, 0.25)]
 }
 
+/// The prolongation onto one coarse lattice near pixels that are not available (NaN, off
+/// the raster). The bilinear prolongation, masked to the coarse unknowns, drops the weight
+/// of every parent that is not unknown. That is right at a known (Dirichlet) boundary,
+/// where the correction is zero, but not at a zero-flux edge: there it cannot represent a
+/// correction that is smooth along the edge, and the cycle stalled (a biharmonic hole
+/// beside a NaN block: 125, 337 and 500+ CG iterations as the hole doubled; 11-23 for
+/// harmonic; 8-10 and 3-4 for the same holes 3 pixels off the block). So the weight of a
+/// *free* parent — no child available — goes to a parent of the same fine pixel that is
+/// not free: the correction is extended to the edge as the zero-flux condition extends
+/// the solution. Targets stay among the pixel's own parents, so Pᵀ A P keeps its 5 × 5
+/// stencil.
+///
+/// The border beyond the lattice counts as free on the sides (left, right, top, bottom)
+/// where the finest level's unknowns reach the raster's edge, and as known elsewhere: a
+/// hole inside its crop's known margin is clamped there on every level, and its cycle is
+/// the plain masked one, bit for bit.
+struct Fold {
+    clat: Lattice,
+    /// By coarse lattice index: no child is available (the border: see above).
+    free: Vec<bool>,
+}
+
+impl Fold {
+    /// The coarse lattice `clat` whose pixels with an available child are `cavail`, with
+    /// the free sides `edges` of the border; `None` when no coarse unknown (`cunk`) has a
+    /// free neighbour, so nothing folds.
+    fn new(clat: Lattice, cavail: &[bool], cunk: &[f64], edges: [bool; 4]) -> Option<Self> {
+        let mut free = vec![false; clat.len];
+        let (w, h) = (clat.w, clat.h);
+        for (r, row) in free.chunks_exact_mut(clat.stride).enumerate() {
+            if r < PAD || r >= h + PAD {
+                let side = edges[if r < PAD { 2 } else { 3 }];
+                for (c, f) in row.iter_mut().enumerate() {
+                    *f = side || (c < PAD && edges[0]) || (c >= w + PAD && edges[1]);
+                }
+                continue;
+            }
+            row[..PAD].fill(edges[0]);
+            row[w + PAD..].fill(edges[1]);
+            let inner = &cavail[r * clat.stride + PAD..r * clat.stride + PAD + w];
+            for (f, &a) in row[PAD..w + PAD].iter_mut().zip(inner) {
+                *f = !a;
+            }
+        }
+        let s = clat.stride as isize;
+        let near = clat.span().any(|i| {
+            cunk[i] != 0.0
+                && [-s - 1, -s, -s + 1, -1, 1, s - 1, s, s + 1]
+                    .iter()
+                    .any(|&d| free[(i as isize + d) as usize])
+        });
+        near.then_some(Fold { clat, free })
+    }
+
+    fn is_free(&self, x: isize, y: isize) -> bool {
+        self.free[self.clat.at_i(x, y)]
+    }
+
+    /// The four bilinear parents of fine (x, y), as (coarse x, coarse y, weight) in the
+    /// order (own, x-neighbour, y-neighbour, diagonal), each free one moved onto a parent
+    /// that is not free (the own parent of an available pixel never is). Without a free
+    /// parent: the bilinear weights, computed as the separable transfers do.
+    #[inline]
+    fn parents(&self, x: isize, y: isize) -> [(isize, isize, f64); 4] {
+        let [(px, wx0), (nx, wx1)] = parents(x);
+        let [(py, wy0), (ny, wy1)] = parents(y);
+        let mut out = [
+            (px, py, wx0 * wy0),
+            (nx, py, wx1 * wy0),
+            (px, ny, wx0 * wy1),
+            (nx, ny, wx1 * wy1),
+        ];
+        if self.is_free(nx, py) {
+            (out[1].0, out[1].1) = (px, py);
+        }
+        if self.is_free(px, ny) {
+            (out[2].0, out[2].1) = (px, py);
+        }
+        if self.is_free(nx, ny) {
+            (out[3].0, out[3].1) = if !self.is_free(px, ny) {
+                (px, ny)
+            } else if !self.is_free(nx, py) {
+                (nx, py)
+            } else {
+                (px, py)
+            };
+        }
+        out
+    }
+
+    /// Whether fine (x, y) has a free parent.
+    fn touches(&self, x: isize, y: isize) -> bool {
+        let [(px, _), (nx, _)] = parents(x);
+        let [(py, _), (ny, _)] = parents(y);
+        self.is_free(nx, py) || self.is_free(px, ny) || self.is_free(nx, ny)
+    }
+
+    /// The weights moved off free parents, for the separable transfers of `f` (which
+    /// put them on the free parents, where the coarse mask drops them): (fine pixel, coarse
+    /// pixel, weight) for every fine unknown, and target that is unknown (`cunk`).
+    fn transfer_folds<T: Real>(&self, f: &GridLevel<f64>, cunk: &[f64]) -> Vec<(u32, u32, T)> {
+        let fl = f.lat;
+        let mut out = Vec::new();
+        for span in &f.rows {
+            for i in span.clone().filter(|&i| f.unk[i] != 0.0) {
+                let (x, y) = (
+                    (i % fl.stride - PAD) as isize,
+                    (i / fl.stride - PAD) as isize,
+                );
+                if !self.touches(x, y) {
+                    continue;
+                }
+                let [(px, _), (nx, _)] = parents(x);
+                let [(py, _), (ny, _)] = parents(y);
+                let plain = [(px, py), (nx, py), (px, ny), (nx, ny)];
+                for (k, (cx, cy, w)) in self.parents(x, y).into_iter().enumerate() {
+                    let t = self.clat.at_i(cx, cy);
+                    if (cx, cy) != plain[k] && cunk[t] != 0.0 {
+                        out.push((i as u32, t as u32, T::of(w)));
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
 /// rc = Pᵀ r (bilinear restriction), zero off the coarse unknowns. P is a tensor product
 /// (weights 3/4 and 1/4 in x and in y), so the restriction runs in x into `t` (fine rows,
 /// coarse columns) and then in y, row by row.
@@ -1535,6 +1605,9 @@ fn restrict<T: Real>(f: &GridLevel<T>, r: &[T], c: &GridLevel<T>, rc: &mut [T], 
     for (a, &u) in rc.iter_mut().zip(&c.unk) {
         *a = *a * u;
     }
+    for &(i, t, w) in &f.folds {
+        rc[t as usize] += w * r[i as usize];
+    }
 }
 
 /// z += P zc on the fine unknowns (zc is zero off the coarse unknowns): in y into `t`,
@@ -1577,6 +1650,9 @@ fn prolong_add<T: Real>(f: &GridLevel<T>, c: &GridLevel<T>, zc: &[T], z: &mut [T
             zr[2 * kf] += ur[2 * kf] * (tq * tr[cx] + q * tr[cx - 1]);
         }
     }
+    for &(i, t, w) in &f.folds {
+        z[i as usize] += w * zc[t as usize];
+    }
 }
 
 /// The row and the x range of a lattice row span.
@@ -1594,6 +1670,8 @@ struct SquareSum<'a> {
     coef: Vec<f64>,
     /// Coarse rows that get the interior template afterwards: nothing is added to them.
     deep: &'a [bool],
+    /// The prolongation's folds near unavailable pixels (bilinear only).
+    fold: Option<&'a Fold>,
 }
 
 impl SquareSum<'_> {
@@ -1607,7 +1685,11 @@ impl SquareSum<'_> {
         };
         let mut b = [0.0f64; 9];
         for &(fx, fy, c) in entries {
-            if self.bilinear {
+            if let Some(fold) = self.fold.filter(|f| f.touches(fx, fy)) {
+                for (qx, qy, w) in fold.parents(fx, fy) {
+                    b[((qy - cy0 + 1) * 3 + qx - cx0 + 1) as usize] += w * c;
+                }
+            } else if self.bilinear {
                 let [(y0, _), (y1, _)] = parents(fy);
                 let [(x0, _), (x1, _)] = parents(fx);
                 let (r0, r1) = ((y0 - cy0 + 1) * 3, (y1 - cy0 + 1) * 3);
@@ -1652,6 +1734,7 @@ fn fine_square_sum(
     unk: &[f64],
     bilinear: bool,
     interior: Option<(&[bool], &[f64; NOFF])>,
+    fold: Option<&Fold>,
 ) -> Vec<f64> {
     let none = vec![false; if interior.is_some() { 0 } else { lat.len }];
     let deep = interior.map_or(&none[..], |(d, _)| d);
@@ -1672,6 +1755,7 @@ fn fine_square_sum(
         bilinear,
         coef: vec![0.0; NOFF * lat.len],
         deep,
+        fold,
     };
     let fl = f.lat;
     let s = fl.stride;
@@ -1763,12 +1847,35 @@ fn galerkin_stencil(
     lat: Lattice,
     unk: &[f64],
     interior: Option<(&[bool], &[f64; NOFF])>,
+    fold: Option<&Fold>,
 ) -> Vec<f64> {
     let GridOp::Stencil { coef } = &f.op else {
         unreachable!("fine operators are projected by fine_square_sum")
     };
     let mut out = vec![0.0; NOFF * lat.len];
     let fl = f.lat;
+    // Fine rows within 2 pixels of a pixel with a folded parent take the general path.
+    let near: Vec<bool> = match fold {
+        None => Vec::new(),
+        Some(fd) => {
+            let mut t = vec![false; fl.len];
+            for y in 0..fl.h {
+                for x in 0..fl.w {
+                    let i = fl.at(x, y);
+                    t[i] = f.unk[i] != 0.0 && fd.touches(x as isize, y as isize);
+                }
+            }
+            let s = fl.stride;
+            let dilate = |t: &[bool], step: usize| -> Vec<bool> {
+                let mut d = t.to_vec();
+                for i in 2 * step..fl.len - 2 * step {
+                    d[i] = (0..5).any(|k| t[i + k * step - 2 * step]);
+                }
+                d
+            };
+            dilate(&dilate(&t, 1), s)
+        }
+    };
     let deep = |c: usize| interior.is_some_and(|(d, _)| d[c]);
     // By the parity of a fine coordinate: for each stencil offset −2 ..= 2, its two
     // bilinear parents as offsets (0 ..= 4) from the pixel's own parent − 2.
@@ -1798,48 +1905,73 @@ fn galerkin_stencil(
                     continue;
                 }
             }
-            // Row i of A P, by coarse offset from i's parent. Coarse pixels that are not
+            // Row i of A P, by coarse offset from i's parent (folds keep every target among
+            // the coupled pixel's own parents, so within ±2 of i's parent). Coarse pixels that are not
             // unknown are masked out of the result afterwards (`mask_columns`).
             let mut ap = [0.0f64; NOFF];
             let row = &coef[NOFF * i..NOFF * i + NOFF];
             let (tx, ty) = (&targets[(xi & 1) as usize], &targets[(yi & 1) as usize]);
-            for (dy, &(oy0, oy1)) in ty.iter().enumerate() {
-                let (oy0, oy1) = (oy0 * 5, oy1 * 5);
-                for (dx, &(ox0, ox1)) in tx.iter().enumerate() {
-                    let a = row[dy * 5 + dx];
+            if let Some(fd) = fold.filter(|_| near[i]) {
+                // A folded parent within reach: each coupled pixel's own parents.
+                for (o, &a) in row.iter().enumerate() {
                     if a == 0.0 {
                         continue;
                     }
-                    ap[oy0 + ox0] += 0.5625 * a;
-                    ap[oy0 + ox1] += 0.1875 * a;
-                    ap[oy1 + ox0] += 0.1875 * a;
-                    ap[oy1 + ox1] += 0.0625 * a;
-                }
-            }
-            for (cy, wy) in parents(yi) {
-                for (cx, wx) in parents(xi) {
-                    let ci = lat.at_i(cx, cy);
-                    if unk[ci] == 0.0 || deep(ci) {
-                        continue;
+                    let (jx, jy) = (xi + (o % 5) as isize - 2, yi + (o / 5) as isize - 2);
+                    for (qx, qy, w) in fd.parents(jx, jy) {
+                        ap[((qy - py + 2) * 5 + qx - px + 2) as usize] += w * a;
                     }
-                    let (sx, sy) = (px - cx, py - cy);
-                    let wc = wx * wy;
-                    let row = &mut out[NOFF * ci..NOFF * ci + NOFF];
-                    // Window offsets relative to c: shifted by (sx, sy) ∈ {−1, 0, 1}²; what
-                    // falls outside is zero (the support argument above).
-                    for oy in 0..5isize {
-                        let ty = oy + sy;
-                        if !(0..5).contains(&ty) {
+                }
+            } else {
+                for (dy, &(oy0, oy1)) in ty.iter().enumerate() {
+                    let (oy0, oy1) = (oy0 * 5, oy1 * 5);
+                    for (dx, &(ox0, ox1)) in tx.iter().enumerate() {
+                        let a = row[dy * 5 + dx];
+                        if a == 0.0 {
                             continue;
                         }
-                        for ox in 0..5isize {
-                            let tx = ox + sx;
-                            let v = ap[(oy * 5 + ox) as usize];
-                            if (0..5).contains(&tx) {
-                                row[(ty * 5 + tx) as usize] += wc * v;
-                            } else {
-                                debug_assert!(v == 0.0);
-                            }
+                        ap[oy0 + ox0] += 0.5625 * a;
+                        ap[oy0 + ox1] += 0.1875 * a;
+                        ap[oy1 + ox0] += 0.1875 * a;
+                        ap[oy1 + ox1] += 0.0625 * a;
+                    }
+                }
+            }
+            let own = match fold.filter(|fd| fd.touches(xi, yi)) {
+                Some(fd) => fd.parents(xi, yi),
+                None => {
+                    let [(x0, wx0), (x1, wx1)] = parents(xi);
+                    let [(y0, wy0), (y1, wy1)] = parents(yi);
+                    [
+                        (x0, y0, wx0 * wy0),
+                        (x1, y0, wx1 * wy0),
+                        (x0, y1, wx0 * wy1),
+                        (x1, y1, wx1 * wy1),
+                    ]
+                }
+            };
+            for (cx, cy, wc) in own {
+                let ci = lat.at_i(cx, cy);
+                if unk[ci] == 0.0 || deep(ci) {
+                    continue;
+                }
+                let (sx, sy) = (px - cx, py - cy);
+                let row = &mut out[NOFF * ci..NOFF * ci + NOFF];
+                // Window offsets relative to c: shifted by (sx, sy) ∈ {−1, 0, 1}²; what
+                // falls outside is zero (the support argument above; a fold target is one
+                // of i's own parents, so i lies in its bilinear support too).
+                for oy in 0..5isize {
+                    let ty = oy + sy;
+                    if !(0..5).contains(&ty) {
+                        continue;
+                    }
+                    for ox in 0..5isize {
+                        let tx = ox + sx;
+                        let v = ap[(oy * 5 + ox) as usize];
+                        if (0..5).contains(&tx) {
+                            row[(ty * 5 + tx) as usize] += wc * v;
+                        } else {
+                            debug_assert!(v == 0.0);
                         }
                     }
                 }
@@ -1920,7 +2052,7 @@ fn templates(order: Order) -> &'static [[f64; NOFF]] {
                 unk[lat.at(x, y)] = 1.0;
             }
         }
-        let coef = fine_square_sum(&fine, lat, &unk, true, None);
+        let coef = fine_square_sum(&fine, lat, &unk, true, None, None);
         let at = lat.at(4, 4);
         let mut out =
             vec![<[f64; NOFF]>::try_from(&coef[NOFF * at..NOFF * at + NOFF]).expect("row")];
@@ -1948,7 +2080,7 @@ fn templates(order: Order) -> &'static [[f64; NOFF]] {
                 coef[NOFF * i..NOFF * i + NOFF].copy_from_slice(&last);
             }
             let f = GridLevel::new(fl, funk.clone(), GridOp::Stencil { coef }, smoothing);
-            let c = galerkin_stencil(&f, cl, &cunk, None);
+            let c = galerkin_stencil(&f, cl, &cunk, None, None);
             let at = cl.at(3, 3);
             out.push(c[NOFF * at..NOFF * at + NOFF].try_into().expect("row"));
         }
@@ -1984,7 +2116,7 @@ impl Coarsest {
         let coef = match &lev.op {
             GridOp::Stencil { coef } => coef,
             _ => {
-                owned = fine_square_sum(lev, lev.lat, &lev.unk, false, None);
+                owned = fine_square_sum(lev, lev.lat, &lev.unk, false, None, None);
                 &owned
             }
         };
@@ -2045,6 +2177,32 @@ impl<T: Real> GridMg<T> {
             _ => Order::Biharmonic,
         };
         let templates = templates(order);
+        // The raster edges the unknowns reach (left, right, top, bottom), and which pixels
+        // of the current fine level are available (for the folds).
+        let fl = fine.lat;
+        let on = |x: usize, y: usize| fine.unk[fl.at(x, y)] != 0.0;
+        let edges = [
+            (0..fl.h).any(|y| on(0, y)),
+            (0..fl.h).any(|y| on(fl.w - 1, y)),
+            (0..fl.w).any(|x| on(x, 0)),
+            (0..fl.w).any(|x| on(x, fl.h - 1)),
+        ];
+        let favail = match &fine.op {
+            GridOp::Laplace { avail, .. } | GridOp::BiLaplace { avail, .. } => Some(avail),
+            // A stencil given as the fine level (tests): everything in the raster.
+            _ => None,
+        };
+        let row = |y: usize| fl.at(0, y)..fl.at(0, y) + fl.w;
+        let foldable = edges.iter().any(|&e| e)
+            || favail.is_some_and(|a| (0..fl.h).any(|y| a[row(y)].contains(&0.0)));
+        let mut avail = vec![false; if foldable { fl.len } else { 0 }];
+        if foldable {
+            for y in 0..fl.h {
+                for i in row(y) {
+                    avail[i] = favail.is_none_or(|a| a[i] != 0.0);
+                }
+            }
+        }
         loop {
             let f = last.as_ref().unwrap_or(fine);
             if f.n <= COARSEST || (f.lat.w == 1 && f.lat.h == 1) {
@@ -2062,11 +2220,30 @@ impl<T: Real> GridMg<T> {
             let template = &templates[(levels.len() - 1).min(templates.len() - 1)];
             let interior =
                 (interior && levels.len() <= templates.len()).then_some((&cdeep[..], template));
-            let coef = if matches!(f.op, GridOp::Stencil { .. }) {
-                galerkin_stencil(f, lat, &unk, interior)
+            // Coarse availability (some child available) and the folds: none at all when
+            // every pixel is available and no unknown reaches the raster's edge.
+            let fold = if foldable {
+                let mut next = vec![false; lat.len];
+                for y in 0..f.lat.h {
+                    for x in 0..f.lat.w {
+                        if avail[f.lat.at(x, y)] {
+                            next[lat.at(x / 2, y / 2)] = true;
+                        }
+                    }
+                }
+                avail = next;
+                Fold::new(lat, &avail, &unk, edges)
             } else {
-                fine_square_sum(f, lat, &unk, true, interior)
+                None
             };
+            let coef = if matches!(f.op, GridOp::Stencil { .. }) {
+                galerkin_stencil(f, lat, &unk, interior, fold.as_ref())
+            } else {
+                fine_square_sum(f, lat, &unk, true, interior, fold.as_ref())
+            };
+            if let Some(fold) = &fold {
+                levels.last_mut().expect("one level").folds = fold.transfer_folds(f, &unk);
+            }
             deep = Some(cdeep);
             let fh = f.lat.h;
             let c = GridLevel::new(lat, unk, GridOp::Stencil { coef }, f.smoothing);
@@ -2285,7 +2462,12 @@ fn grid_system(
                 };
             }
             let sdeg = sm.iter().zip(&deg).map(|(a, d)| a * d).collect();
-            GridOp::BiLaplace { s: sm, sdeg, udeg }
+            GridOp::BiLaplace {
+                s: sm,
+                sdeg,
+                udeg,
+                avail,
+            }
         }
     };
     let lev = GridLevel::new(lat, unk, op, Smoothing::of(order));
@@ -2378,19 +2560,20 @@ mod tests {
         }
     }
 
-    /// Holes that reach the raster's edge (one side, a corner, the full width) are solved
-    /// mirrored across it: a cubic field symmetric about each such edge (half a pixel
-    /// beyond the edge pixel) is biharmonic on the mirrored raster too, so it comes back
-    /// to the error tolerance, in as few iterations as an enclosed hole. Left free, the
-    /// top-edge hole took 300+ iterations.
+    /// Holes along zero-flux edges — the raster's edge (one side, a corner, the full
+    /// width) and a NaN block — converge in about as many iterations as enclosed holes
+    /// (the prolongation folds, [`Fold`]), to the converged solution, and a cubic field
+    /// symmetric about the raster edges it reaches (half a pixel beyond the edge pixel,
+    /// where the zero-flux edge mirrors) comes back to the error tolerance. Without the
+    /// folds: 32 biharmonic iterations on the top edge, 125 biharmonic and 11 harmonic
+    /// beside the NaN block, 500+ on a NaN-side hole 4 times larger.
     #[test]
-    fn biharmonic_holes_on_the_raster_edge_are_solved_mirrored() {
+    fn holes_on_zero_flux_edges_converge_like_enclosed_ones() {
         let (w, h) = (120, 90);
-        // Fields symmetric about x = −½ and y = −½ where the hole reaches that edge;
-        // every polynomial of degree ≤ 3 is biharmonic, on the lattice too.
+        // Every polynomial of degree ≤ 3 is biharmonic, on the lattice too.
         type Field = fn(f64, f64) -> f64;
         type Hole = fn(usize, usize) -> bool;
-        let cases: [(&str, Hole, Field, bool); 3] = [
+        let cases: [(&str, Hole, Field, bool); 4] = [
             (
                 "top edge",
                 |x, y| (20..90).contains(&x) && y < 50,
@@ -2398,13 +2581,13 @@ mod tests {
                     let b = y + 0.5;
                     1e-2 * b * b + 2e-5 * (x - 50.0).powi(3) - 3e-4 * (x - 50.0) * b * b + 1.5
                 },
-                false,
+                true,
             ),
             (
                 "top-left corner",
                 |x, y| x < 70 && y < 50,
                 |x, y| 1e-2 * (y + 0.5).powi(2) + 2e-3 * (x + 0.5).powi(2) + 1.5,
-                false,
+                true,
             ),
             (
                 "full width",
@@ -2412,29 +2595,53 @@ mod tests {
                 |_, y| 1e-4 * (y - 25.0).powi(3) + 1.5,
                 true,
             ),
+            (
+                // Rows 20..40 are NaN (no surface) over the hole's width.
+                "beside a NaN block",
+                |x, y| (10..110).contains(&x) && (40..80).contains(&y),
+                |x, y| (x / 17.0).sin() + 0.5 * (y / 13.0).cos(),
+                false,
+            ),
         ];
-        for (name, hole, f, corner_free) in cases {
+        for (name, hole, f, symmetric) in cases {
             let truth: Vec<f64> = (0..w * h)
                 .map(|p| f((p % w) as f64, (p / w) as f64))
                 .collect();
             let unknown: Vec<bool> = (0..w * h).map(|p| hole(p % w, p / w)).collect();
-            let mut v: Vec<f64> = truth
-                .iter()
-                .zip(&unknown)
-                .map(|(&t, &u)| if u { 0.0 } else { t })
+            let v0: Vec<f64> = (0..w * h)
+                .map(|p| {
+                    let (x, y) = (p % w, p / w);
+                    if unknown[p] {
+                        0.0
+                    } else if !symmetric && (10..110).contains(&x) && (20..40).contains(&y) {
+                        f64::NAN
+                    } else {
+                        truth[p]
+                    }
+                })
                 .collect();
-            let s = fill(w, h, &mut v, &unknown, Order::Biharmonic).unwrap();
-            let err = v
-                .iter()
-                .zip(&truth)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
-            assert_eq!(s.unknowns, unknown.iter().filter(|&&u| u).count(), "{name}");
-            // The full-width band keeps free ends where the mirror images end, far from
-            // the original: slower, but it still converges.
-            let max_iter = if corner_free { 200 } else { 30 };
-            assert!(s.iterations < max_iter, "{name}: {s:?}");
-            assert!(err < 2.0 * ERROR_TOLERANCE, "{name}: max error {err} {s:?}");
+            for (order, max_iter) in [(Order::Biharmonic, 20), (Order::Harmonic, 10)] {
+                let mut v = v0.clone();
+                let s = fill(w, h, &mut v, &unknown, order).unwrap();
+                assert!(s.iterations < max_iter, "{name} {order:?}: {s:?}");
+                let mut exact = v0.clone();
+                fill_with(w, h, &mut exact, &unknown, order, Stop::Residual(1e-12)).unwrap();
+                let dev = |a: &[f64], b: &[f64]| {
+                    (0..w * h)
+                        .filter(|&p| unknown[p])
+                        .map(|p| (a[p] - b[p]).abs())
+                        .fold(0.0, f64::max)
+                };
+                let d = dev(&v, &exact);
+                assert!(
+                    d < 2.0 * ERROR_TOLERANCE,
+                    "{name} {order:?}: {d} from converged"
+                );
+                if symmetric && order == Order::Biharmonic {
+                    let e = dev(&v, &truth);
+                    assert!(e < 2.0 * ERROR_TOLERANCE, "{name}: max error {e} {s:?}");
+                }
+            }
         }
     }
 
