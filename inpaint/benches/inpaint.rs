@@ -346,9 +346,13 @@ fn bench_color(n: usize, mask: &[bool]) {
             let img: Vec<[u8; 3]> = out.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
             let (p, t) = score(&img);
             println!("  {name}: {dt:.2} s, PSNR {p:.2} dB, texture ratio {t:.3}");
+            let speed = if dt >= ours_dt {
+                format!("{:.1}× faster than {name}", dt / ours_dt)
+            } else {
+                format!("{:.1}× slower than {name}", ours_dt / dt)
+            };
             println!(
-                "  => ours is {:.1}× faster than {name}, PSNR {:+.2} dB, texture ratio {ot:.3} vs {t:.3}",
-                dt / ours_dt,
+                "  => ours is {speed}, PSNR {:+.2} dB, texture ratio {ot:.3} vs {t:.3}",
                 op - p
             );
         }
