@@ -18,7 +18,7 @@
 //! out of the stencil (a natural, zero-flux boundary). A connected group of unknowns with
 //! no available known neighbour has no solution and is an error. Next to such pixels the
 //! prolongation moves the weight of coarse parents without an available child onto the
-//! pixel's other parents ([`Fold`]), so the cycle corrects along zero-flux edges too.
+//! pixel's other parents (`Fold`), so the cycle corrects along zero-flux edges too.
 
 use std::fmt;
 
