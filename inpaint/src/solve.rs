@@ -875,14 +875,16 @@ impl GridLevel<f64> {
                 avail: Vec::new(),
             },
             GridOp::Stencil { coef } => {
-                // Plane by plane, zero in the rows of pixels that are not unknown.
-                let mut planes = Vec::with_capacity(NOFF * self.lat.len);
-                for o in 0..NOFF {
-                    planes.extend(
-                        coef.chunks_exact(NOFF)
-                            .zip(&self.unk)
-                            .map(|(row, &u)| if u != 0.0 { U::of(row[o]) } else { U::ZERO }),
-                    );
+                // Plane by plane, zero in the rows of pixels that are not unknown: only the
+                // rows' spans of unknowns are written.
+                let len = self.lat.len;
+                let mut planes = vec![U::ZERO; NOFF * len];
+                for span in &self.rows {
+                    for i in span.clone().filter(|&i| self.unk[i] != 0.0) {
+                        for (o, &c) in coef[NOFF * i..NOFF * i + NOFF].iter().enumerate() {
+                            planes[o * len + i] = U::of(c);
+                        }
+                    }
                 }
                 GridOp::Planes { coef: planes }
             }
