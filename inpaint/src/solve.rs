@@ -8,9 +8,9 @@
 //! operators the Galerkin products `Pᵀ A P` as 25-point stencil grids (exact for any mask,
 //! NaN pixel or crop edge), smoothed by symmetric Gauss-Seidel, with a dense solve on the
 //! coarsest level. It stops when the estimated remaining error of every unknown is below
-//! [`ERROR_TOLERANCE`] (metres for heights). [`fill_harmonic_channels`] (colour) runs the
-//! same harmonic solver on the unknowns' bounding box, one hierarchy for all channels,
-//! to a relative-residual stop. Work per iteration is O(unknowns) and the iteration count grows only slowly with
+//! [`ERROR_TOLERANCE`] (metres for heights). [`fill_harmonic_channels`] (colour) keeps the
+//! compressed-row hierarchy over 2×2 aggregates with a W-cycle and a relative-residual
+//! stop. Work per iteration is O(unknowns) and the iteration count grows only slowly with
 //! the hole size, so a fill costs O(N) in practice. CG runs in f64; [`fill`]'s V-cycle
 //! runs in f32 (its operators set up in f64), everything else is f64.
 //!
@@ -86,9 +86,8 @@ pub fn fill(
 }
 
 /// Harmonic fill of several channels that share the unknowns and the unavailable (NaN)
-/// pixels — the colour channels of an image — to relative residual `tol`: the grid
-/// solver's hierarchy is built once for all of them. The NaN pattern is taken from
-/// `chans[0]`.
+/// pixels — the colour channels of an image — to relative residual `tol`: the multigrid
+/// hierarchy is built once for all of them. The NaN pattern is taken from `chans[0]`.
 pub fn fill_harmonic_channels(
     w: usize,
     h: usize,
@@ -100,44 +99,18 @@ pub fn fill_harmonic_channels(
         return Ok(SolveStats::default());
     };
     assert_eq!(unknown.len(), w * h);
-    // Only the unknowns' bounding box and the one-pixel ring around it take part (the
-    // 5-point stencil reaches no further): PatchMatch passes whole colour windows, up to
-    // ~100× the hole's area, and the grid solver's setup is linear in its lattice.
-    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
-    for (y, row) in unknown.chunks_exact(w).enumerate() {
-        if let (Some(a), Some(b)) = (row.iter().position(|&u| u), row.iter().rposition(|&u| u)) {
-            (x0, x1, y0, y1) = (x0.min(a), x1.max(b), y0.min(y), y1.max(y));
+    let mut index = vec![u32::MAX; w * h];
+    let mut coords = Vec::new();
+    for (p, &u) in unknown.iter().enumerate() {
+        if u {
+            index[p] = coords.len() as u32;
+            coords.push(((p % w) as u32, (p / w) as u32));
         }
     }
-    if x0 > x1 {
+    let n = coords.len();
+    if n == 0 {
         return Ok(SolveStats::default());
     }
-    let (x0, y0, x1, y1) = (
-        x0.saturating_sub(1),
-        y0.saturating_sub(1),
-        (x1 + 2).min(w),
-        (y1 + 2).min(h),
-    );
-    if (x0, y0, x1, y1) != (0, 0, w, h) {
-        let (cw, ch) = (x1 - x0, y1 - y0);
-        let cut = |v: &[f64]| -> Vec<f64> {
-            (y0..y1)
-                .flat_map(|y| v[y * w + x0..y * w + x1].iter().copied())
-                .collect()
-        };
-        let mut sub: Vec<Vec<f64>> = chans.iter().map(|c| cut(c)).collect();
-        let su: Vec<bool> = (y0..y1)
-            .flat_map(|y| unknown[y * w + x0..y * w + x1].iter().copied())
-            .collect();
-        let stats = fill_harmonic_channels(cw, ch, &mut sub, &su, tol)?;
-        for (c, sc) in chans.iter_mut().zip(&sub) {
-            for y in 0..ch {
-                c[(y + y0) * w + x0..(y + y0) * w + x1].copy_from_slice(&sc[y * cw..(y + 1) * cw]);
-            }
-        }
-        return Ok(stats);
-    }
-    let n = unknown.iter().filter(|&&u| u).count();
     let groups = unbounded_groups(w, h, first, unknown);
     if let Some(orphan) = orphans(w, h, unknown, &groups) {
         let rest = without(unknown, &orphan);
@@ -153,47 +126,43 @@ pub fn fill_harmonic_channels(
         return Ok(stats);
     }
     check_boundary(w, &groups)?;
-    // The level and its V-cycle depend only on which pixels are unknown and available,
-    // not on the values: built once, from the first channel's NaN pattern.
-    let (fine, _) = grid_system(w, h, first, unknown, Order::Harmonic, 0.0);
     let avail: Vec<bool> = first.iter().map(|v| v.is_finite()).collect();
-    let mut mg = GridMg::<f32>::build(&fine);
-    let lat = fine.lat;
-    let (mut known, mut b, mut scratch) = (vec![0.0; lat.len], vec![0.0; lat.len], vec![]);
-    scratch.resize(lat.len, 0.0);
-    let mut x = Vec::new();
+    let mut hier: Option<Hierarchy> = None;
     let mut stats = SolveStats::default();
     for values in chans.iter_mut() {
         assert_eq!(values.len(), w * h);
-        let offset = boundary_mean(w, h, values, unknown);
-        for y in 0..h {
-            for xx in 0..w {
-                let p = y * w + xx;
-                let v = values[p];
-                known[lat.at(xx, y)] = if !unknown[p] && avail[p] && v.is_finite() {
-                    v - offset
-                } else {
-                    0.0
-                };
+        let (mut sum, mut cnt) = (0.0, 0usize);
+        for p in 0..w * h {
+            if !unknown[p] && avail[p] && touches_unknown(w, h, unknown, p) {
+                sum += values[p];
+                cnt += 1;
             }
         }
-        fine.apply(&known, &mut b, &mut scratch);
-        for v in &mut b {
-            *v = -*v;
-        }
-        let s = pcg_grid(&fine, &mut mg, &b, &mut x, Stop::Residual(tol))?;
+        let offset = if cnt > 0 { sum / cnt as f64 } else { 0.0 };
+        let known = |p: usize| -> Option<f64> {
+            (!unknown[p] && avail[p]).then(|| {
+                let v = values[p];
+                if v.is_finite() { v - offset } else { 0.0 }
+            })
+        };
+        let (a, b) = harmonic_system(w, h, &index, &coords, &known);
+        let hier = hier.get_or_insert_with(|| Hierarchy::build(a, &coords, w, h));
+        let mut x = vec![0.0; n];
+        let s = pcg(
+            &hier.levels[0].a,
+            &|r, z| hier.cycle(0, r, z),
+            &b,
+            &mut x,
+            tol,
+        )?;
         stats.iterations = stats.iterations.max(s.iterations);
         stats.residual = stats.residual.max(s.residual);
-        for y in 0..h {
-            for xx in 0..w {
-                if unknown[y * w + xx] {
-                    values[y * w + xx] = x[lat.at(xx, y)] + offset;
-                }
-            }
+        for (i, &(cx, cy)) in coords.iter().enumerate() {
+            values[cy as usize * w + cx as usize] = x[i] + offset;
         }
     }
     stats.unknowns = n;
-    stats.levels = mg.levels.len();
+    stats.levels = hier.map_or(0, |h| h.levels.len());
     Ok(stats)
 }
 
@@ -259,6 +228,26 @@ fn out_of_iterations(max_iter: usize, rel: f64) -> Result<SolveStats, SolveError
         iterations: max_iter,
         residual: rel,
     })
+}
+
+fn touches_unknown(w: usize, h: usize, unknown: &[bool], p: usize) -> bool {
+    let (x, y) = (p % w, p / w);
+    (x > 0 && unknown[p - 1])
+        || (x + 1 < w && unknown[p + 1])
+        || (y > 0 && unknown[p - w])
+        || (y + 1 < h && unknown[p + w])
+}
+
+fn neighbours4(w: usize, h: usize, p: usize) -> impl Iterator<Item = usize> {
+    let (x, y) = (p % w, p / w);
+    [
+        (x > 0).then(|| p - 1),
+        (x + 1 < w).then(|| p + 1),
+        (y > 0).then(|| p - w),
+        (y + 1 < h).then(|| p + w),
+    ]
+    .into_iter()
+    .flatten()
 }
 
 /// The unknowns of the [`unbounded_groups`] that touch another unknown diagonally (`None`
@@ -448,8 +437,256 @@ fn boundary_mean(w: usize, h: usize, values: &[f64], unknown: &[bool]) -> f64 {
     if cnt > 0 { sum / cnt as f64 } else { 0.0 }
 }
 
+/// 5-point graph Laplacian on the unknowns; unavailable neighbours drop out (Neumann).
+fn harmonic_system(
+    w: usize,
+    h: usize,
+    index: &[u32],
+    coords: &[(u32, u32)],
+    known: &dyn Fn(usize) -> Option<f64>,
+) -> (Csr, Vec<f64>) {
+    let n = coords.len();
+    let mut ptr = Vec::with_capacity(n + 1);
+    let mut col = Vec::with_capacity(5 * n);
+    let mut val = Vec::with_capacity(5 * n);
+    let mut b = vec![0.0; n];
+    ptr.push(0);
+    for (i, &(cx, cy)) in coords.iter().enumerate() {
+        let p = cy as usize * w + cx as usize;
+        let mut diag = 0.0;
+        let mut row = [(0u32, 0.0f64); 5];
+        let mut nr = 0;
+        for q in neighbours4(w, h, p) {
+            if index[q] != u32::MAX {
+                diag += 1.0;
+                row[nr] = (index[q], -1.0);
+                nr += 1;
+            } else if let Some(v) = known(q) {
+                diag += 1.0;
+                b[i] += v;
+            }
+        }
+        row[nr] = (i as u32, diag);
+        nr += 1;
+        let row = &mut row[..nr];
+        row.sort_unstable_by_key(|e| e.0);
+        for &(c, v) in row.iter() {
+            col.push(c);
+            val.push(v);
+        }
+        ptr.push(col.len());
+    }
+    (Csr::new(n, ptr, col, val), b)
+}
+
+/// Compressed sparse rows of a symmetric matrix, with its inverse diagonal kept aside.
+#[derive(Debug, Clone)]
+struct Csr {
+    n: usize,
+    ptr: Vec<usize>,
+    col: Vec<u32>,
+    val: Vec<f64>,
+    /// 1 / diagonal, 0 where the diagonal is not positive.
+    inv_diag: Vec<f64>,
+}
+
+impl Csr {
+    fn new(n: usize, ptr: Vec<usize>, col: Vec<u32>, val: Vec<f64>) -> Self {
+        let mut diag = vec![0.0; n];
+        for (i, d) in diag.iter_mut().enumerate() {
+            for k in ptr[i]..ptr[i + 1] {
+                if col[k] as usize == i {
+                    *d = val[k];
+                }
+            }
+        }
+        let inv_diag = diag
+            .iter()
+            .map(|&d| if d > 0.0 { 1.0 / d } else { 0.0 })
+            .collect();
+        Csr {
+            n,
+            ptr,
+            col,
+            val,
+            inv_diag,
+        }
+    }
+
+    fn matvec(&self, x: &[f64], y: &mut [f64]) {
+        for (i, yi) in y.iter_mut().enumerate().take(self.n) {
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            *yi = self.col[s..e]
+                .iter()
+                .zip(&self.val[s..e])
+                .map(|(&j, &a)| a * x[j as usize])
+                .sum();
+        }
+    }
+
+    /// One Gauss-Seidel sweep on `A x = b`, forward or backward.
+    fn gauss_seidel(&self, b: &[f64], x: &mut [f64], forward: bool) {
+        let mut step = |i: usize| {
+            let (s, e) = (self.ptr[i], self.ptr[i + 1]);
+            // The residual of row i over the whole row, diagonal included, then the
+            // update that zeroes it (rows with a non-positive diagonal stay).
+            let mut r = b[i];
+            for (&j, &a) in self.col[s..e].iter().zip(&self.val[s..e]) {
+                r -= a * x[j as usize];
+            }
+            x[i] += r * self.inv_diag[i];
+        };
+        if forward {
+            (0..self.n).for_each(&mut step);
+        } else {
+            (0..self.n).rev().for_each(&mut step);
+        }
+    }
+}
+
+struct Level {
+    a: Csr,
+    /// Fine unknown → coarse unknown of the next level (empty on the coarsest).
+    agg: Vec<u32>,
+}
+
+struct Hierarchy {
+    levels: Vec<Level>,
+    /// Cholesky factor (row-major lower triangle) of the coarsest operator.
+    chol: Vec<f64>,
+}
+
 /// Coarsest size solved densely.
 const COARSEST: usize = 96;
+/// Scale of the coarse-grid correction: piecewise-constant aggregation makes the Galerkin
+/// operator about twice too stiff, so the correction is stretched (Braess, Notay).
+const OVERCORRECT: f64 = 1.8;
+
+impl Hierarchy {
+    fn build(a: Csr, coords: &[(u32, u32)], w: usize, h: usize) -> Self {
+        let mut levels = Vec::new();
+        let mut a = a;
+        let mut coords = coords.to_vec();
+        let (mut w, mut h) = (w, h);
+        while a.n > COARSEST && (w > 1 || h > 1) {
+            let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+            let mut cmap = vec![u32::MAX; cw * ch];
+            let mut ccoords = Vec::new();
+            let mut agg = Vec::with_capacity(a.n);
+            for &(x, y) in &coords {
+                let (cx, cy) = (x / 2, y / 2);
+                let c = &mut cmap[cy as usize * cw + cx as usize];
+                if *c == u32::MAX {
+                    *c = ccoords.len() as u32;
+                    ccoords.push((cx, cy));
+                }
+                agg.push(*c);
+            }
+            let coarse = galerkin(&a, &agg, ccoords.len());
+            levels.push(Level { a, agg });
+            a = coarse;
+            coords = ccoords;
+            w = cw;
+            h = ch;
+        }
+        let chol = cholesky(&a);
+        levels.push(Level { a, agg: vec![] });
+        Hierarchy { levels, chol }
+    }
+
+    /// z = B r, one W-cycle from level `l` (symmetric, so usable as a CG preconditioner).
+    fn cycle(&self, l: usize, r: &[f64], z: &mut [f64]) {
+        let lev = &self.levels[l];
+        if l + 1 == self.levels.len() {
+            cholesky_solve(&self.chol, lev.a.n, r, z);
+            return;
+        }
+        z.iter_mut().for_each(|v| *v = 0.0);
+        lev.a.gauss_seidel(r, z, true);
+        let coarse = &self.levels[l + 1].a;
+        let nc = coarse.n;
+        let mut res = vec![0.0; lev.a.n];
+        lev.a.matvec(z, &mut res);
+        let mut rc = vec![0.0; nc];
+        for i in 0..lev.a.n {
+            rc[lev.agg[i] as usize] += r[i] - res[i];
+        }
+        let mut zc = vec![0.0; nc];
+        self.cycle(l + 1, &rc, &mut zc);
+        // W-cycle: a second coarse iteration on the coarse residual (not on the fine one,
+        // which would cost another fine-level product).
+        if l + 2 < self.levels.len() {
+            let mut t = vec![0.0; nc];
+            coarse.matvec(&zc, &mut t);
+            for (ti, ri) in t.iter_mut().zip(&rc) {
+                *ti = ri - *ti;
+            }
+            let mut dz = vec![0.0; nc];
+            self.cycle(l + 1, &t, &mut dz);
+            for (a, b) in zc.iter_mut().zip(&dz) {
+                *a += b;
+            }
+        }
+        for i in 0..lev.a.n {
+            z[i] += OVERCORRECT * zc[lev.agg[i] as usize];
+        }
+        lev.a.gauss_seidel(r, z, false);
+    }
+}
+
+/// `Pᵀ A P` for piecewise-constant aggregation `agg`.
+fn galerkin(a: &Csr, agg: &[u32], nc: usize) -> Csr {
+    // Fine rows grouped by aggregate (counting sort).
+    let mut start = vec![0usize; nc + 1];
+    for &c in agg {
+        start[c as usize + 1] += 1;
+    }
+    for i in 0..nc {
+        start[i + 1] += start[i];
+    }
+    let mut members = vec![0u32; a.n];
+    let mut fill = start.clone();
+    for (i, &c) in agg.iter().enumerate() {
+        members[fill[c as usize]] = i as u32;
+        fill[c as usize] += 1;
+    }
+    let mut marker = vec![usize::MAX; nc];
+    let mut ptr = Vec::with_capacity(nc + 1);
+    let mut col: Vec<u32> = Vec::with_capacity(a.col.len() / 2);
+    let mut val: Vec<f64> = Vec::with_capacity(a.col.len() / 2);
+    ptr.push(0);
+    for c in 0..nc {
+        let row_start = col.len();
+        for &i in &members[start[c]..start[c + 1]] {
+            let i = i as usize;
+            for k in a.ptr[i]..a.ptr[i + 1] {
+                let cj = agg[a.col[k] as usize];
+                let m = marker[cj as usize];
+                if m != usize::MAX && m >= row_start {
+                    val[m] += a.val[k];
+                } else {
+                    marker[cj as usize] = col.len();
+                    col.push(cj);
+                    val.push(a.val[k]);
+                }
+            }
+        }
+        ptr.push(col.len());
+    }
+    Csr::new(nc, ptr, col, val)
+}
+
+fn cholesky(a: &Csr) -> Vec<f64> {
+    let n = a.n;
+    let mut m = vec![0.0; n * n];
+    for i in 0..n {
+        for k in a.ptr[i]..a.ptr[i + 1] {
+            m[i * n + a.col[k] as usize] = a.val[k];
+        }
+    }
+    cholesky_dense(m, n)
+}
+
 /// Lower Cholesky factor (row-major, in place) of the dense symmetric `m` (n × n).
 fn cholesky_dense(mut m: Vec<f64>, n: usize) -> Vec<f64> {
     for j in 0..n {
@@ -486,6 +723,62 @@ fn cholesky_solve(l: &[f64], n: usize, b: &[f64], x: &mut [f64]) {
         }
         x[i] = s / l[i * n + i];
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Preconditioned conjugate gradients from `x` (zero) to relative residual `tol`.
+fn pcg(
+    a: &Csr,
+    precond: &dyn Fn(&[f64], &mut [f64]),
+    b: &[f64],
+    x: &mut [f64],
+    tol: f64,
+) -> Result<SolveStats, SolveError> {
+    let n = a.n;
+    let bnorm = dot(b, b).sqrt();
+    if bnorm == 0.0 {
+        x.iter_mut().for_each(|v| *v = 0.0);
+        return Ok(SolveStats::default());
+    }
+    let mut r = b.to_vec();
+    let mut z = vec![0.0; n];
+    precond(&r, &mut z);
+    let mut p = z.clone();
+    let mut ap = vec![0.0; n];
+    let mut rz = dot(&r, &z);
+    let max_iter = 500;
+    for it in 1..=max_iter {
+        a.matvec(&p, &mut ap);
+        let pap = dot(&p, &ap);
+        if pap <= 0.0 {
+            break;
+        }
+        let alpha = rz / pap;
+        for i in 0..n {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * ap[i];
+        }
+        let rel = dot(&r, &r).sqrt() / bnorm;
+        if rel < tol {
+            return Ok(SolveStats {
+                iterations: it,
+                residual: rel,
+                ..Default::default()
+            });
+        }
+        precond(&r, &mut z);
+        let rz_new = dot(&r, &z);
+        let beta = rz_new / rz;
+        rz = rz_new;
+        for i in 0..n {
+            p[i] = z[i] + beta * p[i];
+        }
+    }
+    let rel = dot(&r, &r).sqrt() / bnorm;
+    out_of_iterations(max_iter, rel)
 }
 
 // ---------------------------------------------------------------------------------------
@@ -562,6 +855,7 @@ enum Stop {
     /// below [`TOLERANCE`], whichever comes first.
     Error(f64),
     /// Relative residual ‖b − Ax‖ / ‖b‖ below this.
+    #[cfg(test)]
     Residual(f64),
 }
 
@@ -2044,6 +2338,7 @@ fn pcg_grid<T: Real>(
     }
     let (err_tol, res_tol) = match stop {
         Stop::Error(e) => (e, TOLERANCE),
+        #[cfg(test)]
         Stop::Residual(t) => (0.0, t),
     };
     let len = lat.len;
