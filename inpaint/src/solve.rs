@@ -1437,8 +1437,9 @@ fn parents(x: isize) -> [(isize, f64); 2] {
 /// of every parent that is not unknown. That is right at a known (Dirichlet) boundary,
 /// where the correction is zero, but not at a zero-flux edge: there it cannot represent a
 /// correction that is smooth along the edge, and the cycle stalled (a biharmonic hole
-/// beside a NaN block: 125, 337 and 500+ CG iterations as the hole doubled; 11-23 for
-/// harmonic; 8-10 and 3-4 for the same holes 3 pixels off the block). So the weight of a
+/// beside a NaN block: 125, 330 and 500+ CG iterations as the hole doubled, 11-26 for
+/// harmonic; 8-11 and 3-4 for the same holes 3 pixels off the block; `examples/
+/// edge_holes.rs`). So the weight of a
 /// *free* parent — no child available — goes to a parent of the same fine pixel that is
 /// not free: the correction is extended to the edge as the zero-flux condition extends
 /// the solution. Targets stay among the pixel's own parents, so Pᵀ A P keeps its 5 × 5
