@@ -197,7 +197,7 @@ fn fill_with(
     let (fine, b) = grid_system(w, h, values, unknown, order, offset);
     let lat = fine.lat;
     let mut x = Vec::new();
-    let mut mg = GridMg::<f32>::build(&fine);
+    let mut mg = GridMg::build(&fine);
     let stats = pcg_grid(&fine, &mut mg, &b, &mut x, stop)?;
     let levels = mg.levels.len();
     for y in 0..h {
@@ -1081,7 +1081,7 @@ const ABOVE: [usize; 10] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9];
 
 impl GridLevel<f64> {
     /// A level in f64 with its diagonal and spectral bound; no work arrays (see
-    /// [`GridLevel::to_real`]).
+    /// [`GridLevel::to_f32`]).
     fn new(lat: Lattice, unk: Vec<f64>, op: GridOp<f64>, smoothing: Smoothing) -> Self {
         let n = unk.iter().filter(|&&u| u != 0.0).count();
         let len = lat.len;
@@ -1156,7 +1156,7 @@ impl GridLevel<f64> {
     }
 
     /// The same level in f32, with its work arrays (the setup-only `avail` dropped).
-    fn to_real<U: Real>(&self) -> GridLevel<U> {
+    fn to_f32(&self) -> GridLevel<f32> {
         let op = match &self.op {
             GridOp::Laplace { udeg, .. } => GridOp::Laplace {
                 udeg: to(udeg),
@@ -1172,11 +1172,11 @@ impl GridLevel<f64> {
                 // Plane by plane, zero in the rows of pixels that are not unknown: only the
                 // rows' spans of unknowns are written.
                 let len = self.lat.len;
-                let mut planes = vec![U::ZERO; NOFF * len];
+                let mut planes = vec![0.0f32; NOFF * len];
                 for span in &self.rows {
                     for i in span.clone().filter(|&i| self.unk[i] != 0.0) {
                         for (o, &c) in coef[NOFF * i..NOFF * i + NOFF].iter().enumerate() {
-                            planes[o * len + i] = U::of(c);
+                            planes[o * len + i] = c as f32;
                         }
                     }
                 }
@@ -1188,7 +1188,7 @@ impl GridLevel<f64> {
         // The work arrays each kind of level uses (Chebyshev: res, dir, tmp, scratch;
         // Gauss-Seidel: res, tmp and the coarse right-hand side and solution).
         let stencil = matches!(op, GridOp::Planes { .. });
-        let work = |used: bool| if used { vec![U::ZERO; len] } else { Vec::new() };
+        let work = |used: bool| if used { vec![0.0; len] } else { Vec::new() };
         GridLevel {
             smoothing: self.smoothing,
             lat: self.lat,
@@ -1432,6 +1432,20 @@ fn parents(x: isize) -> [(isize, f64); 2] {
     [(p, 0.75), (nb, 0.25)]
 }
 
+/// The four bilinear parents of fine (x, y) as (coarse x, coarse y, weight), in the order
+/// (own, x-neighbour, y-neighbour, diagonal) the transfers and Galerkin products add them.
+#[inline(always)]
+fn parents_2d(x: isize, y: isize) -> [(isize, isize, f64); 4] {
+    let [(px, wx0), (nx, wx1)] = parents(x);
+    let [(py, wy0), (ny, wy1)] = parents(y);
+    [
+        (px, py, wx0 * wy0),
+        (nx, py, wx1 * wy0),
+        (px, ny, wx0 * wy1),
+        (nx, ny, wx1 * wy1),
+    ]
+}
+
 /// The prolongation onto one coarse lattice near pixels that are not available (NaN, off
 /// the raster). The bilinear prolongation, masked to the coarse unknowns, drops the weight
 /// of every parent that is not unknown. That is right at a known (Dirichlet) boundary,
@@ -1497,14 +1511,8 @@ impl Fold {
     /// parent: the bilinear weights, computed as the separable transfers do.
     #[inline]
     fn parents(&self, x: isize, y: isize) -> [(isize, isize, f64); 4] {
-        let [(px, wx0), (nx, wx1)] = parents(x);
-        let [(py, wy0), (ny, wy1)] = parents(y);
-        let mut out = [
-            (px, py, wx0 * wy0),
-            (nx, py, wx1 * wy0),
-            (px, ny, wx0 * wy1),
-            (nx, ny, wx1 * wy1),
-        ];
+        let mut out = parents_2d(x, y);
+        let [(px, py, _), (nx, _, _), (_, ny, _), _] = out;
         if self.is_free(nx, py) {
             (out[1].0, out[1].1) = (px, py);
         }
@@ -1545,12 +1553,10 @@ impl Fold {
                 if !self.touches(x, y) {
                     continue;
                 }
-                let [(px, _), (nx, _)] = parents(x);
-                let [(py, _), (ny, _)] = parents(y);
-                let plain = [(px, py), (nx, py), (px, ny), (nx, ny)];
+                let plain = parents_2d(x, y);
                 for (k, (cx, cy, w)) in self.parents(x, y).into_iter().enumerate() {
                     let t = self.clat.at_i(cx, cy);
-                    if (cx, cy) != plain[k] && cunk[t] != 0.0 {
+                    if (cx, cy) != (plain[k].0, plain[k].1) && cunk[t] != 0.0 {
                         out.push((i as u32, t as u32, T::of(w)));
                     }
                 }
@@ -1942,16 +1948,7 @@ fn galerkin_stencil(
             }
             let own = match fold.filter(|fd| fd.touches(xi, yi)) {
                 Some(fd) => fd.parents(xi, yi),
-                None => {
-                    let [(x0, wx0), (x1, wx1)] = parents(xi);
-                    let [(y0, wy0), (y1, wy1)] = parents(yi);
-                    [
-                        (x0, y0, wx0 * wy0),
-                        (x1, y0, wx1 * wy0),
-                        (x0, y1, wx0 * wy1),
-                        (x1, y1, wx1 * wy1),
-                    ]
-                }
+                None => parents_2d(xi, yi),
             };
             for (cx, cy, wc) in own {
                 let ci = lat.at_i(cx, cy);
@@ -2157,12 +2154,12 @@ impl Coarsest {
 }
 
 /// The V-cycle preconditioner (f32), built from the fine level in f64.
-struct GridMg<T> {
-    levels: Vec<GridLevel<T>>,
+struct GridMg {
+    levels: Vec<GridLevel<f32>>,
     coarsest: Coarsest,
 }
 
-impl<T: Real> GridMg<T> {
+impl GridMg {
     fn build(fine: &GridLevel<f64>) -> Self {
         Self::build_with(fine, true)
     }
@@ -2170,7 +2167,7 @@ impl<T: Real> GridMg<T> {
     /// `interior`: rows deep inside the hole from the precomputed templates (the same
     /// values; false only to test that).
     fn build_with(fine: &GridLevel<f64>, interior: bool) -> Self {
-        let mut levels = vec![fine.to_real()];
+        let mut levels = vec![fine.to_f32()];
         // The last level in f64, for the next Galerkin product and the dense solve, and its
         // interior rows.
         let mut last: Option<GridLevel<f64>> = None;
@@ -2250,8 +2247,8 @@ impl<T: Real> GridMg<T> {
             deep = Some(cdeep);
             let fh = f.lat.h;
             let c = GridLevel::new(lat, unk, GridOp::Stencil { coef }, f.smoothing);
-            levels.last_mut().expect("one level").transfer = vec![T::ZERO; fh * lat.stride];
-            levels.push(c.to_real());
+            levels.last_mut().expect("one level").transfer = vec![0.0; fh * lat.stride];
+            levels.push(c.to_f32());
             last = Some(c);
         }
         let coarsest = Coarsest::new(last.as_ref().unwrap_or(fine));
@@ -2259,13 +2256,13 @@ impl<T: Real> GridMg<T> {
     }
 
     /// z = B r, one V-cycle (symmetric: the same Chebyshev polynomial before and after).
-    fn cycle(levels: &mut [GridLevel<T>], coarsest: &Coarsest, r: &[T], z: &mut [T]) {
+    fn cycle(levels: &mut [GridLevel<f32>], coarsest: &Coarsest, r: &[f32], z: &mut [f32]) {
         let (lev, rest) = levels.split_first_mut().expect("one level");
         if rest.is_empty() {
             coarsest.solve(r, z);
             return;
         }
-        z.fill(T::ZERO);
+        z.fill(0.0);
         lev.smooth(r, z, true, true);
         let c = &mut rest[0];
         let mut rc = std::mem::take(&mut c.rhs);
@@ -2316,9 +2313,9 @@ fn dot8(a: &[f64], b: &[f64]) -> f64 {
 
 /// Preconditioned conjugate gradients on `fine` (f64), preconditioned by `mg`, from x = 0
 /// (`x` is resized to the lattice).
-fn pcg_grid<T: Real>(
+fn pcg_grid(
     fine: &GridLevel<f64>,
-    mg: &mut GridMg<T>,
+    mg: &mut GridMg,
     b: &[f64],
     x: &mut Vec<f64>,
     stop: Stop,
@@ -2347,18 +2344,18 @@ fn pcg_grid<T: Real>(
     let mut z = vec![0.0; len];
     let mut ap = vec![0.0; len];
     let mut scratch = vec![0.0; len];
-    let (mut r32, mut z32) = (vec![T::ZERO; len], vec![T::ZERO; len]);
+    let (mut r32, mut z32) = (vec![0.0f32; len], vec![0.0f32; len]);
     let (levels, coarsest) = (&mut mg.levels, &mg.coarsest);
     let mut precond = |r: &[f64], z: &mut [f64]| {
         for s in rows {
             for (a, &b) in r32[s.clone()].iter_mut().zip(&r[s.clone()]) {
-                *a = T::of(b);
+                *a = b as f32;
             }
         }
         GridMg::cycle(levels, coarsest, &r32, &mut z32);
         for s in rows {
             for (a, &b) in z[s.clone()].iter_mut().zip(&z32[s.clone()]) {
-                *a = b.f64();
+                *a = b as f64;
             }
         }
     };
@@ -2730,10 +2727,7 @@ mod tests {
             .collect();
         for order in [Order::Harmonic, Order::Biharmonic] {
             let (fine, _) = grid_system(w, h, &v, &unknown, order, 0.0);
-            let (a, b) = (
-                GridMg::<f32>::build(&fine),
-                GridMg::<f32>::build_with(&fine, false),
-            );
+            let (a, b) = (GridMg::build(&fine), GridMg::build_with(&fine, false));
             assert!(a.levels.len() >= 4, "{order:?}: {} levels", a.levels.len());
             let deep = interior_rows(&fine, None, a.levels[1].lat);
             let n = deep.iter().filter(|&&d| d).count();
