@@ -18,6 +18,7 @@ pub mod onnx;
 pub mod progress;
 pub mod raster;
 pub mod store;
+pub mod testkit;
 pub mod tiles;
 
 pub use error::{Error, Result};
