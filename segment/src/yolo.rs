@@ -12,10 +12,11 @@
 //! bilinearly upsampled to input pixels (pixel centres), thresholded at 0.5 and cropped
 //! to the box; box and mask are mapped back through the letterbox into patch pixels.
 //! Candidates of all windows then go through one class-aware greedy NMS (IoU ≥ `iou`
-//! suppresses), so duplicates from overlapping windows collapse; a candidate cut by an
-//! interior window edge whose box lies at least half inside a kept box of its class is
-//! merged into it (mask union) instead of being dropped, so objects larger than the
-//! window overlap come out whole.
+//! suppresses), so duplicates from overlapping windows collapse. Only then (SAHI's order:
+//! suppress by score first, then merge) is a surviving candidate cut by an interior
+//! window edge, whose box lies at least half inside a higher-scored survivor of its
+//! class, merged into it (mask union), so objects larger than the window overlap come out
+//! whole.
 
 use crate::backend::{Backend, Detection, PatchInput};
 use crate::region::Region;
@@ -316,21 +317,36 @@ fn box_inter(a: &[f64; 4], b: &[f64; 4]) -> f64 {
     w * h
 }
 
-/// Class-aware greedy NMS over the candidates of all windows (see the module docs).
+/// Class-aware greedy NMS over the candidates of all windows, then the merge of
+/// window-cut pieces (see the module docs). Suppression comes first and looks only at the
+/// boxes as detected, as SAHI orders it: a piece merged first would grow its kept box and
+/// shrink that box's IoU with later duplicates below the threshold, and a candidate that a
+/// later kept box suppresses would already have been merged into an earlier one.
 pub fn nms(mut cands: Vec<Candidate>, iou: f32) -> Vec<Candidate> {
     cands.sort_by(|a, b| b.score.total_cmp(&a.score).then(a.order.cmp(&b.order)));
+    let mut survivors: Vec<Candidate> = vec![];
+    for c in cands {
+        let suppressed = survivors.iter().any(|k| {
+            let inter = box_inter(&k.bbox, &c.bbox);
+            k.class == c.class
+                && inter > 0.0
+                && inter / (box_area(&k.bbox) + box_area(&c.bbox) - inter) >= iou as f64
+        });
+        if !suppressed {
+            survivors.push(c);
+        }
+    }
+    // Survivors in score order: a piece cut by a window edge (or a whole box with a cut
+    // piece) joins the first higher-scored survivor of its class that covers at least half
+    // of the smaller of the two.
     let mut kept: Vec<Candidate> = vec![];
-    'next: for c in cands {
+    'next: for c in survivors {
         for k in kept.iter_mut().filter(|k| k.class == c.class) {
             let inter = box_inter(&k.bbox, &c.bbox);
-            if inter <= 0.0 {
-                continue;
-            }
-            let (ak, ac) = (box_area(&k.bbox), box_area(&c.bbox));
-            if inter / (ak + ac - inter) >= iou as f64 {
-                continue 'next;
-            }
-            if (c.truncated || k.truncated) && inter >= 0.5 * ak.min(ac) {
+            if inter > 0.0
+                && (c.truncated || k.truncated)
+                && inter >= 0.5 * box_area(&k.bbox).min(box_area(&c.bbox))
+            {
                 k.mask = k.mask.union(&c.mask).trimmed();
                 k.bbox = [
                     k.bbox[0].min(c.bbox[0]),
@@ -660,5 +676,47 @@ mod tests {
         assert_eq!(window_starts(128, 64, 0.5), vec![0, 32, 64]);
         assert_eq!(window_starts(48, 64, 0.5), vec![0]);
         assert_eq!(window_starts(2048, 640, 0.25), vec![0, 480, 960, 1408]);
+    }
+
+    /// The case from a real YOLO11n-seg export on a 1024² marina image (issue 18): a
+    /// window-cut candidate (0.58) half-covers a small kept box (0.81) and overlaps a later
+    /// kept box (0.74) at IoU 0.85. Merging before suppressing grew the 0.81 box eightfold
+    /// with the 0.58 piece, after which a 0.53 duplicate of the 0.81 box no longer overlapped
+    /// it enough to be suppressed. Suppressing first (SAHI's order) drops both and leaves
+    /// the 0.81 box as detected.
+    #[test]
+    fn nms_suppresses_before_it_merges() {
+        let a = [0, 0, 50, 50];
+        let b = [40, 0, 200, 100];
+        let c = [12, 0, 200, 100];
+        let iou = |p: [i32; 4], q: [i32; 4]| {
+            let (p, q) = (p.map(f64::from), q.map(f64::from));
+            let i = box_inter(&p, &q);
+            i / (box_area(&p) + box_area(&q) - i)
+        };
+        assert!((iou(c, b) - 0.85).abs() < 0.005, "{}", iou(c, b));
+        assert!(iou(a, b) < 0.5 && iou(a, c) < 0.5);
+        let kept = nms(
+            vec![
+                cand(0, 0.81, a, false, 0),
+                cand(0, 0.74, b, false, 1),
+                // Cut by a window edge; at least half of the 0.81 box's area lies in it.
+                cand(0, 0.58, c, true, 2),
+                // A duplicate of the 0.81 box from another window.
+                cand(0, 0.53, [2, 0, 50, 50], false, 3),
+            ],
+            0.5,
+        );
+        let got: Vec<(f32, [f64; 4], usize)> = kept
+            .iter()
+            .map(|k| (k.score, k.bbox, k.mask.area()))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                (0.81, a.map(f64::from), 50 * 50),
+                (0.74, b.map(f64::from), 160 * 100),
+            ]
+        );
     }
 }
