@@ -35,3 +35,18 @@ pub fn skip(test: &str, why: &str) {
         }
     }
 }
+
+/// The running test's name (libtest runs each test on a thread named after it), for
+/// helpers shared by many tests that skip on their behalf.
+pub fn current_test() -> String {
+    std::thread::current()
+        .name()
+        .unwrap_or("unnamed test")
+        .to_string()
+}
+
+/// [`skip`] on behalf of the running test ([`current_test`]).
+#[track_caller]
+pub fn skip_current(why: &str) {
+    skip(&current_test(), why);
+}

@@ -114,7 +114,7 @@ fn write_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, patch: u32) ->
 #[test]
 fn autzen_parked_cars_are_found() {
     let Some(data) = data_dir() else {
-        eprintln!("skipping: ../shared/data/autzen-lot-north not found");
+        deocclude::testkit::skip_current("../shared/data/autzen-lot-north not found");
         return;
     };
     let (w, h, dsm) = read_tiff(&data.join("dsm.tif"));
