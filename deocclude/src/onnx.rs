@@ -505,8 +505,8 @@ mod tests {
 mod model_tests {
     use super::*;
 
-    /// Builds a one-node model with Python's `onnx`; `None` (test skipped) when Python or
-    /// the package is missing.
+    /// Builds a one-node model with Python's `onnx`; `None` (the test skipped) when Python
+    /// or the package is missing.
     fn identity_model(dir: &Path) -> Option<PathBuf> {
         let out = dir.join("id.onnx");
         let script = r#"
@@ -521,26 +521,27 @@ helper.set_model_props(m, {'names': "{0: 'car', 1: 'ship'}", 'task': 'test'})
 onnx.save(m, sys.argv[1])
 "#;
         let py = std::env::var("DEOCCLUDE_PYTHON").unwrap_or_else(|_| "python3".into());
-        let ok = std::process::Command::new(py)
+        let ok = std::process::Command::new(&py)
             .args(["-c", script])
             .arg(&out)
             .output()
             .is_ok_and(|o| o.status.success());
+        if !ok {
+            crate::testkit::skip_current(&format!(
+                "{py} cannot build a model with Python `onnx` (make setup installs it into .venv)"
+            ));
+        }
         ok.then_some(out)
     }
 
     #[test]
     fn runs_a_model_and_reads_its_metadata() {
-        if !available() {
-            eprintln!(
-                "skipping: ONNX Runtime not available ({:?})",
-                find_runtime().err()
-            );
+        if let Err(e) = environment() {
+            crate::testkit::skip_current(&format!("ONNX Runtime not available: {e}"));
             return;
         }
         let dir = tempfile::tempdir().unwrap();
         let Some(path) = identity_model(dir.path()) else {
-            eprintln!("skipping: Python `onnx` not available");
             return;
         };
         let mut m = Model::open(&path, SessionOptions { intra_threads: 1 }).unwrap();

@@ -30,7 +30,11 @@ pub fn skip(test: &str, why: &str) {
     if let Some(path) = std::env::var_os(SKIP_LOG) {
         let line = format!("{test}: {why}\n");
         // A lost line only shortens the summary; the test itself still reports the skip.
-        if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(path) {
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+        {
             let _ = f.write_all(line.as_bytes());
         }
     }

@@ -420,11 +420,10 @@ fn probe_windows(
     let model = build_model(PROBE_MODEL, dir, name, spec)?;
     // Nothing is dropped: every score passes, no two candidates suppress each other
     // (IoU never reaches 1.5), and central boxes are never cut by a window edge.
-    let b = segment::yolo::OnnxBackend::open(&model, None, -1.0, 1.5, Some(window), 0.5, 1)
-        .unwrap();
+    let b =
+        segment::yolo::OnnxBackend::open(&model, None, -1.0, 1.5, Some(window), 0.5, 1).unwrap();
     assert_eq!(b.size, 64);
-    let mut per_window: std::collections::BTreeMap<usize, Vec<(usize, f32)>> =
-        Default::default();
+    let mut per_window: std::collections::BTreeMap<usize, Vec<(usize, f32)>> = Default::default();
     for c in b.candidates(img).unwrap() {
         per_window
             .entry(c.order.0)
@@ -487,9 +486,24 @@ fn the_model_input_is_placed_letterboxed_resized_rgb_and_scaled() {
     let probes = |x0: usize, y0: usize| -> Vec<Probe> {
         let mut v = vec![];
         for (x, y) in [(0, 0), (63, 0), (0, 63), (63, 63), (17, 41)] {
-            v.push(Probe { channel: 0, x, y, want: px((x0 + x) as f32) });
-            v.push(Probe { channel: 1, x, y, want: px((y0 + y) as f32) });
-            v.push(Probe { channel: 2, x, y, want: px(7.0) });
+            v.push(Probe {
+                channel: 0,
+                x,
+                y,
+                want: px((x0 + x) as f32),
+            });
+            v.push(Probe {
+                channel: 1,
+                x,
+                y,
+                want: px((y0 + y) as f32),
+            });
+            v.push(Probe {
+                channel: 2,
+                x,
+                y,
+                want: px(7.0),
+            });
         }
         v
     };
@@ -509,13 +523,33 @@ fn the_model_input_is_placed_letterboxed_resized_rgb_and_scaled() {
     let mut lb = vec![];
     for c in 0..3 {
         for (x, y) in [(0, 0), (7, 30), (56, 30), (30, 63), (63, 63)] {
-            lb.push(Probe { channel: c, x, y, want: pad });
+            lb.push(Probe {
+                channel: c,
+                x,
+                y,
+                want: pad,
+            });
         }
     }
     for (x, y) in [(8, 8), (55, 55), (20, 50)] {
-        lb.push(Probe { channel: 0, x, y, want: px((x - 8) as f32) });
-        lb.push(Probe { channel: 1, x, y, want: px((y - 8) as f32) });
-        lb.push(Probe { channel: 2, x, y, want: px(7.0) });
+        lb.push(Probe {
+            channel: 0,
+            x,
+            y,
+            want: px((x - 8) as f32),
+        });
+        lb.push(Probe {
+            channel: 1,
+            x,
+            y,
+            want: px((y - 8) as f32),
+        });
+        lb.push(Probe {
+            channel: 2,
+            x,
+            y,
+            want: px(7.0),
+        });
     }
     let got = probe_windows(dir.path(), "pad.onnx", &coords(48), 64, &lb).unwrap();
     assert_eq!(got.len(), 1);
@@ -524,8 +558,18 @@ fn the_model_input_is_placed_letterboxed_resized_rgb_and_scaled() {
     // Downscaled: one 128-px window, gain 0.5: input pixel i samples patch 2i + 0.5.
     let mut down = vec![];
     for (x, y) in [(0, 0), (10, 20), (63, 31), (63, 63)] {
-        down.push(Probe { channel: 0, x, y, want: px(2.0 * x as f32 + 0.5) });
-        down.push(Probe { channel: 1, x, y, want: px(2.0 * y as f32 + 0.5) });
+        down.push(Probe {
+            channel: 0,
+            x,
+            y,
+            want: px(2.0 * x as f32 + 0.5),
+        });
+        down.push(Probe {
+            channel: 1,
+            x,
+            y,
+            want: px(2.0 * y as f32 + 0.5),
+        });
     }
     let got = probe_windows(dir.path(), "down.onnx", &coords(128), 128, &down).unwrap();
     assert_eq!(got.len(), 1);
@@ -536,8 +580,18 @@ fn the_model_input_is_placed_letterboxed_resized_rgb_and_scaled() {
     let src = |i: usize| (i as f32 / 2.0 - 0.25).clamp(0.0, 31.0);
     let mut up = vec![];
     for (x, y) in [(0, 0), (11, 5), (62, 63), (40, 1)] {
-        up.push(Probe { channel: 0, x, y, want: px(src(x)) });
-        up.push(Probe { channel: 1, x, y, want: px(src(y)) });
+        up.push(Probe {
+            channel: 0,
+            x,
+            y,
+            want: px(src(x)),
+        });
+        up.push(Probe {
+            channel: 1,
+            x,
+            y,
+            want: px(src(y)),
+        });
     }
     let got = probe_windows(dir.path(), "up.onnx", &coords(32), 32, &up).unwrap();
     assert_eq!(got.len(), 1);
