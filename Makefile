@@ -88,7 +88,7 @@ export DEOCCLUDE_PYTHON ?= $(VENV)/bin/python
 export GLTF_VALIDATOR_DIR ?= $(CURDIR)/tools
 REPORT ?= $(BIN)/report
 
-.PHONY: help build all demo demo-autzen view test setup ort venv node bench \
+.PHONY: help build all demo demo-autzen view test test-skips setup ort venv node bench \
         bench-deps bench-pipeline lint fmt clean-demo
 
 help:
@@ -225,10 +225,27 @@ tools/node_modules/.package-lock.json: tools/package.json tools/package-lock.jso
 	npm ci --prefix tools --no-audit --no-fund
 	touch $@
 
+# Every test that cannot run (a tool or ../shared/data missing) appends a line to
+# $(SKIP_LOG) (deocclude::testkit::skip); the summary at the end lists them, so a skip is
+# never counted as a pass in silence. DEOCCLUDE_REQUIRE_ALL=1 (as .ci/run sets) makes each
+# skip a failure instead.
+SKIP_LOG ?= $(CURDIR)/target/test-skips.txt
+SKIP_SUMMARY = if [ -s $(SKIP_LOG) ]; then \
+	    n=$$(sed 's/: .*//' $(SKIP_LOG) | sort -u | wc -l); \
+	    echo "make test: $$n tests skipped:"; sort -u $(SKIP_LOG) | sed 's/^/  /'; \
+	else echo "make test: no test skipped"; fi
 test: setup
 	$(CARGO) build --workspace --bins
-	$(CARGO) test --workspace
-	$(DEOCCLUDE_PYTHON) examples/selfcheck.py
+	@mkdir -p $(dir $(SKIP_LOG)) && : > $(SKIP_LOG)
+	@status=0; \
+	DEOCCLUDE_SKIP_LOG=$(SKIP_LOG) $(CARGO) test --workspace || status=$$?; \
+	if [ $$status = 0 ]; then $(DEOCCLUDE_PYTHON) examples/selfcheck.py || status=$$?; fi; \
+	$(SKIP_SUMMARY); \
+	exit $$status
+
+# What the last `make test` skipped, and why (one line per test).
+test-skips:
+	@$(SKIP_SUMMARY)
 
 lint:
 	$(CARGO) fmt --all --check
