@@ -20,7 +20,7 @@ const GLB: &str = concat!(
 fn autzen_heights_at_vertices_are_exact() {
     let path = Path::new(GLB);
     if !path.is_file() {
-        eprintln!("skipping: {GLB} is not there");
+        deocclude::testkit::skip_current(&format!("{GLB} is not there"));
         return;
     }
     let m = mesh::load(path, None, &MeshLimits::default()).unwrap();

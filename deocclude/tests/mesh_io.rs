@@ -19,7 +19,7 @@ fn autzen() -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        eprintln!("skipping: {} is absent", p.display());
+        deocclude::testkit::skip_current(&format!("{} is absent", p.display()));
         None
     }
 }
@@ -238,11 +238,14 @@ fn glb_writer_layout_follows_the_spec() {
     );
 }
 
-/// Runs tools/validate-gltf.mjs when node and the validator are installed.
+/// Runs tools/validate-gltf.mjs; `None` (the test skipped) when node or the validator is
+/// not installed (`make setup` installs it into tools/node_modules).
 fn khronos_validate(path: &Path) -> Option<Value> {
     let dir = std::env::var("GLTF_VALIDATOR_DIR").unwrap_or_else(|_| "/tmp/gv".into());
     if !Path::new(&dir).join("node_modules/gltf-validator").exists() {
-        eprintln!("skipping the Khronos validator: not installed in {dir}");
+        deocclude::testkit::skip_current(&format!(
+            "the Khronos glTF validator is not installed in {dir} (make setup)"
+        ));
         return None;
     }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tools/validate-gltf.mjs");
@@ -251,7 +254,7 @@ fn khronos_validate(path: &Path) -> Option<Value> {
         .arg(path)
         .output();
     let Ok(out) = out else {
-        eprintln!("skipping the Khronos validator: node is not available");
+        deocclude::testkit::skip_current("node is not available for the Khronos glTF validator");
         return None;
     };
     let report: Value = serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
@@ -869,6 +872,7 @@ fn scramble(b: &mut [u8], n: usize, anywhere: bool, jlen: usize, next: &mut impl
 /// Random byte damage to a small GLB must give an error or a mesh, never a panic.
 #[test]
 fn random_damage_never_panics() {
+    let before = gltf_read::caught_panics();
     let good = glb::to_bytes(&rich_mesh()).unwrap();
     let mut next = xorshift(0x2545_f491_4f6c_dd1d);
     let jlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
@@ -877,8 +881,17 @@ fn random_damage_never_panics() {
         // Mostly hit the header and JSON.
         let flips = 1 + (next() % 4) as usize;
         scramble(&mut b, flips, round % 3 == 0, jlen, &mut next);
-        let _ = load_gltf_bytes(&b, "fuzz.glb", UpAxis::Y);
+        if let Err(e) = load_gltf_bytes(&b, "fuzz.glb", UpAxis::Y) {
+            assert!(e.to_string().contains("fuzz.glb"), "round {round}: {e}");
+        }
     }
+    // The reader catches the parser's panics and returns an error: that must not have
+    // been needed (a panic it catches is one the prechecks missed).
+    assert_eq!(
+        gltf_read::caught_panics(),
+        before,
+        "the glTF parser panicked on damaged input"
+    );
 }
 
 /// An OBJ in UTM-sized coordinates with an MTL and a `map_Kd` texture in a subfolder.
@@ -1112,6 +1125,7 @@ fn texture_transform_is_baked_into_uvs() {
 /// lengths, strides): each load is an error or a valid mesh, never a panic.
 #[test]
 fn hostile_json_numbers_never_panic() {
+    let before = gltf_read::caught_panics();
     let good = glb::to_bytes(&rich_mesh()).unwrap();
     let jlen = u32::from_le_bytes(good[12..16].try_into().unwrap()) as usize;
     let j: Value = serde_json::from_slice(&good[20..20 + jlen]).unwrap();
@@ -1180,11 +1194,20 @@ fn hostile_json_numbers_never_panic() {
         } else {
             limits()
         };
-        if gltf_read::load_from_bytes(&b, Path::new("h.glb"), UpAxis::Y, &lim).is_ok() {
-            ok += 1;
+        match gltf_read::load_from_bytes(&b, Path::new("h.glb"), UpAxis::Y, &lim) {
+            Ok(_) => ok += 1,
+            Err(e) => assert!(e.to_string().contains("h.glb"), "round {round}: {e}"),
         }
     }
     eprintln!("{ok} of 2500 mutated files still loaded");
+    assert_eq!(
+        gltf_read::caught_panics(),
+        before,
+        "the glTF parser panicked on a hostile number"
+    );
+    // Both outcomes occur: the mutations reach checks that refuse them, and harmless ones
+    // (a changed min/max, a factor) still load.
+    assert!(ok > 100 && ok < 2400, "{ok} of 2500 loaded");
 }
 
 #[test]
@@ -1427,7 +1450,7 @@ fn glb_from_a_named_pipe_is_read_whole() {
     let p = dir.path().join("pipe.glb");
     let made = std::process::Command::new("mkfifo").arg(&p).status();
     if !made.is_ok_and(|s| s.success()) {
-        eprintln!("skipping: mkfifo is not available");
+        deocclude::testkit::skip_current("mkfifo is not available");
         return;
     }
     let m = rich_mesh();

@@ -161,6 +161,18 @@ pub fn load_from_bytes(bytes: &[u8], path: &Path, up: UpAxis, limits: &MeshLimit
     from_parts(&bytes[json], bin, path, up, limits)
 }
 
+thread_local! {
+    /// Parser panics [`from_parts`] turned into errors on this thread.
+    static CAUGHT_PANICS: Cell<u64> = const { Cell::new(0) };
+}
+
+/// How many panics of the `gltf` parser this thread's reads have turned into errors. The
+/// prechecks are meant to leave none (a caught panic is a reader bug that only looks like
+/// an error), so the fuzz tests assert that this stays 0 while they run.
+pub fn caught_panics() -> u64 {
+    CAUGHT_PANICS.with(Cell::get)
+}
+
 /// Parses the JSON part and decodes the mesh; `bin` is the GLB BIN chunk, if any.
 fn from_parts(
     json: &[u8],
@@ -174,8 +186,10 @@ fn from_parts(
     precheck(&raw, path)?;
     // The checks above cover the parser's known panics (gltf-json 1.4 indexes POSITION
     // accessors unchecked while validating); the guard turns any other into an error.
-    let parsed = std::panic::catch_unwind(|| gltf::Gltf::from_slice(json))
-        .map_err(|_| Error::format(path, "invalid glTF: the glTF parser failed"))?;
+    let parsed = std::panic::catch_unwind(|| gltf::Gltf::from_slice(json)).map_err(|_| {
+        CAUGHT_PANICS.with(|c| c.set(c.get() + 1));
+        Error::format(path, "invalid glTF: the glTF parser failed")
+    })?;
     let gltf =
         parsed.map_err(|e| Error::format(path, format!("invalid glTF: {}", gltf_error(&e))))?;
     let reader = Reader::new(&gltf.document, &raw, bin, path, limits)?;
