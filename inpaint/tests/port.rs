@@ -178,7 +178,10 @@ fn port_scene_quality_pair() {
         eprintln!("  OpenCV Telea: PSNR {tp:.2} dB, texture ratio {tt:.2}");
         assert!(psnr >= tp - 1.0, "PSNR {psnr:.2} dB vs Telea {tp:.2} dB");
     } else {
-        eprintln!("skipping the Telea comparison: python cv2 (opencv-python-headless) is missing");
+        deocclude::testkit::skip_current(&format!(
+            "{} cannot import cv2 (opencv-python-headless), the Telea peer",
+            common::python()
+        ));
     }
     assert!(texture_ok, "texture ratio {tex:.2}");
 }

@@ -12,7 +12,10 @@ use std::process::Command;
 /// Telea through `bench/peer_inpaint.py`; `None` (with a message) when cv2 is missing.
 fn telea(w: usize, h: usize, rgb: &[[u8; 3]], mask: &[bool]) -> Option<Vec<[u8; 3]>> {
     if !common::python_has("cv2") {
-        eprintln!("skipping the Telea comparison: python cv2 (opencv-python-headless) is missing");
+        deocclude::testkit::skip_current(&format!(
+            "{} cannot import cv2 (opencv-python-headless), the Telea peer",
+            common::python()
+        ));
         return None;
     }
     let dir = tempfile::tempdir().unwrap();
@@ -66,7 +69,7 @@ fn erode(w: usize, h: usize, v: &[f32], r: usize) -> Vec<f32> {
 #[test]
 fn patchmatch_keeps_texture_and_psnr_on_real_aerial_color() {
     let Some(data) = common::shared_data() else {
-        eprintln!("skipping: ../shared/data is missing");
+        deocclude::testkit::skip_current("../shared/data is missing");
         return;
     };
     let d = data.join("autzen-lot-north");

@@ -6,15 +6,46 @@ mod common;
 
 use inpaint::fill::{self, HeightMethod, Mosaic, NanBorder};
 
-/// GDAL FillNodata on the same mask (`bench/peer_inpaint.py autzen-trim`, rasterio 1.4.4,
-/// max_search_distance 200, no smoothing): RMSE 1.449 ft against the DTM; with 10
-/// smoothing iterations 1.356 ft. The test asserts we do no worse than GDAL's default
-/// (no smoothing); the smoothed figure is in the notes for comparison.
-const GDAL_RMSE_FT: f64 = 1.449;
+/// GDAL FillNodata (rasterio's `fillnodata`, max_search_distance 200) on the same mask,
+/// run now by `bench/peer_inpaint.py autzen-trim`: its RMSE against the DTM in feet, with
+/// `smoothing` smoothing iterations. `None` (the test skipped) when the data or rasterio
+/// is missing.
+fn gdal_rmse_ft(smoothing: u32) -> Option<f64> {
+    let Some(data) = common::shared_data() else {
+        deocclude::testkit::skip_current("../shared/data is missing");
+        return None;
+    };
+    if !common::python_has("rasterio") {
+        deocclude::testkit::skip_current(&format!(
+            "{} cannot import rasterio, the GDAL peer (make setup installs it into .venv)",
+            common::python()
+        ));
+        return None;
+    }
+    let out = std::process::Command::new(common::python())
+        .arg(common::repo_root().join("bench/peer_inpaint.py"))
+        .arg("autzen-trim")
+        .arg(data.join("autzen-trim"))
+        .args(["--smoothing", &smoothing.to_string()])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "peer_inpaint.py failed: {text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
+    let rmse = v["rmse_ft"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no rmse_ft from the GDAL peer: {v}"));
+    eprintln!("autzen-trim GDAL FillNodata, {smoothing} smoothing iterations: RMSE {rmse:.3} ft");
+    Some(rmse)
+}
 
 fn fill_trim(method: HeightMethod) -> Option<(f64, f64, usize)> {
     let Some(data) = common::shared_data() else {
-        eprintln!("skipping: ../shared/data is missing");
+        deocclude::testkit::skip_current("../shared/data is missing");
         return None;
     };
     let d = data.join("autzen-trim");
@@ -49,7 +80,7 @@ fn fill_trim(method: HeightMethod) -> Option<(f64, f64, usize)> {
     }
     eprintln!(
         "autzen-trim {method:?}: {n} masked cells in {} components, RMSE {:.3} ft ({:.3} m), \
-         MAE {:.3} ft; GDAL FillNodata {GDAL_RMSE_FT} ft",
+         MAE {:.3} ft",
         stats.components,
         (se / n as f64).sqrt(),
         (se / n as f64).sqrt() * 0.3048,
@@ -60,22 +91,31 @@ fn fill_trim(method: HeightMethod) -> Option<(f64, f64, usize)> {
 
 #[test]
 fn harmonic_fill_beats_gdal_fillnodata_on_autzen_trim() {
+    let Some(gdal) = gdal_rmse_ft(0) else {
+        return;
+    };
     let Some((rmse, _, n)) = fill_trim(HeightMethod::Harmonic) else {
         return;
     };
     assert!(n > 5000);
     assert!(
-        rmse <= GDAL_RMSE_FT,
-        "RMSE {rmse:.3} ft > GDAL {GDAL_RMSE_FT} ft"
+        rmse <= gdal,
+        "RMSE {rmse:.3} ft > GDAL FillNodata {gdal:.3} ft"
     );
 }
 
 #[test]
 fn biharmonic_fill_beats_smoothed_gdal_on_autzen_trim() {
     // The thin plate continues the terrain slope under the trees: it beats even GDAL with
-    // 10 smoothing iterations (1.356 ft).
+    // 10 smoothing iterations.
+    let Some(gdal) = gdal_rmse_ft(10) else {
+        return;
+    };
     let Some((rmse, _, _)) = fill_trim(HeightMethod::Biharmonic) else {
         return;
     };
-    assert!(rmse <= 1.356, "RMSE {rmse:.3} ft");
+    assert!(
+        rmse <= gdal,
+        "RMSE {rmse:.3} ft > GDAL FillNodata with smoothing {gdal:.3} ft"
+    );
 }
