@@ -446,7 +446,7 @@ fn assert_probes(got: &[f32], probes: &[Probe], what: &str) {
     for (g, p) in got.iter().zip(probes) {
         assert!(
             (g - p.want).abs() < 1e-6,
-            "{what}: input channel {} at ({}, {}) is {g} ({} × 255), expected {} ({} × 255)",
+            "{what}: input channel {} at ({}, {}) is {g} ({}/255), expected {} ({}/255)",
             p.channel,
             p.x,
             p.y,
