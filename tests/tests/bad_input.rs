@@ -157,7 +157,8 @@ fn base() -> &'static Path {
         segment_in(seg, &d);
         inpaint_in(stage("inpaint"), &d);
         if let Some(e) = make_onnx(&d.join("model.onnx"), &[1, 3, 64, 64]) {
-            eprintln!("no ONNX model for the ONNX cases: {e}");
+            // onnx_models() reports it as its reason to skip.
+            std::fs::write(d.join("model.why"), &e).unwrap();
         }
         d
     })
@@ -197,8 +198,11 @@ onnx.save(m, out)
         .arg(SCRIPT)
         .arg(out)
         .arg(serde_json::to_string(shape).unwrap())
-        .output()
-        .ok()?;
+        .output();
+    let o = match o {
+        Ok(o) => o,
+        Err(e) => return Some(format!("cannot run {}: {e}", python())),
+    };
     (!o.status.success()).then(|| {
         format!(
             "{} could not build it: {}",
@@ -1475,7 +1479,8 @@ fn tiff_rasters_through_the_library() {
 fn onnx_models() {
     let model = base().join("model.onnx");
     if !model.is_file() {
-        eprintln!("skipping the ONNX cases: no model (ONNX Runtime or Python onnx missing)");
+        let why = std::fs::read_to_string(base().join("model.why")).unwrap_or_default();
+        deocclude::testkit::skip_current(&format!("no ONNX model: {}", why.trim()));
         return;
     }
     let tmp = tempfile::tempdir().unwrap();

@@ -2,7 +2,8 @@
 //! synthetic GeoTIFFs of every layout with known values, and bad input. GDAL (through
 //! rasterio) both writes the synthetic inputs and checks the outputs: same transform, same
 //! CRS, samples outside the mask bit for bit. Tests that need rasterio or the shared data
-//! print why they skip and return.
+//! skip through `deocclude::testkit::skip` without them (a failure under
+//! `DEOCCLUDE_REQUIRE_ALL=1`).
 
 mod common;
 use common::*;
@@ -14,15 +15,12 @@ use image::{GrayImage, Luma};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+/// Whether rasterio is there; the test is skipped when not.
 fn rasterio() -> bool {
-    if python_has(&["rasterio", "numpy"]) {
-        return true;
-    }
-    eprintln!(
-        "skipping: {} lacks rasterio (pip install -r requirements-test.txt)",
-        python()
-    );
-    false
+    python_or_skip(
+        &["rasterio", "numpy"],
+        "GDAL writes and checks the GeoTIFFs",
+    )
 }
 
 /// Runs a Python snippet with arguments; returns its stdout, panicking with stderr on failure.
@@ -99,7 +97,7 @@ print(json.dumps(r))
 fn autzen_dsm_and_ortho_through_the_pipeline() {
     let data = root().join("../shared/data/autzen-lot-north");
     if !data.is_dir() {
-        eprintln!("skipping: {} is missing", data.display());
+        deocclude::testkit::skip_current(&format!("{} is missing", data.display()));
         return;
     }
     let (dsm, ortho) = (data.join("dsm.tif"), data.join("ortho-naip-1ft.tif"));

@@ -87,11 +87,7 @@ fn make_redoes_only_what_changed() {
 
 #[test]
 fn pipeline_runs_with_the_external_example_tools() {
-    if !python_has(&["numpy", "cv2"]) {
-        eprintln!(
-            "skipping: {} lacks numpy/cv2 (make setup installs them into .venv)",
-            python()
-        );
+    if !python_or_skip(&["numpy", "cv2"], "the example tools") {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();

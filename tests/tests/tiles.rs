@@ -6,7 +6,8 @@
 //! content URI leaving the tileset folder and damaged b3dm end in one-line errors.
 //!
 //! The node checks need `tools/node_modules` (`make setup`) and Chromium; where they are
-//! missing the test says so and skips those checks only.
+//! missing the test records a skip (`deocclude::testkit::skip`, a failure under
+//! `DEOCCLUDE_REQUIRE_ALL=1`) and leaves out those checks only.
 
 mod common;
 use common::*;
@@ -40,11 +41,15 @@ fn fails(cmd: &mut Command) -> String {
     err
 }
 
+/// Whether the 3D Tiles and glTF validators are installed; the test is skipped (its
+/// validator checks, see [`deocclude::testkit`]) when not.
 fn node_tools() -> bool {
     let ok = root().join("tools/node_modules/3d-tiles-tools").is_dir()
         && root().join("tools/node_modules/gltf-validator").is_dir();
     if !ok {
-        eprintln!("tileset validation skipped: tools/node_modules missing (make setup)");
+        deocclude::testkit::skip_current(
+            "tileset validation: tools/node_modules has no 3d-tiles-tools or gltf-validator (make setup)",
+        );
     }
     ok
 }
@@ -298,9 +303,11 @@ fn tileset_round_trips_through_the_pipeline() {
             .is_file()
         && root().join("viewer/node_modules/playwright-core").is_dir();
     if !have {
-        eprintln!(
-            "CesiumJS check skipped: no Chromium, tools/node_modules/cesium or viewer/node_modules"
-        );
+        deocclude::testkit::skip_current(&format!(
+            "CesiumJS check: needs {}, tools/node_modules/cesium and viewer/node_modules \
+             (apt-get install chromium; make setup)",
+            chromium.display()
+        ));
         return;
     }
     let shot = d.join("cesium.png");

@@ -4,7 +4,8 @@
 //! toggle works (see that script for the checks and their thresholds).
 //!
 //! Needs `node`, `/usr/bin/chromium` (or `$CHROMIUM`) and `viewer/node_modules` (`npm ci
-//! --prefix viewer`); when one is missing the test says so and returns.
+//! --prefix viewer`); when one is missing the test skips through `deocclude::testkit::skip`
+//! (a failure under `DEOCCLUDE_REQUIRE_ALL=1`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -81,7 +82,7 @@ fn run_browser_test(root: &Path, args: &[&str]) -> anyhow::Result<String> {
 fn viewer_renders_generated_models_in_headless_chromium() -> anyhow::Result<()> {
     let root = repo_root();
     if let Some(why) = missing_prerequisite(&root) {
-        eprintln!("viewer test skipped: {why}");
+        deocclude::testkit::skip_current(&why);
         return Ok(());
     }
     let out = run_browser_test(&root, &[])?;
@@ -98,11 +99,11 @@ fn viewer_renders_autzen_mesh() -> anyhow::Result<()> {
     let root = repo_root();
     let glb = root.join("../shared/data/autzen-lot-north/lot-north-textured.glb");
     if !glb.is_file() {
-        eprintln!("viewer autzen test skipped: {} not found", glb.display());
+        deocclude::testkit::skip_current(&format!("{} not found", glb.display()));
         return Ok(());
     }
     if let Some(why) = missing_prerequisite(&root) {
-        eprintln!("viewer autzen test skipped: {why}");
+        deocclude::testkit::skip_current(&why);
         return Ok(());
     }
     let g = glb.to_str().expect("UTF-8 path");

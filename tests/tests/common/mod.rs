@@ -43,6 +43,20 @@ pub fn python() -> String {
     })
 }
 
+/// Whether `python` imports every module in `mods`; when not, the test is skipped (see
+/// [`deocclude::testkit`]) with `why` and the missing modules.
+pub fn python_or_skip(mods: &[&str], why: &str) -> bool {
+    if python_has(mods) {
+        return true;
+    }
+    deocclude::testkit::skip_current(&format!(
+        "{} cannot import {} ({why}; make setup installs them into .venv)",
+        python(),
+        mods.join(", ")
+    ));
+    false
+}
+
 /// True when `python` can import every module in `mods`.
 pub fn python_has(mods: &[&str]) -> bool {
     let code = mods
@@ -221,22 +235,29 @@ pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
     serde_json::from_slice(&out.stdout).expect("report prints its scores as JSON")
 }
 
-/// Runs the Khronos glTF Validator (tools/validate-gltf.mjs) on a GLB; `None` when node or
-/// the validator package is not installed (`make setup` installs it).
+/// Runs the Khronos glTF Validator (tools/validate-gltf.mjs) on a GLB; `None` (the test
+/// skipped, see [`deocclude::testkit`]) when node or the validator package is not
+/// installed (`make setup` installs it).
 pub fn validate_gltf(glb: &Path) -> Option<serde_json::Value> {
     let script = root().join("tools/validate-gltf.mjs");
     if !root().join("tools/node_modules/gltf-validator").is_dir() {
-        eprintln!(
-            "skipping glTF validation: tools/node_modules/gltf-validator missing (make setup)"
+        deocclude::testkit::skip_current(
+            "glTF validation: tools/node_modules/gltf-validator missing (make setup)",
         );
         return None;
     }
-    let out = Command::new("node")
+    let out = match Command::new("node")
         .arg(&script)
         .arg(glb)
         .env("GLTF_VALIDATOR_DIR", root().join("tools"))
         .output()
-        .ok()?;
+    {
+        Ok(o) => o,
+        Err(e) => {
+            deocclude::testkit::skip_current(&format!("glTF validation: cannot run node: {e}"));
+            return None;
+        }
+    };
     let report: serde_json::Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|_| panic!("validator output: {}", String::from_utf8_lossy(&out.stdout)));
     Some(report)
