@@ -238,8 +238,8 @@ pub fn dist_to_clean(port: &PortScene, p: [f64; 3], reach: f64) -> f64 {
     best
 }
 
-/// Runs `node tools/validate-gltf.mjs FILE`: `Some(report)` when it ran, `None` (with a
-/// printed reason) when node or the validator is missing.
+/// Runs `node tools/validate-gltf.mjs FILE`: `Some(report)` when it ran, `None` (the test
+/// skipped, see `deocclude::testkit`) when node or the validator is missing.
 pub fn validate_gltf(file: &Path) -> Option<(bool, String)> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let script = root.join("tools/validate-gltf.mjs");
@@ -250,7 +250,7 @@ pub fn validate_gltf(file: &Path) -> Option<(bool, String)> {
     {
         Ok(o) => o,
         Err(e) => {
-            eprintln!("glTF validator skipped: cannot run node ({e})");
+            deocclude::testkit::skip_current(&format!("glTF validator: cannot run node ({e})"));
             return None;
         }
     };
@@ -263,7 +263,7 @@ pub fn validate_gltf(file: &Path) -> Option<(bool, String)> {
         Some(0) => Some((true, text)),
         Some(1) => Some((false, text)),
         _ => {
-            eprintln!("glTF validator skipped: {}", text.trim());
+            deocclude::testkit::skip_current(&format!("glTF validator: {}", text.trim()));
             None
         }
     }

@@ -289,8 +289,8 @@ pub fn write_folders(
     (scene, masks_dir, inp_dir)
 }
 
-/// Runs the Khronos validator on `path`: `Some(errors)`, or `None` (with a message) when
-/// node or the validator is missing.
+/// Runs the Khronos validator on `path`: `Some(errors)`, or `None` (the test skipped, see
+/// `deocclude::testkit`) when node or the validator is missing.
 pub fn validator_errors(path: &Path) -> Option<u64> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let script = root.join("tools/validate-gltf.mjs");
@@ -301,15 +301,15 @@ pub fn validator_errors(path: &Path) -> Option<u64> {
     {
         Ok(o) => o,
         Err(e) => {
-            eprintln!("skipping the glTF validator: cannot run node: {e}");
+            deocclude::testkit::skip_current(&format!("glTF validator: cannot run node: {e}"));
             return None;
         }
     };
     if out.status.code() == Some(2) {
-        eprintln!(
-            "skipping the glTF validator: {}",
+        deocclude::testkit::skip_current(&format!(
+            "glTF validator: {}",
             String::from_utf8_lossy(&out.stderr).trim()
-        );
+        ));
         return None;
     }
     let s = String::from_utf8_lossy(&out.stdout);
