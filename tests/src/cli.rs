@@ -39,12 +39,13 @@ struct GenArgs {
     /// Output folder (created; port.glb, port-clean.glb and port.json are replaced).
     #[arg(long, required = true)]
     out: Option<PathBuf>,
-    /// Parameter set: test ~60×40 m, demo ~150×100 m, bench 400×300 m.
+    /// Parameter set: test ~60×40 m, demo ~150×100 m, bench 400×300 m, port2 ~160×110 m
+    /// (another layout and sun), quality ~76×60 m (every hard case, small).
     #[arg(long, value_enum, default_value_t = PresetArg::Demo)]
     preset: PresetArg,
-    /// Random seed of the layout and the textures.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// Random seed of the layout and the textures (default 1; port2: 2).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Mesh grid cell in metres (default 0.2).
     #[arg(long)]
     cell: Option<f64>,
@@ -133,6 +134,20 @@ enum PresetArg {
     Test,
     Demo,
     Bench,
+    Port2,
+    Quality,
+}
+
+impl PresetArg {
+    fn preset(self) -> Preset {
+        match self {
+            PresetArg::Test => Preset::Test,
+            PresetArg::Demo => Preset::Demo,
+            PresetArg::Bench => Preset::Bench,
+            PresetArg::Port2 => Preset::Port2,
+            PresetArg::Quality => Preset::Quality,
+        }
+    }
 }
 
 fn parse_size(s: &str) -> Result<[f64; 2], String> {
@@ -175,12 +190,11 @@ fn pool(jobs: Option<usize>) -> Result<()> {
 fn generate(a: GenArgs) -> Result<()> {
     pool(a.jobs)?;
     let out = a.out.context("--out is required")?;
-    let preset = match a.preset {
-        PresetArg::Test => Preset::Test,
-        PresetArg::Demo => Preset::Demo,
-        PresetArg::Bench => Preset::Bench,
-    };
-    let mut params = PortParams::preset(preset, a.seed);
+    let preset = a.preset.preset();
+    let seed = a
+        .seed
+        .unwrap_or(if preset == Preset::Port2 { 2 } else { 1 });
+    let mut params = PortParams::preset(preset, seed);
     if let Some(c) = a.cell {
         params.cell = c;
     }
@@ -207,12 +221,13 @@ fn generate(a: GenArgs) -> Result<()> {
         .map(|p| format!("{}×{}", p[0], p[1]))
         .collect();
     eprintln!(
-        "gen-scene: {} seed {}: {w}×{h} m, {} triangles, {} cars, {} container stacks, {} vessels, \
-         {} charts on atlas {} → {} (generated in {t_gen:.2} s, written in {:.2} s)",
+        "gen-scene: {} seed {}: {w}×{h} m, {} triangles, {} cars, {} trucks, {} container stacks, \
+         {} vessels, {} charts on atlas {} → {} (generated in {t_gen:.2} s, written in {:.2} s)",
         preset.as_str(),
         params.seed,
         scene.mesh.triangle_count(),
         n(Kind::Car),
+        n(Kind::Truck),
         n(Kind::Container),
         n(Kind::Vessel),
         scene.atlas.charts.len(),
@@ -238,11 +253,7 @@ pub fn run() -> Result<()> {
             leaves,
             size,
         }) => {
-            let preset = match preset {
-                PresetArg::Test => Preset::Test,
-                PresetArg::Demo => Preset::Demo,
-                PresetArg::Bench => Preset::Bench,
-            };
+            let preset = preset.preset();
             let t0 = Instant::now();
             let mut params = PortParams::preset(preset, seed);
             if let Some(s) = size {

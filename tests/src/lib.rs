@@ -4,4 +4,5 @@
 pub mod cli;
 pub mod noise;
 pub mod port;
+pub mod quality;
 pub mod tiles;

@@ -2,8 +2,9 @@
 //! at (the paper's Figs. 2-4): a before/after BEV collage, a height-change heat map over
 //! the color, mask overlays, a wireframe before/after of the largest masked region, and
 //! `index.html` with the stages' metrics. With the demo's ground truth (`truth/`,
-//! `truth-masks/`) it also scores the run against the clean surface, and against an
-//! OpenCV Telea run when `telea/` holds one.
+//! `truth-masks/`) it also scores the run per class against the clean surface
+//! (`deocclude_tests::quality`, written to `RUN/quality.json` and printed on stdout), beside
+//! an OpenCV Telea run when `telea/` holds one, with crops of the worst object per class.
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
@@ -13,8 +14,9 @@ use deocclude::manifest::{Scene, StageManifest, keys};
 use deocclude::mesh;
 use deocclude::mosaic;
 use deocclude::raster::{self, HeightMap};
+use deocclude_tests::quality;
 use image::{GrayImage, Rgb, RgbImage};
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -39,6 +41,9 @@ struct Args {
     /// Largest width of the whole-scene pictures in pixels.
     #[arg(long, default_value_t = 1800)]
     max_width: u32,
+    /// Print the per-class table as Markdown instead of quality.json on stdout.
+    #[arg(long)]
+    markdown: bool,
 }
 
 fn main() {
@@ -258,94 +263,8 @@ fn wireframe(
     img
 }
 
-/// Scores of an inpainted result against the clean truth inside a region.
-#[derive(Default)]
-struct Score {
-    n: u64,
-    /// Whether heights were scored (an external color-only result has none).
-    heights: bool,
-    h_se: f64,
-    c_se: f64,
-    grad_out: f64,
-    grad_truth: f64,
-}
-
-impl Score {
-    fn json(&self) -> Value {
-        if self.n == 0 {
-            return json!(null);
-        }
-        let n = self.n as f64;
-        let mse = self.c_se / (n * 3.0);
-        let mut v = json!({
-            "pixels": self.n,
-            "color_psnr_db": if mse > 0.0 { 10.0 * (255.0f64 * 255.0 / mse).log10() } else { 99.0 },
-            "texture_ratio": if self.grad_truth > 0.0 { self.grad_out / self.grad_truth } else { 0.0 },
-        });
-        if self.heights {
-            v["height_rmse_m"] = json!((self.h_se / n).sqrt());
-        }
-        v
-    }
-}
-
 fn gray(p: [u8; 3]) -> f64 {
     0.299 * p[0] as f64 + 0.587 * p[1] as f64 + 0.114 * p[2] as f64
-}
-
-fn sobel(l: &Lattice, imgs: &[RgbImage], gc: u32, gr: u32) -> f64 {
-    if gc == 0 || gr == 0 || gc + 1 >= l.w || gr + 1 >= l.h {
-        return 0.0;
-    }
-    let g = |dx: i32, dy: i32| {
-        gray(rgb_at(
-            l,
-            imgs,
-            (gc as i32 + dx) as u32,
-            (gr as i32 + dy) as u32,
-        ))
-    };
-    let sx = g(1, -1) + 2.0 * g(1, 0) + g(1, 1) - g(-1, -1) - 2.0 * g(-1, 0) - g(-1, 1);
-    let sy = g(-1, 1) + 2.0 * g(0, 1) + g(1, 1) - g(-1, -1) - 2.0 * g(0, -1) - g(1, -1);
-    (sx * sx + sy * sy).sqrt()
-}
-
-fn score(
-    l: &Lattice,
-    region: &dyn Fn(u32, u32) -> bool,
-    color: &[RgbImage],
-    height: Option<&[HeightMap]>,
-    truth: &Layers,
-) -> Score {
-    let mut s = Score {
-        heights: height.is_some(),
-        ..Score::default()
-    };
-    for gr in 0..l.h {
-        for gc in 0..l.w {
-            if !region(gc, gr) {
-                continue;
-            }
-            let th = h_at(l, &truth.height, gc, gr);
-            if th.is_nan() {
-                continue;
-            }
-            s.n += 1;
-            if let Some(hm) = height {
-                let h = h_at(l, hm, gc, gr);
-                let d = if h.is_nan() { 10.0 } else { (h - th) as f64 };
-                s.h_se += d * d;
-            }
-            let (a, b) = (rgb_at(l, color, gc, gr), rgb_at(l, &truth.color, gc, gr));
-            for k in 0..3 {
-                let d = a[k] as f64 - b[k] as f64;
-                s.c_se += d * d;
-            }
-            s.grad_out += sobel(l, color, gc, gr);
-            s.grad_truth += sobel(l, &truth.color, gc, gr);
-        }
-    }
-    s
 }
 
 fn read_json_opt(p: &Path) -> Option<Value> {
@@ -398,6 +317,74 @@ fn html_table(title: &str, v: &Value) -> String {
     format!("<h2>{title}</h2>\n<table>\n{rows}</table>\n")
 }
 
+/// CSS gradient of [`heat`]'s stops, for the colour bars.
+const HEAT_CSS: &str = "linear-gradient(to right,rgb(48,18,59),rgb(40,140,240),\
+                        rgb(60,230,120),rgb(250,220,40),rgb(200,30,20))";
+
+/// A colour bar under a false-colour picture: the ramp from `lo` to `hi` (with units).
+fn heat_bar(lo: &str, hi: &str, what: &str) -> String {
+    format!(
+        "<div class=\"bar\"><span>{lo}</span><div class=\"ramp\" style=\"background:{HEAT_CSS}\"></div>\
+         <span>{hi}</span> <em>{what}</em></div>"
+    )
+}
+
+/// A key of flat colours (for the categorical pictures).
+fn legend(items: &[([u8; 3], &str)]) -> String {
+    let mut s = String::from("<div class=\"bar\">");
+    for (c, label) in items {
+        let _ = write!(
+            s,
+            "<span class=\"sw\" style=\"background:rgb({},{},{})\"></span>{label} ",
+            c[0], c[1], c[2]
+        );
+    }
+    s + "</div>"
+}
+
+/// The panels of one crop, side by side, each `zoom`× with a white gap.
+fn crop_strip(
+    l: &Lattice,
+    win: (u32, u32, u32, u32),
+    zoom: u32,
+    panels: &[&dyn Fn(u32, u32) -> [u8; 3]],
+) -> RgbImage {
+    let (ww, wh) = (win.2 - win.0 + 1, win.3 - win.1 + 1);
+    let gap = 6;
+    let n = panels.len() as u32;
+    // Long objects (a hull) in two columns, compact ones in one row.
+    let cols = if ww >= 2 * wh { 2.min(n) } else { n };
+    let rows = n.div_ceil(cols);
+    let (pw, ph) = (ww * zoom, wh * zoom);
+    let mut out = RgbImage::from_pixel(
+        cols * pw + (cols - 1) * gap,
+        rows * ph + (rows - 1) * gap,
+        Rgb([255; 3]),
+    );
+    for (k, p) in panels.iter().enumerate() {
+        let x0 = (k as u32 % cols) * (pw + gap);
+        let y0 = (k as u32 / cols) * (ph + gap);
+        for y in 0..ph {
+            for x in 0..pw {
+                let (gc, gr) = (win.0 + x / zoom, win.1 + y / zoom);
+                if gc < l.w && gr < l.h {
+                    out.put_pixel(x0 + x, y0 + y, Rgb(p(gc, gr)));
+                }
+            }
+        }
+    }
+    out
+}
+
+const CSS: &str = "body{font-family:sans-serif;max-width:1900px;margin:1em auto;padding:0 1em}\
+    img{max-width:100%;border:1px solid #ccc}table{border-collapse:collapse;margin-bottom:1em}\
+    td,th{border:1px solid #ddd;padding:2px 8px;font-size:13px}th.rg{text-align:left;background:#f4f4f4}\
+    td.ours{background:#eef6ff}table.q td{text-align:right}table.q td:first-of-type{text-align:left}\
+    .bar{display:flex;align-items:center;gap:6px;font-size:13px;margin:2px 0 4px}\
+    .ramp{width:320px;height:14px;border:1px solid #999}\
+    .sw{display:inline-block;width:14px;height:14px;border:1px solid #999;margin-left:8px}\
+    figure{margin:1em 0}figcaption{font-size:14px}dt{font-weight:bold}";
+
 fn run(args: Args) -> Result<()> {
     let run = &args.run;
     let scene = Scene::open(&run.join("scene")).context("reading the scene")?;
@@ -426,33 +413,54 @@ fn run(args: Args) -> Result<()> {
     let inp_height = load_stage(&inp_dir, &inp_m, &scene, keys::HEIGHT, raster::read_exr)?;
     let l = Lattice::new(&scene);
     let f = l.factor(args.max_width);
+    let open_like = |dir: &Path| -> Result<Option<Layers>> {
+        if !dir.join("manifest.json").is_file() {
+            return Ok(None);
+        }
+        let s = Scene::open(dir)?;
+        if s.manifest.grid != scene.manifest.grid {
+            bail!("{}: its grid differs from the scene's", dir.display());
+        }
+        Ok(Some(load_scene_layers(&s)?))
+    };
+    let after = open_like(
+        &args
+            .after_scene
+            .clone()
+            .unwrap_or_else(|| run.join("after")),
+    )?;
+    let truth = open_like(&run.join("truth"))?;
+    let telea_dir = run.join("telea");
+    let telea = if telea_dir.join("manifest.json").is_file() {
+        let tl = StageManifest::open(&telea_dir, "inpainted", Some(&scene.manifest))?;
+        Some(load_stage(
+            &telea_dir,
+            &tl,
+            &scene,
+            keys::COLOR,
+            raster::read_rgb,
+        )?)
+    } else {
+        None
+    };
+    // The per-class figures: only with the generator's truth.
+    let quality = if truth.is_some() && run.join("truth-masks/manifest.json").is_file() {
+        Some(quality::evaluate_and_write(run).context("scoring against the truth")?)
+    } else {
+        None
+    };
 
     let st = fsx::StagingDir::new(&run.join("report"))?;
-    let mut figures: Vec<(String, String)> = vec![];
-    let mut save = |name: &str, caption: &str, img: &RgbImage| -> Result<()> {
+    // (file, caption, colour key under it)
+    let mut figures: Vec<(String, String, String)> = vec![];
+    let mut save = |name: &str, caption: &str, key: String, img: &RgbImage| -> Result<()> {
         raster::write_png(&st.file(name)?, img)?;
-        figures.push((name.to_string(), caption.to_string()));
+        figures.push((name.to_string(), caption.to_string(), key));
         Ok(())
     };
 
     // Fig. 2: before / after BEV.
     let pic_before = picture(&l, f, |x, y| rgb_at(&l, &before.color, x, y));
-    let after_scene_dir = args
-        .after_scene
-        .clone()
-        .unwrap_or_else(|| run.join("after"));
-    let after = if after_scene_dir.join("manifest.json").is_file() {
-        let s = Scene::open(&after_scene_dir)?;
-        if s.manifest.grid != scene.manifest.grid {
-            bail!(
-                "{}: its grid differs from the scene's",
-                after_scene_dir.display()
-            );
-        }
-        Some(load_scene_layers(&s)?)
-    } else {
-        None
-    };
     let after_color = after
         .as_ref()
         .map(|a| &a.color[..])
@@ -465,8 +473,19 @@ fn run(args: Args) -> Result<()> {
         } else {
             "Before (left) and after (right): BEV of the original and the inpainted patches."
         },
+        String::new(),
         &hstack(&pic_before, &pic_after, 8),
     )?;
+    if let Some(tc) = &telea {
+        let ours = picture(&l, f, |x, y| rgb_at(&l, &inp_color, x, y));
+        let tp = picture(&l, f, |x, y| rgb_at(&l, tc, x, y));
+        save(
+            "telea.png",
+            "Ours (left, inpainted/) beside OpenCV Telea (right, telea/), same masks.",
+            String::new(),
+            &hstack(&ours, &tp, 8),
+        )?;
+    }
 
     // Fig. 3: height change over the color.
     let mut max_dh = 0.0f32;
@@ -481,10 +500,12 @@ fn run(args: Args) -> Result<()> {
             }
         }
     }
+    let dim = |c: [u8; 3]| {
+        let g = gray(c) as u8 / 2;
+        [g, g, g]
+    };
     let heat_pic = picture(&l, f, |x, y| {
-        let c = rgb_at(&l, &before.color, x, y);
-        let g = gray(c) as u8;
-        let base = [g / 2, g / 2, g / 2];
+        let base = dim(rgb_at(&l, &before.color, x, y));
         let (a, b) = (h_at(&l, &before.height, x, y), h_at(&l, &inp_height, x, y));
         if gray_at(&l, &masks, x, y) && a.is_finite() && b.is_finite() {
             blend(base, heat((a - b).abs() / max_dh.max(1e-3)), 0.85)
@@ -494,9 +515,34 @@ fn run(args: Args) -> Result<()> {
     });
     save(
         "height-change.png",
-        &format!("Height removed by inpainting inside the masks (blue 0 m → red {max_dh:.2} m)."),
+        "Height removed by inpainting inside the masks, |before − inpainted|, over the dimmed colour.",
+        heat_bar("0 m", &format!("{max_dh:.2} m"), "height change"),
         &heat_pic,
     )?;
+    if let Some(t) = &truth {
+        const FULL: f32 = 1.0;
+        let err_pic = picture(&l, f, |x, y| {
+            let base = dim(rgb_at(&l, &before.color, x, y));
+            let (a, b) = (h_at(&l, &inp_height, x, y), h_at(&l, &t.height, x, y));
+            let d = if a.is_finite() && b.is_finite() {
+                (a - b).abs()
+            } else {
+                FULL
+            };
+            if gray_at(&l, &masks, x, y) || d > 0.02 {
+                blend(base, heat(d / FULL), 0.85)
+            } else {
+                base
+            }
+        });
+        save(
+            "height-error.png",
+            "Height error of the inpainted surface against the clean truth, |inpainted − truth|, \
+             inside the masks and wherever it exceeds 2 cm.",
+            heat_bar("0 m", &format!("≥ {FULL:.1} m"), "height error"),
+            &err_pic,
+        )?;
+    }
 
     // Mask overlay: red = mask, orange = shadow extension.
     let overlay = picture(&l, f, |x, y| {
@@ -511,9 +557,47 @@ fn run(args: Args) -> Result<()> {
     });
     save(
         "masks.png",
-        "Masks over the color: red = occluders, orange = their shadows.",
+        "The masks segment wrote, over the colour.",
+        legend(&[
+            ([255, 64, 64], "occluder mask"),
+            ([255, 180, 64], "shadow extension"),
+        ]),
         &overlay,
     )?;
+    let tm_dir = run.join("truth-masks");
+    if let (Some(q), true) = (&quality, tm_dir.join("manifest.json").is_file()) {
+        let tm = StageManifest::open(&tm_dir, "truth", Some(&scene.manifest))?;
+        let occ = load_stage(&tm_dir, &tm, &scene, "occluders", raster::read_gray8)?;
+        let vs = picture(&l, f, |x, y| {
+            let c = dim(rgb_at(&l, &before.color, x, y));
+            match (gray_at(&l, &masks, x, y), gray_at(&l, &occ, x, y)) {
+                (true, true) => blend(c, [40, 200, 60], 0.7),
+                (true, false) => blend(c, [240, 40, 40], 0.7),
+                (false, true) => blend(c, [40, 90, 255], 0.7),
+                _ => c,
+            }
+        });
+        let iou = q.masks.as_ref().map_or(String::new(), |m| {
+            format!(
+                " Occluder IoU {:.3} (precision {:.3}, recall {:.3}){}.",
+                m.occluder_iou,
+                m.occluder_precision,
+                m.occluder_recall,
+                m.shadow_iou
+                    .map_or(String::new(), |v| format!("; shadow IoU {v:.3}"))
+            )
+        });
+        save(
+            "masks-vs-truth.png",
+            &format!("The occluder mask against the generator's true footprints.{iou}"),
+            legend(&[
+                ([40, 200, 60], "both"),
+                ([240, 40, 40], "masked, not an occluder"),
+                ([40, 90, 255], "occluder missed"),
+            ]),
+            &vs,
+        )?;
+    }
 
     // Fig. 4: wireframe before / after of the largest masked region.
     let remeshed = run.join("remeshed.glb");
@@ -544,63 +628,134 @@ fn run(args: Args) -> Result<()> {
         save(
             "wireframe.png",
             "Wireframe at the centre of the largest masked region: original mesh (left), remeshed (right).",
+            String::new(),
             &hstack(&a, &b, 8),
         )?;
     }
 
-    // Scores against the demo's ground truth.
-    let mut scores = serde_json::Map::new();
-    let truth_dir = run.join("truth");
-    let tm_dir = run.join("truth-masks");
-    if truth_dir.join("manifest.json").is_file() && tm_dir.join("manifest.json").is_file() {
-        let ts = Scene::open(&truth_dir)?;
-        if ts.manifest.grid != scene.manifest.grid {
-            bail!("{}: its grid differs from the scene's", truth_dir.display());
-        }
-        let truth = load_scene_layers(&ts)?;
-        let tm = StageManifest::open(&tm_dir, "truth", Some(&scene.manifest))?;
-        let occ = load_stage(&tm_dir, &tm, &scene, "occluders", raster::read_gray8)?;
-        let shd = load_stage(&tm_dir, &tm, &scene, "shadow", raster::read_gray8)?;
-        let in_occ = |x: u32, y: u32| gray_at(&l, &occ, x, y);
-        let in_occ_shd = |x: u32, y: u32| gray_at(&l, &occ, x, y) || gray_at(&l, &shd, x, y);
-        let mut add = |name: &str, color: &[RgbImage], height: Option<&[HeightMap]>| {
-            scores.insert(
-                name.to_string(),
-                json!({
-                    "occluders": score(&l, &in_occ, color, height, &truth).json(),
-                    "occluders_and_shadows": score(&l, &in_occ_shd, color, height, &truth).json(),
-                }),
+    // The worst object of each class, cropped: before | ours | final mesh | Telea | truth.
+    let mut crops: Vec<(String, String, String)> = vec![];
+    if let (Some(q), Some(t)) = (&quality, &truth) {
+        for (class, id) in &q.worst {
+            let Some(inst) = q.instances.iter().find(|i| i.id == *id) else {
+                continue;
+            };
+            let m = (1.5 / l.grid.gsd) as u32;
+            let bb = inst.bbox_px.map(|v| v as u32);
+            let win = (
+                bb[0].saturating_sub(m),
+                bb[1].saturating_sub(m),
+                (bb[2] + m).min(l.w - 1),
+                (bb[3] + m).min(l.h - 1),
             );
-        };
-        add("before", &before.color, Some(&before.height));
-        add("inpainted", &inp_color, Some(&inp_height));
-        if let Some(a) = &after {
-            add("final_mesh", &a.color, Some(&a.height));
-        }
-        let telea_dir = run.join("telea");
-        if telea_dir.join("manifest.json").is_file() {
-            let tl = StageManifest::open(&telea_dir, "inpainted", Some(&scene.manifest))?;
-            let c = load_stage(&telea_dir, &tl, &scene, keys::COLOR, raster::read_rgb)?;
-            add("opencv_telea", &c, None);
+            let (ww, wh) = (win.2 - win.0 + 1, win.3 - win.1 + 1);
+            let cols = if ww >= 2 * wh { 2 } else { 6 };
+            let zoom = (1700 / (cols * ww).max(1)).min(420 / wh.max(1)).clamp(1, 6);
+            let b_ = |x: u32, y: u32| rgb_at(&l, &before.color, x, y);
+            let o_ = |x: u32, y: u32| rgb_at(&l, &inp_color, x, y);
+            let a_ = |x: u32, y: u32| rgb_at(&l, after_color, x, y);
+            let t_ = |x: u32, y: u32| rgb_at(&l, &t.color, x, y);
+            let tl_ = |x: u32, y: u32| telea.as_ref().map_or([255; 3], |tc| rgb_at(&l, tc, x, y));
+            let e_ = |x: u32, y: u32| {
+                let (a, b) = (h_at(&l, &inp_height, x, y), h_at(&l, &t.height, x, y));
+                let d = if a.is_finite() && b.is_finite() {
+                    (a - b).abs()
+                } else {
+                    1.0
+                };
+                heat(d)
+            };
+            let mut panels: Vec<&dyn Fn(u32, u32) -> [u8; 3]> = vec![&b_, &o_, &a_];
+            let mut names = vec!["before", "ours (inpainted)", "ours (final mesh)"];
+            if telea.is_some() {
+                panels.push(&tl_);
+                names.push("Telea");
+            }
+            panels.push(&t_);
+            names.push("truth");
+            panels.push(&e_);
+            names.push("|height error| of ours (0 → 1 m)");
+            let img = crop_strip(&l, win, zoom, &panels);
+            let name = format!("worst-{class}.png");
+            raster::write_png(&st.file(&name)?, &img)?;
+            let fo = inst.results.get("ours");
+            let desc = fo.map_or(String::new(), |f| {
+                let mut s = format!(
+                    "height RMSE {:.3} m, colour PSNR {:.1} dB",
+                    f.height_rmse_m.unwrap_or(f64::NAN),
+                    f.color_psnr_db
+                );
+                if let Some(w) = f.wrong_surface_frac {
+                    let _ = write!(s, ", wrong surface {:.1} %", 100.0 * w);
+                }
+                if let Some(e) = f.quay_edge_max_px {
+                    let _ = write!(s, ", hidden quay edge off by up to {e:.1} px");
+                }
+                s
+            });
+            crops.push((
+                name,
+                format!(
+                    "Worst {class} (object {id}, {} px): {desc}. Panels, left to right and \
+                     top to bottom: {}.",
+                    inst.pixels,
+                    names.join(" | ")
+                ),
+                heat_bar("0 m", "1 m", "height error (last panel)"),
+            ));
         }
     }
-    let scores = Value::Object(scores);
 
-    let mut html = String::from(
-        "<!doctype html>\n<meta charset=\"utf-8\">\n<title>deocclude report</title>\n<style>\
-         body{font-family:sans-serif;max-width:1900px;margin:1em auto;padding:0 1em}\
-         img{max-width:100%;border:1px solid #ccc}table{border-collapse:collapse;margin-bottom:1em}\
-         td{border:1px solid #ddd;padding:2px 8px;font-size:13px}</style>\n<h1>deocclude report</h1>\n",
+    let mut html = format!(
+        "<!doctype html>\n<meta charset=\"utf-8\">\n<title>deocclude report</title>\n<style>{CSS}</style>\n\
+         <h1>deocclude report</h1>\n<p>Run folder: <code>{}</code>. Look at it in 3D: \
+         <code>make view BEFORE={} AFTER={}</code> (the viewer prints the URL to open).</p>\n",
+        run.display(),
+        args.mesh
+            .as_ref()
+            .map_or("MESH.glb".into(), |m| m.display().to_string()),
+        run.join("baked.glb").display()
     );
-    let _ = writeln!(html, "<p>Run folder: <code>{}</code></p>", run.display());
-    for (name, caption) in &figures {
+    if let Some(q) = &quality {
+        let _ = write!(
+            html,
+            "<h2>Against the ground truth</h2>\n<p>Per class, inside the generator's true \
+             footprints (shadow-only: in the true shadow, outside every footprint). \
+             Figures in <code>{}</code>; blue columns are ours.</p>\n{}",
+            run.join(quality::QUALITY_FILE).display(),
+            quality::table::html(q)
+        );
+        if let Some(m) = &q.masks {
+            let _ = writeln!(
+                html,
+                "<p><b>Masks against the truth:</b> occluder IoU {:.3} (precision {:.3}, \
+                 recall {:.3}){}; footprint covered per class: {}.</p>",
+                m.occluder_iou,
+                m.occluder_precision,
+                m.occluder_recall,
+                m.shadow_iou
+                    .map_or(String::new(), |v| format!(", shadow IoU {v:.3}")),
+                m.class_recall
+                    .iter()
+                    .map(|(k, v)| format!("{k} {:.1} %", 100.0 * v))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        html += "<dl><dt>texture ratio</dt><dd>The mean Sobel gradient of the luma inside the \
+                 region (eroded 2 px), ours over the clean truth's: 1 is as much texture as the \
+                 truth, a blurred fill scores near 0.</dd>\
+                 <dt>edge F1</dt><dd>How well OpenCV Canny edges of the fill (markings, joints, \
+                 outlines) land within 2 px of the truth's, inside the footprints eroded 3 px: \
+                 1 is every edge in place, a blur or invented texture scores near 0.</dd>\
+                 <dt>wrong surface</dt><dd>Hull pixels coloured nearer the other surface (quay \
+                 or water) than the one truly under them.</dd></dl>\n";
+    }
+    for (name, caption, key) in figures.iter().chain(&crops) {
         let _ = writeln!(
             html,
-            "<figure><img src=\"{name}\"><figcaption>{caption}</figcaption></figure>"
+            "<figure><img src=\"{name}\">{key}<figcaption>{caption}</figcaption></figure>"
         );
-    }
-    if !scores.as_object().is_some_and(|m| m.is_empty()) {
-        html += &html_table("Against the ground truth", &scores);
     }
     for (title, file) in [
         ("inpaint", inp_dir.join("metrics.json")),
@@ -608,19 +763,26 @@ fn run(args: Args) -> Result<()> {
         ("texture-bake", run.join("texture-bake.json")),
     ] {
         if let Some(v) = read_json_opt(&file) {
-            html += &html_table(title, &v);
+            let _ = writeln!(
+                html,
+                "<details><summary>{title}: every figure the stage wrote</summary>{}</details>",
+                html_table(title, &v)
+            );
         }
     }
     fsx::write_bytes_atomic(&st.file("index.html")?, html.as_bytes())?;
-    fsx::write_json_atomic(&st.file("scores.json")?, &scores)?;
     let out = st.commit()?;
     eprintln!(
         "report: {} pictures and index.html in {}",
-        figures.len(),
+        figures.len() + crops.len(),
         out.display()
     );
-    if !scores.as_object().is_some_and(|m| m.is_empty()) {
-        println!("{}", serde_json::to_string_pretty(&scores)?);
+    if let Some(q) = &quality {
+        if args.markdown {
+            print!("{}", quality::table::markdown(q));
+        } else {
+            println!("{}", serde_json::to_string_pretty(q)?);
+        }
     }
     Ok(())
 }

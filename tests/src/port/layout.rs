@@ -2,11 +2,19 @@
 //!
 //! Sizes follow real ports: cars 4.2-4.9 × 1.72-1.9 × 1.4-1.65 m in 2.5 m bays, ISO
 //! containers 6.06 (20 ft) or 12.19 m (40 ft) × 2.44 × 2.6 m stacked one or two high,
-//! a vessel berthed 1.5 m off the quay edge. Every decision draws from its own forked
-//! random stream, so the scene depends only on the seed and the extent.
+//! a vessel berthed 1.5 m off the quay edge. With the hard cases of issue 16
+//! ([`super::Preset::hard_cases`]) the vessel lies flush against the quay wall, its hull
+//! overhanging the quay edge by [`OVERHANG`] so the edge is hidden under it; a boat is
+//! moored along a timber pier (its hull over the pier's edge too); box trucks (8.5 × 2.5 ×
+//! 3.8 m) stand backed onto a loading dock in front of a warehouse; the yard's aisles carry
+//! lane lines under the containers' shadows and the apron two crane rails. Every decision
+//! draws from its own forked random stream, so the scene depends only on the seed, the
+//! extent and the preset.
 
 use super::geom::{self, P2, rect};
-use super::{BayRow, Ground, Kind, Layout, Occluder, Part, PortParams, Role};
+use super::{
+    BayRow, Ground, Kind, Layout, Occluder, Part, PortParams, Role, Structure, StructureKind,
+};
 use crate::noise::Rng;
 
 const CAR_COLORS: &[([u8; 3], f64)] = &[
@@ -35,9 +43,18 @@ const CONTAINER_COLORS: &[[u8; 3]] = &[
 
 const DECK_COLORS: &[[u8; 3]] = &[[112, 56, 46], [70, 96, 74], [96, 98, 102]];
 
+/// How far a flush-berthed hull reaches over the quay edge (the flare of its side), m.
+pub const OVERHANG: f64 = 0.6;
+/// How far a boat's hull reaches over the pier's edge, m.
+const BOAT_OVERHANG: f64 = 0.35;
+/// How far a truck's rear reaches over the loading dock, m.
+const DOCK_OVERHANG: f64 = 0.4;
+
 struct Placer {
     occ: Vec<Occluder>,
     extent: [f64; 2],
+    /// Areas where nothing may be placed (structures): `[min_x, min_y, max_x, max_y]`.
+    keepout: Vec<[f64; 4]>,
 }
 
 impl Placer {
@@ -49,6 +66,13 @@ impl Placer {
         }
         let g = geom::grow(poly, clearance);
         let gb = geom::bbox(&g);
+        if self
+            .keepout
+            .iter()
+            .any(|k| gb[0] < k[2] && k[0] < gb[2] && gb[1] < k[3] && k[1] < gb[3])
+        {
+            return false;
+        }
         !self.occ.iter().any(|o| {
             let ob = geom::bbox(&o.footprint);
             gb[0] < ob[2]
@@ -222,35 +246,172 @@ fn vessel(
     }
 }
 
+const TRUCK_COLORS: &[[u8; 3]] = &[
+    [236, 236, 232],
+    [196, 40, 36],
+    [40, 72, 150],
+    [226, 226, 226],
+    [60, 120, 70],
+];
+
+/// A box truck centred at `c`, heading `yaw` (its cab at the front, +u).
+fn truck(ground: &Ground, c: P2, yaw: f64, rng: &mut Rng) -> Occluder {
+    let (length, width) = (8.5, 2.5);
+    let base = ground.bare_height(c[0], c[1]);
+    let footprint = rect(c, length, width, yaw);
+    let cab_len = 2.2;
+    let cab = rect(
+        offset(c, yaw, 0.5 * length - 0.5 * cab_len),
+        cab_len,
+        width,
+        yaw,
+    );
+    let body = rect(offset(c, yaw, -0.5 * cab_len), length - cab_len, width, yaw);
+    Occluder {
+        id: 0,
+        kind: Kind::Truck,
+        footprint,
+        base_z: base,
+        height: 3.8,
+        top_z: base + 3.8,
+        center: c,
+        yaw_deg: yaw.to_degrees(),
+        length,
+        width,
+        color: *rng.pick(TRUCK_COLORS),
+        stack: 0,
+        parts: vec![
+            Part {
+                role: Role::TruckCab,
+                polygon: cab,
+                top_z: base + 3.0,
+            },
+            Part {
+                role: Role::TruckBox,
+                polygon: body,
+                top_z: base + 3.8,
+            },
+        ],
+    }
+}
+
+/// A small boat (pointed bow, cabin aft of midships) centred at `c`, heading `yaw`.
+fn boat(ground: &Ground, c: P2, length: f64, beam: f64, yaw: f64, rng: &mut Rng) -> Occluder {
+    let (s, co) = yaw.sin_cos();
+    let at = |u: f64, v: f64| [c[0] + u * co - v * s, c[1] + u * s + v * co];
+    let (hl, hb) = (0.5 * length, 0.5 * beam);
+    let hull = vec![
+        at(-hl, -hb),
+        at(0.2 * hl, -hb),
+        at(hl, 0.0),
+        at(0.2 * hl, hb),
+        at(-hl, hb),
+    ];
+    let base = ground.water_z;
+    let deck = base + 1.2;
+    let cabin = rect(at(-0.15 * hl, 0.0), 0.32 * length, 0.7 * beam, yaw);
+    Occluder {
+        id: 0,
+        kind: Kind::Vessel,
+        footprint: hull.clone(),
+        base_z: base,
+        height: 2.6,
+        top_z: base + 2.6,
+        center: c,
+        yaw_deg: yaw.to_degrees(),
+        length,
+        width: beam,
+        color: *rng.pick(DECK_COLORS),
+        stack: 0,
+        parts: vec![
+            Part {
+                role: Role::Deck,
+                polygon: hull,
+                top_z: deck,
+            },
+            Part {
+                role: Role::Superstructure,
+                polygon: cabin,
+                top_z: base + 2.6,
+            },
+        ],
+    }
+}
+
 pub(super) fn build(p: &PortParams) -> (Ground, Layout, Vec<Occluder>) {
     let [w, h] = p.extent();
     let root = Rng::new(p.seed);
+    let hard = p.preset.hard_cases();
+    let mirrored = p.preset.mirrored();
     let vessels: Vec<(f64, f64)> = if w < 100.0 {
         vec![(28.0, 7.0)]
-    } else if w < 250.0 {
+    } else if w < 155.0 {
         vec![(40.0, 10.0)]
+    } else if w < 250.0 {
+        vec![(46.0, 11.0)]
     } else {
         vec![((0.3 * w).min(120.0), 16.0), (45.0, 11.0)]
     };
     let max_beam = vessels.iter().map(|v| v.1).fold(0.0, f64::max);
     let qe = (0.2 * h).max(max_beam + 4.5);
-    let ground = Ground {
+    let mut ground = Ground {
         water_z: 0.0,
         quay_edge_y: qe,
         quay_z: 2.5,
         quay_slope: [0.0008, 0.003],
+        structures: vec![],
     };
     let road = [qe + 6.0, qe + 13.0];
     let grass_y = h - 1.5;
     let xp = (0.45 * w).round();
     let north0 = road[1] + 0.5;
     let top = grass_y - 0.3;
+    // Parking west and the yard east, or the other way round.
+    let (park_x, yard_x) = if mirrored {
+        ([w - xp, w - 1.0], [1.5, w - xp - 3.0])
+    } else {
+        ([1.0, xp], [xp + 3.0, w - 1.5])
+    };
+
+    // The warehouse with its loading dock across the north of the yard, and the yard
+    // below them (hard cases only).
+    let mut yard_top = top;
+    let mut stack_top = top;
+    let mut dock = None;
+    if hard {
+        let wy0 = h - 9.0;
+        let dy0 = wy0 - 2.5;
+        let (x0, x1) = if mirrored {
+            (0.0, yard_x[1])
+        } else {
+            (yard_x[0], w)
+        };
+        let dock_z = ground.bare_height(0.5 * (x0 + x1), dy0) + 1.2;
+        ground.structures.push(Structure {
+            kind: StructureKind::Dock,
+            rect: [x0, dy0, x1, wy0],
+            z: q6(dock_z),
+        });
+        ground.structures.push(Structure {
+            kind: StructureKind::Building,
+            rect: [x0, wy0, x1, h],
+            z: q6(dock_z + 5.5),
+        });
+        dock = Some((x0, x1, dy0));
+        // The paved yard runs up to the dock; containers stop short of the trucks.
+        stack_top = dy0 - 8.5 - 1.5;
+        yard_top = dy0;
+    }
 
     // Parking rows: a row facing the road, then aisle + two rows back to back, ...
     let mut bay_rows = vec![];
     let bay = 2.5;
-    let nb = ((xp - 2.0) / bay).floor().max(1.0);
-    let (bx0, bx1) = (1.5, 1.5 + nb * bay);
+    let nb = ((park_x[1] - park_x[0] - 1.0) / bay).floor().max(1.0);
+    let (bx0, bx1) = if mirrored {
+        (park_x[1] - 0.5 - nb * bay, park_x[1] - 0.5)
+    } else {
+        (1.5, 1.5 + nb * bay)
+    };
     let mut y = north0;
     let mut after_aisle = false;
     while y + 5.0 <= top {
@@ -269,31 +430,108 @@ pub(super) fn build(p: &PortParams) -> (Ground, Layout, Vec<Occluder>) {
         y += 6.0;
         after_aisle = true;
     }
-    let layout = Layout {
+    let mut layout = Layout {
         coping: 0.5,
         safety_line_y: qe + 1.2,
         apron: [qe, road[0]],
         road,
-        parking_area: [1.0, road[1], xp, grass_y],
+        parking_area: [park_x[0], road[1], park_x[1], grass_y],
         bay_rows,
-        yard: [xp + 3.0, north0, w - 1.5, top],
+        yard: [yard_x[0], north0, yard_x[1], yard_top],
         grass_y,
+        rails: if hard {
+            vec![q6(qe + 2.0), q6(qe + 5.0)]
+        } else {
+            vec![]
+        },
+        yard_lanes: vec![],
     };
     let mut pl = Placer {
         occ: vec![],
         extent: [w, h],
+        keepout: ground.structures.iter().map(|s| s.rect).collect(),
     };
 
-    // Vessels alongside the quay.
+    // A timber pier into the water with a boat moored along it, its hull over the pier's
+    // edge (hard cases).
+    if hard {
+        let (pw, plen) = (3.5, (qe - 1.0).min(12.0));
+        let px = if mirrored { 0.12 * w } else { 0.84 * w };
+        let pier = Structure {
+            kind: StructureKind::Pier,
+            rect: [q6(px), q6(qe - plen), q6(px + pw), qe],
+            z: 1.9,
+        };
+        let mut rng = root.fork(6);
+        let (blen, bbeam) = (7.5, 2.6);
+        // Moored along the pier's side away from the berth, bow to the south.
+        let bx = if mirrored {
+            px - 0.5 * bbeam + BOAT_OVERHANG
+        } else {
+            px + pw + 0.5 * bbeam - BOAT_OVERHANG
+        };
+        let by = qe - 1.2 - 0.5 * blen;
+        let b = boat(
+            &ground,
+            [bx, by],
+            blen,
+            bbeam,
+            -90f64.to_radians(),
+            &mut rng,
+        );
+        // The vessel must keep clear of the pier and the boat.
+        pl.keepout.push([
+            pier.rect[0] - 3.0,
+            pier.rect[1],
+            pier.rect[2] + 3.0 + bbeam,
+            qe,
+        ]);
+        ground.structures.push(pier);
+        pl.push(b);
+    }
+
+    // Vessels alongside the quay: 1.5 m off the edge, or flush with the hull over it.
     let mut rng = root.fork(1);
     for &(len, beam) in &vessels {
-        let yc = qe - 1.5 - 0.5 * beam;
-        for _ in 0..20 {
+        let yc = if hard {
+            qe + OVERHANG - 0.5 * beam
+        } else {
+            qe - 1.5 - 0.5 * beam
+        };
+        for _ in 0..40 {
             let cx = rng.range(3.0 + 0.5 * len, w - 3.0 - 0.5 * len);
             let v = vessel(&ground, cx, yc, len, beam, rng.chance(0.5), &mut rng);
-            if pl.free(&v.footprint, 4.0) {
+            // A flush hull reaches over the quay: check its water part only.
+            let probe: Vec<P2> = v
+                .footprint
+                .iter()
+                .map(|q| [q[0], q[1].min(qe - 0.05)])
+                .collect();
+            if pl.free(&probe, 4.0) {
                 pl.push(v);
                 break;
+            }
+        }
+    }
+
+    // Trucks backed onto the loading dock, their rear over the dock's edge.
+    if let Some((x0, x1, dy0)) = dock {
+        let mut rng = root.fork(7);
+        let n = (((x1 - x0) / 14.0).floor() as usize).clamp(1, 4);
+        for k in 0..n {
+            let cx = x0 + (k as f64 + 0.5) * (x1 - x0) / n as f64 + rng.range(-1.0, 1.0);
+            let c = [cx, dy0 + DOCK_OVERHANG - 4.25];
+            // Heading south: the cab away from the dock.
+            let yaw = (-90.0 + rng.range(-1.5, 1.5)).to_radians();
+            let t = truck(&ground, c, yaw, &mut rng);
+            // The dock is a keep-out area; the truck may reach over it.
+            let probe: Vec<P2> = t
+                .footprint
+                .iter()
+                .map(|q| [q[0], q[1].min(dy0 - 0.6)])
+                .collect();
+            if pl.free(&probe, 0.3) {
+                pl.push(t);
             }
         }
     }
@@ -381,7 +619,7 @@ pub(super) fn build(p: &PortParams) -> (Ground, Layout, Vec<Occluder>) {
     let slots = ((yard[2] - yard[0] - 0.3) / pitch).floor().max(0.0) as usize;
     let mut y = yard[1] + 0.5;
     let mut row_in_block = 0;
-    while y + 2.44 <= yard[3] {
+    while y + 2.44 <= stack_top {
         let yc = y + 1.22;
         let mut s = 0;
         while s < slots {
@@ -410,6 +648,24 @@ pub(super) fn build(p: &PortParams) -> (Ground, Layout, Vec<Occluder>) {
         if row_in_block == 4 {
             row_in_block = 0;
             y += 6.5;
+        }
+    }
+    // Lane lines along the aisle north of every block of four rows (and of the last,
+    // shorter one), where the stacks' shadows fall when the sun is in the south.
+    if hard {
+        let mut y = yard[1] + 0.5;
+        let mut row = 0;
+        while y + 2.44 <= stack_top {
+            row += 1;
+            y += 2.44 + 0.35;
+            let last = y + 2.44 > stack_top;
+            if row % 4 == 0 || last {
+                let lane = y - 0.35 + 3.1;
+                if lane + 2.2 < yard[3] {
+                    layout.yard_lanes.push(q6(lane));
+                }
+                y += 6.5;
+            }
         }
     }
     let mut occ = pl.occ;
@@ -453,10 +709,22 @@ fn q_ground(g: Ground) -> Ground {
         quay_edge_y: q6(g.quay_edge_y),
         quay_z: q6(g.quay_z),
         quay_slope: g.quay_slope,
+        structures: g
+            .structures
+            .into_iter()
+            .map(|s| Structure {
+                rect: s.rect.map(q6),
+                z: q6(s.z),
+                ..s
+            })
+            .collect(),
     }
 }
 
 fn q_layout(mut l: Layout) -> Layout {
+    for v in l.rails.iter_mut().chain(l.yard_lanes.iter_mut()) {
+        *v = q6(*v);
+    }
     l.safety_line_y = q6(l.safety_line_y);
     for v in l.apron.iter_mut().chain(l.road.iter_mut()) {
         *v = q6(*v);

@@ -43,7 +43,7 @@ use std::path::Path;
 
 pub use atlas::{Atlas, Chart};
 pub use paint::texel_colors;
-pub use truth::{TruthSummary, masks_at, write_truth_masks};
+pub use truth::{TruthLayers, TruthSummary, layers_at, masks_at, write_truth_masks};
 
 /// Version of the generator, recorded in `port.json`.
 pub const GENERATOR_VERSION: &str = env!("CARGO_PKG_VERSION");
@@ -58,6 +58,13 @@ pub enum Preset {
     Demo,
     /// 400 × 300 m by default (any `--size`), for benchmarks.
     Bench,
+    /// ~160 × 110 m, a second port with another layout (yard west, parking east, the sun
+    /// from the south-west), seed 2 by default.
+    Port2,
+    /// ~76 × 60 m holding one of every hard case (a vessel flush against the quay, a boat
+    /// at a pier, trucks at a loading dock, container shadows across lane lines): for the
+    /// per-class quality test.
+    Quality,
 }
 
 impl Preset {
@@ -66,7 +73,22 @@ impl Preset {
             Preset::Test => "test",
             Preset::Demo => "demo",
             Preset::Bench => "bench",
+            Preset::Port2 => "port2",
+            Preset::Quality => "quality",
         }
+    }
+
+    /// Whether the scene has the hard cases of issue 16: vessels berthed flush (their
+    /// hull overhanging the quay edge), a boat at a pier, trucks at a loading dock against
+    /// a warehouse, lane lines in the yard and crane rails on the apron. The `test` and
+    /// `bench` presets keep the older, easier layout the other crates' tests measure.
+    pub fn hard_cases(self) -> bool {
+        matches!(self, Preset::Demo | Preset::Port2 | Preset::Quality)
+    }
+
+    /// Yard west and parking east instead of the other way round.
+    pub fn mirrored(self) -> bool {
+        matches!(self, Preset::Port2)
     }
 }
 
@@ -128,6 +150,19 @@ impl PortParams {
             Preset::Test => [60.0, 40.0],
             Preset::Demo => [150.0, 100.0],
             Preset::Bench => [400.0, 300.0],
+            Preset::Port2 => [160.0, 110.0],
+            Preset::Quality => [76.0, 60.0],
+        };
+        let sun = if preset == Preset::Port2 {
+            Sun {
+                azimuth_deg: 215.0,
+                elevation_deg: 40.0,
+            }
+        } else {
+            Sun {
+                azimuth_deg: 135.0,
+                elevation_deg: 35.0,
+            }
         };
         PortParams {
             preset,
@@ -137,10 +172,7 @@ impl PortParams {
             texel: 0.05,
             gutter: 4,
             max_texture: 8192,
-            sun: Sun {
-                azimuth_deg: 135.0,
-                elevation_deg: 35.0,
-            },
+            sun,
             shadow_factor: [0.42, 0.45, 0.52],
             // Roughly Bremerhaven in UTM 32N: exercises the f64 origin of every stage.
             origin: [472_000.0, 5_930_000.0, 0.0],
@@ -216,17 +248,65 @@ pub struct Ground {
     pub quay_z: f64,
     /// Quay plane slope `[dz/dx, dz/dy]` (drainage).
     pub quay_slope: [f64; 2],
+    /// Built steps standing on the ground: piers, loading docks, buildings (flat tops; the
+    /// last one containing a point wins). Part of the clean scene, never removed.
+    #[serde(default)]
+    pub structures: Vec<Structure>,
+}
+
+/// What a [`Structure`] is, for painting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StructureKind {
+    /// A timber pier reaching from the quay into the water.
+    Pier,
+    /// A loading dock: a concrete platform at truck-bed height along a building.
+    Dock,
+    /// A warehouse roof.
+    Building,
+}
+
+/// An axis-aligned block with a flat top at `z` (scene frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Structure {
+    pub kind: StructureKind,
+    /// `[min_x, min_y, max_x, max_y]`.
+    pub rect: [f64; 4],
+    pub z: f64,
+}
+
+impl Structure {
+    #[inline]
+    pub fn contains(&self, x: f64, y: f64) -> bool {
+        let r = &self.rect;
+        x >= r[0] && x < r[2] && y >= r[1] && y < r[3]
+    }
 }
 
 impl Ground {
-    /// The analytic ground height (discontinuous at the quay edge).
+    /// The analytic ground height (discontinuous at the quay edge and at structures).
     #[inline]
     pub fn height(&self, x: f64, y: f64) -> f64 {
+        if let Some(s) = self.structure_at(x, y) {
+            return s.z;
+        }
+        self.bare_height(x, y)
+    }
+
+    /// The water or the quay plane, ignoring structures.
+    #[inline]
+    pub fn bare_height(&self, x: f64, y: f64) -> f64 {
         if y < self.quay_edge_y {
             self.water_z
         } else {
             self.quay_z + self.quay_slope[0] * x + self.quay_slope[1] * (y - self.quay_edge_y)
         }
+    }
+
+    /// The structure whose block contains `(x, y)`, if any.
+    #[inline]
+    pub fn structure_at(&self, x: f64, y: f64) -> Option<&Structure> {
+        self.structures.iter().rev().find(|s| s.contains(x, y))
     }
 }
 
@@ -258,13 +338,22 @@ pub struct Layout {
     pub yard: [f64; 4],
     /// North of this y: a grass verge.
     pub grass_y: f64,
+    /// y of the crane rails on the apron (steel lines along x).
+    #[serde(default)]
+    pub rails: Vec<f64>,
+    /// y of the painted lane lines along the container yard's aisles.
+    #[serde(default)]
+    pub yard_lanes: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kind {
     Car,
+    /// A lorry (cab and box trailer), e.g. backed onto a loading dock.
+    Truck,
     Container,
+    /// A ship or a small boat.
     Vessel,
 }
 
@@ -272,9 +361,44 @@ impl Kind {
     pub fn as_str(self) -> &'static str {
         match self {
             Kind::Car => "car",
+            Kind::Truck => "truck",
             Kind::Container => "container",
             Kind::Vessel => "vessel",
         }
+    }
+
+    /// The class quality is reported for.
+    pub fn class(self) -> Class {
+        match self {
+            Kind::Car | Kind::Truck => Class::Vehicle,
+            Kind::Container => Class::Container,
+            Kind::Vessel => Class::Vessel,
+        }
+    }
+}
+
+/// The object classes whose fill is scored on its own (an average hides the vessel).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Class {
+    Vehicle,
+    Container,
+    Vessel,
+}
+
+impl Class {
+    pub const ALL: [Class; 3] = [Class::Vehicle, Class::Container, Class::Vessel];
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Class::Vehicle => "vehicle",
+            Class::Container => "container",
+            Class::Vessel => "vessel",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Class> {
+        Class::ALL.into_iter().find(|c| c.as_str() == s)
     }
 }
 
@@ -289,6 +413,8 @@ pub enum Role {
     Hatch,
     Superstructure,
     Funnel,
+    TruckCab,
+    TruckBox,
 }
 
 /// A vertical prism: a convex footprint (counter-clockwise) with a flat top.
@@ -772,6 +898,8 @@ impl PortScene {
         let n = |k: Kind| self.occluders().iter().filter(|o| o.kind == k).count();
         serde_json::json!({
             "cars": n(Kind::Car),
+            "trucks": n(Kind::Truck),
+            "structures": self.model.ground.structures.len(),
             "containers": self.occluders().iter().filter(|o| o.kind == Kind::Container).map(|o| o.stack).sum::<u32>(),
             "container_stacks": n(Kind::Container),
             "vessels": n(Kind::Vessel),

@@ -5,7 +5,7 @@
 //! so charts, gutters and both textures agree wherever they show the same point.
 
 use super::geom::{self, P2};
-use super::{Atlas, Occluder, Part, PortModel, Role};
+use super::{Atlas, Occluder, Part, PortModel, Role, Structure, StructureKind};
 use crate::noise::{fbm, hash01, value};
 use image::RgbaImage;
 use rayon::prelude::*;
@@ -78,11 +78,64 @@ fn asphalt(seed: u64, x: f64, y: f64, tone: Rgb) -> Rgb {
     scale(tone, g * patches)
 }
 
+/// The top of a pier, a loading dock or a warehouse roof.
+fn structure(seed: u64, st: &Structure, x: f64, y: f64) -> Rgb {
+    let r = &st.rect;
+    let edge = (x - r[0]).min(r[2] - x).min(y - r[1]).min(r[3] - y);
+    match st.kind {
+        StructureKind::Pier => {
+            // Deck boards across the pier (0.25 m) on two stringers, a dark kerb.
+            let plank = (y / 0.25).floor() as i64;
+            let k = 0.86 + 0.2 * hash01(seed ^ 0x91E, plank, 0) + 0.06 * grain(seed ^ 0x92, x, y);
+            let c = scale([128.0, 100.0, 72.0], k);
+            if edge < 0.15 {
+                scale(c, 0.6)
+            } else if to_line(y, 0.25) < 0.025 {
+                scale(c, 0.55)
+            } else {
+                c
+            }
+        }
+        StructureKind::Dock => {
+            let c = concrete(seed ^ 0xD0C, x, y, [150.0, 146.0, 138.0], 4.0);
+            // A yellow-black hazard stripe along the dock's front edge, bumpers at 3.5 m.
+            if y - r[1] < 0.3 {
+                let band = ((x + y) / 0.4).floor() as i64;
+                return if band.rem_euclid(2) == 0 {
+                    paint_line(c, YELLOW_PAINT, seed, x, y)
+                } else {
+                    scale(c, 0.25)
+                };
+            }
+            if to_line(x - r[0], 3.5) < 0.2 && y - r[1] < 0.6 {
+                return [22.0, 22.0, 24.0];
+            }
+            c
+        }
+        StructureKind::Building => {
+            // A ribbed metal roof with a parapet and skylights.
+            let rib = if to_line(x, 0.6) < 0.05 { 0.8 } else { 1.0 };
+            let k = 0.94 + 0.08 * fbm(seed ^ 0xB1D, x, y, 6.0, 2) + 0.04 * grain(seed ^ 0xB2, x, y);
+            if edge < 0.4 {
+                return scale([170.0, 170.0, 166.0], k);
+            }
+            let sky = to_line(x - r[0], 8.0) < 1.0 && to_line(y - r[1], 5.0) < 1.4;
+            if sky {
+                return scale([120.0, 150.0, 170.0], k);
+            }
+            scale([104.0, 112.0, 118.0], rib * k)
+        }
+    }
+}
+
 /// The clean ground color at scene `(x, y)` (sRGB 0-255).
 pub(super) fn ground(m: &PortModel, x: f64, y: f64) -> Rgb {
     let s = m.params.seed;
     let l = &m.layout;
     let qe = m.ground.quay_edge_y;
+    if let Some(st) = m.ground.structure_at(x, y) {
+        return structure(s, st, x, y);
+    }
     if y < qe {
         let r1 = (0.9 * x + 2.1 * y + 6.0 * value(s ^ 2, x, y, 7.0)).sin();
         let r2 = (2.9 * x - 1.2 * y + 3.0 * value(s ^ 3, x, y, 2.5)).sin();
@@ -106,6 +159,16 @@ pub(super) fn ground(m: &PortModel, x: f64, y: f64) -> Rgb {
         let c = concrete(s, x, y, [152.0, 149.0, 142.0], 5.0);
         if (y - l.safety_line_y).abs() < 0.075 && x.rem_euclid(3.0) < 2.0 {
             return paint_line(c, YELLOW_PAINT, s, x, y);
+        }
+        // Crane rails: a dark groove with the polished head in the middle.
+        for &ry in &l.rails {
+            let d = (y - ry).abs();
+            if d < 0.04 {
+                return [182.0, 184.0, 188.0];
+            }
+            if d < 0.11 {
+                return scale([52.0, 48.0, 44.0], 0.9 + 0.2 * grain(s ^ 0x4A, x, y));
+            }
         }
         return c;
     }
@@ -149,6 +212,16 @@ pub(super) fn ground(m: &PortModel, x: f64, y: f64) -> Rgb {
         let mut c = concrete(s ^ 0x9A, x, y, [138.0, 133.0, 124.0], 6.0);
         if fbm(s ^ 0x9B, x, y, 2.0, 2) > 0.72 {
             c = scale(c, 0.8);
+        }
+        // Aisle lanes: a dashed yellow centre line and white edge lines 2 m either side.
+        for &ly in &l.yard_lanes {
+            let d = (y - ly).abs();
+            if d < 0.07 && x.rem_euclid(4.0) < 2.5 {
+                return paint_line(c, YELLOW_PAINT, s, x, y);
+            }
+            if (d - 2.0).abs() < 0.06 {
+                return paint_line(c, WHITE_PAINT, s, x, y);
+            }
         }
         return c;
     }
@@ -225,6 +298,22 @@ fn part_color(seed: u64, o: &Occluder, part: &Part, x: f64, y: f64) -> Rgb {
                 1.0
             };
             scale([226.0, 226.0, 222.0], k * g)
+        }
+        Role::TruckCab => {
+            let front = u > 0.5 * o.length - 0.5;
+            if front && v.abs() < 0.42 * o.width {
+                scale(GLASS, 0.95 + 0.2 * grain(seed ^ 0x7C, x, y))
+            } else if edge < 0.06 {
+                scale(col, 0.6)
+            } else {
+                scale(col, g)
+            }
+        }
+        Role::TruckBox => {
+            let ribs = if to_line(u, 0.9) < 0.04 { 0.82 } else { 1.0 };
+            let dirt = 0.9 + 0.12 * fbm(seed ^ 0x7B ^ o.id as u64, x, y, 2.0, 2);
+            let k = if edge < 0.06 { 0.65 } else { ribs * dirt };
+            scale([214.0, 214.0, 210.0], k * g)
         }
         Role::Funnel => {
             if edge < 0.25 {

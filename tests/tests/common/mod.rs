@@ -150,9 +150,14 @@ fn cmd(argv: &[String]) -> Command {
 /// Generates the test port into `d/input` and its truth, renders it with `patch` px
 /// patches, and returns the scene folder.
 pub fn prepare(d: &Path, patch: u32) -> PathBuf {
+    prepare_preset(d, "test", patch)
+}
+
+/// [`prepare`] with another generator preset (`gen-scene --preset`).
+pub fn prepare_preset(d: &Path, preset: &str, patch: u32) -> PathBuf {
     run_ok(
         stage("gen-scene")
-            .args(["--preset", "test", "--out"])
+            .args(["--preset", preset, "--out"])
             .arg(d.join("input")),
     );
     run_ok(
