@@ -1,6 +1,7 @@
 # deocclude — the pipeline under make.
 #
 #   make demo                      generate the demo port, run every stage, write the report
+#   make demo-port2                the same on a second port (another seed, layout and sun)
 #   make all MESH=map.glb OUT=dir  run every stage on your own mesh
 #   make test                      the test suite (installs what it needs under this folder)
 #   make bench                     benchmarks, side by side with the peers where installed
@@ -88,11 +89,11 @@ export DEOCCLUDE_PYTHON ?= $(VENV)/bin/python
 export GLTF_VALIDATOR_DIR ?= $(CURDIR)/tools
 REPORT ?= $(BIN)/report
 
-.PHONY: help build all demo demo-autzen view test setup ort venv node bench \
+.PHONY: help build all demo demo-port2 demo-autzen view test setup ort venv node bench \
         bench-deps bench-pipeline lint fmt clean-demo
 
 help:
-	@sed -n '2,12p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,13p' Makefile | sed 's/^# \{0,1\}//'
 
 # Cargo decides what is stale; as an order-only prerequisite this never makes a stage
 # output out of date by itself.
@@ -195,6 +196,10 @@ view: viewer/node_modules/.package-lock.json
 viewer/node_modules/.package-lock.json: viewer/package.json viewer/package-lock.json
 	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --prefix viewer --no-audit --no-fund
 	touch $@
+
+# The second generated port (another seed, layout and sun): make demo-port2 → out/port2/.
+demo-port2:
+	$(MAKE) demo DEMO=out/port2 DEMO_PRESET=port2
 
 AUTZEN := ../shared/data/autzen-lot-north/lot-north-textured.glb
 demo-autzen:
