@@ -636,3 +636,78 @@ fn parameters_are_checked() {
     let e = PortModel::from_json(&f).unwrap_err().to_string();
     assert!(e.contains("port.json"), "{e}");
 }
+
+#[test]
+fn hard_cases_are_in_the_demo_like_presets_with_their_truth() {
+    use deocclude_tests::port::{Class, StructureKind};
+    for (preset, seed) in [(Preset::Quality, 1), (Preset::Demo, 1), (Preset::Port2, 2)] {
+        let m = PortModel::layout(&PortParams::preset(preset, seed)).unwrap();
+        let g = &m.ground;
+        let qe = g.quay_edge_y;
+        let st = |k: StructureKind| g.structures.iter().find(|s| s.kind == k).unwrap();
+        // A vessel flush against the quay: its hull reaches over the quay edge, and the
+        // clean ground under the overhang is the quay, south of the edge the water.
+        let v = m
+            .occluders
+            .iter()
+            .filter(|o| o.kind.class() == Class::Vessel)
+            .max_by(|a, b| a.length.total_cmp(&b.length))
+            .unwrap();
+        let b = geom::bbox(&v.footprint);
+        assert!(
+            b[1] < qe && b[3] > qe + 0.3,
+            "{preset:?}: hull {b:?}, quay at {qe}"
+        );
+        let x = 0.5 * (b[0] + b[2]);
+        assert!(m.is_occluder(x, qe + 0.2) && m.ground_height(x, qe + 0.2) > 2.4);
+        assert_eq!(m.ground_height(x, qe - 0.2), g.water_z);
+        // Its shadow falls across the quay edge: shadowed ground on both sides near it.
+        let shadowed = |lo: f64, hi: f64| {
+            lattice([b[0] - 20.0, lo, b[2] + 20.0, hi], 0.25).any(|p| m.is_shadow(p[0], p[1]))
+        };
+        assert!(
+            shadowed(qe + 0.1, qe + 3.0),
+            "{preset:?}: no vessel shadow on the quay"
+        );
+        // A boat at the pier, its hull over the pier's edge.
+        let pier = st(StructureKind::Pier);
+        let boat = m
+            .occluders
+            .iter()
+            .find(|o| o.kind.class() == Class::Vessel && o.length < 10.0)
+            .expect("a boat");
+        assert!(boat.footprint.iter().any(|p| pier.contains(p[0], p[1])));
+        assert!(boat.footprint.iter().any(|p| !pier.contains(p[0], p[1])));
+        // Trucks backed onto the loading dock in front of the warehouse.
+        let dock = st(StructureKind::Dock);
+        let building = st(StructureKind::Building);
+        assert!(building.z > dock.z && dock.z > g.quay_z);
+        let trucks: Vec<_> = m
+            .occluders
+            .iter()
+            .filter(|o| o.kind == Kind::Truck)
+            .collect();
+        assert!(!trucks.is_empty(), "{preset:?}: no truck");
+        for t in &trucks {
+            assert_eq!(t.kind.class(), Class::Vehicle);
+            assert!(t.footprint.iter().any(|p| dock.contains(p[0], p[1])));
+        }
+        // Markings in the clean texture: lane lines in the yard, partly in container
+        // shadow; crane rails on the apron.
+        let l = &m.layout;
+        assert!(!l.yard_lanes.is_empty() && l.rails.len() == 2);
+        let lane = l.yard_lanes[0];
+        let (x0, x1) = (l.yard[0], l.yard[2]);
+        let yellow = |p: [u8; 3]| p[0] > 150 && p[2] < 110;
+        let on_lane: Vec<[f64; 2]> = lattice([x0, lane, x1, lane], 0.1)
+            .filter(|p| yellow(texel_colors(&m, p[0], p[1]).1))
+            .collect();
+        assert!(on_lane.len() > 20, "{preset:?}: no lane paint in the yard");
+        assert!(
+            on_lane.iter().any(|p| m.is_shadow(p[0], p[1])),
+            "{preset:?}: no container shadow across a lane line"
+        );
+        let rail = texel_colors(&m, 0.5 * (x0 + x1), l.rails[0]).1;
+        assert!(rail[0] > 170, "rail head {rail:?}");
+    }
+}

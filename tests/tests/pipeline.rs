@@ -14,9 +14,9 @@ fn pipeline_removes_occluders_from_the_port() {
 
     // Geometry: the BEV inpainting and the final mesh, rendered again, against the clean
     // surface where the occluders stood.
-    let h_final = num(&s, "final_mesh.occluders.height_rmse_m");
-    let h_inp = num(&s, "inpainted.occluders.height_rmse_m");
-    let h_before = num(&s, "before.occluders.height_rmse_m");
+    let h_final = num(&s, "regions.occluders.results.final_mesh.height_rmse_m");
+    let h_inp = num(&s, "regions.occluders.results.ours.height_rmse_m");
+    let h_before = num(&s, "regions.occluders.results.before.height_rmse_m");
     assert!(
         h_before > 2.0,
         "the occluders should stand out before: {h_before}"
@@ -34,20 +34,22 @@ fn pipeline_removes_occluders_from_the_port() {
     );
 
     // Color: better than before, and texture kept (not a blur).
-    let p_before = num(&s, "before.occluders.color_psnr_db");
-    let p_inp = num(&s, "inpainted.occluders.color_psnr_db");
+    let p_before = num(&s, "regions.occluders.results.before.color_psnr_db");
+    let p_inp = num(&s, "regions.occluders.results.ours.color_psnr_db");
     assert!(
         p_inp > p_before + 3.0,
         "PSNR {p_inp} dB not clearly above before ({p_before} dB)"
     );
-    let tex = num(&s, "inpainted.occluders.texture_ratio");
+    let tex = num(&s, "regions.occluders.results.ours.texture_ratio");
     assert!(
         (0.7..=1.4).contains(&tex),
         "texture ratio {tex} outside 0.7-1.4"
     );
-    // Shadows: over occluders ∪ their cast shadows, the result beats the input clearly.
-    let ps_before = num(&s, "before.occluders_and_shadows.color_psnr_db");
-    let ps_inp = num(&s, "inpainted.occluders_and_shadows.color_psnr_db");
+    // Shadows: on the shadow-only pixels (in the true shadow, outside every footprint;
+    // the report used to score occluders ∪ shadows together), the result beats the input
+    // clearly.
+    let ps_before = num(&s, "regions.shadows.results.before.color_psnr_db");
+    let ps_inp = num(&s, "regions.shadows.results.ours.color_psnr_db");
     assert!(
         ps_inp > ps_before + 3.0,
         "shadow region PSNR {ps_inp} vs before {ps_before}"

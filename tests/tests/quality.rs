@@ -13,6 +13,8 @@ use deocclude_tests::port::{PortParams, Preset, texel_colors};
 use deocclude_tests::quality::{self, Quality, canny};
 use std::process::Command;
 
+// The ground sampling distance the figures are measured at.
+const GSD_M: f64 = 0.1;
 // Heights inside the true footprints, metres (target of issue 16: ≤ 0.05 for every class).
 const VEHICLE_HEIGHT_RMSE_MAX_M: f64 = 0.05;
 const CONTAINER_HEIGHT_RMSE_MAX_M: f64 = 0.05;
@@ -40,7 +42,9 @@ fn fig(q: &Quality, region: &str, method: &str) -> quality::Figures {
 fn every_class_is_scored_on_the_hard_port_with_default_flags() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    prepare_preset(d, "quality", 512);
+    // At 10 cm (a quarter of the pixels of 5 cm) the pipeline stays well under two minutes
+    // in the dev profile; the figures below were measured at this resolution.
+    prepare_preset(d, "quality", 400, Some(GSD_M));
     let stages = Stages {
         segment: vec![bin("segment").display().to_string(), "--quiet".into()],
         inpaint: vec![bin("inpaint").display().to_string(), "--quiet".into()],

@@ -150,11 +150,12 @@ fn cmd(argv: &[String]) -> Command {
 /// Generates the test port into `d/input` and its truth, renders it with `patch` px
 /// patches, and returns the scene folder.
 pub fn prepare(d: &Path, patch: u32) -> PathBuf {
-    prepare_preset(d, "test", patch)
+    prepare_preset(d, "test", patch, None)
 }
 
-/// [`prepare`] with another generator preset (`gen-scene --preset`).
-pub fn prepare_preset(d: &Path, preset: &str, patch: u32) -> PathBuf {
+/// [`prepare`] with another generator preset (`gen-scene --preset`) and, when given, another
+/// ground sampling distance (`bev-render --gsd`, metres).
+pub fn prepare_preset(d: &Path, preset: &str, patch: u32, gsd: Option<f64>) -> PathBuf {
     run_ok(
         stage("gen-scene")
             .args(["--preset", preset, "--out"])
@@ -166,7 +167,12 @@ pub fn prepare_preset(d: &Path, preset: &str, patch: u32) -> PathBuf {
             .arg(d.join("input/port.glb"))
             .arg("--out")
             .arg(d.join("scene"))
-            .args(["--patch-size", &patch.to_string()]),
+            .args(["--patch-size", &patch.to_string()])
+            .args(
+                gsd.map(|g| ["--gsd".to_string(), g.to_string()])
+                    .into_iter()
+                    .flatten(),
+            ),
     );
     run_ok(
         stage("bev-render")
@@ -191,7 +197,8 @@ pub fn prepare_preset(d: &Path, preset: &str, patch: u32) -> PathBuf {
 }
 
 /// Runs segment → inpaint → remesh → texture-bake on a prepared folder, renders the baked
-/// mesh on the same grid into `d/after`, and writes the report; returns its scores.
+/// mesh on the same grid into `d/after`, and writes the report; returns its per-class
+/// figures (`quality.json`, see `deocclude_tests::quality`).
 pub fn pipeline(d: &Path, stages: &Stages) -> serde_json::Value {
     segment_in(cmd(&stages.segment), d);
     inpaint_in(cmd(&stages.inpaint), d);
@@ -247,7 +254,8 @@ pub fn validate_gltf(glb: &Path) -> Option<serde_json::Value> {
     Some(report)
 }
 
-/// Reads a number out of the report's scores, e.g. `num(&s, "final_mesh.occluders.height_rmse_m")`.
+/// Reads a number out of the report's figures, e.g.
+/// `num(&s, "regions.occluders.results.final_mesh.height_rmse_m")`.
 pub fn num(v: &serde_json::Value, path: &str) -> f64 {
     let mut x = v;
     for k in path.split('.') {
