@@ -243,7 +243,7 @@ test: setup
 	$(CARGO) build --workspace --bins
 	@mkdir -p $(dir $(SKIP_LOG)) && : > $(SKIP_LOG)
 	@status=0; \
-	DEOCCLUDE_SKIP_LOG=$(SKIP_LOG) $(CARGO) test --workspace || status=$$?; \
+	DEOCCLUDE_SKIP_LOG=$(SKIP_LOG) $(CARGO) test --workspace --no-fail-fast || status=$$?; \
 	if [ $$status = 0 ]; then $(DEOCCLUDE_PYTHON) examples/selfcheck.py || status=$$?; fi; \
 	$(SKIP_SUMMARY); \
 	exit $$status

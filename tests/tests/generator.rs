@@ -696,11 +696,22 @@ fn hard_cases_are_in_the_demo_like_presets_with_their_truth() {
         // shadow; crane rails on the apron.
         let l = &m.layout;
         assert!(!l.yard_lanes.is_empty() && l.rails.len() == 2);
-        let lane = l.yard_lanes[0];
         let (x0, x1) = (l.yard[0], l.yard[2]);
         let yellow = |p: [u8; 3]| p[0] > 150 && p[2] < 110;
-        let on_lane: Vec<[f64; 2]> = lattice([x0, lane, x1, lane], 0.1)
-            .filter(|p| yellow(texel_colors(&m, p[0], p[1]).1))
+        // Any lane: which one the stacks' shadows reach depends on the sun and the rows.
+        let on_lane: Vec<[f64; 2]> = l
+            .yard_lanes
+            .iter()
+            .flat_map(|&lane| {
+                // The lane's centre line and its white edge lines 2 m either side.
+                [-2.0, 0.0, 2.0]
+                    .into_iter()
+                    .flat_map(move |d| lattice([x0, lane + d, x1, lane + d], 0.1))
+            })
+            .filter(|p| {
+                let c = texel_colors(&m, p[0], p[1]).1;
+                yellow(c) || c.iter().all(|&v| v > 190)
+            })
             .collect();
         assert!(on_lane.len() > 20, "{preset:?}: no lane paint in the yard");
         assert!(

@@ -109,9 +109,9 @@ fn pipeline_runs_with_the_external_example_tools() {
     };
     let s = pipeline(d, &stages);
     eprintln!("scores: {s:#}");
-    let h_before = num(&s, "before.occluders.height_rmse_m");
-    let h_inp = num(&s, "inpainted.occluders.height_rmse_m");
-    let h_final = num(&s, "final_mesh.occluders.height_rmse_m");
+    let h_before = num(&s, "regions.occluders.results.before.height_rmse_m");
+    let h_inp = num(&s, "regions.occluders.results.ours.height_rmse_m");
+    let h_final = num(&s, "regions.occluders.results.final_mesh.height_rmse_m");
     assert!(
         h_inp < 0.12 * h_before,
         "external inpainter: height RMSE {h_inp} m vs {h_before} m"
@@ -121,8 +121,8 @@ fn pipeline_runs_with_the_external_example_tools() {
         "final mesh {h_final} m vs inpainted {h_inp} m"
     );
     let (p_before, p_inp) = (
-        num(&s, "before.occluders.color_psnr_db"),
-        num(&s, "inpainted.occluders.color_psnr_db"),
+        num(&s, "regions.occluders.results.before.color_psnr_db"),
+        num(&s, "regions.occluders.results.ours.color_psnr_db"),
     );
     assert!(
         p_inp > p_before + 3.0,

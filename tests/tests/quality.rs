@@ -101,7 +101,8 @@ fn every_class_is_scored_on_the_hard_port_with_default_flags() {
     );
     assert!(
         q.regions["vessel"].hidden_quay_edge_px.unwrap_or(0) > 100,
-        "the berthed hull hides the quay edge"
+        "the berthed hull hides the quay edge: {:?} edge pixels under it",
+        q.regions["vessel"].hidden_quay_edge_px
     );
     assert!(q.regions["shadows"].pixels > 1000);
 
