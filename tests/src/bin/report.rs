@@ -728,18 +728,8 @@ fn run(args: Args) -> Result<()> {
         if let Some(m) = &q.masks {
             let _ = writeln!(
                 html,
-                "<p><b>Masks against the truth:</b> occluder IoU {:.3} (precision {:.3}, \
-                 recall {:.3}){}; footprint covered per class: {}.</p>",
-                m.occluder_iou,
-                m.occluder_precision,
-                m.occluder_recall,
-                m.shadow_iou
-                    .map_or(String::new(), |v| format!(", shadow IoU {v:.3}")),
-                m.class_recall
-                    .iter()
-                    .map(|(k, v)| format!("{k} {:.1} %", 100.0 * v))
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                "<p><b>Masks against the truth:</b> {}.</p>",
+                quality::table::masks_sentence(m)
             );
         }
         html += "<dl><dt>texture ratio</dt><dd>The mean Sobel gradient of the luma inside the \

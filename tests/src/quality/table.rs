@@ -2,7 +2,7 @@
 //! ours, final mesh, Telea, truth), as HTML for `report` and as Markdown for
 //! `docs/quality.md`.
 
-use super::{Figures, Quality, REGIONS};
+use super::{Figures, MaskScores, Quality, REGIONS};
 
 /// One row of the table: a figure of a region.
 struct Row {
@@ -213,20 +213,25 @@ pub fn markdown(q: &Quality) -> String {
         }
     }
     if let Some(m) = &q.masks {
-        s += &format!(
-            "\nMasks against the truth: occluder IoU {:.3} (precision {:.3}, recall {:.3}){}; \
-             footprint covered per class: {}.\n",
-            m.occluder_iou,
-            m.occluder_precision,
-            m.occluder_recall,
-            m.shadow_iou
-                .map_or(String::new(), |v| format!(", shadow IoU {v:.3}")),
-            m.class_recall
-                .iter()
-                .map(|(k, v)| format!("{k} {:.1} %", 100.0 * v))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
+        s += &format!("\nMasks against the truth: {}.\n", masks_sentence(m));
     }
     s
+}
+
+/// The masks' scores in one sentence (no leading capital, no full stop), for the Markdown
+/// table and the report's page alike.
+pub fn masks_sentence(m: &MaskScores) -> String {
+    format!(
+        "occluder IoU {:.3} (precision {:.3}, recall {:.3}){}; footprint covered per class: {}",
+        m.occluder_iou,
+        m.occluder_precision,
+        m.occluder_recall,
+        m.shadow_iou
+            .map_or(String::new(), |v| format!(", shadow IoU {v:.3}")),
+        m.class_recall
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1} %", 100.0 * v))
+            .collect::<Vec<_>>()
+            .join(", ")
+    )
 }
