@@ -3,7 +3,7 @@
 //! Every stage (`bev-render`, `segment`, `inpaint`, `remesh`, `texture-bake`) talks to the
 //! others only through files; this crate is the one place that defines those files:
 //! manifests ([`manifest`]), the patch grid and its camera ([`grid`]), the overlap sampling
-//! rule ([`mosaic`]), raster encodings ([`raster`]), meshes in and out ([`mesh`]), atomic
+//! rule ([`mosaic`]), what a masked pixel asks for ([`layers`]), raster encodings ([`raster`]), meshes in and out ([`mesh`]), atomic
 //! writes and path safety ([`fsx`]). `docs/artefacts.md` is the human-readable twin of this
 //! crate; keep them in step.
 
@@ -11,6 +11,7 @@ pub mod error;
 pub mod fsx;
 pub mod geotiff;
 pub mod grid;
+pub mod layers;
 pub mod manifest;
 pub mod mesh;
 pub mod mosaic;

@@ -33,7 +33,8 @@ pub mod keys {
     pub const INSTANCES: &str = "instances";
     /// JSON list of detections.
     pub const DETECTIONS: &str = "detections";
-    /// 8-bit mask of the shadow extension alone.
+    /// 8-bit colour-only layer (a part of the mask: the cast shadows outside every
+    /// footprint; see [`crate::layers`]).
     pub const SHADOW: &str = "shadow";
     /// RGB picture for people.
     pub const OVERLAY: &str = "overlay";

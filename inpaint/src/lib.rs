@@ -8,12 +8,16 @@
 //! `inpainted/metrics.json` through a staging folder (all or nothing).
 //!
 //! Methods: height `harmonic` (default) / `biharmonic` ([`solve`], multigrid) or `onnx`;
-//! colour `patchmatch` (default, [`patchmatch`]) or `onnx` ([`onnx_fill`]).
+//! colour `patchmatch` (default, [`patchmatch`]) or `onnx` ([`onnx_fill`]). Colour-only
+//! pixels (the masks' shadow layer, `deocclude::layers`) keep their height and are relit
+//! ([`shadows`], [`relight`]) instead of filled.
 
 pub mod fill;
 pub mod metrics;
 pub mod onnx_fill;
 pub mod patchmatch;
+pub mod relight;
+pub mod shadows;
 pub mod solve;
 pub mod stream;
 
@@ -324,6 +328,8 @@ struct SceneSource<'a> {
     masks: &'a StageManifest,
     masks_dir: &'a Path,
     with_instances: bool,
+    /// Relit shadow pixels: out of the fill mask, their relit colour the fill's input.
+    relit: &'a shadows::Relit,
 }
 
 impl SceneSource<'_> {
@@ -346,8 +352,9 @@ impl stream::Source for SceneSource<'_> {
         let p = self.entry(i)?;
         let n = self.scene.manifest.grid.patch_size;
         let mpath = self.masks.file(self.masks_dir, &p.id, keys::MASK)?;
-        let mask = raster::read_gray8(&mpath)?;
+        let mut mask = raster::read_gray8(&mpath)?;
         check_size("mask", &mpath, &p.id, mask.dimensions(), n)?;
+        self.relit.unmask(&self.scene.manifest.grid, i, &mut mask);
         let ids = if self.with_instances {
             Some(read_instances(self.masks, self.masks_dir, &p.id, &mask)?)
         } else {
@@ -360,8 +367,9 @@ impl stream::Source for SceneSource<'_> {
         let n = self.scene.manifest.grid.patch_size;
         let cpath = self.scene.path(&p.files.color)?;
         let hpath = self.scene.path(&p.files.height)?;
-        let rgb = raster::read_rgb(&cpath)?;
+        let mut rgb = raster::read_rgb(&cpath)?;
         check_size("color", &cpath, &p.id, rgb.dimensions(), n)?;
+        self.relit.paste(&self.scene.manifest.grid, i, &mut rgb);
         let height = raster::read_exr(&hpath)?;
         check_size("height", &hpath, &p.id, (height.width, height.height), n)?;
         Ok((rgb, height))
@@ -452,8 +460,21 @@ fn run_with(args: &Args) -> Result<Outcome> {
         .patches
         .iter()
         .all(|p| p.files.contains_key(keys::INSTANCES));
+    // Shadows first: read (and check) every shadow layer, relight the colour-only pixels.
+    let t_relight = std::time::Instant::now();
+    let relit = shadows::relight_scene(&ordered, &masks, &args.masks, &relight::Params::default())?;
+    let relight_s = t_relight.elapsed().as_secs_f64();
     let (mut mos, regions) = if args.whole_mosaic {
-        let (m, r) = build_mosaic(&ordered, &masks, &args.masks, args.quiet)?;
+        let (mut m, r) = build_mosaic(&ordered, &masks, &args.masks, args.quiet)?;
+        let (gw, _) = grid.global_size();
+        for i in 0..ordered.manifest.patches.len() {
+            let (ox, oy) = grid.patch_origin_px(i as u32 / grid.cols, i as u32 % grid.cols);
+            for (x, y, c) in relit.in_patch(ox, oy, grid.patch_size as u64) {
+                let g = (oy as usize + y as usize) * gw as usize + ox as usize + x as usize;
+                m.mask[g] = false;
+                m.rgb[g] = c;
+            }
+        }
         (Some(m), r)
     } else {
         (None, None)
@@ -514,6 +535,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
                 masks: &masks,
                 masks_dir: &args.masks,
                 with_instances,
+                relit: &relit,
             };
             let budget = stream::Budget {
                 window_px: args.max_window_pixels.max(1),
@@ -558,6 +580,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         .par_iter()
         .map(|entry| -> Result<(StagePatch, metrics::PatchMetrics)> {
             let p = read_patch(&ordered, &masks, &args.masks, entry, false)?;
+            let layers = deocclude::layers::MaskLayers::read(&masks, &args.masks, &entry.id)?;
             let (ox, oy) = grid.patch_origin_px(entry.row, entry.col);
             let n = grid.patch_size as usize;
             let mut rgb = p.rgb.clone();
@@ -569,7 +592,18 @@ fn run_with(args: &Args) -> Result<Outcome> {
                         continue;
                     }
                     mask[y * n + x] = true;
-                    let (c, h) = fills.value(ox as usize + x, oy as usize + y);
+                    let (gx, gy) = (ox as usize + x, oy as usize + y);
+                    if layers.role(x as u32, y as u32) == deocclude::layers::Role::ColourOnly {
+                        // Colour only: relit, or filled where relighting fell back; the
+                        // height stays the input's, bit for bit.
+                        let c = match relit.get(gx as u64, gy as u64) {
+                            Some(c) => c,
+                            None => fills.value(gx, gy).0,
+                        };
+                        rgb.put_pixel(x as u32, y as u32, image::Rgb(c));
+                        continue;
+                    }
+                    let (c, h) = fills.value(gx, gy);
                     rgb.put_pixel(x as u32, y as u32, image::Rgb(c));
                     hm.set(x as u32, y as u32, h);
                 }
@@ -661,12 +695,38 @@ fn run_with(args: &Args) -> Result<Outcome> {
     man.summary = serde_json::json!({
         "components": stats.components,
         "filled_pixels": stats.pixels,
+        "colour_only_pixels": relit.colour_only,
+        "relit_pixels": relit.len(),
+        "relight_fallback_pixels": relit.fallback,
         "mean": summary,
     });
     fsx::write_json_atomic(&staging.file(manifest::MANIFEST_FILE)?, &man)?;
     staging.commit()?;
     if !args.quiet {
         print_table(&pm, &summary);
+        if relit.colour_only > 0 {
+            let (mut g, mut pen, mut w) = ([0.0f64; 3], 0.0f64, 0.0f64);
+            for (gain, p, px) in &relit.gains {
+                for k in 0..3 {
+                    g[k] += gain[k] as f64 * *px as f64;
+                }
+                pen += *p as f64 * *px as f64;
+                w += *px as f64;
+            }
+            let w = w.max(1.0);
+            eprintln!(
+                "inpaint: shadows: {} colour-only px, {} relit ({} surfaces, mean gain {:.2}/{:.2}/{:.2}, \
+                 penumbra {:.1} px), {} left to the fill, heights kept; {relight_s:.2} s",
+                relit.colour_only,
+                relit.len(),
+                relit.gains.len(),
+                g[0] / w,
+                g[1] / w,
+                g[2] / w,
+                pen / w,
+                relit.fallback
+            );
+        }
     }
     eprintln!(
         "inpaint: {} patches, {} components, {} pixels filled ({}/{}) in {:.1} s -> {}",

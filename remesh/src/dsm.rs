@@ -131,13 +131,14 @@ pub fn run(
             let on_lattice = (u - gc).abs() < 1e-6 && (v - gr).abs() < 1e-6;
             let (masked, height) = if on_lattice {
                 let (gc, gr) = (gc as i64, gr as i64);
-                let masked = rs.mask.get(gc, gr);
+                // Only the geometry part: colour-only (shadow) samples stay bit for bit.
+                let masked = rs.geometry.get(gc, gr);
                 (
                     masked,
                     masked.then(|| rs.heights.height_px(gc, gr)).flatten(),
                 )
             } else {
-                let masked = rs.mask.sample(x, y);
+                let masked = rs.geometry.sample(x, y);
                 (
                     masked,
                     masked.then(|| rs.heights.sample_height(x, y)).flatten(),

@@ -56,6 +56,8 @@ pub struct GeometryStats {
     pub points_in_mask: usize,
     /// In the mask but without inpainted height there (kept as they were).
     pub points_without_height: usize,
+    /// In the mask's colour-only part (shadows): recoloured, never moved.
+    pub points_colour_only: usize,
     /// Points whose elevation was replaced (and so may merge).
     pub points_changed: usize,
     /// Changed points whose elevation actually differs.
@@ -306,25 +308,34 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
     };
 
     // 1. Elevation replacement.
-    let looked: Vec<(bool, Option<f32>)> = w
+    // A point in the colour-only part of the mask (a cast shadow) keeps its position:
+    // neither elevation replacement nor the merge (which only clusters changed points)
+    // touches it.
+    let looked: Vec<(bool, bool, Option<f32>)> = w
         .points
         .par_iter()
         .map(|p| {
             let (x, y) = (p[0] as f64, p[1] as f64);
-            if s.in_mask(x, y) {
-                (true, s.height(x, y).filter(|h| h.is_finite()))
+            if !s.in_mask(x, y) {
+                (false, false, None)
+            } else if !s.in_geometry(x, y) {
+                (true, true, None)
             } else {
-                (false, None)
+                (true, false, s.height(x, y).filter(|h| h.is_finite()))
             }
         })
         .collect();
     let mut pos = w.points.clone();
     let mut changed_pt = vec![false; np];
     let mut in_mask_pt = vec![false; np];
-    for (p, &(m, h)) in looked.iter().enumerate() {
+    for (p, &(m, colour_only, h)) in looked.iter().enumerate() {
         in_mask_pt[p] = m;
         if m {
             stats.points_in_mask += 1;
+        }
+        if colour_only {
+            stats.points_colour_only += 1;
+            continue;
         }
         match h {
             Some(h) => {

@@ -12,6 +12,7 @@
 //! is read one at a time per thread and dropped once its owned pixels are copied.
 
 use deocclude::grid::Grid;
+use deocclude::layers::MaskLayers;
 use deocclude::manifest::{MANIFEST_FILE, Scene, StageManifest, keys};
 use deocclude::raster::{self, HeightMap};
 use deocclude::store::{self, BlockSet, ColorLayer, HeightLayer, MaskStore};
@@ -23,17 +24,27 @@ use std::path::{Path, PathBuf};
 /// The mask and inpainted layers as remesh holds them.
 #[derive(Debug)]
 pub struct Rasters {
+    /// The whole mask: what is recoloured (atlas, vertex colours).
     pub mask: MaskStore,
+    /// Its geometry part (`deocclude::layers`): where heights are replaced. Colour-only
+    /// (shadow) pixels are in `mask` only, so no vertex there ever moves.
+    pub geometry: MaskStore,
     pub heights: HeightLayer,
     pub colors: ColorLayer,
 }
 
 impl Rasters {
     /// Masks folded, heights loaded for the mask's reach, colors loaded on demand.
-    pub fn new(mask: MaskStore, heights: HeightLayer, colors: ColorLayer) -> Result<Self> {
+    pub fn new(
+        mask: MaskStore,
+        geometry: MaskStore,
+        heights: HeightLayer,
+        colors: ColorLayer,
+    ) -> Result<Self> {
         heights.ensure(&mask.reach())?;
         Ok(Rasters {
             mask,
+            geometry,
             heights,
             colors,
         })
@@ -46,8 +57,10 @@ impl Rasters {
         heights: Vec<HeightMap>,
         colors: Vec<RgbImage>,
     ) -> Result<Self> {
+        let mask = MaskStore::from_masks(grid, masks);
         Self::new(
-            MaskStore::from_masks(grid, masks),
+            mask.clone(),
+            mask,
             HeightLayer::from_height_maps(grid, heights),
             ColorLayer::from_images(grid, colors),
         )
@@ -59,6 +72,7 @@ impl Rasters {
             grid: *self.mask.grid(),
             offset,
             mask: &self.mask,
+            geometry: &self.geometry,
             heights: &self.heights,
             colors: &self.colors,
         }
@@ -66,7 +80,7 @@ impl Rasters {
 
     /// Bytes of raster data held now.
     pub fn bytes(&self) -> usize {
-        self.mask.bytes() + self.heights.bytes() + self.colors.bytes()
+        self.mask.bytes() + self.geometry.bytes() + self.heights.bytes() + self.colors.bytes()
     }
 
     /// What is held now, for the report.
@@ -174,12 +188,24 @@ impl Inputs {
             files.push([mp, hp, cp]);
         }
         let grid = sm.grid;
-        let mask = MaskStore::build(&grid, |i| {
+        // The mask and its geometry part, through the one reader of the two layers (it
+        // refuses a shadow layer of another size or outside the mask).
+        let read_layers = |i: usize| -> Result<MaskLayers> {
             let p = &files[i][0];
-            let m = raster::read_gray8(p)?;
-            check_size(p, m.width(), m.height(), size)?;
-            Ok(m)
-        })?;
+            let l = MaskLayers::read(&masks_m, masks_dir, &ids[i])?;
+            check_size(p, l.width, l.height, size)?;
+            Ok(l)
+        };
+        let mask = MaskStore::build(&grid, |i| Ok(read_layers(i)?.mask_image()))?;
+        let with_shadow = masks_m
+            .patches
+            .iter()
+            .any(|p| p.files.contains_key(keys::SHADOW));
+        let geometry = if with_shadow {
+            MaskStore::build(&grid, |i| Ok(read_layers(i)?.geometry_image()))?
+        } else {
+            mask.clone()
+        };
         let hfiles: Vec<PathBuf> = files.iter().map(|f| f[1].clone()).collect();
         let heights = HeightLayer::new(&grid, move |i| {
             let p = &hfiles[i];
@@ -196,7 +222,7 @@ impl Inputs {
         });
         Ok(Inputs {
             scene,
-            rasters: Rasters::new(mask, heights, colors)?,
+            rasters: Rasters::new(mask, geometry, heights, colors)?,
             masks_dir: masks_dir.to_path_buf(),
             inpainted_dir: inpainted_dir.to_path_buf(),
             masks_sha256: fsx::sha256_file(&masks_dir.join(MANIFEST_FILE))?,
@@ -224,6 +250,8 @@ pub struct Sampler<'a> {
     /// Mesh scene frame → manifest scene frame (horizontal; origins have z = 0).
     pub offset: [f64; 2],
     pub mask: &'a MaskStore,
+    /// The geometry part of the mask (see [`Rasters::geometry`]).
+    pub geometry: &'a MaskStore,
     pub heights: &'a HeightLayer,
     pub colors: &'a ColorLayer,
 }
@@ -238,6 +266,12 @@ impl Sampler<'_> {
     pub fn in_mask(&self, x: f64, y: f64) -> bool {
         let (x, y) = self.xy(x, y);
         self.mask.sample(x, y)
+    }
+    /// Is mesh-frame `(x, y)` inside the geometry part of the mask (new heights)?
+    #[inline]
+    pub fn in_geometry(&self, x: f64, y: f64) -> bool {
+        let (x, y) = self.xy(x, y);
+        self.geometry.sample(x, y)
     }
     /// Inpainted height at mesh-frame `(x, y)` (held within one pixel of the mask).
     #[inline]

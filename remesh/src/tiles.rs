@@ -335,7 +335,7 @@ pub fn missing_tiles(
         .par_iter()
         .map(|p| {
             let (x, y) = (p[0] as f64, p[1] as f64);
-            s.in_mask(x, y) && s.height(x, y).is_some_and(|h| h.is_finite())
+            s.in_geometry(x, y) && s.height(x, y).is_some_and(|h| h.is_finite())
         })
         .collect();
     let mut parent: Vec<u32> = (0..np as u32).collect();

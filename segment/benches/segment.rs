@@ -97,7 +97,7 @@ fn main() {
                             continue;
                         }
                         let m = Region::from_fn(bx0 as i32, by0 as i32, (bx1 - bx0) as u32, (by1 - by0) as u32, |_, _| true);
-                        v.push(Refined { class: "raised".into(), score: 1.0, mask: m, shadow: Region::empty(), height_m: 1.5 });
+                        v.push(Refined { class: "raised".into(), score: 1.0, footprint: m.clone(), mask: m, shadow: Region::empty(), height_m: 1.5 });
                     }
                 }
                 per_patch.push(v);

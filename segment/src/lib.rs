@@ -469,11 +469,16 @@ pub fn segment_scene(
                         .union(&shadow)
                         .dilate_square(params.dilate_radius, size, size)
                         .trimmed();
+                    let footprint = g
+                        .footprint
+                        .dilate_square(params.dilate_radius, size, size)
+                        .trimmed();
                     Refined {
                         class: g.det.class.clone(),
                         score: g.det.score,
                         mask,
                         shadow,
+                        footprint,
                         height_m: g.height_m,
                     }
                 })

@@ -26,6 +26,9 @@ pub struct Refined {
     pub mask: Region,
     /// Shadow extension alone (not dilated), patch pixels; may be empty.
     pub shadow: Region,
+    /// The grown footprint, dilated like the mask, patch pixels: the part of the mask that
+    /// gets new geometry (the rest of the mask is colour-only, the shadow layer).
+    pub footprint: Region,
     /// Object height above the ground estimate, metres.
     pub height_m: f32,
 }
@@ -42,6 +45,8 @@ pub struct Object {
     pub source: usize,
     pub mask: Region,
     pub shadow: Region,
+    /// Dilated footprint (see [`Refined::footprint`]), global pixels.
+    pub footprint: Region,
     /// Number of detections (over all patches) merged into this object.
     pub members: usize,
 }
@@ -146,6 +151,7 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
         let (ox, oy) = grid.patch_origin_px(row, col);
         let mut mask = first.mask.clone();
         let mut shadow = first.det.shadow.shifted(ox as i32, oy as i32);
+        let mut footprint = first.det.footprint.shifted(ox as i32, oy as i32);
         let mut score = first.det.score;
         let mut height = first.det.height_m;
         for &c in &chosen[1..] {
@@ -154,6 +160,7 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
             let (px, py) = grid.patch_origin_px(r, c);
             mask = mask.union(&it.mask);
             shadow = shadow.union(&it.det.shadow.shifted(px as i32, py as i32));
+            footprint = footprint.union(&it.det.footprint.shifted(px as i32, py as i32));
             score = score.max(it.det.score);
             height = height.max(it.det.height_m);
         }
@@ -165,6 +172,7 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
             source: first.patch,
             mask,
             shadow,
+            footprint,
             members: members.len(),
         });
     }

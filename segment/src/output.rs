@@ -83,6 +83,9 @@ pub(crate) fn write(
             let mut mask = GrayImage::new(size, size);
             let mut inst = Gray16Image::new(size, size);
             let mut shadow = GrayImage::new(size, size);
+            // Every object's dilated footprint: these pixels get new geometry even where
+            // another object's shadow covers them (the footprint wins).
+            let mut footprint = GrayImage::new(size, size);
             let mut records = vec![];
             let pi_idx = scene.manifest.patch_index(p.row, p.col).unwrap_or(pi);
             for oi in objects_in_patch(&grid, objects, pi_idx) {
@@ -107,6 +110,12 @@ pub(crate) fn write(
                     shadow.put_pixel(x as u32, y as u32, Luma([255]));
                     sh += 1;
                 }
+                for (gx, gy) in o.footprint.pixels() {
+                    let (x, y) = (gx - ox, gy - oy);
+                    if x >= 0 && y >= 0 && x < size as i32 && y < size as i32 {
+                        footprint.put_pixel(x as u32, y as u32, Luma([255]));
+                    }
+                }
                 if area == 0 {
                     continue;
                 }
@@ -121,6 +130,14 @@ pub(crate) fn write(
                     height_m: o.height_m,
                     source: src.id.clone(),
                 });
+            }
+            // The shadow layer is the colour-only part of the mask (docs/artefacts.md,
+            // deocclude::layers): the shadows outside every dilated footprint. A grown rim
+            // that lies in shadow, or a car in a container's shadow, stays geometry.
+            for (s, f) in shadow.iter_mut().zip(footprint.as_raw()) {
+                if *f > 0 {
+                    *s = 0;
+                }
             }
             let color = raster::read_rgb(&scene.path(&p.files.color)?)?;
             let mut overlay = color.clone();

@@ -10,6 +10,7 @@
 use crate::bake::Bev;
 use crate::maskfield::MaskField;
 use deocclude::error::{Error, Result};
+use deocclude::layers::MaskLayers;
 use deocclude::manifest::{Scene, StageManifest, keys};
 use deocclude::raster;
 use deocclude::store::{self, ColorLayer, MaskStore};
@@ -44,8 +45,8 @@ pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Resul
         }
         Ok(())
     };
-    // Patch i of the grid (row-major) → its mask and color files.
-    let files: Vec<(PathBuf, PathBuf)> = (0..g.patch_count())
+    // Patch i of the grid (row-major) → its id, mask and color files.
+    let files: Vec<(String, PathBuf, PathBuf)> = (0..g.patch_count())
         .map(|i| {
             let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
             let e = m
@@ -53,20 +54,23 @@ pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Resul
                 .map(|k| &m.patches[k])
                 .ok_or_else(|| Error::invalid(format!("scene has no patch at ({row}, {col})")))?;
             Ok((
+                e.id.clone(),
                 mm.file(masks, &e.id, keys::MASK)?,
                 im.file(inpainted, &e.id, keys::COLOR)?,
             ))
         })
         .collect::<Result<_>>()?;
+    // The whole mask is recoloured, its colour-only (shadow) part as well: read through
+    // the one reader of the two layers, which refuses a shadow layer that disagrees.
     let mask = MaskStore::build(&g, |i| {
-        let path = &files[i].0;
-        let mask = raster::read_gray8(path)?;
-        check(path, mask.width(), mask.height())?;
-        Ok(mask)
+        let (id, path) = (&files[i].0, &files[i].1);
+        let layers = MaskLayers::read(&mm, masks, id)?;
+        check(path, layers.width, layers.height)?;
+        Ok(layers.mask_image())
     })?;
     let reach = mask.reach();
     let field = MaskField::from_store(mask, feather);
-    let cfiles: Vec<PathBuf> = files.into_iter().map(|f| f.1).collect();
+    let cfiles: Vec<PathBuf> = files.into_iter().map(|f| f.2).collect();
     let colors = ColorLayer::new(&g, move |i| {
         let path = &cfiles[i];
         let img = raster::read_rgb(path)?;

@@ -1,0 +1,170 @@
+//! The scene's colour-only pixels, relit before the fill ([`crate::relight`] per patch).
+//!
+//! Every patch's mask and shadow layer are read through `deocclude::layers` (so a bad
+//! shadow layer fails here, before anything is written), each patch with colour-only
+//! pixels is relit from its own rasters, and each global pixel keeps its owner patch's
+//! value. The fill then sees the relit pixels as known ground (they are no longer in its
+//! mask, their relit colour is its input), so an occluder's footprint next to its shadow is
+//! filled from relit ground, and the write pass gives colour-only pixels their input
+//! height back, bit for bit.
+
+use crate::relight;
+use anyhow::{Result, bail};
+use deocclude::grid::Grid;
+use deocclude::layers::MaskLayers;
+use deocclude::manifest::{Scene, StageManifest};
+use deocclude::{mosaic, raster};
+use image::{GrayImage, RgbImage};
+use rayon::prelude::*;
+use std::path::Path;
+
+/// Relit colours by global pixel index (`gy · global width + gx`), sorted.
+#[derive(Debug, Default)]
+pub struct Relit {
+    gw: u64,
+    entries: Vec<(u64, [u8; 3])>,
+    /// Colour-only pixels (owner rule) and those left to the fill.
+    pub colour_only: usize,
+    pub fallback: usize,
+    /// Per patch and surface: gain, penumbra width, pixels (for the log and manifest).
+    pub gains: Vec<([f32; 3], f32, usize)>,
+}
+
+impl Relit {
+    /// The relit colour of global pixel `(gx, gy)`, if it was relit.
+    pub fn get(&self, gx: u64, gy: u64) -> Option<[u8; 3]> {
+        let g = gy * self.gw + gx;
+        self.entries
+            .binary_search_by_key(&g, |e| e.0)
+            .ok()
+            .map(|k| self.entries[k].1)
+    }
+
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Every relit pixel of the `n × n` patch at global `(ox, oy)`: `(x, y, colour)`.
+    pub fn in_patch(&self, ox: u64, oy: u64, n: u64) -> impl Iterator<Item = (u32, u32, [u8; 3])> {
+        (0..n).flat_map(move |y| {
+            let a = (oy + y) * self.gw + ox;
+            let lo = self.entries.partition_point(|e| e.0 < a);
+            let hi = self.entries.partition_point(|e| e.0 < a + n);
+            self.entries[lo..hi]
+                .iter()
+                .map(move |e| ((e.0 - a) as u32, y as u32, e.1))
+        })
+    }
+
+    /// Takes the relit pixels out of a patch's fill mask.
+    pub fn unmask(&self, grid: &Grid, i: usize, mask: &mut GrayImage) {
+        let (ox, oy) = origin(grid, i);
+        for (x, y, _) in self.in_patch(ox, oy, grid.patch_size as u64) {
+            mask.put_pixel(x, y, image::Luma([0]));
+        }
+    }
+
+    /// Pastes the relit colours into a patch's colour.
+    pub fn paste(&self, grid: &Grid, i: usize, rgb: &mut RgbImage) {
+        let (ox, oy) = origin(grid, i);
+        for (x, y, c) in self.in_patch(ox, oy, grid.patch_size as u64) {
+            rgb.put_pixel(x, y, image::Rgb(c));
+        }
+    }
+}
+
+fn origin(grid: &Grid, i: usize) -> (u64, u64) {
+    grid.patch_origin_px(i as u32 / grid.cols, i as u32 % grid.cols)
+}
+
+/// Reads every patch's layers and relights its colour-only pixels. `scene`'s patches must
+/// be in grid row-major order (as `mosaic::locate` indexes them).
+pub fn relight_scene(
+    scene: &Scene,
+    masks: &StageManifest,
+    masks_dir: &Path,
+    params: &relight::Params,
+) -> Result<Relit> {
+    let grid = scene.manifest.grid;
+    let n = grid.patch_size;
+    let (gw, _) = grid.global_size();
+    let entries = &scene.manifest.patches;
+    let batch = rayon::current_num_threads().max(1);
+    let mut out = Relit {
+        gw,
+        ..Default::default()
+    };
+    for (b, chunk) in entries.chunks(batch).enumerate() {
+        let got = chunk
+            .par_iter()
+            .enumerate()
+            .map(|(k, p)| -> Result<_> {
+                let i = b * batch + k;
+                let layers = MaskLayers::read(masks, masks_dir, &p.id)?;
+                if (layers.width, layers.height) != (n, n) {
+                    bail!(
+                        "{}: mask of patch {} is {}×{}, the scene's patches are {n}×{n}",
+                        masks
+                            .file(masks_dir, &p.id, deocclude::manifest::keys::MASK)?
+                            .display(),
+                        p.id,
+                        layers.width,
+                        layers.height
+                    );
+                }
+                if layers.colour_only_pixels() == 0 {
+                    return Ok((vec![], 0, 0, vec![]));
+                }
+                let cpath = scene.path(&p.files.color)?;
+                let hpath = scene.path(&p.files.height)?;
+                let rgb = raster::read_rgb(&cpath)?;
+                let height = raster::read_exr(&hpath)?;
+                if rgb.dimensions() != (n, n) || (height.width, height.height) != (n, n) {
+                    bail!("patch {}: colour or height is not {n}×{n}", p.id);
+                }
+                let px: &[[u8; 3]] = rgb.as_raw().as_chunks::<3>().0;
+                let (relit, st) =
+                    relight::relight(n as usize, n as usize, px, &height.data, &layers, params);
+                let (ox, oy) = grid.patch_origin_px(p.row, p.col);
+                let owned = |x: u32, y: u32| {
+                    mosaic::locate(&grid, (ox + x as u64) as i64, (oy + y as u64) as i64)
+                        == Some((i, x, y))
+                };
+                let mut keep = Vec::with_capacity(relit.len());
+                let mut lookup = relit.iter().peekable();
+                let (mut colour, mut fallback) = (0usize, 0usize);
+                for (j, &r) in layers.raw().iter().enumerate() {
+                    if r != 1 {
+                        continue;
+                    }
+                    let (x, y) = ((j % n as usize) as u32, (j / n as usize) as u32);
+                    while lookup.peek().is_some_and(|e| (e.0 as usize) < j) {
+                        lookup.next();
+                    }
+                    let hit = lookup.peek().filter(|e| e.0 as usize == j).map(|e| e.1);
+                    if !owned(x, y) {
+                        continue;
+                    }
+                    colour += 1;
+                    match hit {
+                        Some(c) => keep.push(((oy + y as u64) * gw + ox + x as u64, c)),
+                        None => fallback += 1,
+                    }
+                }
+                Ok((keep, colour, fallback, st.gains))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        for (keep, c, f, g) in got {
+            out.entries.extend(keep);
+            out.colour_only += c;
+            out.fallback += f;
+            out.gains.extend(g);
+        }
+    }
+    out.entries.sort_unstable_by_key(|e| e.0);
+    Ok(out)
+}
