@@ -48,17 +48,17 @@ impl MaskLayers {
     /// must have the mask's size and lie inside it.
     pub fn new(mask: &GrayImage, shadow: Option<(&GrayImage, &Path)>) -> Result<Self> {
         let (w, h) = mask.dimensions();
-        if let Some((s, path)) = shadow {
-            if s.dimensions() != (w, h) {
-                return Err(Error::format(
-                    path,
-                    format!(
-                        "shadow layer is {}×{}, its mask is {w}×{h}",
-                        s.width(),
-                        s.height()
-                    ),
-                ));
-            }
+        if let Some((s, path)) = shadow
+            && s.dimensions() != (w, h)
+        {
+            return Err(Error::format(
+                path,
+                format!(
+                    "shadow layer is {}×{}, its mask is {w}×{h}",
+                    s.width(),
+                    s.height()
+                ),
+            ));
         }
         let mut roles = Vec::with_capacity(w as usize * h as usize);
         let mut outside = 0usize;

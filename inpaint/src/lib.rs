@@ -707,8 +707,8 @@ fn run_with(args: &Args) -> Result<Outcome> {
         if relit.colour_only > 0 {
             let (mut g, mut pen, mut w) = ([0.0f64; 3], 0.0f64, 0.0f64);
             for (gain, p, px) in &relit.gains {
-                for k in 0..3 {
-                    g[k] += gain[k] as f64 * *px as f64;
+                for (a, b) in g.iter_mut().zip(gain) {
+                    *a += *b as f64 * *px as f64;
                 }
                 pen += *p as f64 * *px as f64;
                 w += *px as f64;

@@ -385,8 +385,10 @@ fn relight_surface(
         }
     }
     // Monotone from the boundary inwards: α never falls deeper into the shadow.
-    for b in 1..nb {
-        prof[b] = prof[b].max(prof[b - 1]);
+    let mut run = 0.0f32;
+    for v in prof.iter_mut() {
+        run = run.max(*v);
+        *v = run;
     }
     // Past the point where the profile reaches (nearly) 1 it is 1: the umbra.
     if let Some(b) = prof.iter().position(|&a| a >= 0.9) {
@@ -474,8 +476,8 @@ mod tests {
             let (relit, st) = relight(n, n, &shaded, &h, &l, &Params::default());
             assert_eq!(st.surfaces, 1, "{st:?}");
             let (g, pw, _) = st.gains[0];
-            for k in 0..3 {
-                let e = (g[k] / gain[k] - 1.0).abs();
+            for (a, b) in g.iter().zip(&gain) {
+                let e = (a / b - 1.0).abs();
                 assert!(e < 0.04, "gain {g:?} vs {gain:?} (pen {pen})");
             }
             assert_eq!(st.fallback, 0);

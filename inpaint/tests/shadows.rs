@@ -130,8 +130,8 @@ fn shadow_pixels_keep_their_heights_and_are_relit() {
                 kept += 1;
                 let want = ground(ox as u32 + x, oy as u32 + y);
                 let got = c1.get_pixel(x, y).0;
-                for k in 0..3 {
-                    err_sum += (got[k] as f64 - want[k] as f64).abs();
+                for (a, b) in got.iter().zip(&want) {
+                    err_sum += (*a as f64 - *b as f64).abs();
                     n_err += 1;
                 }
             }
