@@ -5,15 +5,15 @@
 //! pixels' heights split at gaps of more than [`Params::surface_tol`]: quay top and water
 //! under one vessel's shadow are two surfaces), the illumination ratio is estimated per
 //! channel from lit and shadowed pixels of that surface across the shadow's boundary, in
-//! the spirit of the paired regions of Guo, Dai & Hoiem (CVPR 2011): the lit partners are
-//! the unmasked pixels within [`Params::band`] px of the region at the surface's height,
-//! the shadowed ones the region's pixels beyond its penumbra; the gain is the ratio of
-//! their per-channel medians in linear RGB. In linear light a shadow scales every
-//! material by the same per-channel factor (the sky's share of the illumination), so the
-//! medians of a mixed lit band and a mixed shadow of the same surface give that factor;
-//! a material that lies only on one side (a white line entering the shadow) moves the
-//! medians little. A shadowed pixel is then divided by `1 − α(1 − g)`, which keeps its
-//! texture (the ground's own contrast, only scaled).
+//! the spirit of the paired regions of Guo, Dai & Hoiem (CVPR 2011): each shadowed pixel
+//! of the umbra is paired with its nearest lit pixel of the same surface (the unmasked
+//! pixels within [`Params::band`] px of the region are the region's lit partners), and the
+//! gain is the per-channel median of the pairs' ratios (3×3 means) in linear RGB. In linear
+//! light a shadow scales every material by the same per-channel factor (the sky's share
+//! of the illumination); a pair a few pixels apart lies on one material, so a material
+//! that lies only on one side (a white line entering the shadow) moves the median little.
+//! A shadowed pixel is then divided by `1 − α(1 − g)`, which keeps its texture (the
+//! ground's own contrast, only scaled).
 //!
 //! **Penumbra.** α is not 1 everywhere: near the lit boundary the shadow fades in. Its
 //! profile is measured, not assumed: the median over each 1-px band of distance from the
@@ -21,10 +21,14 @@
 //! boundary inwards; α of a pixel is its band's value (1 past the last band). The
 //! penumbra width (bands with 0.1 < α < 0.9) is reported.
 //!
-//! **Fallback.** A surface with fewer than [`Params::min_partners`] lit partners, and a
-//! pixel whose signal is gone (every channel at or below [`Params::clip`] in sRGB, where
-//! the ratio amplifies only noise), are not relit: they stay in the fill mask and are
-//! inpainted like an occluder's footprint (their heights are still kept).
+//! **Borrowing and fallback.** A surface with fewer than [`Params::min_partners`] lit
+//! partners borrows the best-supported estimate of its region, else of its patch (the
+//! gain belongs to the light, not the material). Only where the patch has no estimate at
+//! all, and where a pixel's signal is gone (every channel at or below [`Params::clip`] in
+//! sRGB, where the ratio amplifies only noise), are colour-only pixels not relit: they stay
+//! in the fill mask and are inpainted like an occluder's footprint (their heights are still
+//! kept). Within the penumbra's reach a pixel already about as bright as its lit partner
+//! (the layer reached past the shadow's edge) is left as it is.
 //!
 //! Each patch is relit from its own pixels; a scene pixel takes its owner patch's value.
 //! With the default 50 % overlap a patch sees at least half a patch around each pixel it
@@ -67,8 +71,10 @@ pub struct Stats {
     pub surfaces: usize,
     /// Colour-only pixels relit.
     pub relit: usize,
-    /// Colour-only pixels left to the fill (no lit partner, or clipped).
+    /// Colour-only pixels left to the fill (no estimate in the patch, or clipped).
     pub fallback: usize,
+    /// Colour-only pixels relit with another surface's estimate (no lit partner of their own).
+    pub borrowed: usize,
     /// Per surface estimated: per-channel gain (shadow / lit, linear), penumbra width (px)
     /// and the number of pixels.
     pub gains: Vec<([f32; 3], f32, usize)>,
@@ -241,29 +247,179 @@ fn surface_of(s: &[[f32; 2]], h: f32, tol: f32) -> Option<usize> {
         .map(|(k, _)| k)
 }
 
-/// Relights the colour-only pixels of one `w × h` raster. Returns, per relit pixel, its
-/// index and new colour; colour-only pixels not listed are left to the fill.
-pub fn relight(
+/// One surface's estimate: the gain and the penumbra profile.
+#[derive(Debug, Clone)]
+struct Estimate {
+    /// Per-channel gain (shadow / lit, linear).
+    gain: [f32; 3],
+    /// α per 1-px band of distance from the lit side, from the first shadowed band on.
+    prof: Vec<f32>,
+    /// Penumbra width (px): bands with 0.1 < α < 0.9.
+    pen: f32,
+    /// Same-surface pairs the gain came from (how much to trust it as a donor).
+    support: usize,
+}
+
+impl Estimate {
+    /// α at distance `d` from the lit side, for a surface whose shadow starts at `base`.
+    fn alpha(&self, d: f32, base: f32) -> f32 {
+        let b = (d - base).floor();
+        if b < 0.0 {
+            self.prof.first().copied().unwrap_or(1.0)
+        } else {
+            self.prof.get(b as usize).copied().unwrap_or(1.0)
+        }
+    }
+}
+
+/// What the estimate of a surface reads: the patch's linear colour, heights, and per pixel
+/// the distance from (and index of) the nearest lit pixel.
+struct Ctx<'a> {
+    w: usize,
+    h: usize,
+    lin: Vec<[f32; 3]>,
+    height: &'a [f32],
+    roles: &'a [u8],
+    d_lit: Vec<f32>,
+    near_lit: Vec<u32>,
+    /// The patch's dominant log pair ratio (see [`dominant_log_ratio`]), if any.
+    mode: Option<[f32; 3]>,
+}
+
+impl Ctx<'_> {
+    /// Log of the per-channel ratio of shadowed pixel `i` to its same-surface lit partner.
+    fn log_ratio(&self, i: usize, tol: f32) -> Option<[f32; 3]> {
+        let q = self.partner(i, tol)?;
+        let (s, l) = (self.local(i), self.local(q));
+        Some(std::array::from_fn(|c| {
+            (s[c].max(1e-5) / l[c].max(1e-5)).ln()
+        }))
+    }
+
+    /// Mean linear colour of the 3×3 neighbours of `i` that share its role: one pixel's
+    /// ratio is noise, a 3×3 ratio is the illumination.
+    fn local(&self, i: usize) -> [f32; 3] {
+        let (x, y) = ((i % self.w) as i64, (i / self.w) as i64);
+        let mut acc = [0.0f32; 3];
+        let mut n = 0.0f32;
+        for dy in -1..=1i64 {
+            for dx in -1..=1i64 {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= self.w as i64 || ny >= self.h as i64 {
+                    continue;
+                }
+                let j = ny as usize * self.w + nx as usize;
+                if self.roles[j] != self.roles[i] {
+                    continue;
+                }
+                for (a, v) in acc.iter_mut().zip(self.lin[j]) {
+                    *a += v;
+                }
+                n += 1.0;
+            }
+        }
+        acc.map(|v| v / n.max(1.0))
+    }
+
+    /// The nearest lit pixel of shadowed pixel `i` when it lies on the same surface.
+    fn partner(&self, i: usize, tol: f32) -> Option<usize> {
+        let q = self.near_lit[i];
+        if q == u32::MAX {
+            return None;
+        }
+        let q = q as usize;
+        ((self.height[q] - self.height[i]).abs() <= tol).then_some(q)
+    }
+}
+
+/// What relighting reads of one raster: the context, the colour-only pixels, their region
+/// labels and regions; `None` without colour-only pixels.
+#[allow(clippy::type_complexity)]
+fn context<'a>(
+    w: usize,
+    h: usize,
+    rgb: &[[u8; 3]],
+    height: &'a [f32],
+    layers: &'a MaskLayers,
+) -> Option<(Ctx<'a>, Vec<bool>, Vec<u32>, Vec<Vec<u32>>)> {
+    let roles = layers.raw();
+    let colour: Vec<bool> = roles.iter().map(|&r| r == 1).collect();
+    if !colour.iter().any(|&c| c) {
+        return None;
+    }
+    let lut: Vec<f32> = (0..=255u8).map(srgb_to_linear).collect();
+    let lit = |i: usize| roles[i] == 0 && height[i].is_finite();
+    let (clab, comps) = components(w, h, &colour);
+    // Distance of every pixel from the nearest lit one (through anything), with that lit
+    // pixel's index.
+    let (d_lit, near_lit) = chamfer(w, h, |i| lit(i).then_some(i as u32), |_| true);
+    let ctx = Ctx {
+        w,
+        h,
+        lin: rgb.iter().map(|c| c.map(|v| lut[v as usize])).collect(),
+        height,
+        roles,
+        d_lit,
+        near_lit,
+        mode: None,
+    };
+    Some((ctx, colour, clab, comps))
+}
+
+/// The umbra's same-surface pair log ratios of one raster (subsampled to at most a few
+/// thousand), for the scene-wide dominant ratio ([`scene_prior`]).
+pub fn pair_log_ratios(
     w: usize,
     h: usize,
     rgb: &[[u8; 3]],
     height: &[f32],
     layers: &MaskLayers,
     p: &Params,
+) -> Vec<[f32; 3]> {
+    let Some((ctx, _, _, comps)) = context(w, h, rgb, height, layers) else {
+        return vec![];
+    };
+    let all = umbra_log_ratios(&ctx, &comps, p);
+    let stride = all.len().div_ceil(2000).max(1);
+    all.into_iter().step_by(stride).collect()
+}
+
+/// The dominant pair log ratio over every raster's [`pair_log_ratios`]: the prior each
+/// patch's relighting starts from. One patch may see a shadow only beside another material
+/// (a container yard's shadow against a grass verge), where its own pairs would all be
+/// mixed; the scene's pairs are mostly of one material each.
+pub fn scene_prior(samples: &[[f32; 3]], p: &Params) -> Option<[f32; 3]> {
+    if samples.len() < p.min_partners {
+        return None;
+    }
+    mode_of(samples).map(|m| m.0)
+}
+
+/// Relights the colour-only pixels of one `w × h` raster. Returns, per relit pixel, its
+/// index and new colour; colour-only pixels not listed are left to the fill.
+///
+/// A surface without enough lit partners of its own (a strip of water between a quay and
+/// a hull, whose lit water lies in another patch) borrows the estimate of the best-supported
+/// surface of the same shadow region, else of the patch: a cast shadow takes away the same
+/// share of the sun from every horizontal surface under one sky, whatever its material, so
+/// the gain is the light's, not the ground's. Only a patch with no estimate at all, and
+/// clipped pixels, are left to the fill.
+pub fn relight(
+    w: usize,
+    h: usize,
+    rgb: &[[u8; 3]],
+    height: &[f32],
+    layers: &MaskLayers,
+    prior: Option<[f32; 3]>,
+    p: &Params,
 ) -> (Vec<(u32, [u8; 3])>, Stats) {
     let roles = layers.raw();
-    let colour: Vec<bool> = roles.iter().map(|&r| r == 1).collect();
     let mut stats = Stats::default();
-    if !colour.iter().any(|&c| c) {
+    let Some((mut ctx, colour, clab, comps)) = context(w, h, rgb, height, layers) else {
         return (vec![], stats);
-    }
-    let lut: Vec<f32> = (0..=255u8).map(srgb_to_linear).collect();
-    let lin = |i: usize| rgb[i].map(|v| lut[v as usize]);
+    };
+    ctx.mode = prior.or_else(|| dominant_log_ratio(&ctx, &comps, p));
     let lit = |i: usize| roles[i] == 0 && height[i].is_finite();
-    let (clab, comps) = components(w, h, &colour);
-    // Distance of every colour-only pixel from the nearest lit one (through anything),
-    // and of every lit pixel from the nearest region, with that region's label.
-    let (d_lit, _) = chamfer(w, h, |i| lit(i).then_some(0), |_| true);
     let (d_reg, reg) = chamfer(w, h, |i| colour[i].then_some(clab[i]), |_| true);
     // Lit partners per region.
     let mut partners: Vec<Vec<u32>> = vec![vec![]; comps.len()];
@@ -272,7 +428,8 @@ pub fn relight(
             partners[reg[i] as usize].push(i as u32);
         }
     }
-    let mut out = vec![];
+    // Every region's surfaces with their own estimate, where they have one.
+    let mut work: Vec<Vec<(Vec<u32>, Option<Estimate>)>> = vec![];
     for (k, px) in comps.iter().enumerate() {
         let mut hs: Vec<f32> = px.iter().map(|&i| height[i as usize]).collect();
         let surf = surfaces(&mut hs, p.surface_tol);
@@ -288,30 +445,65 @@ pub fn relight(
                 by_surf[s].1.push(q);
             }
         }
-        for (shadow, lits) in &by_surf {
-            if shadow.is_empty() {
+        work.push(
+            by_surf
+                .into_iter()
+                .filter(|(shadow, _)| !shadow.is_empty())
+                .map(|(shadow, lits)| {
+                    let e = estimate(&shadow, &lits, &ctx, p);
+                    (shadow, e)
+                })
+                .collect(),
+        );
+    }
+    let best = |it: &mut dyn Iterator<Item = &Estimate>| -> Option<Estimate> {
+        it.max_by_key(|e| e.support).cloned()
+    };
+    // The patch's donor; without any estimate in the patch, the scene's prior gain (no
+    // measured penumbra: α 1).
+    let patch_donor = best(&mut work.iter().flatten().filter_map(|(_, e)| e.as_ref())).or(prior
+        .map(|m| Estimate {
+            gain: m.map(|v| v.exp().clamp(0.02, 1.0)),
+            prof: vec![1.0; p.profile_bands],
+            pen: 0.0,
+            support: 0,
+        }));
+    let mut out = vec![];
+    for region in &work {
+        let region_donor = best(&mut region.iter().filter_map(|(_, e)| e.as_ref()));
+        for (shadow, own) in region {
+            let Some(e) = own
+                .as_ref()
+                .or(region_donor.as_ref())
+                .or(patch_donor.as_ref())
+            else {
+                stats.fallback += shadow.len();
                 continue;
+            };
+            if own.is_some() {
+                stats.surfaces += 1;
+                stats.gains.push((e.gain, e.pen, shadow.len()));
+            } else {
+                stats.borrowed += shadow.len();
             }
-            match relight_surface(shadow, lits, &lin, &d_lit, p) {
-                Some((gain, alpha, pen)) => {
-                    stats.surfaces += 1;
-                    stats.gains.push((gain, pen, shadow.len()));
-                    for &i in shadow {
-                        let i = i as usize;
-                        if rgb[i].iter().all(|&v| v <= p.clip) {
-                            stats.fallback += 1;
-                            continue;
-                        }
-                        let a = alpha(d_lit[i]);
-                        let c = lin(i);
-                        let v = std::array::from_fn(|ch| {
-                            linear_to_srgb(c[ch] / (1.0 - a * (1.0 - gain[ch])))
-                        });
-                        out.push((i as u32, v));
-                        stats.relit += 1;
-                    }
+            let base = shadow
+                .iter()
+                .map(|&i| ctx.d_lit[i as usize])
+                .fold(f32::INFINITY, f32::min)
+                .floor();
+            for &i in shadow {
+                let i = i as usize;
+                if rgb[i].iter().all(|&v| v <= p.clip) {
+                    stats.fallback += 1;
+                    continue;
                 }
-                None => stats.fallback += shadow.len(),
+                let a = alpha_at(&ctx, i, e, base, p);
+                let c = ctx.lin[i];
+                let v = std::array::from_fn(|ch| {
+                    linear_to_srgb(c[ch] / (1.0 - a * (1.0 - e.gain[ch])))
+                });
+                out.push((i as u32, v));
+                stats.relit += 1;
             }
         }
     }
@@ -319,63 +511,224 @@ pub fn relight(
     (out, stats)
 }
 
-/// Per-channel gain, α as a function of the distance from the lit side, and the penumbra
-/// width (px) of one region's surface; `None` without enough lit partners.
-#[allow(clippy::type_complexity)]
-fn relight_surface(
-    shadow: &[u32],
-    lits: &[u32],
-    lin: &dyn Fn(usize) -> [f32; 3],
-    d_lit: &[f32],
-    p: &Params,
-) -> Option<([f32; 3], Box<dyn Fn(f32) -> f32>, f32)> {
+/// α of shadowed pixel `i`: the surface's profile, except that within the profile's reach
+/// of the lit side a pixel already about as bright as its lit partner (the layer reached
+/// past the shadow's edge) is not brightened. (A per-pixel α measured against the partner
+/// was tried: on textured ground a partner a few pixels off is another spot of the texture,
+/// and the noise cost 12 dB on the unit scene.)
+fn alpha_at(ctx: &Ctx<'_>, i: usize, e: &Estimate, base: f32, p: &Params) -> f32 {
+    let a = e.alpha(ctx.d_lit[i], base);
+    if ctx.d_lit[i] - base >= e.prof.len() as f32 {
+        return a;
+    }
+    let Some(q) = ctx.partner(i, p.surface_tol) else {
+        return a;
+    };
+    let lg = luminance(e.gain).max(1e-6).ln();
+    let r = (luminance(ctx.lin[i]).max(1e-6) / luminance(ctx.local(q)).max(1e-6)).ln();
+    // Closer in log-luminance to lit than to shadowed: lit already.
+    if r > 0.5 * lg { 0.0 } else { a }
+}
+
+/// Pair log ratios farther than this (Euclidean, natural log per channel) from the
+/// patch's dominant one are pairs of two materials.
+const MODE_RADIUS: f32 = 0.25;
+
+/// Largest difference in tint (log ratio less its channel mean) between a surface's mode
+/// and the prior that is still the same light.
+const CHROMA_TOL: f32 = 0.2;
+
+/// Distance between two log ratios once their strength (channel mean) is taken out.
+fn chroma_dist(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    let (ma, mb) = (a.iter().sum::<f32>() / 3.0, b.iter().sum::<f32>() / 3.0);
+    (0..3)
+        .map(|c| ((a[c] - ma) - (b[c] - mb)).powi(2))
+        .sum::<f32>()
+        .sqrt()
+}
+
+fn dist2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    (0..3).map(|c| (a[c] - b[c]).powi(2)).sum()
+}
+
+/// The dominant per-channel log ratio of shadowed to lit over the patch's same-surface
+/// pairs in the umbra (at least 4 px deeper than each region's first shadowed pixel).
+///
+/// A pair across a material boundary (shadowed concrete beside lit grass, at one height)
+/// gives the two materials' ratio times the gain; pairs on one material all give the gain
+/// itself, whatever the material, since under one sun and sky a shadow takes the same share
+/// of light from every horizontal surface. So the pairs of one material, and of all the
+/// other materials too, pile up at one point while the mixed pairs scatter: that point is
+/// the mode, found by mean shift from a spread of starts, and pairs far from it are left
+/// out of every surface's estimate.
+fn dominant_log_ratio(ctx: &Ctx<'_>, comps: &[Vec<u32>], p: &Params) -> Option<[f32; 3]> {
+    scene_prior(&umbra_log_ratios(ctx, comps, p), p)
+}
+
+/// Same-surface pair log ratios of the umbra: pixels at least 8 px deeper than their
+/// region's first shadowed pixel (past any penumbra and the layer's reach over the edge).
+fn umbra_log_ratios(ctx: &Ctx<'_>, comps: &[Vec<u32>], p: &Params) -> Vec<[f32; 3]> {
+    let mut all: Vec<[f32; 3]> = vec![];
+    for px in comps {
+        let dmin = px
+            .iter()
+            .map(|&i| ctx.d_lit[i as usize])
+            .fold(f32::INFINITY, f32::min);
+        all.extend(
+            px.iter()
+                .map(|&i| i as usize)
+                .filter(|&i| ctx.d_lit[i] >= dmin + 8.0)
+                .filter_map(|i| ctx.log_ratio(i, p.surface_tol)),
+        );
+    }
+    all
+}
+
+/// Mean shift (flat kernel of [`MODE_RADIUS`]) from `start`: the mode it climbs to and the
+/// points within reach of it; `None` when no point lies within reach of `start`.
+fn mean_shift(pts: &[[f32; 3]], start: [f32; 3]) -> Option<([f32; 3], usize)> {
+    let r2 = MODE_RADIUS * MODE_RADIUS;
+    let mut m = start;
+    let mut n = 0usize;
+    for _ in 0..30 {
+        let (mut acc, mut k) = ([0.0f32; 3], 0usize);
+        for q in pts.iter().filter(|q| dist2(q, &m) <= r2) {
+            for (a, v) in acc.iter_mut().zip(q) {
+                *a += v;
+            }
+            k += 1;
+        }
+        if k == 0 {
+            return None;
+        }
+        let next = acc.map(|v| v / k as f32);
+        let moved = dist2(&next, &m);
+        (m, n) = (next, k);
+        if moved < 1e-6 {
+            break;
+        }
+    }
+    Some((m, n))
+}
+
+/// The best-supported mode of `pts`, from a spread of starts (a deterministic subsample
+/// bounds the cost on a large shadow).
+fn mode_of(pts: &[[f32; 3]]) -> Option<([f32; 3], usize)> {
+    let stride = pts.len().div_ceil(4000).max(1);
+    let pts: Vec<[f32; 3]> = pts.iter().copied().step_by(stride).collect();
+    let mut best: Option<([f32; 3], usize)> = None;
+    for &s in pts.iter().step_by(pts.len().div_ceil(24).max(1)) {
+        if let Some((m, n)) = mean_shift(&pts, s)
+            && best.is_none_or(|b| n > b.1)
+        {
+            best = Some((m, n));
+        }
+    }
+    best.map(|(m, n)| (m, n * stride))
+}
+
+/// Per-channel gain and penumbra profile of one region's surface; `None` without enough
+/// lit partners.
+///
+/// The gain is the median, per channel, of the ratios of same-surface pairs across the
+/// shadow's boundary: each shadowed pixel of the umbra with its nearest lit pixel (3×3
+/// means of each). A pair lies a few pixels apart, mostly on one material, so a mixed
+/// boundary (a white line entering the shadow, a dark patch on the lit side) moves the
+/// median little, where the ratio of the two sides' medians follows whichever material
+/// dominates each side. With too few pairs the ratio of the medians is used.
+fn estimate(shadow: &[u32], lits: &[u32], ctx: &Ctx<'_>, p: &Params) -> Option<Estimate> {
     if lits.len() < p.min_partners {
         return None;
     }
-    let chan_median = |set: &mut dyn Iterator<Item = [f32; 3]>| -> [f32; 3] {
-        let v: Vec<[f32; 3]> = set.collect();
+    let chan_median = |v: &[[f32; 3]]| -> [f32; 3] {
         std::array::from_fn(|c| median(&mut v.iter().map(|x| x[c]).collect::<Vec<_>>()))
     };
-    let lit_med = chan_median(&mut lits.iter().map(|&i| lin(i as usize)));
-    let lit_lum = luminance(lit_med).max(1e-6);
-    // First gain: the pixels beyond the first few bands, where the penumbra has ended.
+    let lit_med = chan_median(
+        &lits
+            .iter()
+            .map(|&i| ctx.lin[i as usize])
+            .collect::<Vec<_>>(),
+    );
     let dmin = shadow
         .iter()
-        .map(|&i| d_lit[i as usize])
+        .map(|&i| ctx.d_lit[i as usize])
         .fold(f32::INFINITY, f32::min);
-    let deep = move |depth: f32| {
-        shadow
+    // Gain from the pixels at least `depth` from the lit side: pairs if enough, else medians.
+    let gain_from = |depth: f32| -> Option<([f32; 3], usize)> {
+        let deep: Vec<usize> = shadow
             .iter()
-            .filter(move |&&i| d_lit[i as usize] >= depth)
-            .map(move |&i| lin(i as usize))
-    };
-    let gain_from = |it: &mut dyn Iterator<Item = [f32; 3]>| -> Option<[f32; 3]> {
-        let v: Vec<[f32; 3]> = it.collect();
-        if v.is_empty() {
+            .map(|&i| i as usize)
+            .filter(|&i| ctx.d_lit[i] >= depth)
+            .collect();
+        if deep.is_empty() {
             return None;
         }
-        let m = chan_median(&mut v.into_iter());
-        Some(std::array::from_fn(|c| {
-            (m[c] / lit_med[c].max(1e-6)).clamp(0.02, 1.0)
-        }))
+        // This surface's own mode: the one climbed from the patch's where that holds at
+        // least half the support of the surface's best (so a region beside another
+        // material keeps the patch's kind of pair), else its best-supported one (a
+        // surface lit differently, e.g. a slope).
+        let logs: Vec<[f32; 3]> = deep
+            .iter()
+            .filter_map(|&i| ctx.log_ratio(i, p.surface_tol))
+            .collect();
+        let best = mode_of(&logs);
+        let own = match (ctx.mode.and_then(|m| mean_shift(&logs, m)), best) {
+            (Some(a), Some(b)) if 2 * a.1 >= b.1 => Some(a.0),
+            (a, b) => b.or(a).map(|m| m.0),
+        };
+        // A mode whose colour differs from the prior's is a mode of mixed pairs (shadowed
+        // concrete over lit grass turns the gain green): the light under one sky changes
+        // the gain's strength from surface to surface, not its tint. Then the prior.
+        let own = match (own, ctx.mode) {
+            (Some(o), Some(m)) if chroma_dist(&o, &m) > CHROMA_TOL => Some(m),
+            (o, m) => o.or(m),
+        };
+        let r2 = MODE_RADIUS * MODE_RADIUS;
+        let ratios: Vec<[f32; 3]> = logs
+            .iter()
+            .filter(|r| own.is_none_or(|m| dist2(r, &m) <= r2))
+            .map(|r| r.map(f32::exp))
+            .collect();
+        let g = if ratios.len() >= p.min_partners {
+            chan_median(&ratios)
+        } else if let Some(m) = ctx.mode {
+            m.map(f32::exp)
+        } else {
+            let m = chan_median(&deep.iter().map(|&i| ctx.lin[i]).collect::<Vec<_>>());
+            std::array::from_fn(|c| m[c] / lit_med[c].max(1e-6))
+        };
+        Some((g.map(|v| v.clamp(0.02, 1.0)), ratios.len().max(lits.len())))
     };
-    let g0 = gain_from(&mut deep(dmin + 3.0))
-        .or_else(|| gain_from(&mut deep(dmin)))
-        .unwrap_or([1.0; 3]);
+    let (g0, _) = gain_from(dmin + 3.0)
+        .or_else(|| gain_from(dmin))
+        .unwrap_or(([1.0; 3], 0));
     let lg = luminance(g0).max(1e-6).ln();
     if lg > -0.05 {
         // No darkening worth undoing.
-        return Some(([1.0; 3], Box::new(|_| 0.0), 0.0));
+        return Some(Estimate {
+            gain: [1.0; 3],
+            prof: vec![0.0; p.profile_bands],
+            pen: 0.0,
+            support: lits.len(),
+        });
     }
-    // The measured profile: median raw α per 1-px band from the lit side.
+    // The measured profile: median raw α per 1-px band from the lit side, each pixel
+    // against its own lit partner where it has one on this surface.
+    let lit_lum = luminance(lit_med).max(1e-6);
     let nb = p.profile_bands;
     let base = dmin.floor();
     let mut bands: Vec<Vec<f32>> = vec![vec![]; nb];
     for &i in shadow {
-        let b = (d_lit[i as usize] - base).floor() as usize;
+        let i = i as usize;
+        let b = (ctx.d_lit[i] - base).floor() as usize;
         if b < nb {
-            let l = luminance(lin(i as usize)).max(1e-6);
-            bands[b].push(((l / lit_lum).ln() / lg).clamp(0.0, 1.0));
+            // The pixel itself: a 3×3 mean would blur the profile across a hard edge.
+            let l = luminance(ctx.lin[i]).max(1e-6);
+            let ref_l = ctx
+                .partner(i, p.surface_tol)
+                .map(|q| luminance(ctx.local(q)).max(1e-6))
+                .unwrap_or(lit_lum);
+            bands[b].push(((l / ref_l).ln() / lg).clamp(0.0, 1.0));
         }
     }
     let mut prof = vec![1.0f32; nb];
@@ -399,18 +752,13 @@ fn relight_surface(
     let pen = prof.iter().filter(|&&a| a > 0.1 && a < 0.9).count() as f32;
     // The gain again from the umbra alone.
     let umbra = prof.iter().position(|&a| a >= 1.0).unwrap_or(nb) as f32 + base;
-    let gain = gain_from(&mut deep(umbra)).unwrap_or(g0);
-    let alpha = move |d: f32| {
-        let b = (d - base).floor();
-        if b < 0.0 {
-            prof[0]
-        } else if (b as usize) < nb {
-            prof[b as usize]
-        } else {
-            1.0
-        }
-    };
-    Some((gain, Box::new(alpha), pen))
+    let (gain, support) = gain_from(umbra).unwrap_or((g0, lits.len()));
+    Some(Estimate {
+        gain,
+        prof,
+        pen,
+        support,
+    })
 }
 
 #[cfg(test)]
@@ -473,7 +821,7 @@ mod tests {
         for (gain, pen) in [([0.20f32, 0.24, 0.32], 0.0f32), ([0.3, 0.35, 0.45], 6.0)] {
             let (n, clean, shaded, l) = scene(gain, pen);
             let h = vec![0.0f32; n * n];
-            let (relit, st) = relight(n, n, &shaded, &h, &l, &Params::default());
+            let (relit, st) = relight(n, n, &shaded, &h, &l, None, &Params::default());
             assert_eq!(st.surfaces, 1, "{st:?}");
             let (g, pw, _) = st.gains[0];
             for (a, b) in g.iter().zip(&gain) {
@@ -508,19 +856,48 @@ mod tests {
         let h: Vec<f32> = (0..n * n)
             .map(|i| if i % n >= 80 { 3.0 } else { 0.0 })
             .collect();
-        for i in 0..n * n {
+        for (i, px) in shaded.iter_mut().enumerate() {
             if i % n >= 80 && l.raw()[i] == 1 {
                 let (x, y) = (i % n, i / n);
                 if (52..108).contains(&y) && (82..118).contains(&x) {
-                    shaded[i] = shaded[i].map(|v| (v as f32 * 0.6) as u8);
+                    *px = px.map(|v| (v as f32 * 0.6) as u8);
                 }
             }
         }
         shaded[80 * n + 60] = [1, 0, 2];
-        let (_, st) = relight(n, n, &shaded, &h, &l, &Params::default());
+        let (_, st) = relight(n, n, &shaded, &h, &l, None, &Params::default());
         assert_eq!(st.surfaces, 2, "{st:?}");
         assert!(st.gains[0].0[1] > st.gains[1].0[1] * 1.2, "{st:?}");
         assert_eq!(st.fallback, 1);
+    }
+
+    #[test]
+    fn a_surface_without_lit_partners_borrows_its_regions_gain() {
+        // The shadow's right half is a raised surface (3 m) with no lit ground of its own
+        // height: a strip of water between quay and hull. It takes the left half's gain.
+        let gain = [0.25f32, 0.3, 0.4];
+        let (n, clean, shaded, l) = scene(gain, 0.0);
+        let h: Vec<f32> = (0..n * n)
+            .map(|i| {
+                if i % n >= 80 && l.raw()[i] == 1 {
+                    3.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let (relit, st) = relight(n, n, &shaded, &h, &l, None, &Params::default());
+        assert_eq!(st.surfaces, 1, "{st:?}");
+        assert!(st.borrowed > 2000, "{st:?}");
+        assert_eq!(st.fallback, 0, "{st:?}");
+        let mut out = shaded.clone();
+        for &(i, c) in &relit {
+            out[i as usize] = c;
+        }
+        let sel: Vec<bool> = (0..n * n).map(|i| i % n >= 80 && l.raw()[i] == 1).collect();
+        let after = psnr(&out, &clean, &sel);
+        eprintln!("borrowed {} px, PSNR {after:.1} dB", st.borrowed);
+        assert!(after > 30.0, "PSNR {after}");
     }
 
     #[test]
@@ -538,6 +915,7 @@ mod tests {
             &vec![[50; 3]; n * n],
             &vec![0.0; n * n],
             &l,
+            None,
             &Params::default(),
         );
         assert!(r.is_empty());

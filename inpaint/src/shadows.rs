@@ -77,6 +77,9 @@ impl Relit {
     }
 }
 
+/// A patch's layers, colour and height.
+type Loaded = (MaskLayers, RgbImage, raster::HeightMap);
+
 fn origin(grid: &Grid, i: usize) -> (u64, u64) {
     grid.patch_origin_px(i as u32 / grid.cols, i as u32 % grid.cols)
 }
@@ -98,37 +101,76 @@ pub fn relight_scene(
         gw,
         ..Default::default()
     };
+    let load = |p: &deocclude::manifest::PatchEntry| -> Result<Option<Loaded>> {
+        let layers = MaskLayers::read(masks, masks_dir, &p.id)?;
+        if (layers.width, layers.height) != (n, n) {
+            bail!(
+                "{}: mask of patch {} is {}×{}, the scene's patches are {n}×{n}",
+                masks
+                    .file(masks_dir, &p.id, deocclude::manifest::keys::MASK)?
+                    .display(),
+                p.id,
+                layers.width,
+                layers.height
+            );
+        }
+        if layers.colour_only_pixels() == 0 {
+            return Ok(None);
+        }
+        let cpath = scene.path(&p.files.color)?;
+        let hpath = scene.path(&p.files.height)?;
+        let rgb = raster::read_rgb(&cpath)?;
+        let height = raster::read_exr(&hpath)?;
+        if rgb.dimensions() != (n, n) || (height.width, height.height) != (n, n) {
+            bail!("patch {}: colour or height is not {n}×{n}", p.id);
+        }
+        Ok(Some((layers, rgb, height)))
+    };
+    // Pass 1: the scene's dominant pair ratio, the prior of every patch's estimate.
+    let mut samples = vec![];
+    for chunk in entries.chunks(batch) {
+        let got = chunk
+            .par_iter()
+            .map(|p| -> Result<Vec<[f32; 3]>> {
+                Ok(match load(p)? {
+                    Some((layers, rgb, height)) => {
+                        let px: &[[u8; 3]] = rgb.as_raw().as_chunks::<3>().0;
+                        relight::pair_log_ratios(
+                            n as usize,
+                            n as usize,
+                            px,
+                            &height.data,
+                            &layers,
+                            params,
+                        )
+                    }
+                    None => vec![],
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        samples.extend(got.into_iter().flatten());
+    }
+    let prior = relight::scene_prior(&samples, params);
+    // Pass 2: relight each patch.
     for (b, chunk) in entries.chunks(batch).enumerate() {
         let got = chunk
             .par_iter()
             .enumerate()
             .map(|(k, p)| -> Result<_> {
                 let i = b * batch + k;
-                let layers = MaskLayers::read(masks, masks_dir, &p.id)?;
-                if (layers.width, layers.height) != (n, n) {
-                    bail!(
-                        "{}: mask of patch {} is {}×{}, the scene's patches are {n}×{n}",
-                        masks
-                            .file(masks_dir, &p.id, deocclude::manifest::keys::MASK)?
-                            .display(),
-                        p.id,
-                        layers.width,
-                        layers.height
-                    );
-                }
-                if layers.colour_only_pixels() == 0 {
+                let Some((layers, rgb, height)) = load(p)? else {
                     return Ok((vec![], 0, 0, vec![]));
-                }
-                let cpath = scene.path(&p.files.color)?;
-                let hpath = scene.path(&p.files.height)?;
-                let rgb = raster::read_rgb(&cpath)?;
-                let height = raster::read_exr(&hpath)?;
-                if rgb.dimensions() != (n, n) || (height.width, height.height) != (n, n) {
-                    bail!("patch {}: colour or height is not {n}×{n}", p.id);
-                }
+                };
                 let px: &[[u8; 3]] = rgb.as_raw().as_chunks::<3>().0;
-                let (relit, st) =
-                    relight::relight(n as usize, n as usize, px, &height.data, &layers, params);
+                let (relit, st) = relight::relight(
+                    n as usize,
+                    n as usize,
+                    px,
+                    &height.data,
+                    &layers,
+                    prior,
+                    params,
+                );
                 let (ox, oy) = grid.patch_origin_px(p.row, p.col);
                 let owned = |x: u32, y: u32| {
                     mosaic::locate(&grid, (ox + x as u64) as i64, (oy + y as u64) as i64)

@@ -103,7 +103,9 @@ fn rasters_hold_the_mask_reach_only_and_remesh_as_the_whole_mosaic() {
     assert_eq!(rep.rasters.color_blocks, held_color);
     assert_eq!(
         rep.rasters.bytes_held as usize,
-        r.mask.bytes() + (reach.len() * 4 + held_color * 3) * (BLOCK * BLOCK) as usize
+        r.mask.bytes()
+            + r.geometry.bytes()
+            + (reach.len() * 4 + held_color * 3) * (BLOCK * BLOCK) as usize
     );
     assert_eq!((r.heights.misses(), r.colors.misses()), (0, 0));
 

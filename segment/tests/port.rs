@@ -5,7 +5,7 @@
 mod common;
 
 use bev_render::RenderOptions;
-use common::{args, gray_bits};
+use common::{ShadowFigures, args, gray_bits};
 use deocclude::fsx;
 use deocclude::manifest::{Scene, SourceInfo};
 use deocclude::mesh::{self, MeshLimits};
@@ -202,11 +202,13 @@ fn port_scene_height_backend_grow_and_shadows() {
     let sun = s.sun.expect("sun estimated");
     let truth_sun = ps.model.sun();
     let d = (sun.azimuth_deg - truth_sun.azimuth_deg + 540.0) % 360.0 - 180.0;
-    let (mut tp, mut tr, mut layer) = (0usize, 0usize, 0usize);
+    let mut f = ShadowFigures::default();
     for pi in 0..n {
         let p = &scene.manifest.patches[pi];
         let got =
             gray_bits(&raster::read_gray8(&out.join(format!("shadow/{}.png", p.id))).unwrap());
+        let mask = gray_bits(&raster::read_gray8(&out.join(format!("{}.png", p.id))).unwrap());
+        let occ = gray_bits(&truths[pi].0);
         let sh = gray_bits(&truths[pi].1);
         if let Some(dbg) = std::env::var_os("SEGMENT_DEBUG_DIR") {
             let mut img = raster::read_rgb(&scene.path(&p.files.color).unwrap()).unwrap();
@@ -220,20 +222,13 @@ fn port_scene_height_backend_grow_and_shadows() {
             }
             raster::write_png(&Path::new(&dbg).join(format!("{}.png", p.id)), &img).unwrap();
         }
-        for &k in &owners[pi] {
-            tp += (got[k] && sh[k]) as usize;
-            tr += sh[k] as usize;
-            layer += got[k] as usize;
-        }
+        f.add(owners[pi].iter().copied(), &got, &mask, &occ, &sh);
     }
-    let cover = tp as f64 / tr as f64;
-    let false_area = (layer - tp) as f64 / tr as f64;
     eprintln!(
-        "shadows: sun az {:.1}° el {:.1}° (truth {:.1}°, {:.1}°: azimuth error {d:.1}°), coverage {cover:.3}, false area {false_area:.3}",
+        "shadows: sun az {:.1}° el {:.1}° (truth {:.1}°, {:.1}°: azimuth error {d:.1}°), {f}",
         sun.azimuth_deg, sun.elevation_deg, truth_sun.azimuth_deg, truth_sun.elevation_deg
     );
     assert!(d.abs() <= 10.0, "azimuth error {d}");
     // 0.807 before the search stepped over shadowed painted lines (0.878 with it).
-    assert!(cover >= 0.86, "coverage {cover}");
-    assert!(false_area < 0.05, "false area {false_area}");
+    f.check(0.9, 0.9);
 }

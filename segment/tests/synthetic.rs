@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{BoxObj, Synth, args, gray_bits, iou};
+use common::{BoxObj, ShadowFigures, Synth, args, gray_bits, iou};
 use deocclude::grid::Bounds;
 use deocclude::manifest::{Scene, StageManifest, keys};
 use deocclude::raster;
@@ -273,25 +273,14 @@ fn shadows_are_found_and_the_sun_estimated() {
         sun.azimuth_deg, sun.elevation_deg, s.sun
     );
     assert!(d.abs() <= 10.0, "azimuth off by {d}°");
-    let (mut tp, mut truth, mut layer) = (0usize, 0usize, 0usize);
+    let mut f = ShadowFigures::default();
     for (pi, p) in m.patches.iter().enumerate() {
-        let (_, sh) = s.truth(&m, pi);
+        let (occ, sh) = s.truth(&m, pi);
         let got =
             gray_bits(&raster::read_gray8(&out.join(format!("shadow/{}.png", p.id))).unwrap());
         let mask = gray_bits(&raster::read_gray8(&out.join(format!("{}.png", p.id))).unwrap());
-        for k in 0..sh.len() {
-            tp += (sh[k] && got[k]) as usize;
-            truth += sh[k] as usize;
-            layer += got[k] as usize;
-            // The shadow layer is part of the mask.
-            assert!(!got[k] || mask[k]);
-        }
+        f.add(0..sh.len(), &got, &mask, &occ, &sh);
     }
-    let cover = tp as f64 / truth as f64;
-    let false_area = (layer - tp) as f64 / truth as f64;
-    eprintln!("shadow coverage {cover:.3}, false area {false_area:.3} of the truth shadow");
-    assert!(
-        cover >= 0.8 && false_area < 0.05,
-        "coverage {cover}, false {false_area}"
-    );
+    eprintln!("{f}");
+    f.check(0.95, 0.95);
 }

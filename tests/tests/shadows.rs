@@ -105,6 +105,27 @@ fn shadows_keep_their_heights_and_are_relit() {
             clean[k] = clean_c[i].get_pixel(x, y).0;
         }
     }
+    if let Some(dbg) = std::env::var_os("SHADOW_DEBUG_DIR") {
+        // For eyes: input, relit output, clean truth, and the colour-only layer in red.
+        let dbg = std::path::Path::new(&dbg);
+        let img = |c: &[[u8; 3]]| {
+            image::RgbImage::from_fn(gw as u32, gh as u32, |x, y| {
+                image::Rgb(c[y as usize * gw + x as usize])
+            })
+        };
+        std::fs::create_dir_all(dbg).unwrap();
+        raster::write_png(&dbg.join("src.png"), &img(&src)).unwrap();
+        raster::write_png(&dbg.join("out.png"), &img(&out)).unwrap();
+        raster::write_png(&dbg.join("clean.png"), &img(&clean)).unwrap();
+        let lay: Vec<[u8; 3]> = (0..gw * gh)
+            .map(|k| match role[k] {
+                Role::ColourOnly => [255, 0, 0],
+                Role::Geometry => [0, 0, 255],
+                _ => src[k],
+            })
+            .collect();
+        raster::write_png(&dbg.join("roles.png"), &img(&lay)).unwrap();
+    }
     let sel: Vec<bool> = role.iter().map(|&r| r == Role::ColourOnly).collect();
     let count = sel.iter().filter(|&&b| b).count();
     let before = inpaint::metrics::psnr_in(&src, &clean, &sel);

@@ -255,3 +255,85 @@ pub fn args(scene: &Path, out: &Path, extra: &[&str]) -> segment::Args {
     v.extend(extra.iter().map(|s| s.to_string()));
     segment::Args::try_parse_from(v).unwrap()
 }
+
+/// The shadow layer scored against the truth. The layer is colour-only (the height is
+/// kept), so it must stay off the true footprints; the footprints' dilated rim is geometry
+/// even where it lies in shadow, so shadow coverage counts the whole mask (everything
+/// masked is recoloured), and the layer's own coverage counts the shadow outside geometry.
+#[derive(Default)]
+pub struct ShadowFigures {
+    shadow: usize,
+    shadow_masked: usize,
+    shadow_layer: usize,
+    shadow_not_geometry: usize,
+    layer: usize,
+    layer_on_occluder: usize,
+    layer_outside_mask: usize,
+}
+
+impl ShadowFigures {
+    /// Adds the pixels `ks` of one patch: the layer, the mask, the truth occluders and shadow.
+    pub fn add(
+        &mut self,
+        ks: impl Iterator<Item = usize>,
+        layer: &[bool],
+        mask: &[bool],
+        occ: &[bool],
+        sh: &[bool],
+    ) {
+        for k in ks {
+            let geometry = mask[k] && !layer[k];
+            self.shadow += sh[k] as usize;
+            self.shadow_masked += (sh[k] && mask[k]) as usize;
+            self.shadow_layer += (sh[k] && layer[k]) as usize;
+            self.shadow_not_geometry += (sh[k] && !geometry) as usize;
+            self.layer += layer[k] as usize;
+            self.layer_on_occluder += (layer[k] && occ[k]) as usize;
+            self.layer_outside_mask += (layer[k] && !mask[k]) as usize;
+        }
+    }
+
+    /// Share of the truth shadow that is masked (recoloured, as geometry or colour-only).
+    pub fn recoloured(&self) -> f64 {
+        self.shadow_masked as f64 / self.shadow.max(1) as f64
+    }
+
+    /// Share of the truth shadow outside the geometry part that the layer marks colour-only.
+    pub fn layer_cover(&self) -> f64 {
+        self.shadow_layer as f64 / self.shadow_not_geometry.max(1) as f64
+    }
+
+    /// Layer pixels outside the truth shadow, as a share of the truth shadow.
+    pub fn false_area(&self) -> f64 {
+        (self.layer - self.shadow_layer) as f64 / self.shadow.max(1) as f64
+    }
+
+    /// Layer pixels on a true occluder (they would keep the occluder's height).
+    pub fn on_occluder(&self) -> f64 {
+        self.layer_on_occluder as f64 / self.layer.max(1) as f64
+    }
+
+    pub fn check(&self, min_recoloured: f64, min_layer_cover: f64) {
+        assert_eq!(
+            self.layer_outside_mask, 0,
+            "the shadow layer is part of the mask"
+        );
+        assert!(self.recoloured() >= min_recoloured, "{self}");
+        assert!(self.layer_cover() >= min_layer_cover, "{self}");
+        assert!(self.false_area() < 0.05, "{self}");
+        assert!(self.on_occluder() <= 0.01, "{self}");
+    }
+}
+
+impl std::fmt::Display for ShadowFigures {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "shadow recoloured {:.3}, colour-only layer covers {:.3} of the shadow outside geometry, false area {:.3}, layer on occluders {:.4}",
+            self.recoloured(),
+            self.layer_cover(),
+            self.false_area(),
+            self.on_occluder()
+        )
+    }
+}
