@@ -158,7 +158,8 @@ pub struct Report {
     pub timing: Timing,
 }
 
-/// Triangles of `mesh` with at least one corner inside the mask.
+/// Triangles of `mesh` with at least one corner inside the mask's geometry part: what the
+/// merge can simplify (colour-only shadow pixels keep their triangles by design).
 pub fn triangles_in_mask(mesh: &Mesh, s: &Sampler<'_>) -> usize {
     use rayon::prelude::*;
     mesh.primitives
@@ -167,7 +168,7 @@ pub fn triangles_in_mask(mesh: &Mesh, s: &Sampler<'_>) -> usize {
             let inm: Vec<bool> = p
                 .positions
                 .par_iter()
-                .map(|v| s.in_mask(v[0] as f64, v[1] as f64))
+                .map(|v| s.in_geometry(v[0] as f64, v[1] as f64))
                 .collect();
             p.indices
                 .iter()

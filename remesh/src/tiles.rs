@@ -83,6 +83,7 @@ pub struct TileReport {
     pub vertices_out: usize,
     pub triangles_in: usize,
     pub triangles_out: usize,
+    /// Triangles with a corner in the mask's geometry part, before and after.
     pub triangles_in_mask_before: usize,
     pub triangles_in_mask_after: usize,
 }
