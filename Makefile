@@ -171,10 +171,8 @@ $(DEMO)/telea/manifest.json: $(DEMO)/scene/manifest.json $(DEMO)/masks/manifest.
 	    --out $(DEMO)/telea
 
 ifeq ($(strip $(MESH)),)
-# A port has quay walls: fill under a berthed vessel from the water, not up the wall, and
-# let the inpainted height steer the colour fill, so water is copied from water and quay
-# from quay (unguided, the hole left by the vessel was filled with road texture).
-INPAINT_FLAGS += --step-split 1.5 --guide-height
+# No quality flags: inpaint's defaults find the quay walls under berthed vessels by
+# themselves (docs/inpaint.md, "Built steps"), as they do for `make all MESH=...`.
 $(eval $(call pipeline,$(DEMO),$(DEMO_MESH)))
 endif
 $(DEMO)/inpainted/manifest.json: $(DEMO)/truth/manifest.json

@@ -65,9 +65,10 @@ pub struct Options<'a> {
     /// metre; `None` = unguided.
     pub guide_height: Option<f32>,
     pub nan_border: NanBorder,
-    /// Step-aware boundary: when a component's border heights split into two levels at
-    /// least this far apart (metres), only the level holding most of the border is a
-    /// boundary value (see [`step_levels`]); `None` = every border height is one.
+    /// Built steps: where a component's border heights form two levels at least this far
+    /// apart (metres) that meet at a sharp wall, the hole is cut along the wall and each
+    /// side filled from its own level, its colour copied from its own surface
+    /// ([`crate::step`]); `None` = one smooth fill from every border height.
     pub step_split: Option<f64>,
     /// Region ids per mosaic pixel that split the mask into separately filled regions
     /// ([`components_by`]); `None` = connected components of the mask.
@@ -89,7 +90,7 @@ impl Default for Options<'_> {
             patchmatch: patchmatch::Params::default(),
             guide_height: None,
             nan_border: NanBorder::Ignore,
-            step_split: None,
+            step_split: Some(crate::step::MIN_STEP_M),
             regions: None,
             height_model: None,
             color_model: None,
@@ -327,10 +328,15 @@ impl<'a> Crop<'a> {
     }
 }
 
-/// Context margin of the colour crop: about the hole's size, within limits.
+/// Context margin of the colour crop: about the hole's size, within limits, and never
+/// less than the step analysis reads ([`step_partition`]).
 pub(crate) fn color_margin(c: &Component, patch: usize) -> usize {
-    c.side().clamp(4 * patch, 160)
+    c.side().clamp((4 * patch).max(crate::step::CONTEXT), 160)
 }
+
+/// Guide-channel difference between two surfaces, in colour levels: a pixel whose
+/// surface differs costs as much as ~58 levels in each channel.
+const LABEL_GUIDE: f32 = 100.0;
 
 /// Counts of what [`inpaint_mosaic`] did.
 #[derive(Debug, Clone, Copy, Default)]
@@ -453,9 +459,40 @@ fn in_order_of<T>(order: &[usize], results: Vec<T>) -> Vec<T> {
 pub fn height_window(c: &Component, opts: &Options, gw: usize, gh: usize) -> Window {
     if opts.height == HeightMethod::Onnx {
         Window::around(c, c.side().clamp(16, 128), gw, gh)
+    } else if opts.step_split.is_some() {
+        // The step analysis reads the walls around the hole.
+        Window::around(c, crate::step::CONTEXT, gw, gh)
     } else {
         Window::around(c, 3, gw, gh)
     }
+}
+
+/// The built step under `c`, if any ([`crate::step::analyse`] on the known heights of
+/// the window [`crate::step::CONTEXT`] px around it, which `cr` must hold), with that
+/// window. Only unmasked pixels are read, so the height and the colour pass, which see
+/// different masked heights, find the same partition.
+pub(crate) fn step_partition(
+    cr: &Crop,
+    c: &Component,
+    min_step: f64,
+) -> Option<(Window, crate::step::Partition)> {
+    let win = Window::around(c, crate::step::CONTEXT, cr.gw, cr.gh);
+    let (w, h) = (win.w(), win.h());
+    let mut known = vec![f64::NAN; w * h];
+    for (y, row) in known.chunks_exact_mut(w).enumerate() {
+        let p0 = cr.at(win.x0, win.y0 + y);
+        let (hs, ms) = (&cr.m.height[p0..p0 + w], &cr.m.mask[p0..p0 + w]);
+        for ((v, &hp), &mp) in row.iter_mut().zip(hs).zip(ms) {
+            if !mp {
+                *v = hp as f64;
+            }
+        }
+    }
+    let mut hole = vec![false; w * h];
+    for &p in &c.pixels {
+        hole[win.local(p, cr.gw)] = true;
+    }
+    crate::step::analyse(w, h, &known, &hole, min_step).map(|part| (win, part))
 }
 
 /// The window [`fill_color`] reads first around `c` on a `gw × gh` mosaic (it may widen).
@@ -482,8 +519,6 @@ pub fn fill_height(
     };
     // The mask border: known pixels 4-adjacent to the component.
     let mut border_ok = false;
-    let mut border: Vec<f64> = vec![];
-    let mut border_at: Vec<(usize, usize)> = vec![];
     for &p in &c.pixels {
         let (x, y) = (p % gw, p / gw);
         for (nx, ny) in [
@@ -508,8 +543,6 @@ pub fn fill_height(
                 }
             } else {
                 border_ok = true;
-                border.push(m.height[q] as f64);
-                border_at.push((nx, ny));
             }
         }
     }
@@ -530,52 +563,61 @@ pub fn fill_height(
             .map(|v| (v, 0))
             .map_err(|e| err(format!("{e:#}")));
     }
-    let win = height_window(c, opts, gw, gh);
+    // The solve reads the component's box plus 3 px: with or without the wider context
+    // of the step analysis, a fill without a step is the same as before.
+    let win = Window::around(c, 3, gw, gh);
     let (cw, ch) = (win.w(), win.h());
     let order = match opts.height {
         HeightMethod::Biharmonic => solve::Order::Biharmonic,
         _ => solve::Order::Harmonic,
     };
-    let solve_with = |keep: Option<(f64, f64)>| {
+    // `level`: fill only the component's pixels on that side of the step, from the known
+    // pixels of that level (the other side and the wall's ramp drop out: zero flux).
+    let solve_with = |level: Option<(u8, &Window, &crate::step::Partition)>| {
         let mut vals = vec![f64::NAN; cw * ch];
         let mut unknown = vec![false; cw * ch];
         for (y, row) in vals.chunks_exact_mut(cw).enumerate() {
             let p0 = cr.at(win.x0, win.y0 + y);
             let (hs, ms) = (&m.height[p0..p0 + cw], &m.mask[p0..p0 + cw]);
             for ((v, &hp), &mp) in row.iter_mut().zip(hs).zip(ms) {
-                if !mp && keep.is_none_or(|(lo, hi)| (lo..=hi).contains(&(hp as f64))) {
-                    // Off the kept level a border pixel is left out (zero flux), as NaN is.
+                if !mp && level.is_none_or(|(l, _, pt)| pt.level_of(hp as f64) == l) {
                     *v = hp as f64;
                 }
             }
         }
+        let mut any = false;
         for &p in &c.pixels {
+            if let Some((l, aw, pt)) = level
+                && pt.side[aw.local(p, gw)] != l
+            {
+                continue;
+            }
             let i = win.local(p, gw);
             unknown[i] = true;
             vals[i] = 0.0;
+            any = true;
+        }
+        if !any {
+            return Ok((vals, solve::SolveStats::default()));
         }
         solve::fill(cw, ch, &mut vals, &unknown, order).map(|s| (vals, s))
     };
-    let keep = opts.step_split.and_then(|d| {
-        // Seen from the region's centre, each border direction (5° sector) belongs to the
-        // level most of its border pixels are on.
-        let n = c.pixels.len() as f64;
-        let cx = c.pixels.iter().map(|&p| (p % gw) as f64).sum::<f64>() / n;
-        let cy = c.pixels.iter().map(|&p| (p / gw) as f64).sum::<f64>() / n;
-        let sectors: Vec<u8> = border_at
-            .iter()
-            .map(|&(x, y)| {
-                let a = (y as f64 - cy).atan2(x as f64 - cx);
-                (((a + std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * 72.0) as u8).min(71)
-            })
+    let stepped = opts.step_split.and_then(|d| {
+        let (aw, part) = step_partition(cr, c, d)?;
+        let (lo, lo_s) = solve_with(Some((0, &aw, &part))).ok()?;
+        let (hi, hi_s) = solve_with(Some((1, &aw, &part))).ok()?;
+        let vals: Vec<f64> = (0..cw * ch)
+            .map(|i| if lo[i].is_nan() { hi[i] } else { lo[i] })
             .collect();
-        step_levels(&border, &sectors, d)
+        let mut s = lo_s;
+        s.iterations = s.iterations.max(hi_s.iterations);
+        Some((vals, s))
     });
-    // A part of the region that touches only the other level has nothing left to fill
-    // from: then the plain boundary it is.
-    let (vals, s) = match keep.map(|k| solve_with(Some(k))) {
-        Some(Ok(r)) => r,
-        _ => solve_with(None).map_err(|e| err(e.to_string()))?,
+    // A side with nothing to fill from (every border pixel of it on the other level, or
+    // the ramp): then the plain boundary it is.
+    let (vals, s) = match stepped {
+        Some(r) => r,
+        None => solve_with(None).map_err(|e| err(e.to_string()))?,
     };
     let out = c
         .pixels
@@ -583,75 +625,6 @@ pub fn fill_height(
         .map(|&p| vals[win.local(p, gw)] as f32)
         .collect();
     Ok((out, s.iterations))
-}
-
-/// The step-aware boundary rule. An occluder stands on one of two levels that meet under
-/// or beside it — a vessel on the water along a quay wall, a car on the quay whose shadow
-/// hangs over the edge — and the other level is a wall, not ground that continues under
-/// the object. A harmonic fill between both levels would build a ramp where the truth is
-/// a step. So when the border heights fall into two clusters (the split of largest
-/// between-class variance) whose means differ by at least `min_step` metres and by more
-/// than 2.5 × the sum of their standard deviations (a slope never does), and the smaller
-/// one holds at least 5 % of the border, this returns the range of border heights to keep:
-/// the level holding most of the border (the vessel's water, the car's quay), widened by
-/// a quarter of the step, which drops the wall's one-cell ramp. `None` for one level.
-pub fn step_levels(heights: &[f64], sectors: &[u8], min_step: f64) -> Option<(f64, f64)> {
-    let n = heights.len();
-    if n < 8 || min_step.is_nan() || min_step <= 0.0 {
-        return None;
-    }
-    let mut border = heights.to_vec();
-    border.sort_by(f64::total_cmp);
-    let total: f64 = border.iter().sum();
-    let (mut best, mut split) = (0.0f64, 0usize);
-    let mut lo_sum = 0.0;
-    for k in 1..n {
-        lo_sum += border[k - 1];
-        let (w0, w1) = (k as f64, (n - k) as f64);
-        let (m0, m1) = (lo_sum / w0, (total - lo_sum) / w1);
-        let between = w0 * w1 * (m1 - m0) * (m1 - m0);
-        if between > best {
-            best = between;
-            split = k;
-        }
-    }
-    if split == 0 {
-        return None;
-    }
-    let stats = |v: &[f64]| {
-        let m = v.iter().sum::<f64>() / v.len() as f64;
-        let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64;
-        (m, var.sqrt())
-    };
-    let ((lo, s_lo), (hi, s_hi)) = (stats(&border[..split]), stats(&border[split..]));
-    // Two *levels*, not one slope: a uniform spread split in half has its means only
-    // 1.7 (sum of standard deviations) apart; demand well separated, tight clusters.
-    let levels = hi - lo >= 2.5 * (s_lo + s_hi);
-    let minority = split.min(n - split);
-    if !(levels && hi - lo >= min_step && minority * 20 >= n) {
-        return None;
-    }
-    let q = 0.25 * (hi - lo);
-    // Which level surrounds the region: count the directions each one holds.
-    let cut = border[split - 1];
-    let mut votes = [[0u32; 2]; 72];
-    for (&h, &s) in heights.iter().zip(sectors) {
-        votes[s as usize % 72][(h > cut) as usize] += 1;
-    }
-    let (low_dirs, high_dirs) = votes.iter().fold((0, 0), |(l, u), v| {
-        if v[0] + v[1] == 0 {
-            (l, u)
-        } else if v[0] >= v[1] {
-            (l + 1, u)
-        } else {
-            (l, u + 1)
-        }
-    });
-    Some(if low_dirs >= high_dirs {
-        (f64::NEG_INFINITY, lo + q)
-    } else {
-        (hi - q, f64::INFINITY)
-    })
 }
 
 /// What [`fill_color`] gave.
@@ -736,7 +709,26 @@ fn complete_in(
         // completed along with the hole and never copied back.
         hole[i] = m.mask[p] || m.height[p].is_nan();
     }
-    let guide = opts.guide_height.map(|k| {
+    // A built step under the hole: every pixel's surface, hard constraints of the copy.
+    let labels = opts.step_split.and_then(|d| {
+        let (aw, part) = step_partition(cr, c, d)?;
+        let mut lab: Vec<u8> = (0..cw * ch)
+            .map(|i| {
+                let (x, y) = win.xy(i);
+                let p = cr.at(x, y);
+                if m.mask[p] || m.height[p].is_nan() {
+                    patchmatch::NO_LABEL
+                } else {
+                    part.level_of(m.height[p] as f64)
+                }
+            })
+            .collect();
+        for &p in &c.pixels {
+            lab[win.local(p, cr.gw)] = part.side[aw.local(p, cr.gw)];
+        }
+        Some(lab)
+    });
+    let mut guide = opts.guide_height.map(|k| {
         let g: Vec<f32> = (0..cw * ch)
             .map(|i| {
                 let (x, y) = win.xy(i);
@@ -753,9 +745,30 @@ fn complete_in(
             .map(|v| if v.is_finite() { (v - mean) * k } else { 0.0 })
             .collect::<Vec<f32>>()
     });
+    if let Some(lab) = &labels {
+        // The labels as a guide channel too: sources whose surfaces lie like the target's
+        // (the wall's edge at the same place in the patch) match first.
+        let g = guide.get_or_insert_with(|| vec![0.0; cw * ch]);
+        for (v, &l) in g.iter_mut().zip(lab) {
+            *v += LABEL_GUIDE
+                * match l {
+                    0 => 0.0,
+                    1 => 1.0,
+                    _ => 0.5,
+                };
+        }
+    }
     let mut params = opts.patchmatch;
     params.seed ^= (c.pixels[0] as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    patchmatch::complete(cw, ch, &mut rgb, &hole, guide.as_deref(), &params)?;
+    patchmatch::complete_labelled(
+        cw,
+        ch,
+        &mut rgb,
+        &hole,
+        guide.as_deref(),
+        labels.as_deref(),
+        &params,
+    )?;
     Ok(c.pixels
         .iter()
         .map(|&p| {
@@ -763,57 +776,6 @@ fn complete_in(
             [0, 1, 2].map(|k| rgb[3 * i + k].round().clamp(0.0, 255.0) as u8)
         })
         .collect())
-}
-
-#[cfg(test)]
-mod step_tests {
-    use super::step_levels;
-
-    #[test]
-    fn two_levels_keep_the_majority_one_level_does_not_split() {
-        // A vessel's border: 70 % water at 0 m, 25 % quay at 2.5 m, a few ramp samples.
-        let mut b: Vec<f64> = (0..70).map(|i| 0.01 * (i % 3) as f64).collect();
-        b.extend((0..25).map(|_| 2.5));
-        b.extend([0.6, 1.2, 1.9, 2.2, 0.3]);
-        // Water on three sides (sectors 0..54), the quay on one (54..72).
-        let sec = |k: usize, n: usize, from: usize, to: usize| (from + k * (to - from) / n) as u8;
-        let bs: Vec<u8> = (0..b.len())
-            .map(|k| {
-                if b[k] < 1.25 {
-                    sec(k, 75, 0, 54)
-                } else {
-                    sec(k, 25, 54, 72)
-                }
-            })
-            .collect();
-        let (lo, hi) = step_levels(&b, &bs, 1.0).expect("two levels");
-        assert!(lo == f64::NEG_INFINITY && hi > 0.3 && hi < 1.0, "{hi}");
-        // A car on the quay whose shadow reaches over the edge: keep the quay.
-        let mut c: Vec<f64> = (0..80).map(|_| 2.5).collect();
-        c.extend((0..20).map(|i| 0.01 * i as f64));
-        let cs: Vec<u8> = (0..100)
-            .map(|k| {
-                if k < 80 {
-                    sec(k, 80, 0, 62)
-                } else {
-                    sec(k - 80, 20, 62, 72)
-                }
-            })
-            .collect();
-        let (lo, hi) = step_levels(&c, &cs, 1.0).expect("two levels");
-        assert!(hi == f64::INFINITY && lo > 1.5 && lo < 2.5, "{lo}");
-        // Sloped ground, even 0..10 m across the border: one level.
-        for range in [0.8, 10.0] {
-            let s: Vec<f64> = (0..100).map(|i| range * i as f64 / 100.0).collect();
-            let ss: Vec<u8> = (0..100).map(|k| (k * 72 / 100) as u8).collect();
-            assert_eq!(step_levels(&s, &ss, 1.0), None, "{range}");
-        }
-        // A level of under 5 % (a few noisy pixels) is not a level.
-        let mut n: Vec<f64> = (0..98).map(|_| 2.5).collect();
-        n.extend([0.0, 0.0]);
-        let ns: Vec<u8> = (0..100).map(|k| (k * 72 / 100) as u8).collect();
-        assert_eq!(step_levels(&n, &ns, 1.0), None);
-    }
 }
 
 #[cfg(test)]

@@ -19,6 +19,7 @@ pub mod patchmatch;
 pub mod relight;
 pub mod shadows;
 pub mod solve;
+pub mod step;
 pub mod stream;
 
 use anyhow::{Context, Result, bail};
@@ -108,11 +109,12 @@ pub struct Args {
     /// PatchMatch patch side in pixels (odd, 3-15).
     #[arg(long, default_value_t = 7, value_name = "PX")]
     pub patch_size: usize,
-    /// Step-aware height boundary for built steps: where a masked region's border heights
-    /// form two levels at least this many metres apart (a vessel beside a quay wall), fill
-    /// from the lower level only. 0 (the default) is off: on natural terrain it costs a
-    /// little (autzen-trim RMSE 1.477 ft with it at 1.5, 1.427 ft without).
-    #[arg(long, default_value_t = 0.0, value_name = "M")]
+    /// Least height (metres) of a built step: where a masked region's border heights form
+    /// two levels this far apart that meet at a sharp wall (a quay, a loading dock, a
+    /// building), the hole is cut along the wall and each side filled, height and colour,
+    /// from its own surface. Lower steps (curbs) and gradual slopes get one smooth fill.
+    /// 0 turns the rule off.
+    #[arg(long, default_value_t = step::MIN_STEP_M, value_name = "M")]
     pub step_split: f64,
     /// What a height without surface (NaN) next to a masked region means. Real meshes
     /// have holes and ragged edges, so the default fills from the surface that is there.

@@ -13,6 +13,13 @@
 //! the patch distance but never synthesised: hole patches then match sources at the
 //! same height, so water is filled from water and quay from quay.
 //!
+//! Optional surface labels ([`complete_labelled`]; one per pixel, [`NO_LABEL`] = none)
+//! are hard constraints: a hole patch centred on surface `L` matches only sources centred
+//! on `L`, and a hole pixel of surface `L` takes only copies of source pixels of `L`
+//! (votes and the offset correction keep to their surface). Water under a hull is copied
+//! from water, the quay beside it from quay, and the edge between them is where the
+//! labels put it, not where a patch happened to reach.
+//!
 //! Everything is deterministic for a given seed.
 
 use crate::solve;
@@ -76,6 +83,9 @@ impl std::fmt::Display for CompleteError {
 
 impl std::error::Error for CompleteError {}
 
+/// The label of a pixel on no surface: it constrains nothing.
+pub const NO_LABEL: u8 = u8::MAX;
+
 /// One pyramid level: 4 floats per pixel (RGB in 0..255 and the guide, 0 without one).
 #[derive(Clone)]
 struct Level {
@@ -83,6 +93,16 @@ struct Level {
     h: usize,
     px: Vec<[f32; 4]>,
     hole: Vec<bool>,
+    /// Surface labels per pixel; empty without labels.
+    label: Vec<u8>,
+}
+
+impl Level {
+    /// Whether a copy of source pixel `s` may land on pixel `q`.
+    #[inline]
+    fn same_surface(&self, q: usize, s: usize) -> bool {
+        self.label.is_empty() || self.label[q] == NO_LABEL || self.label[q] == self.label[s]
+    }
 }
 
 impl Level {
@@ -127,7 +147,48 @@ impl Level {
                 px[q] = out;
             }
         }
-        Level { w, h, px, hole }
+        let label = if self.label.is_empty() {
+            vec![]
+        } else {
+            self.downsample_labels(w, h)
+        };
+        Level {
+            w,
+            h,
+            px,
+            hole,
+            label,
+        }
+    }
+
+    /// Coarse labels: the most common of the (up to) four children's, ties to the lower.
+    fn downsample_labels(&self, w: usize, h: usize) -> Vec<u8> {
+        let mut out = vec![NO_LABEL; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let mut kids = [NO_LABEL; 4];
+                let mut n = 0;
+                for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                    let (fx, fy) = (2 * x + dx, 2 * y + dy);
+                    if fx < self.w && fy < self.h {
+                        kids[n] = self.label[fy * self.w + fx];
+                        n += 1;
+                    }
+                }
+                let kids = &mut kids[..n];
+                kids.sort_unstable();
+                let (mut best, mut best_n, mut k) = (kids[0], 0, 0);
+                while k < kids.len() {
+                    let run = kids[k..].iter().take_while(|&&v| v == kids[k]).count();
+                    if run > best_n {
+                        (best, best_n) = (kids[k], run);
+                    }
+                    k += run;
+                }
+                out[y * w + x] = best;
+            }
+        }
+        out
     }
 }
 
@@ -158,6 +219,10 @@ struct Field<'a> {
     tmap: Vec<u32>,
     nnf: Vec<(u32, u32)>,
     dist: Vec<f32>,
+    /// With labels: each target's required source label ([`NO_LABEL`] = any) and the
+    /// sources of each label.
+    tlabel: Vec<u8>,
+    by_label: Vec<Vec<u32>>,
 }
 
 impl<'a> Field<'a> {
@@ -196,6 +261,23 @@ impl<'a> Field<'a> {
             }
         }
         let n = targets.len();
+        let (mut tlabel, mut by_label) = (vec![NO_LABEL; n], vec![]);
+        if !lv.label.is_empty() {
+            by_label = vec![Vec::new(); NO_LABEL as usize];
+            for &s in &sources {
+                let l = lv.label[s as usize];
+                if l != NO_LABEL {
+                    by_label[l as usize].push(s);
+                }
+            }
+            // A surface with no source at this level constrains nothing here.
+            for (t, &(x, y)) in tlabel.iter_mut().zip(&targets) {
+                let l = lv.label[y as usize * w + x as usize];
+                if l != NO_LABEL && !by_label[l as usize].is_empty() {
+                    *t = l;
+                }
+            }
+        }
         Field {
             lv,
             r,
@@ -205,7 +287,18 @@ impl<'a> Field<'a> {
             tmap,
             nnf: vec![(0, 0); n],
             dist: vec![f32::INFINITY; n],
+            tlabel,
+            by_label,
         }
+    }
+
+    /// Whether source centre `(x, y)` is valid for target `k`: fully known and, with
+    /// labels, on the target's surface.
+    #[inline]
+    fn allowed(&self, k: usize, x: i64, y: i64) -> bool {
+        self.is_valid(x, y)
+            && (self.tlabel[k] == NO_LABEL
+                || self.lv.label[y as usize * self.lv.w + x as usize] == self.tlabel[k])
     }
 
     /// Sum of squared differences of the windows at `t` and `s`, stopping once above `bound`.
@@ -232,8 +325,12 @@ impl<'a> Field<'a> {
         sum
     }
 
-    fn random_source(&self, rng: &mut Rng) -> (u32, u32) {
-        let p = self.sources[rng.below(self.sources.len())] as usize;
+    fn random_source(&self, k: usize, rng: &mut Rng) -> (u32, u32) {
+        let list = match self.tlabel[k] {
+            NO_LABEL => &self.sources,
+            l => &self.by_label[l as usize],
+        };
+        let p = list[rng.below(list.len())] as usize;
         ((p % self.lv.w) as u32, (p / self.lv.w) as u32)
     }
 
@@ -253,7 +350,7 @@ impl<'a> Field<'a> {
 
     #[inline]
     fn try_candidate(&mut self, px: &[[f32; 4]], k: usize, x: i64, y: i64) {
-        if !self.is_valid(x, y) {
+        if !self.allowed(k, x, y) {
             return;
         }
         let s = (x as u32, y as u32);
@@ -336,6 +433,9 @@ impl<'a> Field<'a> {
                         continue;
                     }
                     let s = ((sy as isize + dy) as usize) * w + (sx as isize + dx) as usize;
+                    if !self.lv.same_surface(q, s) {
+                        continue;
+                    }
                     let v = px[s];
                     let a = &mut acc[q];
                     a[0] += wgt * v[0];
@@ -384,6 +484,9 @@ impl Field<'_> {
                         continue;
                     }
                     let s = ((sy as isize + dy) as usize) * w + (sx as isize + dx) as usize;
+                    if !self.lv.same_surface(q, s) {
+                        continue;
+                    }
                     best[q] = (d, [px[s][0], px[s][1], px[s][2]]);
                 }
             }
@@ -392,7 +495,9 @@ impl Field<'_> {
         // harmonically over the hole, removes colour offsets between copy and
         // surroundings without touching the copied detail.
         let mut correction = vec![[0.0f32; 3]; px.len()];
-        if correct {
+        if correct && !self.lv.label.is_empty() {
+            self.correct_by_surface(px, &ring, &best, &mut correction);
+        } else if correct {
             let mut chans: Vec<Vec<f64>> = (0..3)
                 .map(|c| {
                     (0..px.len())
@@ -428,6 +533,56 @@ impl Field<'_> {
     }
 }
 
+impl Field<'_> {
+    /// The Poisson-style offset correction of [`Field::vote_best`], one surface at a
+    /// time: a surface's hole pixels are corrected from its own ring pixels only (zero
+    /// flux towards the other surfaces), so the quay's offset does not tint the water.
+    fn correct_by_surface(
+        &self,
+        px: &[[f32; 4]],
+        ring: &[bool],
+        best: &[(f32, [f32; 3])],
+        correction: &mut [[f32; 3]],
+    ) {
+        let lab = &self.lv.label;
+        let mut seen = [false; 256];
+        for (p, &hp) in self.lv.hole.iter().enumerate() {
+            if hp {
+                seen[lab[p] as usize] = true;
+            }
+        }
+        for l in (0..256).filter(|&l| seen[l]).map(|l| l as u8) {
+            let unknown: Vec<bool> = (0..px.len())
+                .map(|p| self.lv.hole[p] && lab[p] == l)
+                .collect();
+            let mut chans: Vec<Vec<f64>> = (0..3)
+                .map(|c| {
+                    (0..px.len())
+                        .map(|p| {
+                            if ring[p] && lab[p] == l && best[p].0.is_finite() {
+                                (px[p][c] - best[p].1[c]) as f64
+                            } else {
+                                f64::NAN
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            if solve::fill_harmonic_channels(self.lv.w, self.lv.h, &mut chans, &unknown, COLOR_TOL)
+                .is_ok()
+            {
+                for (c, v) in chans.iter().enumerate() {
+                    for (p, x) in v.iter().enumerate() {
+                        if unknown[p] && x.is_finite() {
+                            correction[p][c] = *x as f32;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Completes the `hole` pixels of an interleaved RGB image (`3·w·h` values in 0..255)
 /// in place. `guide` (one value per pixel, in colour units, known everywhere) steers the
 /// matching without being synthesised.
@@ -439,8 +594,23 @@ pub fn complete(
     guide: Option<&[f32]>,
     params: &Params,
 ) -> Result<(), CompleteError> {
+    complete_labelled(w, h, rgb, hole, guide, None, params)
+}
+
+/// [`complete`] with surface `labels` (one per pixel): sources and copies keep to the
+/// surface of the pixel they fill (see the module doc).
+pub fn complete_labelled(
+    w: usize,
+    h: usize,
+    rgb: &mut [f32],
+    hole: &[bool],
+    guide: Option<&[f32]>,
+    labels: Option<&[u8]>,
+    params: &Params,
+) -> Result<(), CompleteError> {
     assert_eq!(rgb.len(), 3 * w * h);
     assert_eq!(hole.len(), w * h);
+    assert!(labels.is_none_or(|l| l.len() == w * h));
     if !hole.iter().any(|&b| b) {
         return Ok(());
     }
@@ -460,6 +630,7 @@ pub fn complete(
         h,
         px,
         hole: hole.to_vec(),
+        label: labels.map_or_else(Vec::new, <[u8]>::to_vec),
     };
     // Coarsen while the hole is wider than a few patches and sources remain.
     let mut levels = vec![fine];
@@ -520,12 +691,12 @@ pub fn complete(
                     let (sx, sy) = cnnf[j as usize];
                     let x = 2 * sx as i64 + (tx % 2) as i64;
                     let y = 2 * sy as i64 + (ty % 2) as i64;
-                    if field.is_valid(x, y) {
+                    if field.allowed(k, x, y) {
                         s = Some((x as u32, y as u32));
                     }
                 }
             }
-            field.nnf[k] = s.unwrap_or_else(|| field.random_source(&mut rng));
+            field.nnf[k] = s.unwrap_or_else(|| field.random_source(k, &mut rng));
         }
         if prev.is_some() {
             // Wexler's initialisation: copy fine source pixels through the upsampled
