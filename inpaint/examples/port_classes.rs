@@ -214,10 +214,7 @@ fn main() {
                     if (qn == p + 1 && x + 1 >= w) || (qn == p + w && y + 1 >= h) {
                         continue;
                     }
-                    if region[qn]
-                        && hs[qn].is_finite()
-                        && ((hs[p] >= mid) != (hs[qn] >= mid))
-                    {
+                    if region[qn] && hs[qn].is_finite() && ((hs[p] >= mid) != (hs[qn] >= mid)) {
                         let (qx, qy) = (qn % w, qn / w);
                         e.push((0.5 * (x + qx) as f64, 0.5 * (y + qy) as f64));
                     }

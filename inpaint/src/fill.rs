@@ -611,7 +611,12 @@ pub fn fill_height(
             .collect();
         let mut s = lo_s;
         s.iterations = s.iterations.max(hi_s.iterations);
-        Some((vals, s))
+        // A side whose pixels the solver left without a value (no boundary reached
+        // them): the plain fill.
+        c.pixels
+            .iter()
+            .all(|&p| vals[win.local(p, gw)].is_finite())
+            .then_some((vals, s))
     });
     // A side with nothing to fill from (every border pixel of it on the other level, or
     // the ramp): then the plain boundary it is.

@@ -46,6 +46,12 @@ pub const MIN_STEP_M: f64 = 0.5;
 /// noisy, and a Hermite curve would bend by their error.
 const STRAIGHT_RAD: f64 = 0.14;
 
+/// Two levels are at least this many times the sum of their standard deviations apart:
+/// water and a quay top are flat; natural banks and slopes are not (autzen-trim).
+const TIGHT: f64 = 5.0;
+/// Least share of the border pixels of the cut regions that lie on their region's level.
+const PURITY: f64 = 0.95;
+
 /// Label of a pixel on neither level.
 pub const NONE: u8 = u8::MAX;
 
@@ -110,7 +116,7 @@ pub fn two_levels(heights: &[f64], min_step: f64) -> Option<(f64, f64)> {
     };
     let ((lo, s_lo), (hi, s_hi)) = (stats(&v[..split]), stats(&v[split..]));
     let minority = split.min(n - split);
-    (hi - lo >= 2.5 * (s_lo + s_hi) && hi - lo >= min_step && minority * 20 >= n)
+    (hi - lo >= TIGHT * (s_lo + s_hi) && hi - lo >= min_step && minority * 20 >= n)
         .then_some((lo, hi))
 }
 
@@ -504,6 +510,15 @@ pub fn analyse(
             }
         }
     }
+    // The cut must explain the border: each region's border nearly all on its level.
+    // Natural terrain that passed the tests above (a bank beside a river, tree rows on a
+    // slope) gives regions whose borders mix the levels.
+    let (agree, total) = votes.iter().fold((0u32, 0u32), |(a, t), v| {
+        (a + v[0].max(v[1]), t + v[0] + v[1])
+    });
+    if (agree as f64) < PURITY * total as f64 {
+        return None;
+    }
     let mut label: Vec<u8> = votes
         .iter()
         .map(|v| match v[0].cmp(&v[1]) {
@@ -535,6 +550,29 @@ pub fn analyse(
                 px_label[q] = px_label[a];
                 queue.push_back(q);
             }
+        }
+    }
+    // Pixels only diagonally attached to the rest (8-connected components): the level
+    // of their first labelled 8-neighbour, else the border's majority.
+    let n_lo = border.iter().filter(|&&q| level[q] == 0).count();
+    let n_hi = border.iter().filter(|&&q| level[q] == 1).count();
+    for &p in &hole_pts {
+        if px_label[p] == NONE {
+            let (x, y) = ((p % w) as i64, (p / w) as i64);
+            let mut l = (n_hi > n_lo) as u8;
+            'n: for dy in -1..=1 {
+                for dx in -1..=1 {
+                    let (nx, ny) = (x + dx, y + dy);
+                    if nx >= 0 && ny >= 0 && (nx as usize) < w && (ny as usize) < h {
+                        let q = at(nx as usize, ny as usize);
+                        if hole[q] && px_label[q] != NONE {
+                            l = px_label[q];
+                            break 'n;
+                        }
+                    }
+                }
+            }
+            px_label[p] = l;
         }
     }
     part.side = px_label;
