@@ -15,31 +15,34 @@ use std::process::Command;
 
 // The ground sampling distance the figures are measured at.
 const GSD_M: f64 = 0.1;
-// Measured at 10 cm with the default flags when this was written (docs/quality.md):
-// vehicle 0.083 m (the trucks at the dock: 0.2-0.25 m), container 0.002 m, vessel 0.92 m.
+// Measured at 10 cm with the default flags (docs/quality.md, "Session 7"): vehicle
+// 0.016 m, container 0.001 m, vessel 0.182 m (the boat at the pier: segment masks the pier
+// with it, and the pier is filled as water; the flush hull alone 0.10 m).
 // Target of issue 16: ≤ 0.05 m for every class.
-const VEHICLE_HEIGHT_RMSE_MAX_M: f64 = 0.12;
+const VEHICLE_HEIGHT_RMSE_MAX_M: f64 = 0.04;
 const CONTAINER_HEIGHT_RMSE_MAX_M: f64 = 0.05;
-const VESSEL_HEIGHT_RMSE_MAX_M: f64 = 1.2;
-// Colour PSNR inside the footprints: at least this many dB above the input (measured 6.3
+const VESSEL_HEIGHT_RMSE_MAX_M: f64 = 0.3;
+// Colour PSNR inside the footprints: at least this many dB above the input (measured 9.5
 // or more for every class).
-const PSNR_GAIN_MIN_DB: f64 = 4.0;
-// Against OpenCV Telea on the same masks, when cv2 is installed: measured +1.1 dB
-// (container) to +4.7 dB (vehicle). Target: Telea + 1 dB for every class.
+const PSNR_GAIN_MIN_DB: f64 = 8.0;
+// Against OpenCV Telea on the same masks, when cv2 is installed: measured +0.9 dB
+// (container) to +12.4 dB (vessel). Target: Telea + 1 dB for every class.
 const PSNR_OVER_TELEA_MIN_DB: f64 = 0.5;
-// Texture ratio of the fill inside the footprints: measured 0.36 (container) to 1.59
-// (vessel). Target 0.7-1.4 for every class.
-const TEXTURE_RATIO_RANGE: (f64, f64) = (0.25, 2.0);
-// Shadow-only pixels: fraction whose height changed, measured 0.94 (they are inpainted as
-// occluders). Target 0: bit-identical.
-const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 1.0;
-// Shadow-only colour PSNR, measured 17.7 dB. Target ≥ 22 dB.
-const SHADOW_PSNR_MIN_DB: f64 = 15.0;
-// Vessels: hull pixels of the wrong surface, measured 0.094. Target ≤ 0.02.
-const VESSEL_WRONG_SURFACE_MAX: f64 = 0.2;
-// Vessels: mean distance of the hidden quay edge from the truth, measured 19.6 px (a ramp
-// across the hull). Target ≤ 1 px.
-const QUAY_EDGE_MEAN_MAX_PX: f64 = 30.0;
+// Texture ratio of the fill inside the footprints: measured 0.35 (container) to 1.23
+// (vehicle). Target 0.7-1.4 for every class.
+const TEXTURE_RATIO_RANGE: (f64, f64) = (0.25, 1.5);
+// Shadow-only pixels (truth shadow outside every true footprint): fraction whose height
+// changed, measured 0.21: segment's layer keeps its own footprints' dilated rims as
+// geometry, and those rims reach into the shadow. Target 0: bit-identical.
+const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.3;
+// Shadow-only colour PSNR, measured 19.0 dB. Target ≥ 22 dB.
+const SHADOW_PSNR_MIN_DB: f64 = 18.0;
+// Vessels: hull pixels of the wrong surface, measured 0.014. Target ≤ 0.02.
+const VESSEL_WRONG_SURFACE_MAX: f64 = 0.02;
+// Vessels: mean distance of the hidden quay edge from the truth, measured 6.05 px: the
+// flush hull's 248 edge pixels lie on the truth, the pier's 51 under the small boat are
+// gone with the pier. Target ≤ 1 px.
+const QUAY_EDGE_MEAN_MAX_PX: f64 = 8.0;
 // Edge F1 inside the footprints eroded 3 px: measured 0.00 (container) to 0.20 (vessel).
 // Target ≥ 0.5.
 const EDGE_F1_MIN: f64 = 0.0;
@@ -100,8 +103,9 @@ fn every_class_is_scored_on_the_hard_port_with_default_flags() {
         "the vessel and the boat at the pier"
     );
     assert!(
-        // 51 edge pixels at 10 cm: the flush hull hides about 5 m of the quay's edge.
-        q.regions["vessel"].hidden_quay_edge_px.unwrap_or(0) > 40,
+        // At 10 cm the flush hull hides about 25 m of the quay's edge (248 px) and the small
+        // boat 5 m of its pier's (51 px).
+        q.regions["vessel"].hidden_quay_edge_px.unwrap_or(0) > 250,
         "the berthed hull hides the quay edge: {:?} edge pixels under it",
         q.regions["vessel"].hidden_quay_edge_px
     );

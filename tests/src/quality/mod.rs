@@ -462,11 +462,11 @@ fn measure(
             e.1 += 1;
         }
     }
-    let blocked = {
-        let any_shadow: Vec<bool> = tm.shadow_alpha.iter().map(|&a| a > 0).collect();
-        let both: Vec<bool> = (0..w * h).map(|i| occ[i] || any_shadow[i]).collect();
-        morph::dilate(&both, w, h, 5)
-    };
+    // The split reads the clean truth (no occluder, no shadow), so only other occluders'
+    // footprints are kept out of a hull's ring. Blocking shadows too (as before) left a
+    // flush-berthed hull, whose shadow lies on the quay beside it, with no quay in its
+    // ring: it was never scored on its edge or its surfaces.
+    let blocked = morph::dilate(&occ, w, h, 5);
     let mut instances: Vec<Instance> = boxes
         .par_iter()
         .filter_map(|(&id, &(bb, n))| {
