@@ -755,11 +755,14 @@ fn hostile_gltf_json_is_refused() {
     assert!(load(&b).contains("invalid glTF"));
     let b = patch_glb(&bytes, |j| j["nodes"][1]["children"] = json!([0]));
     assert!(load(&b).contains("bad.glb"));
+    // An extension we do not read is refused by name, however many other errors follow.
     let b = patch_glb(&bytes, |j| {
-        j["extensionsRequired"] = json!(["KHR_draco_mesh_compression"]);
-        j["extensionsUsed"] = json!(["KHR_draco_mesh_compression"]);
+        j["extensionsRequired"] = json!(["KHR_draco_mesh_compression", "EXT_made_up"]);
+        j["extensionsUsed"] = json!(["KHR_draco_mesh_compression", "EXT_made_up"]);
     });
-    assert!(load(&b).contains("bad.glb"));
+    let e = load(&b);
+    assert!(e.contains("bad.glb") && e.contains("EXT_made_up"), "{e}");
+    assert!(e.contains("extension EXT_made_up (extensionsRequired)"), "{e}");
 }
 
 #[test]

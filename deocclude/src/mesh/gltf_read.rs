@@ -16,6 +16,7 @@
 //! 1, normals. Every image of the file is decoded (in file order, so [`Mesh::images`]
 //! indices are glTF image indices and `extras` may refer to images no material uses).
 
+use super::decode::{self, draco, instancing, meshopt, quantize};
 use super::{
     Material, Mesh, MeshLimits, Primitive, Texture, TextureRef, UpAxis, Wrap, from_scene, to_scene,
 };
@@ -27,6 +28,7 @@ use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::{Mode, Semantic};
 use std::borrow::Cow;
 use std::cell::{Cell, RefCell};
+use std::collections::HashMap;
 use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::ops::Range;
@@ -184,6 +186,11 @@ fn from_parts(
     let raw: serde_json::Value = serde_json::from_slice(json)
         .map_err(|e| Error::format(path, format!("invalid glTF JSON: {e}")))?;
     precheck(&raw, path)?;
+    decode::check(&raw).map_err(|m| Error::format(path, m))?;
+    // The parser refuses the extensions it does not know and textures without `source`:
+    // it reads the JSON `decode` checked and rewrote.
+    let rewritten = decode::rewrite_for_parser(&raw);
+    let json = rewritten.as_deref().unwrap_or(json);
     // The checks above cover the parser's known panics (gltf-json 1.4 indexes POSITION
     // accessors unchecked while validating); the guard turns any other into an error.
     let parsed = std::panic::catch_unwind(|| gltf::Gltf::from_slice(json)).map_err(|_| {
@@ -228,14 +235,22 @@ fn precheck(raw: &serde_json::Value, path: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The parser's complaint in one line: the first few validation errors, those about
+/// extensions first (they say why the rest fails), and how many more there are.
 fn gltf_error(e: &gltf::Error) -> String {
+    const SHOWN: usize = 5;
     match e {
-        gltf::Error::Validation(list) => list
-            .iter()
-            .take(5)
-            .map(|(p, err)| format!("{p}: {err}"))
-            .collect::<Vec<_>>()
-            .join("; "),
+        gltf::Error::Validation(list) => {
+            let mut all: Vec<String> = list.iter().map(|(p, err)| format!("{p}: {err}")).collect();
+            all.sort_by_key(|m| !m.contains("extension"));
+            let more = all.len().saturating_sub(SHOWN);
+            all.truncate(SHOWN);
+            let mut out = all.join("; ");
+            if more > 0 {
+                out.push_str(&format!("; and {more} more"));
+            }
+            out
+        }
         other => other.to_string(),
     }
 }
@@ -616,6 +631,11 @@ struct Reader<'a> {
     doc: &'a gltf::Document,
     raw: &'a serde_json::Value,
     buffers: Vec<Buf<'a>>,
+    /// Meshopt-compressed bufferViews, decoded (by view index).
+    views: HashMap<usize, Buf<'static>>,
+    /// Accessors of Draco-compressed primitives, decoded to their plain bytes (by accessor
+    /// index): they have no bufferView of their own.
+    decoded: HashMap<usize, Buf<'static>>,
     path: &'a Path,
     limits: &'a MeshLimits,
 }
@@ -638,9 +658,18 @@ impl<'a> Reader<'a> {
         limits: &'a MeshLimits,
     ) -> Result<Self> {
         let mut buffers = Vec::new();
+        let raw_buffers = raw.get("buffers").and_then(|v| v.as_array());
         for b in doc.buffers() {
             let i = b.index();
             let declared = b.length() as u64;
+            // A meshopt fallback buffer has no bytes (no URI, yet not the BIN chunk): only
+            // compressed views point into it, and those are decoded instead.
+            let raw_b = raw_buffers.and_then(|a| a.get(i));
+            if raw_b.is_some_and(meshopt::is_fallback) && raw_b.and_then(|r| r.get("uri")).is_none()
+            {
+                buffers.push(Buf::Mem(Cow::Borrowed(&[])));
+                continue;
+            }
             if declared > limits.max_buffer_bytes {
                 return Err(Error::Limit {
                     path: path.to_path_buf(),
@@ -671,13 +700,135 @@ impl<'a> Reader<'a> {
             }
             buffers.push(data.truncated(declared as usize));
         }
-        Ok(Reader {
+        let mut reader = Reader {
             doc,
             raw,
             buffers,
+            views: HashMap::new(),
+            decoded: HashMap::new(),
             path,
             limits,
-        })
+        };
+        reader.decode_meshopt()?;
+        reader.decode_draco()?;
+        Ok(reader)
+    }
+
+    /// Decodes every meshopt-compressed bufferView ([`meshopt`]).
+    fn decode_meshopt(&mut self) -> Result<()> {
+        let views = self.raw.get("bufferViews").and_then(|v| v.as_array());
+        let mut scratch = Vec::new();
+        for (vi, v) in views.into_iter().flatten().enumerate() {
+            let bad = |m: String| self.err(format!("bufferView {vi}: {m}"));
+            let Some(c) = meshopt::compressed(v).map_err(bad)? else {
+                continue;
+            };
+            let buf = self.buffers.get(c.buffer).ok_or_else(|| {
+                bad(format!(
+                    "meshopt data in buffer {}, which does not exist",
+                    c.buffer
+                ))
+            })?;
+            if c.offset.checked_add(c.length).is_none_or(|e| e > buf.len()) {
+                return Err(bad(format!(
+                    "meshopt data (bytes {}..+{}) lies outside buffer {} ({} bytes)",
+                    c.offset,
+                    c.length,
+                    c.buffer,
+                    buf.len()
+                )));
+            }
+            let data = buf.read(c.offset, c.length, &mut scratch)?;
+            let out = meshopt::decode(&c, data, self.limits.max_buffer_bytes).map_err(bad)?;
+            let declared = v.get("byteLength").and_then(|l| l.as_u64()).unwrap_or(0);
+            if (out.len() as u64) < declared {
+                return Err(bad(format!(
+                    "meshopt data decodes to {} bytes, the view has {declared}",
+                    out.len()
+                )));
+            }
+            self.views.insert(vi, Buf::Mem(Cow::Owned(out)));
+        }
+        Ok(())
+    }
+
+    /// Decodes every Draco-compressed primitive ([`draco`]) into its accessors' bytes.
+    fn decode_draco(&mut self) -> Result<()> {
+        let doc = self.doc;
+        let mut scratch = Vec::new();
+        for mesh in doc.meshes() {
+            for prim in mesh.primitives() {
+                let raw = self.raw.pointer(&format!(
+                    "/meshes/{}/primitives/{}",
+                    mesh.index(),
+                    prim.index()
+                ));
+                let Some(ext) =
+                    raw.and_then(|p| p.pointer(&format!("/extensions/{}", draco::NAME)))
+                else {
+                    continue;
+                };
+                let what = format!(
+                    "mesh {} primitive {} ({})",
+                    mesh.index(),
+                    prim.index(),
+                    draco::NAME
+                );
+                let bad = |m: String| self.err(format!("{what}: {m}"));
+                let vi = ext
+                    .get("bufferView")
+                    .and_then(|v| v.as_u64())
+                    .ok_or_else(|| bad("no bufferView".into()))?;
+                let view = doc
+                    .views()
+                    .nth(vi as usize)
+                    .ok_or_else(|| bad(format!("bufferView {vi} does not exist")))?;
+                let (buf, range) = self.view_range(&view)?;
+                let bytes = buf.read(range.start, range.len(), &mut scratch)?;
+                let d = draco::decode(bytes).map_err(bad)?;
+                let mut out = Vec::new();
+                let attrs = ext.get("attributes").and_then(|a| a.as_object());
+                for (name, uid) in attrs.into_iter().flatten() {
+                    let Some(acc) = prim.attributes().find(|(s, _)| s.to_string() == *name) else {
+                        continue; // an attribute the primitive does not list is not read
+                    };
+                    let acc = acc.1;
+                    let uid = uid
+                        .as_u64()
+                        .ok_or_else(|| bad(format!("attribute {name}: bad id {uid}")))?;
+                    let (ty, comps, data) = d.attribute(uid).map_err(bad)?;
+                    if acc.count() != d.points()
+                        || ty != acc.data_type()
+                        || comps != acc.dimensions().multiplicity()
+                    {
+                        return Err(bad(format!(
+                            "{name} decodes to {} × {comps} {ty:?}, accessor {} says {} × {} {:?}",
+                            d.points(),
+                            acc.index(),
+                            acc.count(),
+                            acc.dimensions().multiplicity(),
+                            acc.data_type()
+                        )));
+                    }
+                    out.push((acc.index(), data));
+                }
+                if let Some(acc) = prim.indices() {
+                    let (count, data) = d.indices(acc.data_type()).map_err(bad)?;
+                    if count != acc.count() {
+                        return Err(bad(format!(
+                            "{count} indices decoded, accessor {} says {}",
+                            acc.index(),
+                            acc.count()
+                        )));
+                    }
+                    out.push((acc.index(), data));
+                }
+                for (ai, data) in out {
+                    self.decoded.insert(ai, Buf::Mem(Cow::Owned(data)));
+                }
+            }
+        }
+        Ok(())
     }
 
     fn err(&self, msg: impl std::fmt::Display) -> Error {
@@ -686,6 +837,9 @@ impl<'a> Reader<'a> {
 
     /// A bufferView's buffer and byte range in it, checked to lie inside the buffer.
     fn view_range(&self, view: &gltf::buffer::View) -> Result<(&Buf<'a>, Range<usize>)> {
+        if let Some(b) = self.views.get(&view.index()) {
+            return Ok((b, 0..view.length().min(b.len())));
+        }
         let buf = &self.buffers[view.buffer().index()];
         view.offset()
             .checked_add(view.length())
@@ -737,7 +891,10 @@ impl<'a> Reader<'a> {
         }
         // Without a bufferView the accessor is zeros plus its sparse values: real files
         // use that for small patches, a hostile one to ask for gigabytes from nothing.
-        if acc.view().is_none() && total_bytes > MAX_VIEWLESS_BYTES {
+        if acc.view().is_none()
+            && !self.decoded.contains_key(&acc.index())
+            && total_bytes > MAX_VIEWLESS_BYTES
+        {
             return Err(Error::Limit {
                 path: self.path.to_path_buf(),
                 what: "accessor without bufferView",
@@ -752,8 +909,22 @@ impl<'a> Reader<'a> {
         }
         // Every range is checked before the output is allocated: a count the file's bytes
         // cannot back must not cost memory (a 1 KB file may claim 3.6 GB of positions).
-        let dense = match acc.view() {
-            Some(view) => {
+        let dense = match (self.decoded.get(&ai), acc.view()) {
+            (Some(buf), _) => {
+                if (buf.len() as u64) < total_bytes {
+                    return Err(bad(format!(
+                        "decoded to {} bytes, {n} elements need {total_bytes}",
+                        buf.len()
+                    )));
+                }
+                Some(Dense {
+                    buf,
+                    view_start: 0,
+                    stride: elem,
+                    offset: 0,
+                })
+            }
+            (None, Some(view)) => {
                 let (buf, range) = self.view_range(&view)?;
                 let stride = view.stride().unwrap_or(elem);
                 if stride < elem {
@@ -781,7 +952,7 @@ impl<'a> Reader<'a> {
                     offset: off,
                 })
             }
-            None => None,
+            (None, None) => None,
         };
         // The sparse part's ranges too, before anything is allocated or read.
         let sparse = match acc.sparse() {
@@ -953,6 +1124,13 @@ impl<'a> Reader<'a> {
         let Some(acc) = prim.get(&sem) else {
             return Ok(None);
         };
+        if !quantize::allowed(&sem, acc.data_type(), acc.normalized()) {
+            return Err(self.err(format!(
+                "accessor {}: {}",
+                acc.index(),
+                quantize::refusal(&sem, acc.data_type(), acc.normalized())
+            )));
+        }
         if acc.count() != n {
             return Err(self.err(format!(
                 "accessor {} ({what}) has {} elements, POSITION has {n}",
@@ -1037,11 +1215,43 @@ impl<'a> Reader<'a> {
         Ok(roots)
     }
 
-    fn images(&self) -> Result<Vec<Texture>> {
+    /// Every image, decoded, in file order. An image we cannot decode (KTX2, DDS) that no
+    /// base colour texture reads (it has a PNG/JPEG fallback, or serves another texture
+    /// slot) becomes a 1 × 1 placeholder, named so, keeping the glTF indices.
+    fn images(&self, materials: &[Material]) -> Result<Vec<Texture>> {
         let json = self.doc.as_json();
+        let raw_images = self.raw.get("images").and_then(|v| v.as_array());
         let mut out = Vec::with_capacity(json.images.len());
         for (i, img) in json.images.iter().enumerate() {
             let what = format!("image {i}");
+            let mime = raw_images
+                .and_then(|a| a.get(i))
+                .and_then(decode::image_mime);
+            if let Some(m) = mime.as_deref()
+                && !decode::decodable(m)
+            {
+                let ext = decode::image_extension(m);
+                let used = materials.iter().enumerate().find(|(_, mat)| {
+                    mat.base_color_texture
+                        .as_ref()
+                        .is_some_and(|t| t.image == i)
+                });
+                if let Some((mi, _)) = used {
+                    return Err(self.err(format!(
+                        "{what} is {m}{}, which deocclude does not decode, and the base color \
+                         texture of material {mi} has no PNG/JPEG fallback",
+                        ext.map(|e| format!(" ({e})")).unwrap_or_default()
+                    )));
+                }
+                out.push(Texture {
+                    name: Some(format!(
+                        "{} (not decoded: {m})",
+                        img.name.as_deref().unwrap_or(&what)
+                    )),
+                    image: image::RgbaImage::new(1, 1),
+                });
+                continue;
+            }
             let mut scratch = Vec::new();
             let (bytes, ctx): (Cow<[u8]>, PathBuf) = match (&img.buffer_view, &img.uri) {
                 (Some(v), _) => {
@@ -1069,10 +1279,10 @@ impl<'a> Reader<'a> {
                 }
             };
             if let Some(m) = &img.mime_type
-                && !matches!(m.0.as_str(), "image/png" | "image/jpeg")
+                && !decode::decodable(&m.0)
             {
                 return Err(self.err(format!(
-                    "{what}: unsupported image type {:?} (PNG and JPEG are)",
+                    "{what}: unsupported image type {:?} (PNG, JPEG and WebP are)",
                     m.0
                 )));
             }
@@ -1135,11 +1345,12 @@ impl<'a> Reader<'a> {
         // touched so that an origin-only root transform cancels exactly.
         let to_rel = DMat4::from_translation(-DVec3::from(from_scene(origin, up)));
 
+        let materials = self.materials();
         let mut mesh = Mesh {
             origin,
             primitives: vec![],
-            materials: self.materials(),
-            images: self.images()?,
+            images: self.images(&materials)?,
+            materials,
             extras: self.raw.get("extras").cloned(),
         };
         let mut triangles = 0u64;
@@ -1148,11 +1359,29 @@ impl<'a> Reader<'a> {
             let Some(node) = self.doc.nodes().nth(ni) else {
                 continue;
             };
+            let raw_node = self.raw.pointer(&format!("/nodes/{ni}"));
+            // KHR_node_visibility: a hidden node hides its subtree.
+            if raw_node
+                .and_then(|r| r.pointer("/extensions/KHR_node_visibility/visible"))
+                .and_then(|v| v.as_bool())
+                == Some(false)
+            {
+                continue;
+            }
             let m = parent * self.local_matrix(&node);
             if let Some(gm) = node.mesh() {
-                for prim in gm.primitives() {
-                    if let Some(p) = self.primitive(&prim, &m, up, &mut triangles)? {
-                        mesh.primitives.push(p);
+                let inst =
+                    raw_node.and_then(|r| r.pointer(&format!("/extensions/{}", instancing::NAME)));
+                let instances = match inst {
+                    Some(ext) => self.instances(ni, ext)?,
+                    None => vec![DMat4::IDENTITY],
+                };
+                for t in &instances {
+                    let mi = m * *t;
+                    for prim in gm.primitives() {
+                        if let Some(p) = self.primitive(&prim, &mi, up, &mut triangles)? {
+                            mesh.primitives.push(p);
+                        }
                     }
                 }
             }
@@ -1161,6 +1390,36 @@ impl<'a> Reader<'a> {
             }
         }
         Ok(mesh)
+    }
+
+    /// The instance transforms of node `ni`'s `EXT_mesh_gpu_instancing` object `ext`.
+    fn instances(&self, ni: usize, ext: &serde_json::Value) -> Result<Vec<DMat4>> {
+        let what = format!("node {ni} ({})", instancing::NAME);
+        let attr = |k: &str| {
+            ext.pointer(&format!("/attributes/{k}"))
+                .and_then(|v| v.as_u64())
+        };
+        let acc = |k: &str| -> Result<Option<gltf::Accessor<'_>>> {
+            match attr(k) {
+                None => Ok(None),
+                Some(a) => self
+                    .doc
+                    .accessors()
+                    .nth(a as usize)
+                    .map(Some)
+                    .ok_or_else(|| self.err(format!("{what}: {k} accessor {a} does not exist"))),
+            }
+        };
+        let t = acc("TRANSLATION")?
+            .map(|a| self.floats::<3>(&a, "TRANSLATION", Dimensions::Vec3))
+            .transpose()?;
+        let r = acc("ROTATION")?
+            .map(|a| self.floats::<4>(&a, "ROTATION", Dimensions::Vec4))
+            .transpose()?;
+        let s = acc("SCALE")?
+            .map(|a| self.floats::<3>(&a, "SCALE", Dimensions::Vec3))
+            .transpose()?;
+        instancing::transforms(t, r, s).map_err(|m| self.err(format!("{what}: {m}")))
     }
 
     fn primitive(
@@ -1188,6 +1447,21 @@ impl<'a> Reader<'a> {
                 prim.index()
             ))
         })?;
+        if !quantize::allowed(
+            &Semantic::Positions,
+            pos_acc.data_type(),
+            pos_acc.normalized(),
+        ) {
+            return Err(self.err(format!(
+                "accessor {}: {}",
+                pos_acc.index(),
+                quantize::refusal(
+                    &Semantic::Positions,
+                    pos_acc.data_type(),
+                    pos_acc.normalized()
+                )
+            )));
+        }
         let n = pos_acc.count();
         if n > u32::MAX as usize {
             return Err(self.err(format!("primitive with {n} vertices (> 2^32)")));
@@ -1266,9 +1540,13 @@ impl<'a> Reader<'a> {
         }
         let normal_m = linear.inverse().transpose();
         let mut normals = self.attribute::<3>(prim, Semantic::Normals, n, Dimensions::Vec3)?;
+        // Quantized normals (KHR_mesh_quantization) are only near unit length.
+        let quantized = prim
+            .get(&Semantic::Normals)
+            .is_some_and(|a| a.data_type() != DataType::F32);
         for q in normals.iter_mut().flatten() {
             let d = DVec3::new(q[0] as f64, q[1] as f64, q[2] as f64);
-            *q = if identity {
+            *q = if identity && !quantized {
                 scene(d)
             } else {
                 scene((normal_m * d).normalize_or_zero())
