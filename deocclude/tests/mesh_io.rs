@@ -762,7 +762,10 @@ fn hostile_gltf_json_is_refused() {
     });
     let e = load(&b);
     assert!(e.contains("bad.glb") && e.contains("EXT_made_up"), "{e}");
-    assert!(e.contains("extension EXT_made_up (extensionsRequired)"), "{e}");
+    assert!(
+        e.contains("extension EXT_made_up (extensionsRequired)"),
+        "{e}"
+    );
 }
 
 #[test]
