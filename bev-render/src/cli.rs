@@ -227,8 +227,12 @@ pub fn run_with(cli: Cli) -> Result<()> {
         opts.bounds = Some(m.bounds);
     }
     let plan = match &mut input {
-        Input::Whole(m) => scene::plan(m, &opts)?,
-        Input::Tiled(t) => pool.install(|| t.plan(&opts))?,
+        Input::Whole(m) => {
+            scene::plan(m, &opts).with_context(|| mesh_path.display().to_string())?
+        }
+        Input::Tiled(t) => pool
+            .install(|| t.plan(&opts))
+            .with_context(|| mesh_path.display().to_string())?,
     };
     let g = plan.grid;
     if let Some((like, m)) = &like {

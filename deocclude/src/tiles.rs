@@ -233,7 +233,32 @@ pub struct Tileset {
     pub frame: Frame,
     /// Up axis of the content (`asset.gltfUpAxis`, default Y).
     pub up: UpAxis,
+    /// Contents without triangles, carried through unchanged ([`CarriedContent`]).
+    pub carried: Vec<CarriedContent>,
 }
+
+/// A content without triangles (a `pnts`, `i3dm`, `cmpt`, `vctr` or `geom` file, or a glTF
+/// of points or lines only): not rendered or cleaned, copied to the output unchanged with
+/// its entry in the tileset JSON.
+#[derive(Debug, Clone)]
+pub struct CarriedContent {
+    /// The tile it belongs to.
+    pub tile: usize,
+    /// The file, and its path relative to the tileset folder.
+    pub path: PathBuf,
+    pub rel: String,
+    /// What it holds (`pnts`, `i3dm`, ..., or `glTF without triangles`).
+    pub what: String,
+}
+
+/// 3D Tiles extensions a tileset may require: glTF content (read as any glTF) and metadata
+/// (which neither places nor shapes geometry).
+pub const TILESET_EXTENSIONS: &[&str] = &[
+    "3DTILES_content_gltf",
+    "3DTILES_metadata",
+    "3DTILES_batch_table_hierarchy",
+    "3DTILES_draco_point_compression",
+];
 
 /// A content of a tile: `(tile index, index in the tile's contents)`.
 pub type ContentRef = (usize, usize);
@@ -304,6 +329,7 @@ fn volume_json(v: &Volume) -> Value {
 struct Builder {
     files: Vec<TilesetFile>,
     tiles: Vec<Tile>,
+    carried: Vec<CarriedContent>,
 }
 
 impl Builder {
@@ -326,6 +352,30 @@ impl Builder {
         }
         if json.get("root").and_then(|r| r.as_object()).is_none() {
             return Err(fmt(path, "not a tileset: no \"root\" tile"));
+        }
+        let required: Vec<&str> = json
+            .get("extensionsRequired")
+            .and_then(|v| v.as_array())
+            .into_iter()
+            .flatten()
+            .filter_map(|v| v.as_str())
+            .filter(|e| !TILESET_EXTENSIONS.contains(e))
+            .collect();
+        if !required.is_empty() {
+            let implicit = if required.contains(&"3DTILES_implicit_tiling") {
+                " (implicit tiling is not read yet: expand it to explicit tiles first)"
+            } else {
+                ""
+            };
+            return Err(fmt(
+                path,
+                format!(
+                    "requires the 3D Tiles extension{} {} (extensionsRequired), which deocclude \
+                     does not read{implicit}",
+                    if required.len() > 1 { "s" } else { "" },
+                    required.join(", ")
+                ),
+            ));
         }
         self.files.push(TilesetFile { rel, json });
         Ok(self.files.len() - 1)
@@ -362,10 +412,17 @@ impl Builder {
         let obj = v
             .as_object()
             .ok_or_else(|| fmt(file_path, format!("{ptr}: a tile must be an object")))?;
-        if obj.contains_key("implicitTiling") {
+        if obj.contains_key("implicitTiling")
+            || obj
+                .get("extensions")
+                .is_some_and(|e| e.get("3DTILES_implicit_tiling").is_some())
+        {
             return Err(fmt(
                 file_path,
-                format!("{ptr}: implicit tiling is not supported (explicit tile trees only)"),
+                format!(
+                    "{ptr}: implicit tiling (subtrees, templated content URIs) is not read yet; \
+                     expand it to explicit tiles first"
+                ),
             ));
         }
         let volume = parse_volume(obj.get("boundingVolume"), file_path, &ptr)?;
@@ -453,6 +510,32 @@ impl Builder {
             let kind = sniff(&path)?;
             match kind {
                 Sniffed::Tileset => externals.push((rel, path)),
+                Sniffed::Carried(what) => {
+                    eprintln!(
+                        "warning: {}: {what} has no triangles: carried through unchanged (not \
+                         rendered, not cleaned)",
+                        path.display()
+                    );
+                    self.carried.push(CarriedContent {
+                        tile: index,
+                        path,
+                        rel,
+                        what,
+                    });
+                }
+                Sniffed::Mesh(kind) if !has_triangles(&path, kind) => {
+                    let what = "glTF content without triangles".to_string();
+                    eprintln!(
+                        "warning: {}: {what}: carried through unchanged (not rendered, not cleaned)",
+                        path.display()
+                    );
+                    self.carried.push(CarriedContent {
+                        tile: index,
+                        path,
+                        rel,
+                        what,
+                    });
+                }
                 Sniffed::Mesh(kind) => {
                     self.tiles[index].contents.push(Content {
                         uri: uri.to_string(),
@@ -525,6 +608,8 @@ impl Builder {
 enum Sniffed {
     Mesh(ContentKind),
     Tileset,
+    /// Content that is not a mesh (points, instances, vectors, composites), by magic.
+    Carried(String),
 }
 
 /// What a content file holds, by its first bytes.
@@ -537,13 +622,10 @@ fn sniff(path: &Path) -> Result<Sniffed> {
     match head {
         b"glTF" => Ok(Sniffed::Mesh(ContentKind::Glb)),
         b"b3dm" => Ok(Sniffed::Mesh(ContentKind::B3dm)),
-        b"i3dm" | b"pnts" | b"cmpt" | b"vctr" | b"geom" => Err(fmt(
-            path,
-            format!(
-                "{} content is not supported (meshes only: GLB, glTF, b3dm)",
-                String::from_utf8_lossy(head)
-            ),
-        )),
+        b"i3dm" | b"pnts" | b"cmpt" | b"vctr" | b"geom" => Ok(Sniffed::Carried(format!(
+            "{} content",
+            String::from_utf8_lossy(head)
+        ))),
         _ if path
             .extension()
             .is_some_and(|e| e.eq_ignore_ascii_case("gltf")) =>
@@ -564,6 +646,51 @@ fn sniff(path: &Path) -> Result<Sniffed> {
             ),
         )),
     }
+}
+
+/// Whether a mesh content has a triangle primitive (mode 4, 5, 6 or none given), from its
+/// glTF JSON alone (a GLB's or b3dm's JSON chunk: the buffers are not read). Content that
+/// cannot be classified here counts as a mesh: reading it then fails with the reader's own
+/// error, naming the file.
+fn has_triangles(path: &Path, kind: ContentKind) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    let json = || -> Option<Vec<u8>> {
+        let mut f = std::fs::File::open(path).ok()?;
+        let mut word = |at: u64| -> Option<u64> {
+            let mut b = [0u8; 4];
+            f.seek(SeekFrom::Start(at)).ok()?;
+            f.read_exact(&mut b).ok()?;
+            Some(u32::from_le_bytes(b) as u64)
+        };
+        let glb = match kind {
+            ContentKind::Gltf => return fsx::read_limited(path, MAX_JSON_BYTES, "file size").ok(),
+            ContentKind::Glb => 0,
+            // b3dm header: magic, version, length, then the four table lengths.
+            ContentKind::B3dm => 28 + (0..4).map(|k| word(12 + 4 * k)).sum::<Option<u64>>()?,
+        };
+        let len = word(glb + 12)?;
+        if len > MAX_JSON_BYTES {
+            return None;
+        }
+        let mut v = vec![0u8; len as usize];
+        f.seek(SeekFrom::Start(glb + 20)).ok()?;
+        f.read_exact(&mut v).ok()?;
+        Some(v)
+    };
+    let Some(j) = json().and_then(|b| serde_json::from_slice::<Value>(&b).ok()) else {
+        return true;
+    };
+    let mut prims = j
+        .get("meshes")
+        .and_then(|m| m.as_array())
+        .into_iter()
+        .flatten()
+        .filter_map(|m| m.get("primitives").and_then(|p| p.as_array()))
+        .flatten()
+        .peekable();
+    // A glTF without meshes at all is left to the reader's "no triangles" error.
+    prims.peek().is_none()
+        || prims.any(|p| matches!(p.get("mode").and_then(|m| m.as_u64()), None | Some(4..=6)))
 }
 
 /// The GLB inside a `b3dm` and its `RTC_CENTER`.
@@ -793,6 +920,7 @@ impl Tileset {
         let mut b = Builder {
             files: vec![],
             tiles: vec![],
+            carried: vec![],
         };
         b.open_file(name, &path)?;
         let root_json = &b.files[0].json["root"];
@@ -858,6 +986,7 @@ impl Tileset {
             root_transform,
             frame,
             up,
+            carried: b.carried,
         })
     }
 
@@ -1242,6 +1371,18 @@ impl TilesetWriter<'_> {
                     o.insert("boundingVolume".into(), volume_json(cv));
                 }
             }
+        }
+        for c in &ts.carried {
+            let to = fsx::safe_join(&self.out, &c.rel, &ts.path)?;
+            if let Some(dir) = to.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+            }
+            std::fs::copy(&c.path, &to).map_err(|e| {
+                Error::io(
+                    &to,
+                    std::io::Error::new(e.kind(), format!("copying {}: {e}", c.path.display())),
+                )
+            })?;
         }
         for (i, (file, json)) in ts.files.iter().zip(files.iter_mut()).enumerate() {
             if let Some(a) = json.get_mut("asset").and_then(|a| a.as_object_mut()) {

@@ -705,3 +705,129 @@ fn chunked_remesh_equals_the_whole_level() {
         }
     }
 }
+
+/// A one-point `pnts` file (header, feature table JSON and binary; no batch table).
+fn pnts_bytes() -> Vec<u8> {
+    let mut ft = br#"{"POINTS_LENGTH":1,"POSITION":{"byteOffset":0}}"#.to_vec();
+    while !(28 + ft.len()).is_multiple_of(8) {
+        ft.push(b' ');
+    }
+    let bin = [0u8; 16];
+    let mut out = b"pnts".to_vec();
+    for v in [
+        1,
+        (28 + ft.len() + bin.len()) as u32,
+        ft.len() as u32,
+        16,
+        0,
+        0,
+    ] {
+        out.extend_from_slice(&v.to_le_bytes());
+    }
+    out.extend_from_slice(&ft);
+    out.extend_from_slice(&bin);
+    out
+}
+
+#[test]
+fn points_tiles_are_carried_through_and_tileset_extensions_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    gen_tileset(&d.join("t"), &[]);
+    let orig = json(&d.join("t/tileset.json"));
+    let mut t = orig.clone();
+    // A multi-content leaf: its mesh plus a point cloud; and a leaf of points only.
+    let leaf = t["root"]["children"][0].clone();
+    let uri = leaf["content"]["uri"].clone();
+    t["root"]["children"][0]["contents"] =
+        serde_json::json!([{"uri": uri}, {"uri": "content/points.pnts"}]);
+    t["root"]["children"][0]
+        .as_object_mut()
+        .unwrap()
+        .remove("content");
+    let mut pts = leaf.clone();
+    pts["content"] = serde_json::json!({"uri": "content/more.pnts"});
+    t["root"]["children"].as_array_mut().unwrap().push(pts);
+    std::fs::write(d.join("t/content/points.pnts"), pnts_bytes()).unwrap();
+    std::fs::write(d.join("t/content/more.pnts"), pnts_bytes()).unwrap();
+    std::fs::write(d.join("t/tileset.json"), t.to_string()).unwrap();
+
+    let lim = MeshLimits::default();
+    let ts = Tileset::open(&d.join("t")).unwrap();
+    assert_eq!(ts.carried.len(), 2);
+    assert!(ts.carried.iter().all(|c| c.what == "pnts content"));
+    let m = tiles::load_finest(&d.join("t"), None, &lim).unwrap();
+    assert_eq!(m.triangle_count(), 120_000, "every mesh tile read");
+    // Written back: the points files copied unchanged, their entries kept.
+    let meshes: Vec<_> = ts
+        .contents()
+        .into_iter()
+        .map(|r| (r, ts.load_content(r, None, &lim).unwrap()))
+        .collect();
+    let out = d.join("out");
+    std::fs::create_dir(&out).unwrap();
+    ts.write(&out, &meshes, None).unwrap();
+    for f in ["points.pnts", "more.pnts"] {
+        assert_eq!(
+            std::fs::read(out.join("content").join(f)).unwrap(),
+            pnts_bytes()
+        );
+    }
+    let back = json(&out.join("tileset.json"));
+    assert_eq!(
+        back["root"]["children"][0]["contents"][1]["uri"],
+        "content/points.pnts"
+    );
+    assert_eq!(
+        back["root"]["children"][4]["content"]["uri"],
+        "content/more.pnts"
+    );
+    // bev-render warns about them and renders the rest.
+    let o = run_ok(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("t"))
+            .arg("--out")
+            .arg(d.join("scene"))
+            .args(["--gsd", "0.2", "--patch-size", "128"]),
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("more.pnts") && err.contains("carried through"),
+        "{err}"
+    );
+
+    // A tileset extension we do not read is refused by name, naming the file.
+    let mut t2 = t.clone();
+    t2["extensionsUsed"] = serde_json::json!(["3DTILES_implicit_tiling", "3DTILES_metadata"]);
+    t2["extensionsRequired"] = t2["extensionsUsed"].clone();
+    std::fs::write(d.join("t/tileset.json"), t2.to_string()).unwrap();
+    let e = fails(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("t/tileset.json"))
+            .arg("--out")
+            .arg(d.join("scene2")),
+    );
+    assert!(
+        e.contains("tileset.json")
+            && e.contains("3DTILES_implicit_tiling")
+            && !e.contains("3DTILES_metadata"),
+        "{e}"
+    );
+    // A content that fails names its own file.
+    std::fs::write(d.join("t/tileset.json"), orig.to_string()).unwrap();
+    std::fs::write(
+        d.join("t").join(uri.as_str().unwrap()),
+        b"glTF\x02\0\0\0junk",
+    )
+    .unwrap();
+    let e = fails(
+        stage("bev-render")
+            .arg("--mesh")
+            .arg(d.join("t"))
+            .arg("--out")
+            .arg(d.join("scene3")),
+    );
+    assert!(e.contains(uri.as_str().unwrap()), "{e}");
+}
