@@ -185,39 +185,21 @@ fn chamfer(
     (df, lab)
 }
 
-/// 8-connected components of the colour-only pixels: label per pixel (u32::MAX
-/// elsewhere) and the pixels of each.
+/// 8-connected components of the colour-only pixels (the fill's own labelling,
+/// [`crate::fill::components`]): label per pixel (u32::MAX elsewhere) and the pixels of
+/// each, in scan order.
 fn components(w: usize, h: usize, colour: &[bool]) -> (Vec<u32>, Vec<Vec<u32>>) {
     let mut lab = vec![u32::MAX; w * h];
-    let mut comps: Vec<Vec<u32>> = vec![];
-    let mut stack = vec![];
-    for s in 0..w * h {
-        if !colour[s] || lab[s] != u32::MAX {
-            continue;
-        }
-        let k = comps.len() as u32;
-        let mut px = vec![];
-        lab[s] = k;
-        stack.push(s);
-        while let Some(i) = stack.pop() {
-            px.push(i as u32);
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
-            for dy in -1..=1i64 {
-                for dx in -1..=1i64 {
-                    let (nx, ny) = (x + dx, y + dy);
-                    if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
-                        continue;
-                    }
-                    let j = ny as usize * w + nx as usize;
-                    if colour[j] && lab[j] == u32::MAX {
-                        lab[j] = k;
-                        stack.push(j);
-                    }
-                }
+    let comps: Vec<Vec<u32>> = crate::fill::components(w, h, colour)
+        .into_iter()
+        .enumerate()
+        .map(|(k, c)| {
+            for &i in &c.pixels {
+                lab[i] = k as u32;
             }
-        }
-        comps.push(px);
-    }
+            c.pixels.into_iter().map(|i| i as u32).collect()
+        })
+        .collect();
     (lab, comps)
 }
 
