@@ -11,6 +11,7 @@ pub mod error;
 pub mod fsx;
 pub mod geotiff;
 pub mod grid;
+pub mod inputs;
 pub mod layers;
 pub mod manifest;
 pub mod mesh;

@@ -25,13 +25,14 @@ pub mod stream;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
 use deocclude::fsx;
+use deocclude::inputs::StageDir;
 use deocclude::manifest::{self, InputRef, Scene, StageManifest, StagePatch, ToolInfo, keys};
 use deocclude::mosaic;
 use deocclude::raster::{self, HeightMap};
 use fill::{ColorMethod, HeightMethod, Mosaic, NanBorder, Options};
 use image::{GrayImage, RgbImage};
 use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Mutex;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -168,67 +169,23 @@ struct PatchIn {
     instances: Option<deocclude::raster::Gray16Image>,
 }
 
-/// segment's instance ids of patch `id`, which must be the size of its `mask`.
-fn read_instances(
-    masks: &StageManifest,
-    masks_dir: &Path,
-    id: &str,
-    mask: &GrayImage,
-) -> Result<raster::Gray16Image> {
-    let ipath = masks.file(masks_dir, id, keys::INSTANCES)?;
-    let ids = raster::read_gray16(&ipath)?;
-    if ids.dimensions() != mask.dimensions() {
-        bail!(
-            "{}: instances of patch {id} are {}×{}, its mask is {}×{}",
-            ipath.display(),
-            ids.width(),
-            ids.height(),
-            mask.width(),
-            mask.height()
-        );
-    }
-    Ok(ids)
-}
-
 /// Reads the colour, height and mask of scene patch `p` (and its instance ids when
-/// `instances`), checking that every raster has the grid's patch size.
+/// `instances`), each checked to have the grid's patch size.
 fn read_patch(
     scene: &Scene,
-    masks: &StageManifest,
-    masks_dir: &Path,
+    masks: &StageDir,
     p: &manifest::PatchEntry,
     instances: bool,
 ) -> Result<PatchIn> {
-    let n = scene.manifest.grid.patch_size;
-    let cpath = scene.path(&p.files.color)?;
-    let hpath = scene.path(&p.files.height)?;
-    let mpath = masks.file(masks_dir, &p.id, keys::MASK)?;
-    let rgb = raster::read_rgb(&cpath)?;
-    let height = raster::read_exr(&hpath)?;
-    let mask = raster::read_gray8(&mpath)?;
-    let instances = if instances {
-        Some(read_instances(masks, masks_dir, &p.id, &mask)?)
-    } else {
-        None
-    };
-    for (what, path, w, h) in [
-        ("color", &cpath, rgb.width(), rgb.height()),
-        ("height", &hpath, height.width, height.height),
-        ("mask", &mpath, mask.width(), mask.height()),
-    ] {
-        if (w, h) != (n, n) {
-            bail!(
-                "{}: {what} of patch {} is {w}×{h}, the scene's patches are {n}×{n}",
-                path.display(),
-                p.id
-            );
-        }
-    }
     Ok(PatchIn {
-        rgb,
-        height,
-        mask,
-        instances,
+        rgb: scene.read_color(p)?,
+        height: scene.read_height(p)?,
+        mask: masks.read_gray8(&p.id, keys::MASK)?,
+        instances: if instances {
+            Some(masks.read_gray16(&p.id, keys::INSTANCES)?)
+        } else {
+            None
+        },
     })
 }
 
@@ -241,18 +198,14 @@ fn read_patch(
 /// patch of the scene at once.
 fn build_mosaic(
     scene: &Scene,
-    masks: &StageManifest,
-    masks_dir: &Path,
+    masks: &StageDir,
     quiet: bool,
 ) -> Result<(Mosaic, Option<Vec<u16>>)> {
     let grid = scene.manifest.grid;
     let n = grid.patch_size as usize;
     let (gw, gh) = grid.global_size();
     let (gw, gh) = (gw as usize, gh as usize);
-    let with_instances = masks
-        .patches
-        .iter()
-        .all(|p| p.files.contains_key(keys::INSTANCES));
+    let with_instances = masks.all_have(keys::INSTANCES);
     let mut mos = Mosaic {
         w: gw,
         h: gh,
@@ -267,7 +220,7 @@ fn build_mosaic(
     for (b, chunk) in entries.chunks(batch).enumerate() {
         let loaded = chunk
             .par_iter()
-            .map(|p| read_patch(scene, masks, masks_dir, p, with_instances))
+            .map(|p| read_patch(scene, masks, p, with_instances))
             .collect::<Result<Vec<_>>>()?;
         for (k, (entry, p)) in chunk.iter().zip(&loaded).enumerate() {
             let i = b * batch + k;
@@ -327,23 +280,10 @@ pub struct Outcome {
 /// The scene's patches for the streamed fill.
 struct SceneSource<'a> {
     scene: &'a Scene,
-    masks: &'a StageManifest,
-    masks_dir: &'a Path,
+    masks: &'a StageDir,
     with_instances: bool,
     /// Relit shadow pixels: out of the fill mask, their relit colour the fill's input.
     relit: &'a shadows::Relit,
-}
-
-impl SceneSource<'_> {
-    fn entry(&self, i: usize) -> Result<&manifest::PatchEntry> {
-        let g = self.scene.manifest.grid;
-        let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
-        let k =
-            self.scene.manifest.patch_index(row, col).with_context(|| {
-                format!("the scene lacks patch {}", manifest::patch_id(row, col))
-            })?;
-        Ok(&self.scene.manifest.patches[k])
-    }
 }
 
 impl stream::Source for SceneSource<'_> {
@@ -351,41 +291,22 @@ impl stream::Source for SceneSource<'_> {
         self.scene.manifest.grid
     }
     fn masks(&self, i: usize) -> Result<(GrayImage, Option<raster::Gray16Image>)> {
-        let p = self.entry(i)?;
-        let n = self.scene.manifest.grid.patch_size;
-        let mpath = self.masks.file(self.masks_dir, &p.id, keys::MASK)?;
-        let mut mask = raster::read_gray8(&mpath)?;
-        check_size("mask", &mpath, &p.id, mask.dimensions(), n)?;
+        let id = &self.scene.entry(i)?.id;
+        let mut mask = self.masks.read_gray8(id, keys::MASK)?;
         self.relit.unmask(&self.scene.manifest.grid, i, &mut mask);
         let ids = if self.with_instances {
-            Some(read_instances(self.masks, self.masks_dir, &p.id, &mask)?)
+            Some(self.masks.read_gray16(id, keys::INSTANCES)?)
         } else {
             None
         };
         Ok((mask, ids))
     }
     fn layers(&self, i: usize) -> Result<(RgbImage, HeightMap)> {
-        let p = self.entry(i)?;
-        let n = self.scene.manifest.grid.patch_size;
-        let cpath = self.scene.path(&p.files.color)?;
-        let hpath = self.scene.path(&p.files.height)?;
-        let mut rgb = raster::read_rgb(&cpath)?;
-        check_size("color", &cpath, &p.id, rgb.dimensions(), n)?;
+        let p = self.scene.entry(i)?;
+        let mut rgb = self.scene.read_color(p)?;
         self.relit.paste(&self.scene.manifest.grid, i, &mut rgb);
-        let height = raster::read_exr(&hpath)?;
-        check_size("height", &hpath, &p.id, (height.width, height.height), n)?;
-        Ok((rgb, height))
+        Ok((rgb, self.scene.read_height(p)?))
     }
-}
-
-fn check_size(what: &str, path: &Path, id: &str, (w, h): (u32, u32), n: u32) -> Result<()> {
-    if (w, h) != (n, n) {
-        bail!(
-            "{}: {what} of patch {id} is {w}×{h}, the scene's patches are {n}×{n}",
-            path.display()
-        );
-    }
-    Ok(())
 }
 
 /// The filled values the write pass pastes into each patch's masked pixels.
@@ -415,7 +336,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         );
     }
     let scene = Scene::open(&args.scene)?;
-    let masks = StageManifest::open(&args.masks, "masks", Some(&scene.manifest))?;
+    let masks = StageDir::open(&args.masks, "masks", &scene)?;
     let grid = scene.manifest.grid;
     // Patches in grid row-major order, as mosaic::locate indexes them.
     let mut ordered = scene.clone();
@@ -458,16 +379,13 @@ fn run_with(args: &Args) -> Result<Outcome> {
         bail!("--cache-patches must be at least 1");
     }
     let patches = &ordered.manifest.patches;
-    let with_instances = masks
-        .patches
-        .iter()
-        .all(|p| p.files.contains_key(keys::INSTANCES));
+    let with_instances = masks.all_have(keys::INSTANCES);
     // Shadows first: read (and check) every shadow layer, relight the colour-only pixels.
     let t_relight = std::time::Instant::now();
-    let relit = shadows::relight_scene(&ordered, &masks, &args.masks, &relight::Params::default())?;
+    let relit = shadows::relight_scene(&ordered, &masks, &relight::Params::default())?;
     let relight_s = t_relight.elapsed().as_secs_f64();
     let (mut mos, regions) = if args.whole_mosaic {
-        let (mut m, r) = build_mosaic(&ordered, &masks, &args.masks, args.quiet)?;
+        let (mut m, r) = build_mosaic(&ordered, &masks, args.quiet)?;
         let (gw, _) = grid.global_size();
         for i in 0..ordered.manifest.patches.len() {
             let (ox, oy) = grid.patch_origin_px(i as u32 / grid.cols, i as u32 % grid.cols);
@@ -535,7 +453,6 @@ fn run_with(args: &Args) -> Result<Outcome> {
             let src = SceneSource {
                 scene: &ordered,
                 masks: &masks,
-                masks_dir: &args.masks,
                 with_instances,
                 relit: &relit,
             };
@@ -581,8 +498,8 @@ fn run_with(args: &Args) -> Result<Outcome> {
     let written: Vec<(StagePatch, metrics::PatchMetrics)> = patches
         .par_iter()
         .map(|entry| -> Result<(StagePatch, metrics::PatchMetrics)> {
-            let p = read_patch(&ordered, &masks, &args.masks, entry, false)?;
-            let layers = deocclude::layers::MaskLayers::read(&masks, &args.masks, &entry.id)?;
+            let p = read_patch(&ordered, &masks, entry, false)?;
+            let layers = masks.read_mask_layers(&entry.id)?;
             let (ox, oy) = grid.patch_origin_px(entry.row, entry.col);
             let n = grid.patch_size as usize;
             let mut rgb = p.rgb.clone();
@@ -680,7 +597,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         InputRef {
             role: "masks".into(),
             path: args.masks.display().to_string(),
-            sha256: fsx::sha256_file(&args.masks.join(manifest::MANIFEST_FILE))?,
+            sha256: masks.sha256.clone(),
         },
     ];
     man.params = serde_json::json!({

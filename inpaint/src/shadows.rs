@@ -9,14 +9,14 @@
 //! height back, bit for bit.
 
 use crate::relight;
-use anyhow::{Result, bail};
+use anyhow::Result;
 use deocclude::grid::Grid;
+use deocclude::inputs::StageDir;
 use deocclude::layers::MaskLayers;
-use deocclude::manifest::{Scene, StageManifest};
+use deocclude::manifest::Scene;
 use deocclude::{mosaic, raster};
 use image::{GrayImage, RgbImage};
 use rayon::prelude::*;
-use std::path::Path;
 
 /// Relit colours by global pixel index (`gy · global width + gx`), sorted.
 #[derive(Debug, Default)]
@@ -86,12 +86,7 @@ fn origin(grid: &Grid, i: usize) -> (u64, u64) {
 
 /// Reads every patch's layers and relights its colour-only pixels. `scene`'s patches must
 /// be in grid row-major order (as `mosaic::locate` indexes them).
-pub fn relight_scene(
-    scene: &Scene,
-    masks: &StageManifest,
-    masks_dir: &Path,
-    params: &relight::Params,
-) -> Result<Relit> {
+pub fn relight_scene(scene: &Scene, masks: &StageDir, params: &relight::Params) -> Result<Relit> {
     let grid = scene.manifest.grid;
     let n = grid.patch_size;
     let (gw, _) = grid.global_size();
@@ -102,28 +97,12 @@ pub fn relight_scene(
         ..Default::default()
     };
     let load = |p: &deocclude::manifest::PatchEntry| -> Result<Option<Loaded>> {
-        let layers = MaskLayers::read(masks, masks_dir, &p.id)?;
-        if (layers.width, layers.height) != (n, n) {
-            bail!(
-                "{}: mask of patch {} is {}×{}, the scene's patches are {n}×{n}",
-                masks
-                    .file(masks_dir, &p.id, deocclude::manifest::keys::MASK)?
-                    .display(),
-                p.id,
-                layers.width,
-                layers.height
-            );
-        }
+        let layers = masks.read_mask_layers(&p.id)?;
         if layers.colour_only_pixels() == 0 {
             return Ok(None);
         }
-        let cpath = scene.path(&p.files.color)?;
-        let hpath = scene.path(&p.files.height)?;
-        let rgb = raster::read_rgb(&cpath)?;
-        let height = raster::read_exr(&hpath)?;
-        if rgb.dimensions() != (n, n) || (height.width, height.height) != (n, n) {
-            bail!("patch {}: colour or height is not {n}×{n}", p.id);
-        }
+        let rgb = scene.read_color(p)?;
+        let height = scene.read_height(p)?;
         Ok(Some((layers, rgb, height)))
     };
     // Pass 1: the scene's dominant pair ratio, the prior of every patch's estimate.

@@ -12,11 +12,11 @@
 //! is read one at a time per thread and dropped once its owned pixels are copied.
 
 use deocclude::grid::Grid;
-use deocclude::layers::MaskLayers;
-use deocclude::manifest::{MANIFEST_FILE, Scene, StageManifest, keys};
-use deocclude::raster::{self, HeightMap};
+use deocclude::inputs::StageDir;
+use deocclude::manifest::{Scene, keys};
+use deocclude::raster::HeightMap;
 use deocclude::store::{self, BlockSet, ColorLayer, HeightLayer, MaskStore};
-use deocclude::{Error, Result, fsx};
+use deocclude::{Error, Result};
 use image::{GrayImage, RgbImage};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -139,94 +139,44 @@ pub struct Inputs {
     pub inpainted_sha256: String,
 }
 
-fn check_size(path: &Path, w: u32, h: u32, want: u32) -> Result<()> {
-    if w != want || h != want {
-        return Err(Error::format(
-            path,
-            format!("is {w}×{h} pixels, the scene's patches are {want}×{want}"),
-        ));
-    }
-    Ok(())
-}
-
 impl Inputs {
     /// Opens and checks the three folders: manifests of the right kind naming exactly the
     /// scene's patches, every file present (and, as it is read, of the patch size).
     pub fn load(scene_dir: &Path, masks_dir: &Path, inpainted_dir: &Path) -> Result<Self> {
         let scene = Scene::open(scene_dir)?;
-        let sm = &scene.manifest;
-        let masks_m = StageManifest::open(masks_dir, "masks", Some(sm))?;
-        let inp_m = StageManifest::open(inpainted_dir, "inpainted", Some(sm))?;
-        let size = sm.grid.patch_size;
-        let ids: Vec<String> = (0..sm.grid.rows)
-            .flat_map(|r| (0..sm.grid.cols).map(move |c| (r, c)))
-            .map(|(r, c)| {
-                sm.patch_index(r, c)
-                    .map(|i| sm.patches[i].id.clone())
-                    .ok_or_else(|| {
-                        Error::format(
-                            scene_dir.join(MANIFEST_FILE),
-                            format!("no patch at row {r}, column {c}"),
-                        )
-                    })
-            })
-            .collect::<Result<_>>()?;
+        let masks = StageDir::open(masks_dir, "masks", &scene)?;
+        let inpainted = StageDir::open(inpainted_dir, "inpainted", &scene)?;
+        let ids: Vec<String> = scene.entries()?.iter().map(|e| e.id.clone()).collect();
         // Every file is checked up front, so a missing one fails before any work.
-        let mut files: Vec<[PathBuf; 3]> = Vec::with_capacity(ids.len());
-        for id in &ids {
-            let mp = masks_m.file(masks_dir, id, keys::MASK)?;
-            let hp = inp_m.file(inpainted_dir, id, keys::HEIGHT)?;
-            let cp = inp_m.file(inpainted_dir, id, keys::COLOR)?;
-            for p in [&mp, &hp, &cp] {
-                if !p.is_file() {
-                    return Err(Error::invalid(format!(
-                        "{}: missing (listed for patch {id})",
-                        p.display()
-                    )));
-                }
-            }
-            files.push([mp, hp, cp]);
-        }
-        let grid = sm.grid;
+        let id_refs: Vec<&str> = ids.iter().map(String::as_str).collect();
+        masks.check_present(&id_refs, &[keys::MASK])?;
+        inpainted.check_present(&id_refs, &[keys::HEIGHT, keys::COLOR])?;
+        let grid = scene.manifest.grid;
         // The mask and its geometry part, through the one reader of the two layers (it
         // refuses a shadow layer of another size or outside the mask).
-        let read_layers = |i: usize| -> Result<MaskLayers> {
-            let p = &files[i][0];
-            let l = MaskLayers::read(&masks_m, masks_dir, &ids[i])?;
-            check_size(p, l.width, l.height, size)?;
-            Ok(l)
-        };
-        let mask = MaskStore::build(&grid, |i| Ok(read_layers(i)?.mask_image()))?;
-        let with_shadow = masks_m
-            .patches
-            .iter()
-            .any(|p| p.files.contains_key(keys::SHADOW));
-        let geometry = if with_shadow {
-            MaskStore::build(&grid, |i| Ok(read_layers(i)?.geometry_image()))?
+        let mask = MaskStore::build(&grid, |i| Ok(masks.read_mask_layers(&ids[i])?.mask_image()))?;
+        let geometry = if masks.any_has(keys::SHADOW) {
+            MaskStore::build(&grid, |i| {
+                Ok(masks.read_mask_layers(&ids[i])?.geometry_image())
+            })?
         } else {
             mask.clone()
         };
-        let hfiles: Vec<PathBuf> = files.iter().map(|f| f[1].clone()).collect();
-        let heights = HeightLayer::new(&grid, move |i| {
-            let p = &hfiles[i];
-            let h = raster::read_exr(p)?;
-            check_size(p, h.width, h.height, size)?;
-            Ok(h.data)
+        let heights = HeightLayer::new(&grid, {
+            let (inp, ids) = (inpainted.clone(), ids.clone());
+            move |i| Ok(inp.read_height(&ids[i], keys::HEIGHT)?.data)
         });
-        let cfiles: Vec<PathBuf> = files.iter().map(|f| f[2].clone()).collect();
-        let colors = ColorLayer::new(&grid, move |i| {
-            let p = &cfiles[i];
-            let c = raster::read_rgb(p)?;
-            check_size(p, c.width(), c.height(), size)?;
-            Ok(store::rgb_values(&c))
+        let colors = ColorLayer::new(&grid, {
+            let inp = inpainted.clone();
+            move |i| Ok(store::rgb_values(&inp.read_rgb(&ids[i], keys::COLOR)?))
         });
         Ok(Inputs {
             scene,
             rasters: Rasters::new(mask, geometry, heights, colors)?,
             masks_dir: masks_dir.to_path_buf(),
             inpainted_dir: inpainted_dir.to_path_buf(),
-            masks_sha256: fsx::sha256_file(&masks_dir.join(MANIFEST_FILE))?,
-            inpainted_sha256: fsx::sha256_file(&inpainted_dir.join(MANIFEST_FILE))?,
+            masks_sha256: masks.sha256,
+            inpainted_sha256: inpainted.sha256,
         })
     }
 

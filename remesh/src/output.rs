@@ -13,6 +13,7 @@
 use crate::atlas::{self, Atlas};
 use crate::geometry::GeometryOutput;
 use crate::inputs::Sampler;
+use deocclude::mesh::blend::{self, BlendMask};
 use deocclude::mesh::{Material, Mesh, Primitive, Texture, TextureRef, Wrap};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -366,6 +367,9 @@ pub fn assemble_with_images(
         images,
         extras: mesh.extras.clone(),
     };
+    // An input that is itself a remesh output carries a description of *its* atlas, whose
+    // indices mean nothing here: only the one written below may stand.
+    BlendMask::remove_from(&mut out.extras);
     for (pi, prim) in mesh.primitives.iter().enumerate() {
         let tris: Vec<u32> = (0..prim.indices.len())
             .filter(|&t| g.alive[pi][t] && !touch[pi][t])
@@ -453,34 +457,23 @@ pub fn assemble_with_images(
     stats.triangles_out = out.triangle_count();
 
     if !atlas.crops.is_empty() {
-        let desc = serde_json::json!({
-            "description": "Inpainted orthophoto atlas and blend mask written by deocclude remesh. \
-                Primitives listed in atlas_primitives show the atlas through TEXCOORD_1 and keep the \
-                original TEXCOORD_0; blend (255 = inpainted, 0 = original) is laid out like the atlas, \
-                so a custom shader can mix the original texture (TEXCOORD_0) and the atlas \
-                (TEXCOORD_1) by the blend value.",
-            "texcoord": 1,
-            "pages": page_images.iter().enumerate().map(|(i, &(c, b))| serde_json::json!({
-                "atlas_image": c,
-                "blend_image": b,
-                "width": atlas.pages[i].width,
-                "height": atlas.pages[i].height,
-            })).collect::<Vec<_>>(),
-            "atlas_materials": atlas_materials.iter().map(|&(_, m)| m).collect::<Vec<_>>(),
-            "atlas_primitives": atlas_prims,
-            "source_materials": source_materials,
-        });
-        let mut root = match out.extras.take() {
-            Some(serde_json::Value::Object(m)) => m,
-            Some(other) => {
-                let mut m = serde_json::Map::new();
-                m.insert("original".into(), other);
-                m
-            }
-            None => serde_json::Map::new(),
+        let desc = BlendMask {
+            pages: page_images
+                .iter()
+                .enumerate()
+                .map(|(i, &(c, b))| blend::Page {
+                    atlas_image: Some(c),
+                    blend_image: Some(b),
+                    width: atlas.pages[i].width,
+                    height: atlas.pages[i].height,
+                })
+                .collect(),
+            atlas_materials: atlas_materials.iter().map(|&(_, m)| m).collect(),
+            atlas_primitives: atlas_prims,
+            source_materials,
+            ..Default::default()
         };
-        root.insert("deocclude_blend_mask".into(), desc);
-        out.extras = Some(serde_json::Value::Object(root));
+        desc.insert_into(&mut out.extras);
     }
     Ok((out, stats))
 }

@@ -49,6 +49,7 @@ use crate::{
 };
 use anyhow::{Context, bail};
 use deocclude::fsx;
+use deocclude::mesh::blend::{self, BlendMask};
 use deocclude::mesh::{Material, Mesh, Primitive, Texture};
 use deocclude::mesh::{MeshLimits, UpAxis};
 use deocclude::tiles::{ContentRef, Tileset, WriteStats};
@@ -959,18 +960,11 @@ fn compact(p: &Primitive, tris: Vec<[u32; 3]>) -> Primitive {
 
 /// A mesh of `prims` (cut from `out`) with only the materials and images they use.
 fn prune(out: &Mesh, mut prims: Vec<Primitive>, pmap: &[Option<usize>]) -> Mesh {
-    let desc = out
-        .extras
-        .as_ref()
-        .and_then(|e| e.get("deocclude_blend_mask"))
-        .cloned();
-    let uints = |v: Option<&serde_json::Value>| -> Vec<Option<usize>> {
-        v.and_then(|v| v.as_array())
-            .map(|a| a.iter().map(|x| x.as_u64().map(|x| x as usize)).collect())
-            .unwrap_or_default()
-    };
-    let atlas_prims = uints(desc.as_ref().and_then(|d| d.get("atlas_primitives")));
-    let source_mats = uints(desc.as_ref().and_then(|d| d.get("source_materials")));
+    // remesh wrote this description itself (output.rs drops any the input carried).
+    let desc = BlendMask::from_extras(out.extras.as_ref())
+        .expect("remesh's own blend-mask description follows its schema");
+    let empty = BlendMask::default();
+    let d = desc.as_ref().unwrap_or(&empty);
     // Materials used, plus the original materials of kept atlas primitives (for folding).
     let mut used_m = vec![false; out.materials.len()];
     for p in &prims {
@@ -978,9 +972,9 @@ fn prune(out: &Mesh, mut prims: Vec<Primitive>, pmap: &[Option<usize>]) -> Mesh 
             used_m[m] = true;
         }
     }
-    for (k, ap) in atlas_prims.iter().enumerate() {
-        if ap.and_then(|ap| pmap.get(ap).copied().flatten()).is_some()
-            && let Some(Some(m)) = source_mats.get(k)
+    for (k, &ap) in d.atlas_primitives.iter().enumerate() {
+        if pmap.get(ap).copied().flatten().is_some()
+            && let Some(Some(m)) = d.source_materials.get(k)
         {
             used_m[*m] = true;
         }
@@ -993,20 +987,13 @@ fn prune(out: &Mesh, mut prims: Vec<Primitive>, pmap: &[Option<usize>]) -> Mesh 
             used_i[t.image] = true;
         }
     }
-    let pages: Vec<serde_json::Value> = desc
-        .as_ref()
-        .and_then(|d| d.get("pages"))
-        .and_then(|p| p.as_array())
-        .cloned()
-        .unwrap_or_default();
-    let page_img =
-        |p: &serde_json::Value, k: &str| p.get(k).and_then(|v| v.as_u64()).map(|v| v as usize);
-    let kept_pages: Vec<&serde_json::Value> = pages
+    let kept_pages: Vec<&blend::Page> = d
+        .pages
         .iter()
-        .filter(|p| page_img(p, "atlas_image").is_some_and(|i| used_i.get(i) == Some(&true)))
+        .filter(|p| p.atlas_image.is_some_and(|i| used_i.get(i) == Some(&true)))
         .collect();
     for p in &kept_pages {
-        if let Some(b) = page_img(p, "blend_image")
+        if let Some(b) = p.blend_image
             && b < used_i.len()
         {
             used_i[b] = true;
@@ -1051,40 +1038,42 @@ fn prune(out: &Mesh, mut prims: Vec<Primitive>, pmap: &[Option<usize>]) -> Mesh 
         p.material = p.material.map(|m| mmap[m].expect("used material"));
     }
     mesh.primitives = prims;
-    if let (Some(mut d), Some(serde_json::Value::Object(root))) = (desc, mesh.extras.as_mut()) {
-        let mut aps = vec![];
-        let mut sms = vec![];
-        for (k, ap) in atlas_prims.iter().enumerate() {
-            if let Some(np) = ap.and_then(|ap| pmap.get(ap).copied().flatten()) {
-                aps.push(np);
-                sms.push(source_mats.get(k).copied().flatten().and_then(|m| mmap[m]));
+    if desc.is_some() {
+        let mut part = BlendMask {
+            description: d.description.clone(),
+            texcoord: d.texcoord,
+            ..Default::default()
+        };
+        for (k, &ap) in d.atlas_primitives.iter().enumerate() {
+            if let Some(np) = pmap.get(ap).copied().flatten() {
+                part.atlas_primitives.push(np);
+                part.source_materials.push(
+                    d.source_materials
+                        .get(k)
+                        .copied()
+                        .flatten()
+                        .and_then(|m| mmap[m]),
+                );
             }
         }
-        let ams: Vec<usize> = uints(d.get("atlas_materials"))
-            .into_iter()
-            .flatten()
-            .filter_map(|m| mmap.get(m).copied().flatten())
-            .collect();
-        let pages: Vec<serde_json::Value> = kept_pages
+        part.atlas_materials = d
+            .atlas_materials
             .iter()
-            .map(|p| {
-                let mut p = (*p).clone();
-                for k in ["atlas_image", "blend_image"] {
-                    if let Some(i) = page_img(&p, k).and_then(|i| imap.get(i).copied().flatten()) {
-                        p[k] = serde_json::json!(i);
-                    }
-                }
-                p
+            .filter_map(|&m| mmap.get(m).copied().flatten())
+            .collect();
+        let new_image = |i: Option<usize>| i.and_then(|i| imap.get(i).copied().flatten());
+        part.pages = kept_pages
+            .iter()
+            .map(|p| blend::Page {
+                atlas_image: new_image(p.atlas_image),
+                blend_image: new_image(p.blend_image),
+                ..(*p).clone()
             })
             .collect();
-        if aps.is_empty() {
-            root.remove("deocclude_blend_mask");
+        if part.atlas_primitives.is_empty() {
+            BlendMask::remove_from(&mut mesh.extras);
         } else {
-            d["atlas_primitives"] = serde_json::json!(aps);
-            d["source_materials"] = serde_json::json!(sms);
-            d["atlas_materials"] = serde_json::json!(ams);
-            d["pages"] = serde_json::json!(pages);
-            root.insert("deocclude_blend_mask".into(), d);
+            part.insert_into(&mut mesh.extras);
         }
     }
     mesh

@@ -10,6 +10,7 @@
 use crate::backend::{Backend, Detection, PatchInput};
 use crate::morph::label_components;
 use crate::region::Region;
+use deocclude::inputs::check_patch_size;
 use deocclude::manifest::{MANIFEST_FILE, SceneManifest, StageManifest, keys};
 use deocclude::{Error, Result, raster};
 use std::collections::HashMap;
@@ -71,25 +72,12 @@ impl ExternalBackend {
             .get(id)
             .ok_or_else(|| Error::invalid(format!("external masks: no entry for patch {id}")))?;
         let m = raster::read_gray8(mf)?;
-        if m.dimensions() != (self.size, self.size) {
-            return Err(Error::format(
-                mf,
-                format!(
-                    "mask is {}×{}, the scene's patches are {}×{}",
-                    m.width(),
-                    m.height(),
-                    self.size,
-                    self.size
-                ),
-            ));
-        }
+        check_patch_size("mask", mf, id, m.dimensions(), self.size)?;
         let inst = match inf {
             None => None,
             Some(f) => {
                 let i = raster::read_gray16(f)?;
-                if i.dimensions() != m.dimensions() {
-                    return Err(Error::format(f, "instances differ in size from the mask"));
-                }
+                check_patch_size("instances", f, id, i.dimensions(), self.size)?;
                 Some(i)
             }
         };

@@ -20,7 +20,7 @@ use anyhow::Context;
 use backend::{Backend, Detection, PatchInput};
 use clap::{Parser, ValueEnum};
 use deocclude::manifest::{PatchEntry, Scene};
-use deocclude::raster::{self, HeightMap};
+use deocclude::raster::HeightMap;
 use deocclude::{Error, Result};
 use image::RgbImage;
 use merge::Refined;
@@ -259,26 +259,8 @@ struct Loaded {
 }
 
 fn load(scene: &Scene, p: &PatchEntry, ground_radius: usize) -> Result<Loaded> {
-    let size = scene.manifest.grid.patch_size;
-    let cpath = scene.path(&p.files.color)?;
-    let color = raster::read_rgb(&cpath)?;
-    let hpath = scene.path(&p.files.height)?;
-    let height = raster::read_exr(&hpath)?;
-    // Name the file that is wrong, with the size the manifest's grid asks for.
-    for (path, (w, h)) in [
-        (&cpath, color.dimensions()),
-        (&hpath, (height.width, height.height)),
-    ] {
-        if (w, h) != (size, size) {
-            return Err(Error::format(
-                path,
-                format!(
-                    "patch {}: {w}×{h}, the grid's patches are {size}×{size}",
-                    p.id
-                ),
-            ));
-        }
-    }
+    let color = scene.read_color(p)?;
+    let height = scene.read_height(p)?;
     let ground = morph::opening(&height, ground_radius);
     Ok(Loaded {
         color,

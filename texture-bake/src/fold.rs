@@ -3,7 +3,7 @@
 //! `remesh` (docs/remesh.md) moves the triangles that touch the mask into *atlas
 //! primitives*: same vertices and original `TEXCOORD_0`, plus a `TEXCOORD_1` into an
 //! inpainted orthophoto atlas, shown by an atlas material (`texCoord: 1`). It describes
-//! them in the root extras under [`REMESH_KEY`]: `atlas_primitives`, `atlas_materials`,
+//! them in the root extras under `deocclude_blend_mask` ([`deocclude::mesh::blend`]): `atlas_primitives`, `atlas_materials`,
 //! and `pages[].atlas_image / blend_image`.
 //!
 //! How a primitive is recognised as an atlas primitive: it is listed in
@@ -18,10 +18,8 @@
 
 use deocclude::error::{Error, Result};
 use deocclude::mesh::Mesh;
+use deocclude::mesh::blend::{BlendMask, KEY as REMESH_KEY};
 use std::collections::BTreeSet;
-
-/// Root-extras key of `remesh`'s atlas description.
-pub const REMESH_KEY: &str = "deocclude_blend_mask";
 
 /// What [`fold`] did.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -34,55 +32,22 @@ pub struct Folded {
     pub uv1_dropped: usize,
 }
 
-fn index_list(v: Option<&serde_json::Value>) -> Vec<usize> {
-    v.and_then(|v| v.as_array())
-        .map(|a| {
-            a.iter()
-                .filter_map(|x| x.as_u64().map(|x| x as usize))
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// Folds `mesh` in place (see the module docs). A mesh without atlas primitives only
 /// loses its `TEXCOORD_1`.
 pub fn fold(mesh: &mut Mesh) -> Result<Folded> {
     let mut out = Folded::default();
-    let desc = mesh
-        .extras
-        .as_ref()
-        .and_then(|e| e.get(REMESH_KEY))
-        .cloned();
-    let mut atlas_prims: BTreeSet<usize> =
-        index_list(desc.as_ref().and_then(|d| d.get("atlas_primitives")))
-            .into_iter()
-            .collect();
-    let mut atlas_mats: BTreeSet<usize> =
-        index_list(desc.as_ref().and_then(|d| d.get("atlas_materials")))
-            .into_iter()
-            .collect();
-    // Positional: entry k belongs to atlas_primitives[k] (null = no original material).
-    let source_mats: Vec<Option<usize>> = desc
-        .as_ref()
-        .and_then(|d| d.get("source_materials"))
-        .and_then(|v| v.as_array())
-        .map(|a| a.iter().map(|x| x.as_u64().map(|x| x as usize)).collect())
-        .unwrap_or_default();
-    let listed: Vec<usize> = atlas_prims.iter().copied().collect();
-    let mut atlas_images: BTreeSet<usize> = BTreeSet::new();
-    if let Some(pages) = desc
-        .as_ref()
-        .and_then(|d| d.get("pages"))
-        .and_then(|p| p.as_array())
-    {
-        for p in pages {
-            for k in ["atlas_image", "blend_image"] {
-                if let Some(i) = p.get(k).and_then(|v| v.as_u64()) {
-                    atlas_images.insert(i as usize);
-                }
-            }
-        }
-    }
+    let desc = BlendMask::from_extras(mesh.extras.as_ref())?.unwrap_or_else(|| BlendMask {
+        description: String::new(),
+        ..Default::default()
+    });
+    let mut atlas_prims: BTreeSet<usize> = desc.atlas_primitives.iter().copied().collect();
+    let mut atlas_mats: BTreeSet<usize> = desc.atlas_materials.iter().copied().collect();
+    let mut atlas_images: BTreeSet<usize> = desc
+        .pages
+        .iter()
+        .flat_map(|p| [p.atlas_image, p.blend_image])
+        .flatten()
+        .collect();
     for (mi, m) in mesh.materials.iter().enumerate() {
         if m.base_color_texture
             .as_ref()
@@ -124,10 +89,7 @@ pub fn fold(mesh: &mut Mesh) -> Result<Folded> {
         .map(|(mi, _)| mi)
         .collect();
     for &pi in &atlas_prims {
-        let source = listed
-            .iter()
-            .position(|&l| l == pi)
-            .and_then(|k| source_mats.get(k).copied().flatten());
+        let source = desc.source_material(pi);
         let orig = match source {
             Some(m) if m < mesh.materials.len() && !atlas_mats.contains(&m) => m,
             Some(m) => {
@@ -203,12 +165,7 @@ pub fn fold(mesh: &mut Mesh) -> Result<Folded> {
             t.image = img_map[t.image];
         }
     }
-    if let Some(serde_json::Value::Object(root)) = &mut mesh.extras {
-        root.remove(REMESH_KEY);
-        if root.is_empty() {
-            mesh.extras = None;
-        }
-    }
+    BlendMask::remove_from(&mut mesh.extras);
     Ok(out)
 }
 

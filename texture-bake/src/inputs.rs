@@ -9,12 +9,11 @@
 
 use crate::bake::Bev;
 use crate::maskfield::MaskField;
-use deocclude::error::{Error, Result};
-use deocclude::layers::MaskLayers;
-use deocclude::manifest::{Scene, StageManifest, keys};
-use deocclude::raster;
+use deocclude::error::Result;
+use deocclude::inputs::StageDir;
+use deocclude::manifest::{Scene, keys};
 use deocclude::store::{self, ColorLayer, MaskStore};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The opened inputs plus what the report records about them.
 #[derive(Debug)]
@@ -31,65 +30,34 @@ pub struct Inputs {
 /// key `color`).
 pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Result<Inputs> {
     let sc = Scene::open(scene)?;
-    let m = &sc.manifest;
-    let mm = StageManifest::open(masks, "masks", Some(m))?;
-    let im = StageManifest::open(inpainted, "inpainted", Some(m))?;
-    let g = m.grid;
-    let ps = g.patch_size;
-    let check = move |path: &Path, w: u32, h: u32| -> Result<()> {
-        if (w, h) != (ps, ps) {
-            return Err(Error::format(
-                path,
-                format!("{w}×{h} pixels, the scene's patches are {ps}×{ps}"),
-            ));
-        }
-        Ok(())
-    };
-    // Patch i of the grid (row-major) → its id, mask and color files.
-    let files: Vec<(String, PathBuf, PathBuf)> = (0..g.patch_count())
-        .map(|i| {
-            let (row, col) = (i as u32 / g.cols, i as u32 % g.cols);
-            let e = m
-                .patch_index(row, col)
-                .map(|k| &m.patches[k])
-                .ok_or_else(|| Error::invalid(format!("scene has no patch at ({row}, {col})")))?;
-            Ok((
-                e.id.clone(),
-                mm.file(masks, &e.id, keys::MASK)?,
-                im.file(inpainted, &e.id, keys::COLOR)?,
-            ))
-        })
-        .collect::<Result<_>>()?;
+    let mm = StageDir::open(masks, "masks", &sc)?;
+    let im = StageDir::open(inpainted, "inpainted", &sc)?;
+    let g = sc.manifest.grid;
+    let ids: Vec<String> = sc.entries()?.iter().map(|e| e.id.clone()).collect();
+    // Every file is checked up front, so a missing one fails before any work.
+    let id_refs: Vec<&str> = ids.iter().map(String::as_str).collect();
+    mm.check_present(&id_refs, &[keys::MASK])?;
+    im.check_present(&id_refs, &[keys::COLOR])?;
     // The whole mask is recoloured, its colour-only (shadow) part as well: read through
     // the one reader of the two layers, which refuses a shadow layer that disagrees.
-    let mask = MaskStore::build(&g, |i| {
-        let (id, path) = (&files[i].0, &files[i].1);
-        let layers = MaskLayers::read(&mm, masks, id)?;
-        check(path, layers.width, layers.height)?;
-        Ok(layers.mask_image())
-    })?;
+    let mask = MaskStore::build(&g, |i| Ok(mm.read_mask_layers(&ids[i])?.mask_image()))?;
     let reach = mask.reach();
     let field = MaskField::from_store(mask, feather);
-    let cfiles: Vec<PathBuf> = files.into_iter().map(|f| f.2).collect();
-    let colors = ColorLayer::new(&g, move |i| {
-        let path = &cfiles[i];
-        let img = raster::read_rgb(path)?;
-        check(path, img.width(), img.height())?;
-        Ok(store::rgb_values(&img))
+    let colors = ColorLayer::new(&g, {
+        let im = im.clone();
+        move |i| Ok(store::rgb_values(&im.read_rgb(&ids[i], keys::COLOR)?))
     });
     colors.ensure(&reach)?;
     let color_patches_read = colors.patches_read();
     Ok(Inputs {
         bev: Bev {
-            origin: m.origin,
+            origin: sc.manifest.origin,
             mask: field,
             colors,
         },
         scene_sha256: sc.manifest_sha256.clone(),
-        masks_sha256: deocclude::fsx::sha256_file(&masks.join(deocclude::manifest::MANIFEST_FILE))?,
-        inpainted_sha256: deocclude::fsx::sha256_file(
-            &inpainted.join(deocclude::manifest::MANIFEST_FILE),
-        )?,
+        masks_sha256: mm.sha256,
+        inpainted_sha256: im.sha256,
         color_patches_read,
     })
 }

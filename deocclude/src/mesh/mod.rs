@@ -13,6 +13,7 @@
 //! box's minimum, floored to whole metres. The vertical part of the origin is always 0, so
 //! scene-frame Z is world Z.
 
+pub mod blend;
 pub mod decode;
 pub mod glb;
 pub mod gltf_read;
