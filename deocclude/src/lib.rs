@@ -12,6 +12,7 @@ pub mod fsx;
 pub mod geotiff;
 pub mod grid;
 pub mod inputs;
+pub mod labels;
 pub mod layers;
 pub mod manifest;
 pub mod mesh;

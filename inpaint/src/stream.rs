@@ -30,6 +30,7 @@ use crate::fill::{
     self, ColorFill, Component, Crop, FillError, FillStats, Mosaic, Options, Window,
 };
 use deocclude::grid::Grid;
+use deocclude::labels::UnionFind;
 use deocclude::mosaic;
 use deocclude::raster::{Gray16Image, HeightMap};
 use image::{GrayImage, RgbImage};
@@ -156,31 +157,6 @@ impl Runs {
             }
         }
         pos < x1
-    }
-}
-
-struct UnionFind(Vec<u32>);
-
-impl UnionFind {
-    fn new(n: usize) -> Self {
-        UnionFind((0..n as u32).collect())
-    }
-    fn find(&mut self, mut a: u32) -> u32 {
-        while self.0[a as usize] != a {
-            let p = self.0[self.0[a as usize] as usize];
-            self.0[a as usize] = p;
-            a = p;
-        }
-        a
-    }
-    fn union(&mut self, a: u32, b: u32) {
-        let (a, b) = (self.find(a), self.find(b));
-        // The smaller index is the root, so a root is its set's first run.
-        if a < b {
-            self.0[b as usize] = a;
-        } else if b < a {
-            self.0[a as usize] = b;
-        }
     }
 }
 

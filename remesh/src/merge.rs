@@ -13,6 +13,7 @@
 //! parallel.
 
 use crate::fxhash::{FxHashMap, map_with_capacity};
+use deocclude::labels::UnionFind;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -54,44 +55,6 @@ fn dist2(a: [f32; 3], b: [f32; 3]) -> f64 {
     let dy = a[1] as f64 - b[1] as f64;
     let dz = a[2] as f64 - b[2] as f64;
     dx * dx + dy * dy + dz * dz
-}
-
-struct UnionFind {
-    parent: Vec<u32>,
-    rank: Vec<u8>,
-}
-
-impl UnionFind {
-    fn new(n: usize) -> Self {
-        UnionFind {
-            parent: (0..n as u32).collect(),
-            rank: vec![0; n],
-        }
-    }
-    fn find(&mut self, mut x: u32) -> u32 {
-        while self.parent[x as usize] != x {
-            let p = self.parent[x as usize];
-            // Path halving.
-            self.parent[x as usize] = self.parent[p as usize];
-            x = p;
-        }
-        x
-    }
-    fn union(&mut self, a: u32, b: u32) {
-        let (ra, rb) = (self.find(a), self.find(b));
-        if ra == rb {
-            return;
-        }
-        let (ka, kb) = (self.rank[ra as usize], self.rank[rb as usize]);
-        if ka < kb {
-            self.parent[ra as usize] = rb;
-        } else {
-            self.parent[rb as usize] = ra;
-            if ka == kb {
-                self.rank[ra as usize] += 1;
-            }
-        }
-    }
 }
 
 /// The spatial hash: points bucketed by XY cell of side = distance. Changed points lie on

@@ -13,6 +13,7 @@
 use crate::atlas::{self, Atlas};
 use crate::geometry::GeometryOutput;
 use crate::inputs::Sampler;
+use deocclude::labels::UnionFind;
 use deocclude::mesh::blend::{self, BlendMask};
 use deocclude::mesh::{Material, Mesh, Primitive, Texture, TextureRef, Wrap};
 use rayon::prelude::*;
@@ -158,15 +159,6 @@ fn covers_mask(s: &Sampler<'_>, t: [(f64, f64); 3]) -> bool {
     false
 }
 
-fn find(parent: &mut [u32], mut x: u32) -> u32 {
-    while parent[x as usize] != x {
-        let p = parent[x as usize];
-        parent[x as usize] = parent[p as usize];
-        x = p;
-    }
-    x
-}
-
 /// Which alive triangles touch the mask: a corner inside it, or a masked pixel centre
 /// under the triangle (what a BEV render of it would show).
 pub fn touching(mesh: &Mesh, g: &GeometryOutput, s: &Sampler<'_>) -> Vec<Vec<bool>> {
@@ -236,7 +228,7 @@ pub fn assemble_with_images(
         .copied()
         .max()
         .map_or(0, |m| m as usize + 1);
-    let mut parent: Vec<u32> = (0..npoints as u32).collect();
+    let mut uf = UnionFind::new(npoints);
     let mut atlas_tris: Vec<(usize, usize)> = vec![];
     for (pi, prim) in mesh.primitives.iter().enumerate() {
         for (t, tri) in prim.indices.iter().enumerate() {
@@ -245,13 +237,8 @@ pub fn assemble_with_images(
             }
             atlas_tris.push((pi, t));
             let p = tri.map(|v| g.point[pi][v as usize]);
-            let a = find(&mut parent, p[0]);
-            for &q in &p[1..] {
-                let b = find(&mut parent, q);
-                if a != b {
-                    parent[b as usize] = a;
-                }
-            }
+            uf.union(p[0], p[1]);
+            uf.union(p[0], p[2]);
         }
     }
     stats.atlas_triangles = atlas_tris.len();
@@ -286,7 +273,7 @@ pub fn assemble_with_images(
         crate::fxhash::map_with_capacity(64);
     for (k, &(pi, t)) in atlas_tris.iter().enumerate() {
         let v = mesh.primitives[pi].indices[t][0];
-        let root = find(&mut parent, g.point[pi][v as usize]);
+        let root = uf.find(g.point[pi][v as usize]);
         let b = tri_box(pi, t);
         let e = groups.entry(root).or_insert((
             [

@@ -49,6 +49,7 @@ use crate::{
 };
 use anyhow::{Context, bail};
 use deocclude::fsx;
+use deocclude::labels::UnionFind;
 use deocclude::mesh::blend::{self, BlendMask};
 use deocclude::mesh::{Material, Mesh, Primitive, Texture};
 use deocclude::mesh::{MeshLimits, UpAxis};
@@ -294,22 +295,6 @@ pub fn plan_chunks(boxes: &[Box2], tris: &[usize], budget: usize, width: f64) ->
     out
 }
 
-fn find(parent: &mut [u32], mut x: u32) -> u32 {
-    while parent[x as usize] != x {
-        let p = parent[x as usize];
-        parent[x as usize] = parent[p as usize];
-        x = p;
-    }
-    x
-}
-
-fn union(parent: &mut [u32], a: u32, b: u32) {
-    let (ra, rb) = (find(parent, a), find(parent, b));
-    if ra != rb {
-        parent[ra.max(rb) as usize] = ra.min(rb);
-    }
-}
-
 /// The region rule: tiles (indices into `others`, the level's tiles not loaded) that must
 /// be loaded before `mesh` (the loaded tiles merged) can be remeshed exactly as the
 /// whole level for the tiles with footprints `own`.
@@ -340,12 +325,12 @@ pub fn missing_tiles(
             s.in_geometry(x, y) && s.height(x, y).is_some_and(|h| h.is_finite())
         })
         .collect();
-    let mut parent: Vec<u32> = (0..np as u32).collect();
+    let mut uf = UnionFind::new(np);
     let tris = w.triangles(mesh);
     for t in &tris {
         let c: Vec<u32> = t.iter().copied().filter(|&p| changed[p as usize]).collect();
         for k in 1..c.len() {
-            union(&mut parent, c[0], c[k]);
+            uf.union(c[0], c[k]);
         }
     }
     // XY pairs closer than d: cells of side d, each point against the 3 × 3 cells.
@@ -380,7 +365,7 @@ pub fn missing_tiles(
                     let q = w.points[j as usize];
                     let (ex, ey) = (p[0] as f64 - q[0] as f64, p[1] as f64 - q[1] as f64);
                     if ex * ex + ey * ey < d2 {
-                        union(&mut parent, i as u32, j);
+                        uf.union(i as u32, j);
                     }
                 }
             }
@@ -402,7 +387,7 @@ pub fn missing_tiles(
         if own.iter().any(|b| box_distance(b, &c) <= reach) {
             for &p in t {
                 if changed[p as usize] {
-                    let r = find(&mut parent, p);
+                    let r = uf.find(p);
                     needed[r as usize] = true;
                 }
             }
@@ -413,7 +398,7 @@ pub fn missing_tiles(
         if !changed[i] {
             continue;
         }
-        let r = find(&mut parent, i as u32);
+        let r = uf.find(i as u32);
         if !needed[r as usize] {
             continue;
         }

@@ -15,6 +15,7 @@
 
 use crate::region::Region;
 use deocclude::grid::Grid;
+use deocclude::labels::UnionFind;
 use deocclude::mosaic;
 
 /// A refined detection of one patch, ready to merge.
@@ -51,14 +52,6 @@ pub struct Object {
     pub members: usize,
 }
 
-fn find(p: &mut [usize], mut x: usize) -> usize {
-    while p[x] != x {
-        p[x] = p[p[x]];
-        x = p[x];
-    }
-    x
-}
-
 /// Merges the detections of all patches (`per_patch[i]` = patch index `i`, row-major).
 pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
     // Flatten into global coordinates.
@@ -89,7 +82,7 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
     // Group by overlap; sort by x0 so only boxes whose x-ranges overlap are compared.
     let mut order: Vec<usize> = (0..items.len()).collect();
     order.sort_by_key(|&i| items[i].bbox[0]);
-    let mut parent: Vec<usize> = (0..items.len()).collect();
+    let mut uf = UnionFind::new(items.len());
     for (k, &i) in order.iter().enumerate() {
         for &j in &order[k + 1..] {
             if items[j].bbox[0] >= items[i].bbox[2] {
@@ -101,16 +94,13 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
             }
             let inter = a.mask.intersection(&b.mask);
             if inter * 2 >= a.area.min(b.area) && inter > 0 {
-                let (ra, rb) = (find(&mut parent, i), find(&mut parent, j));
-                if ra != rb {
-                    parent[ra.max(rb)] = ra.min(rb);
-                }
+                uf.union(i as u32, j as u32);
             }
         }
     }
     let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for i in 0..items.len() {
-        let r = find(&mut parent, i);
+        let r = uf.find(i as u32) as usize;
         groups.entry(r).or_default().push(i);
     }
     let mut out = vec![];

@@ -465,82 +465,8 @@ fn opening_coarse(hm: &HeightMap, r: usize) -> HeightMap {
     }
 }
 
-/// 8-connected components of `fg` (row-major `w`×`h`): a label per pixel (0 = background,
-/// components numbered 1.. in scan order) and the number of components.
-pub fn label_components(fg: &[bool], w: usize, h: usize) -> (Vec<u32>, u32) {
-    let mut labels = vec![0u32; w * h];
-    let mut parent: Vec<u32> = vec![0];
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
-        }
-        x
-    }
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            if !fg[i] {
-                continue;
-            }
-            let mut best = 0u32;
-            let mut neigh = [0u32; 4];
-            let mut nn = 0;
-            if x > 0 && labels[i - 1] != 0 {
-                neigh[nn] = labels[i - 1];
-                nn += 1;
-            }
-            if y > 0 {
-                let up = i - w;
-                if x > 0 && labels[up - 1] != 0 {
-                    neigh[nn] = labels[up - 1];
-                    nn += 1;
-                }
-                if labels[up] != 0 {
-                    neigh[nn] = labels[up];
-                    nn += 1;
-                }
-                if x + 1 < w && labels[up + 1] != 0 {
-                    neigh[nn] = labels[up + 1];
-                    nn += 1;
-                }
-            }
-            for &l in &neigh[..nn] {
-                let root = find(&mut parent, l);
-                if best == 0 || root < best {
-                    best = root;
-                }
-            }
-            if best == 0 {
-                best = parent.len() as u32;
-                parent.push(best);
-            } else {
-                for &l in &neigh[..nn] {
-                    let root = find(&mut parent, l);
-                    if root != best {
-                        parent[root as usize] = best;
-                    }
-                }
-            }
-            labels[i] = best;
-        }
-    }
-    // Compact the roots to 1..n in scan order.
-    let mut map = vec![0u32; parent.len()];
-    let mut n = 0u32;
-    for l in labels.iter_mut() {
-        if *l == 0 {
-            continue;
-        }
-        let root = find(&mut parent, *l) as usize;
-        if map[root] == 0 {
-            n += 1;
-            map[root] = n;
-        }
-        *l = map[root];
-    }
-    (labels, n)
-}
+use deocclude::labels::UnionFind;
+pub use deocclude::labels::label_components;
 
 /// One 8-connected component as horizontal runs `(y, x0, x1)` (`x1` exclusive), in scan
 /// order, with its box `[x0, y0, x1, y1)` and pixel count.
@@ -570,14 +496,7 @@ impl Component {
 /// Union-find over runs, not pixels: a car is ~40 runs, not ~3000 pixels.
 pub fn run_components(rows: &[Vec<(u32, u32)>]) -> Vec<Component> {
     let total: usize = rows.iter().map(|r| r.len()).sum();
-    let mut parent: Vec<u32> = (0..total as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            p[x as usize] = p[p[x as usize] as usize];
-            x = p[x as usize];
-        }
-        x
-    }
+    let mut uf = UnionFind::new(total);
     let mut start = 0usize;
     let mut prev_start = 0usize;
     for (y, row) in rows.iter().enumerate() {
@@ -591,15 +510,8 @@ pub fn run_components(rows: &[Vec<(u32, u32)>]) -> Vec<Component> {
                 }
                 let mut k = j;
                 while k < prev.len() && prev[k].0 <= b {
-                    let (ra, rb) = (
-                        find(&mut parent, (prev_start + k) as u32),
-                        find(&mut parent, (start + i) as u32),
-                    );
-                    if ra != rb {
-                        // The smaller index (earlier in scan order) stays the root.
-                        let (lo, hi) = (ra.min(rb), ra.max(rb));
-                        parent[hi as usize] = lo;
-                    }
+                    // The smaller index (earlier in scan order) stays the root.
+                    uf.union((prev_start + k) as u32, (start + i) as u32);
                     k += 1;
                 }
             }
@@ -612,7 +524,7 @@ pub fn run_components(rows: &[Vec<(u32, u32)>]) -> Vec<Component> {
     let mut k = 0usize;
     for (y, row) in rows.iter().enumerate() {
         for &(a, b) in row {
-            let root = find(&mut parent, k as u32) as usize;
+            let root = uf.find(k as u32) as usize;
             if id[root] == u32::MAX {
                 id[root] = out.len() as u32;
                 out.push(Component {

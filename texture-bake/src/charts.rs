@@ -28,6 +28,7 @@
 //! triangles point at the copies. A triangle whose map cannot be fitted is not baked and
 //! is reported as unfixed.
 
+use deocclude::labels::UnionFind;
 use std::collections::HashMap;
 
 /// An edge longer in UV than this many times the median texels per metre is suspicious.
@@ -50,26 +51,6 @@ pub struct Repair {
     pub copies: Vec<(u32, [f32; 2])>,
     /// Triangles whose indices change: `(triangle, new corner indices)`.
     pub reindexed: Vec<(usize, [u32; 3])>,
-}
-
-struct Dsu(Vec<u32>);
-
-impl Dsu {
-    fn find(&mut self, mut x: u32) -> u32 {
-        while self.0[x as usize] != x {
-            let p = self.0[x as usize];
-            self.0[x as usize] = self.0[p as usize];
-            x = p;
-        }
-        x
-    }
-    fn union(&mut self, a: u32, b: u32) {
-        let (a, b) = (self.find(a), self.find(b));
-        if a != b {
-            let (lo, hi) = (a.min(b), a.max(b));
-            self.0[hi as usize] = lo;
-        }
-    }
 }
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -171,7 +152,7 @@ pub fn repair(
     }
 
     // 2. Charts of the trusted triangles.
-    let mut dsu = Dsu((0..nv as u32).collect());
+    let mut dsu = UnionFind::new(nv);
     let mut trusted_vertex = vec![false; nv];
     for (t, &s) in indices.iter().zip(&suspicious) {
         if !s {
