@@ -17,6 +17,7 @@ pub mod layers;
 pub mod manifest;
 pub mod mesh;
 pub mod mosaic;
+#[cfg(feature = "onnx")]
 pub mod onnx;
 pub mod progress;
 pub mod raster;

@@ -13,6 +13,7 @@
 //! ([`shadows`], [`relight`]) instead of filled.
 
 pub mod fill;
+pub mod holes;
 pub mod metrics;
 pub mod onnx_fill;
 pub mod patchmatch;

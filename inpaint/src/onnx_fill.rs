@@ -13,7 +13,7 @@
 //! replicated to three channels, and the mean of the three output channels is
 //! de-normalized.
 
-use crate::fill::{Component, Mosaic, Window};
+use crate::holes::{Component, Mosaic, Window};
 use anyhow::{Context, Result, bail};
 use deocclude::onnx::{Model, SessionOptions, TensorInfo};
 use std::path::Path;

@@ -186,11 +186,11 @@ fn chamfer(
 }
 
 /// 8-connected components of the colour-only pixels (the fill's own labelling,
-/// [`crate::fill::components`]): label per pixel (u32::MAX elsewhere) and the pixels of
+/// [`crate::holes::components`]): label per pixel (u32::MAX elsewhere) and the pixels of
 /// each, in scan order.
 fn components(w: usize, h: usize, colour: &[bool]) -> (Vec<u32>, Vec<Vec<u32>>) {
     let mut lab = vec![u32::MAX; w * h];
-    let comps: Vec<Vec<u32>> = crate::fill::components(w, h, colour)
+    let comps: Vec<Vec<u32>> = crate::holes::components(w, h, colour)
         .into_iter()
         .enumerate()
         .map(|(k, c)| {

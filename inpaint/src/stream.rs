@@ -8,7 +8,7 @@
 //! 1. **Masks** are read patch by patch (a few at a time) and kept as runs of the owner
 //!    rule's global mask ([`mosaic::owned_rect`], the rectangle of pixels [`mosaic::locate`]
 //!    names a patch for), each run with its instance id. Connected components (split by
-//!    instance ids as [`fill::components_by`] does) are found by union-find on the runs.
+//!    instance ids as [`crate::holes::components_by`] does) are found by union-find on the runs.
 //!    Masked pixels a patch marks but does not own are kept as runs too (they are written
 //!    from the owner's input, as the mosaic did).
 //! 2. **Heights**: components are grouped into batches whose windows
@@ -26,11 +26,9 @@
 //! A component whose window alone exceeds the budget gets a crop of its own: the budget
 //! is exceeded by that one component (counted in [`StreamStats::over_budget`]).
 
-use crate::fill::{
-    self, ColorFill, Component, Crop, FillError, FillStats, Mosaic, Options, Window,
-};
+use crate::fill::{self, ColorFill, FillError, FillStats, Options};
+use crate::holes::{Component, Comps, Crop, Mosaic, Run, Runs, Window, run_components};
 use deocclude::grid::Grid;
-use deocclude::labels::UnionFind;
 use deocclude::mosaic;
 use deocclude::raster::{Gray16Image, HeightMap};
 use image::{GrayImage, RgbImage};
@@ -89,229 +87,6 @@ pub struct StreamStats {
 pub enum StreamError {
     Read(anyhow::Error),
     Fill(FillError),
-}
-
-/// One run of masked pixels of the global mask: row `y`, columns `[x0, x1)`, one
-/// instance id.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub(crate) struct Run {
-    pub(crate) y: u32,
-    pub(crate) x0: u32,
-    pub(crate) x1: u32,
-    pub(crate) id: u16,
-}
-
-/// The owner-rule global mask as runs, sorted in scan order, indexed by row.
-pub(crate) struct Runs {
-    runs: Vec<Run>,
-    row_start: Vec<usize>,
-}
-
-impl Runs {
-    pub(crate) fn new(mut runs: Vec<Run>, gh: usize, merge_ids: bool) -> Runs {
-        runs.sort_unstable();
-        let mut out: Vec<Run> = Vec::with_capacity(runs.len());
-        for r in runs {
-            match out.last_mut() {
-                Some(l) if l.y == r.y && l.x1 >= r.x0 && (merge_ids || l.id == r.id) => {
-                    l.x1 = l.x1.max(r.x1)
-                }
-                _ => out.push(r),
-            }
-        }
-        let mut row_start = vec![0; gh + 1];
-        for r in &out {
-            row_start[r.y as usize + 1] += 1;
-        }
-        for y in 0..gh {
-            row_start[y + 1] += row_start[y];
-        }
-        Runs {
-            runs: out,
-            row_start,
-        }
-    }
-    fn row(&self, y: usize) -> &[Run] {
-        &self.runs[self.row_start[y]..self.row_start[y + 1]]
-    }
-    /// Index of the first run of row `y` ending after column `x`.
-    fn first_after(&self, y: usize, x: u32) -> usize {
-        let row = self.row(y);
-        self.row_start[y] + row.partition_point(|r| r.x1 <= x)
-    }
-    /// The run holding `(x, y)`.
-    fn find(&self, x: u32, y: usize) -> Option<usize> {
-        let k = self.first_after(y, x);
-        (k < self.row_start[y + 1] && self.runs[k].x0 <= x).then_some(k)
-    }
-    /// Whether some pixel of row `y` in `[x0, x1)` is not masked.
-    fn gap_in(&self, y: usize, x0: u32, x1: u32) -> bool {
-        let mut pos = x0;
-        for r in &self.runs[self.first_after(y, x0)..self.row_start[y + 1]] {
-            if r.x0 > pos {
-                return true;
-            }
-            pos = r.x1;
-            if pos >= x1 {
-                return false;
-            }
-        }
-        pos < x1
-    }
-}
-
-/// The components: each a list of runs (CSR), with its bounding box.
-pub(crate) struct Comps {
-    /// Component of every run, and the run's offset in its component's pixel order.
-    run_comp: Vec<u32>,
-    run_off: Vec<u32>,
-    start: Vec<usize>,
-    runs: Vec<u32>,
-    bbox: Vec<[u32; 4]>,
-}
-
-impl Comps {
-    pub(crate) fn len(&self) -> usize {
-        self.bbox.len()
-    }
-    fn runs_of(&self, k: usize) -> &[u32] {
-        &self.runs[self.start[k]..self.start[k + 1]]
-    }
-    /// Component `k` in the form the fills take (global pixel indices).
-    pub(crate) fn component(&self, k: usize, runs: &Runs, gw: usize) -> Component {
-        let mut pixels = Vec::new();
-        for &r in self.runs_of(k) {
-            let r = runs.runs[r as usize];
-            let row = r.y as usize * gw;
-            pixels.extend((r.x0 as usize..r.x1 as usize).map(|x| row + x));
-        }
-        let [x0, y0, x1, y1] = self.bbox[k].map(|v| v as usize);
-        Component {
-            pixels,
-            x0,
-            y0,
-            x1,
-            y1,
-        }
-    }
-}
-
-/// 8-connected components of the runs, split by instance id as
-/// [`fill::components_by`] splits them when `regions`, ordered by their first pixel.
-pub(crate) fn components(runs: &Runs, gw: usize, gh: usize, regions: bool) -> Comps {
-    let rs = &runs.runs;
-    let n = rs.len();
-    let mut plain = UnionFind::new(n);
-    let mut parts = UnionFind::new(n);
-    for y in 0..gh {
-        let (a0, a1) = (runs.row_start[y], runs.row_start[y + 1]);
-        for a in a0..a1 {
-            // Touching runs of one row (different ids, or they would be one run).
-            if a + 1 < a1 && rs[a].x1 == rs[a + 1].x0 {
-                plain.union(a as u32, a as u32 + 1);
-                if rs[a].id == rs[a + 1].id {
-                    parts.union(a as u32, a as u32 + 1);
-                }
-            }
-            if y + 1 >= gh {
-                continue;
-            }
-            // Runs of the next row 8-adjacent to this one.
-            let below_end = runs.row_start[y + 2];
-            let from = runs.first_after(y + 1, rs[a].x0.saturating_sub(1));
-            for b in from..below_end {
-                if rs[b].x0 > rs[a].x1 {
-                    break;
-                }
-                plain.union(a as u32, b as u32);
-                if rs[a].id == rs[b].id {
-                    parts.union(a as u32, b as u32);
-                }
-            }
-        }
-    }
-    // A part is filled on its own only if every part of its plain component touches an
-    // unmasked pixel (4-adjacent, inside the lattice).
-    let key: Vec<u32> = if regions {
-        let touches = |r: &Run| {
-            let y = r.y as usize;
-            (r.x0 > 0 && runs.find(r.x0 - 1, y).is_none())
-                || ((r.x1 as usize) < gw && runs.find(r.x1, y).is_none())
-                || (y > 0 && runs.gap_in(y - 1, r.x0, r.x1))
-                || (y + 1 < gh && runs.gap_in(y + 1, r.x0, r.x1))
-        };
-        let mut part_ground = vec![false; n];
-        for (k, r) in rs.iter().enumerate() {
-            if touches(r) {
-                let p = parts.find(k as u32);
-                part_ground[p as usize] = true;
-            }
-        }
-        let mut split_ok = vec![true; n];
-        for (k, &ground) in part_ground.iter().enumerate() {
-            if parts.find(k as u32) == k as u32 && !ground {
-                let q = plain.find(k as u32);
-                split_ok[q as usize] = false;
-            }
-        }
-        (0..n as u32)
-            .map(|k| {
-                let q = plain.find(k);
-                if split_ok[q as usize] {
-                    parts.find(k)
-                } else {
-                    q
-                }
-            })
-            .collect()
-    } else {
-        (0..n as u32).map(|k| plain.find(k)).collect()
-    };
-    // Numbered by first pixel: runs are in scan order and a root is its set's first run.
-    let mut id_of = vec![u32::MAX; n];
-    let mut run_comp = vec![0u32; n];
-    let mut count = 0u32;
-    for k in 0..n {
-        let root = key[k] as usize;
-        if id_of[root] == u32::MAX {
-            id_of[root] = count;
-            count += 1;
-        }
-        run_comp[k] = id_of[root];
-    }
-    drop(key);
-    let nc = count as usize;
-    let mut start = vec![0usize; nc + 1];
-    for &c in &run_comp {
-        start[c as usize + 1] += 1;
-    }
-    for c in 0..nc {
-        start[c + 1] += start[c];
-    }
-    let mut fill_at = start.clone();
-    let mut list = vec![0u32; n];
-    let mut run_off = vec![0u32; n];
-    let mut pix = vec![0u32; nc];
-    let mut bbox = vec![[u32::MAX, u32::MAX, 0, 0]; nc];
-    for (k, r) in rs.iter().enumerate() {
-        let c = run_comp[k] as usize;
-        list[fill_at[c]] = k as u32;
-        fill_at[c] += 1;
-        run_off[k] = pix[c];
-        pix[c] += r.x1 - r.x0;
-        let b = &mut bbox[c];
-        b[0] = b[0].min(r.x0);
-        b[1] = b[1].min(r.y);
-        b[2] = b[2].max(r.x1 - 1);
-        b[3] = b[3].max(r.y);
-    }
-    Comps {
-        run_comp,
-        run_off,
-        start,
-        runs: list,
-        bbox,
-    }
 }
 
 /// Row `y`, columns `[x0, x1)` of the global lattice.
@@ -615,7 +390,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
     }
     let runs = Runs::new(owned, gh, !regions);
     let claims = Runs::new(claims, gh, true);
-    let comps = components(&runs, gw, gh, regions);
+    let comps = run_components(&runs, gw, gh, regions);
     let nc = comps.len();
     let mut stats = FillStats {
         components: nc,
