@@ -225,8 +225,12 @@ def open_scene(d: Path) -> Scene:
         files = p.get("files")
         if not isinstance(files, dict):
             raise ContractError(f"{ctx}: patch {pid}: files missing")
-        for key in ("color", "height", "height16", "coverage"):
+        for key in ("color", "height"):
             safe_join(d, files.get(key), ctx)
+        # Optional: no stage reads them (height16 is for people, coverage equals a finite height).
+        for key in ("height16", "coverage"):
+            if files.get(key) is not None:
+                safe_join(d, files[key], ctx)
         seen_pos.add((row, col))
         seen_id.add(pid)
         patches.append(Patch(pid, row, col, files))

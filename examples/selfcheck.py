@@ -73,7 +73,9 @@ def write_scene(d: Path, with_box: bool):
         color[r0:r1, c0:c1] = (30, 30, 200)
     height = height.astype(np.float32)
     hmin, hmax = float(height.min()), float(height.max())
-    for sub in ("color", "height", "height16", "coverage"):
+    # height16/ and coverage/ are optional in the contract (no stage reads them): an external
+    # renderer such as this one leaves them out.
+    for sub in ("color", "height"):
         (d / sub).mkdir(parents=True, exist_ok=True)
     eye_z = hmax + 10
     near, far = 1.0, eye_z - hmin + 1.0
@@ -85,9 +87,6 @@ def write_scene(d: Path, with_box: bool):
             win = (slice(oy, oy + PS), slice(ox, ox + PS))
             cv2.imwrite(str(d / "color" / f"{pid}.png"), color[win])
             exr.write_exr(str(d / "height" / f"{pid}.exr"), height[win])
-            h16 = np.round((height[win] - hmin) / max(hmax - hmin, 1e-12) * 65535).astype(np.uint16)
-            cv2.imwrite(str(d / "height16" / f"{pid}.tif"), h16)
-            cv2.imwrite(str(d / "coverage" / f"{pid}.png"), np.full((PS, PS), 255, np.uint8))
             px0, py0 = X0 + ox * GSD, Y0 - oy * GSD
             cx, cy = px0 + PS * GSD / 2, py0 - PS * GSD / 2
             view = np.eye(4)
@@ -96,8 +95,7 @@ def write_scene(d: Path, with_box: bool):
                 {
                     "id": pid, "row": row, "col": col, "x0": px0, "y0": py0, "width": PS, "height": PS,
                     "view": view.T.ravel().tolist(), "projection": ortho(PS * GSD, near, far).T.ravel().tolist(),
-                    "files": {"color": f"color/{pid}.png", "height": f"height/{pid}.exr",
-                              "height16": f"height16/{pid}.tif", "coverage": f"coverage/{pid}.png"},
+                    "files": {"color": f"color/{pid}.png", "height": f"height/{pid}.exr"},
                 }
             )
     manifest = {

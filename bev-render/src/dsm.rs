@@ -539,8 +539,8 @@ pub fn render_dsm(opts: &DsmOptions, out: &Path) -> Result<(SceneManifest, DsmSt
             let paths = [
                 staging.file(&f.color)?,
                 staging.file(&f.height)?,
-                staging.file(&f.height16)?,
-                staging.file(&f.coverage)?,
+                staging.file(crate::scene::written(&f.height16))?,
+                staging.file(crate::scene::written(&f.coverage))?,
             ];
             raster::write_png(&paths[0], &color)?;
             raster::write_exr(&paths[1], &hm)?;

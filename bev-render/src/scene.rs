@@ -301,6 +301,12 @@ pub struct RenderStats {
     pub bytes_written: u64,
 }
 
+/// A file of the contract's optional ones that [`patch_entries`] always names: our renderer
+/// writes every raster, external ones may leave these out.
+pub(crate) fn written(f: &Option<String>) -> &str {
+    f.as_deref().expect("patch_entries names every file")
+}
+
 /// Every patch of `g` as a manifest entry: files under the standard layout, its north-west
 /// corner and its camera (shared by mesh and DSM scenes).
 pub fn patch_entries(g: &Grid, eye_z: f64, near: f64, far: f64) -> Vec<PatchEntry> {
@@ -314,8 +320,8 @@ pub fn patch_entries(g: &Grid, eye_z: f64, near: f64, far: f64) -> Vec<PatchEntr
                 files: PatchFiles {
                     color: format!("color/{id}.png"),
                     height: format!("height/{id}.exr"),
-                    height16: format!("height16/{id}.tif"),
-                    coverage: format!("coverage/{id}.png"),
+                    height16: Some(format!("height16/{id}.tif")),
+                    coverage: Some(format!("coverage/{id}.png")),
                 },
                 id,
                 row,
@@ -400,8 +406,8 @@ fn encode_patch(
     let (pc, ph, p16, pcov) = (
         staging.file(&f.color)?,
         staging.file(&f.height)?,
-        staging.file(&f.height16)?,
-        staging.file(&f.coverage)?,
+        staging.file(written(&f.height16))?,
+        staging.file(written(&f.coverage))?,
     );
     let ((a, b), (c, d)) = rayon::join(
         || {

@@ -95,8 +95,10 @@ fn manifest_matrices_and_grid_round_trip() {
         }
         // Layers: present, right size, consistent with each other.
         let hm = raster::read_exr(&scene.path(&p.files.height).unwrap()).unwrap();
-        let cov = raster::read_gray8(&scene.path(&p.files.coverage).unwrap()).unwrap();
-        let h16 = raster::read_tiff16(&scene.path(&p.files.height16).unwrap()).unwrap();
+        let cov =
+            raster::read_gray8(&scene.path(p.files.coverage.as_deref().unwrap()).unwrap()).unwrap();
+        let h16 = raster::read_tiff16(&scene.path(p.files.height16.as_deref().unwrap()).unwrap())
+            .unwrap();
         let rgb = raster::read_rgb(&scene.path(&p.files.color).unwrap()).unwrap();
         assert_eq!(
             (hm.width, cov.width(), h16.width(), rgb.width()),

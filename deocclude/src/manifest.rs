@@ -74,8 +74,14 @@ pub struct SourceInfo {
 pub struct PatchFiles {
     pub color: String,
     pub height: String,
-    pub height16: String,
-    pub coverage: String,
+    /// For people and image tools (no stage reads it): an external renderer may leave it
+    /// out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height16: Option<String>,
+    /// Where a triangle covers the pixel centre; the same as a finite height, so no stage
+    /// reads it and an external renderer may leave it out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coverage: Option<String>,
 }
 
 /// One patch of the scene.
@@ -218,12 +224,11 @@ impl SceneManifest {
                     format!("patch {}: size differs from the grid", p.id),
                 ));
             }
-            for f in [
-                &p.files.color,
-                &p.files.height,
-                &p.files.height16,
-                &p.files.coverage,
-            ] {
+            let optional = [&p.files.height16, &p.files.coverage];
+            let files = [&p.files.color, &p.files.height]
+                .into_iter()
+                .chain(optional.into_iter().flatten());
+            for f in files {
                 fsx::safe_join(dir, f, ctx)?;
             }
         }

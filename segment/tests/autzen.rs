@@ -60,17 +60,11 @@ fn write_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, patch: u32) ->
             let files = PatchFiles {
                 color: format!("color/{id}.png"),
                 height: format!("height/{id}.exr"),
-                height16: format!("height16/{id}.tif"),
-                coverage: format!("coverage/{id}.png"),
+                height16: None,
+                coverage: None,
             };
             raster::write_png(&dir.join(&files.color), &img).unwrap();
             raster::write_exr(&dir.join(&files.height), &hm).unwrap();
-            raster::write_tiff16(
-                &dir.join(&files.height16),
-                &raster::normalize16(&hm, 0.0, 200.0),
-            )
-            .unwrap();
-            raster::write_png(&dir.join(&files.coverage), &cov).unwrap();
             let (x0, y0) = grid.patch_nw(row, col);
             patches.push(PatchEntry {
                 id,

@@ -54,8 +54,11 @@ fn check_scene(dir: &Path) -> Result<(), String> {
         let f = |rel: &str| s.path(rel).map_err(|e| e.to_string());
         raster::read_rgb(&f(&p.files.color)?).map_err(|e| e.to_string())?;
         raster::read_exr(&f(&p.files.height)?).map_err(|e| e.to_string())?;
-        raster::read_tiff16(&f(&p.files.height16)?).map_err(|e| e.to_string())?;
-        raster::read_gray8(&f(&p.files.coverage)?).map_err(|e| e.to_string())?;
+        // bev-render writes the optional rasters too: a crash must not leave one torn.
+        let h16 = p.files.height16.as_deref().ok_or("no height16")?;
+        let cov = p.files.coverage.as_deref().ok_or("no coverage")?;
+        raster::read_tiff16(&f(h16)?).map_err(|e| e.to_string())?;
+        raster::read_gray8(&f(cov)?).map_err(|e| e.to_string())?;
     }
     Ok(())
 }

@@ -497,8 +497,8 @@ fn fake_scene(dir: &std::path::Path, origin: [f64; 3], b: Bounds, gsd: f64, size
                 files: PatchFiles {
                     color: format!("color/{id}.png"),
                     height: format!("height/{id}.exr"),
-                    height16: format!("height16/{id}.tif"),
-                    coverage: format!("coverage/{id}.png"),
+                    height16: Some(format!("height16/{id}.tif")),
+                    coverage: Some(format!("coverage/{id}.png")),
                 },
             });
         }

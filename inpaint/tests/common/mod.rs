@@ -63,21 +63,11 @@ impl Synthetic<'_> {
                 let files = PatchFiles {
                     color: format!("color/{id}.png"),
                     height: format!("height/{id}.exr"),
-                    height16: format!("height16/{id}.tif"),
-                    coverage: format!("coverage/{id}.png"),
+                    height16: None,
+                    coverage: None,
                 };
                 raster::write_png(&scene.join(&files.color), &rgb).unwrap();
                 raster::write_exr(&scene.join(&files.height), &hm).unwrap();
-                raster::write_tiff16(
-                    &scene.join(&files.height16),
-                    &raster::normalize16(&hm, -50.0, 50.0),
-                )
-                .unwrap();
-                raster::write_png(
-                    &scene.join(&files.coverage),
-                    &GrayImage::from_pixel(n, n, Luma([255])),
-                )
-                .unwrap();
                 raster::write_png(&masks.join(format!("{id}.png")), &m).unwrap();
                 let (x0, y0) = grid.patch_nw(row, col);
                 patches.push(PatchEntry {

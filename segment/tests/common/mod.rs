@@ -10,7 +10,7 @@ use deocclude::manifest::{
     MANIFEST_FILE, PatchEntry, PatchFiles, SceneManifest, SourceInfo, ToolInfo, patch_id,
 };
 use deocclude::raster::{self, HeightMap};
-use image::{GrayImage, Luma, Rgb, RgbImage};
+use image::{GrayImage, Rgb, RgbImage};
 use std::path::Path;
 
 /// An axis-aligned box standing on the ground.
@@ -158,21 +158,11 @@ impl Synth {
                 let files = PatchFiles {
                     color: format!("color/{id}.png"),
                     height: format!("height/{id}.exr"),
-                    height16: format!("height16/{id}.tif"),
-                    coverage: format!("coverage/{id}.png"),
+                    height16: None,
+                    coverage: None,
                 };
                 raster::write_png(&dir.join(&files.color), &rgb).unwrap();
                 raster::write_exr(&dir.join(&files.height), &hm).unwrap();
-                raster::write_tiff16(
-                    &dir.join(&files.height16),
-                    &raster::normalize16(&hm, hmin, hmax),
-                )
-                .unwrap();
-                raster::write_png(
-                    &dir.join(&files.coverage),
-                    &GrayImage::from_pixel(patch, patch, Luma([255])),
-                )
-                .unwrap();
                 patches.push(PatchEntry {
                     id,
                     row,
