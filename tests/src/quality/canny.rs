@@ -2,7 +2,7 @@
 //! `cvtColor(rgb, RGB2GRAY)`, the definition of the edge F1 in
 //! `shared/notes/quality-metrics.md`.
 //!
-//! Written in Rust so `report` and the tests need no Python; `tests/tests/quality.rs`
+//! Written in Rust so `report` and the tests need no Python; `tests/tests/it/quality.rs`
 //! checks it against cv2 on generated images. What OpenCV 4 does, step by step:
 //! - gray: `(4899·R + 9617·G + 1868·B + 2¹³) >> 14` (its fixed-point RGB2GRAY);
 //! - blur: the 3×3 kernel `[1 2 1]ᵀ[1 2 1]/16`, computed exactly in fixed point and rounded

@@ -1,0 +1,225 @@
+//! glTF as real exporters write it (`docs/3d-tiles.md`, compatibility table): the test port
+//! converted by gltf-transform (`tools/node_modules`, `make setup`) into Draco, meshopt,
+//! quantized and WebP variants, each rendered by bev-render on the plain file's grid
+//! (`--like`) and compared with the plain file's render: heights within the quantization
+//! step, colour within what the codec loses (PSNR). A damaged compressed file is a one-line
+//! error.
+//!
+//! Without gltf-transform the test records a skip (`deocclude::testkit::skip`, a failure
+//! under `DEOCCLUDE_REQUIRE_ALL=1`).
+
+use crate::common;
+use common::*;
+use deocclude::raster;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn gltf_transform() -> Option<PathBuf> {
+    let p = root().join("tools/node_modules/.bin/gltf-transform");
+    if p.is_file() {
+        Some(p)
+    } else {
+        deocclude::testkit::skip_current(
+            "tools/node_modules has no @gltf-transform/cli (make setup installs it)",
+        );
+        None
+    }
+}
+
+/// How far a render is from the plain one: heights (max and RMSE in metres over pixels
+/// both cover, away from walls), colour PSNR (dB), and pixels covered by only one.
+#[derive(Debug)]
+struct Diff {
+    height_max: f64,
+    height_rmse: f64,
+    color_psnr: f64,
+    coverage_mismatch: usize,
+    compared: usize,
+}
+
+/// Compares every patch of `dir` with the same patch of `plain`. A pixel next to a height
+/// step of more than `wall` metres in the plain render is left out of the height figures:
+/// there a wall moved by a sub-millimetre quantization of X/Y flips whole metres of height,
+/// which says nothing about the height itself.
+fn diff(plain: &Path, dir: &Path, wall: f64) -> Diff {
+    let mut d = Diff {
+        height_max: 0.0,
+        height_rmse: 0.0,
+        color_psnr: 0.0,
+        coverage_mismatch: 0,
+        compared: 0,
+    };
+    let (mut se_h, mut se_c, mut n_c) = (0.0f64, 0.0f64, 0u64);
+    let mut names: Vec<_> = std::fs::read_dir(plain.join("height"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    assert!(!names.is_empty());
+    for name in names {
+        let a = raster::read_exr(&plain.join("height").join(&name)).unwrap();
+        let b = raster::read_exr(&dir.join("height").join(&name)).unwrap();
+        assert_eq!((a.width, a.height), (b.width, b.height));
+        let png = Path::new(&name).with_extension("png");
+        let ca = image::open(plain.join("color").join(&png))
+            .unwrap()
+            .to_rgb8();
+        let cb = image::open(dir.join("color").join(&png)).unwrap().to_rgb8();
+        let (w, h) = (a.width as usize, a.height as usize);
+        let at = |m: &raster::HeightMap, x: usize, y: usize| m.data[y * w + x] as f64;
+        for y in 0..h {
+            for x in 0..w {
+                let (ha, hb) = (at(&a, x, y), at(&b, x, y));
+                if ha.is_finite() != hb.is_finite() {
+                    d.coverage_mismatch += 1;
+                    continue;
+                }
+                if !ha.is_finite() {
+                    continue;
+                }
+                let (pa, pb) = (
+                    ca.get_pixel(x as u32, y as u32),
+                    cb.get_pixel(x as u32, y as u32),
+                );
+                se_c += (0..3)
+                    .map(|k| (pa[k] as f64 - pb[k] as f64).powi(2))
+                    .sum::<f64>();
+                n_c += 1;
+                let near_wall = (y.saturating_sub(1)..(y + 2).min(h)).any(|yy| {
+                    (x.saturating_sub(1)..(x + 2).min(w)).any(|xx| {
+                        let v = at(&a, xx, yy);
+                        !v.is_finite() || (v - ha).abs() > wall
+                    })
+                });
+                if near_wall {
+                    continue;
+                }
+                let e = (ha - hb).abs();
+                d.height_max = d.height_max.max(e);
+                se_h += e * e;
+                d.compared += 1;
+            }
+        }
+    }
+    d.height_rmse = (se_h / d.compared.max(1) as f64).sqrt();
+    let mse = se_c / (3.0 * n_c.max(1) as f64);
+    d.color_psnr = if mse > 0.0 {
+        10.0 * (255.0f64 * 255.0 / mse).log10()
+    } else {
+        f64::INFINITY
+    };
+    d
+}
+
+#[test]
+fn compressed_variants_render_like_the_plain_file() {
+    let Some(gt) = gltf_transform() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    run_ok(
+        Command::new(bin("gen-scene"))
+            .args(["--preset", "test", "--out"])
+            .arg(d.join("in")),
+    );
+    let plain = d.join("in/port.glb");
+    run_ok(
+        Command::new(bin("bev-render"))
+            .arg("--mesh")
+            .arg(&plain)
+            .arg("--out")
+            .arg(d.join("plain"))
+            .arg("--quiet"),
+    );
+    // (variant, gltf-transform arguments, height max, height RMSE, colour PSNR floor).
+    // gltf-transform quantizes positions to 14 bits of the mesh's extent by default (Draco,
+    // meshopt, quantize): a 60 m port gives a step of 60 / 16383 = 3.7 mm, so a height is
+    // off by at most half a step (1.8 mm) where the surface is flat and by the slope
+    // times the X/Y step on a slope: the bound is one step, the RMSE that of a uniform
+    // error over one step (step / sqrt 12). Texture coordinates are quantized
+    // to 12 bits (0.2 texel of the 868-texel atlas): the colour stays above 40 dB. WebP is
+    // lossy (quality 80 by default): 33 dB, geometry unchanged (exact).
+    let step = 60.0 / 16383.0;
+    let (max_q, rmse_q) = (step, step / 12f64.sqrt());
+    let cases: [(&str, &[&str], f64, f64, f64); 5] = [
+        ("draco", &["draco"], max_q, rmse_q, 40.0),
+        ("meshopt", &["meshopt"], max_q, rmse_q, 40.0),
+        // The same bitstream under the ratified name (gltf-transform 4.5 writes EXT_).
+        ("meshopt-khr", &[], max_q, rmse_q, 40.0),
+        ("quantize", &["quantize"], max_q, rmse_q, 40.0),
+        ("webp", &["webp"], 0.0, 0.0, 33.0),
+    ];
+    let mut report = Vec::new();
+    for (name, args, max_h, rmse_h, psnr) in cases {
+        let glb = d.join(format!("port-{name}.glb"));
+        if args.is_empty() {
+            // Same length, so the GLB's chunk lengths stay right.
+            let mut bytes = std::fs::read(d.join("port-meshopt.glb")).unwrap();
+            let (from, to) = (b"EXT_meshopt_compression", b"KHR_meshopt_compression");
+            let mut at = 0;
+            while let Some(k) = bytes[at..].windows(from.len()).position(|w| w == from) {
+                bytes[at + k..at + k + to.len()].copy_from_slice(to);
+                at += k + to.len();
+            }
+            std::fs::write(&glb, bytes).unwrap();
+        } else {
+            run_ok(
+                Command::new(&gt)
+                    .arg(args[0])
+                    .arg(&plain)
+                    .arg(&glb)
+                    .args(&args[1..]),
+            );
+        }
+        run_ok(
+            Command::new(bin("bev-render"))
+                .arg("--mesh")
+                .arg(&glb)
+                .arg("--like")
+                .arg(d.join("plain"))
+                .arg("--out")
+                .arg(d.join(name))
+                .arg("--quiet"),
+        );
+        let r = diff(&d.join("plain"), &d.join(name), 0.05);
+        eprintln!("{name}: {r:?}");
+        assert!(r.compared > 100_000, "{name}: {r:?}");
+        assert!(
+            r.height_max <= max_h && r.height_rmse <= rmse_h,
+            "{name}: heights differ from the plain file's: {r:?}"
+        );
+        assert!(r.color_psnr >= psnr, "{name}: colour {r:?}");
+        // Coverage: the outline moves by at most the X/Y step, a few edge pixels.
+        assert!(r.coverage_mismatch <= 200, "{name}: {r:?}");
+        report.push((name, r));
+    }
+
+    // Damaged compressed data: one line naming the file, exit 1, no scene written.
+    for name in ["draco", "meshopt"] {
+        let mut bytes = std::fs::read(d.join(format!("port-{name}.glb"))).unwrap();
+        let n = bytes.len();
+        // The compressed geometry sits behind the atlas PNG, at the end of the BIN chunk.
+        for b in &mut bytes[n - 40_000..n - 20_000] {
+            *b ^= 0x5a;
+        }
+        let bad = d.join(format!("bad-{name}.glb"));
+        std::fs::write(&bad, &bytes).unwrap();
+        let out = Command::new(bin("bev-render"))
+            .arg("--mesh")
+            .arg(&bad)
+            .arg("--out")
+            .arg(d.join(format!("bad-{name}")))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{name}: {err}");
+        assert!(
+            err.trim().lines().count() == 1 && err.contains(&format!("bad-{name}.glb")),
+            "{name}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{err}");
+        eprintln!("{name} damaged: {}", err.trim());
+        assert!(!d.join(format!("bad-{name}")).exists());
+    }
+}

@@ -1,0 +1,18 @@
+//! The integration tests of `deocclude-tests`, one module per subject, built as one test binary
+//! (one link instead of one per file). `cargo test -p deocclude-tests --test it <module>::`
+//! runs one module.
+
+mod bad_input;
+mod common;
+mod compressed;
+mod crash;
+mod determinism;
+mod generator;
+mod geotiff;
+mod make;
+mod pipeline;
+mod ply_colors;
+mod quality;
+mod shadows;
+mod tiles;
+mod viewer;
