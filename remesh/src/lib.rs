@@ -40,9 +40,10 @@ Examples:
   remesh --mesh tiles/tileset.json --scene scene --masks masks --inpainted inpainted \\
          --out out/remeshed-tiles --chunk-triangles 1000000
 
-Writes the GLB and, next to it, remesh.json (the same report as on stderr). Nothing is
-written when an input is inconsistent: a mesh that is not the one the scene was rendered
-from (unless --force), missing or wrongly sized mask/inpainted patches, a merge distance ≤ 0.";
+Writes the GLB and, next to it, remesh.json (the full report; stderr gets one summary
+line). Nothing is written when an input is inconsistent: a mesh that is not the one the
+scene was rendered from (unless --force), missing or wrongly sized mask/inpainted
+patches, a merge distance ≤ 0.";
 
 /// Which axis of the mesh file points up.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -425,11 +426,9 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
         pb.inc(1);
         pb.finish_and_clear();
         let line = summary(&report, &args.out);
+        // One line, like every stage; the full report is remesh.json.
         if !args.quiet {
             eprintln!("{line}");
-            if let Ok(j) = serde_json::to_string_pretty(&report) {
-                eprintln!("{j}");
-            }
         }
         Ok(report)
     })
