@@ -9,6 +9,7 @@
 //     (GLB or b3dm; b3dm parsed by TileFormats), the GLB passes the glTF Validator with
 //     no error;
 //   - spatial coherence: every vertex of a content (node transforms, glTF Y-up to Z-up,
+//     EXT_meshopt_compression views decoded by meshoptimizer,
 //     RTC_CENTER) lies inside its tile's bounding volume, and the corners of every
 //     child's box inside its parent's volume (3d-tiles-tools' BoundingVolumesContainment,
 //     1 mm tolerance).
@@ -28,10 +29,14 @@ if (!file) {
 }
 const here = path.dirname(fileURLToPath(import.meta.url));
 const require = createRequire(path.join(here, 'node_modules', 'x.js'));
-let tools, validator;
+let tools, validator, MeshoptDecoder;
 try {
   tools = require('3d-tiles-tools');
   validator = require('gltf-validator');
+  // meshoptimizer's decoder comes with @gltf-transform/cli: POSITION views that
+  // EXT_meshopt_compression compressed are decoded before their vertices are checked.
+  ({ MeshoptDecoder } = require('meshoptimizer'));
+  await MeshoptDecoder.ready;
 } catch (e) {
   console.error(`validate-tileset: cannot load 3d-tiles-tools / gltf-validator from ${here}/node_modules: ${e.message}`);
   console.error('install them with: npm ci --prefix tools');
@@ -108,10 +113,24 @@ function glbVertices(glb, where) {
         }
         const bv = json.bufferViews[a.bufferView];
         const stride = bv.byteStride ?? 12;
-        const base = binStart + (bv.byteOffset ?? 0) + (a.byteOffset ?? 0);
+        let data = glb;
+        let base = binStart + (bv.byteOffset ?? 0) + (a.byteOffset ?? 0);
+        const mo = bv.extensions?.EXT_meshopt_compression ?? bv.extensions?.KHR_meshopt_compression;
+        if (mo) {
+          if (json.buffers[mo.buffer]?.uri !== undefined) {
+            warnings.push(`${where}: meshopt data in an external buffer; vertices not checked`);
+            continue;
+          }
+          const at = binStart + (mo.byteOffset ?? 0);
+          const decoded = new Uint8Array(mo.count * mo.byteStride);
+          MeshoptDecoder.decodeGltfBuffer(decoded, mo.count, mo.byteStride,
+            glb.subarray(at, at + mo.byteLength), mo.mode, mo.filter ?? 'NONE');
+          data = Buffer.from(decoded.buffer);
+          base = a.byteOffset ?? 0;
+        }
         for (let i = 0; i < a.count; i++) {
           const o = base + i * stride;
-          out.push(apply(m, [glb.readFloatLE(o), glb.readFloatLE(o + 4), glb.readFloatLE(o + 8)]));
+          out.push(apply(m, [data.readFloatLE(o), data.readFloatLE(o + 4), data.readFloatLE(o + 8)]));
         }
       }
     }

@@ -29,6 +29,7 @@
 
 use crate::error::{Error, Result};
 use crate::fsx;
+use crate::mesh::compress::{Compress, Compression};
 use crate::mesh::{Mesh, MeshLimits, UpAxis, glb, gltf_read};
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use serde_json::{Value, json};
@@ -153,6 +154,8 @@ pub struct Content {
     pub kind: ContentKind,
     /// JSON pointer of the content object inside its tileset file.
     pub pointer: String,
+    /// How its geometry came compressed (what `--compress auto` writes it back as).
+    pub compression: Compression,
 }
 
 /// One tile.
@@ -512,6 +515,10 @@ impl Builder {
                 None => None,
             };
             let kind = sniff(&path)?;
+            let json = match kind {
+                Sniffed::Mesh(_) => crate::mesh::compress::gltf_json(&path),
+                _ => None,
+            };
             match kind {
                 Sniffed::Tileset => externals.push((rel, path)),
                 Sniffed::Carried(what) => {
@@ -527,7 +534,7 @@ impl Builder {
                         what,
                     });
                 }
-                Sniffed::Mesh(kind) if !has_triangles(&path, kind) => {
+                Sniffed::Mesh(_) if !has_triangles(json.as_ref()) => {
                     let what = "glTF content without triangles".to_string();
                     eprintln!(
                         "warning: {}: {what}: carried through unchanged (not rendered, not cleaned)",
@@ -547,6 +554,9 @@ impl Builder {
                         rel,
                         kind,
                         pointer: cptr,
+                        compression: json
+                            .as_ref()
+                            .map_or(Compression::None, Compression::of_json),
                     });
                     self.tiles[index].content_volumes.push(cv);
                 }
@@ -889,6 +899,7 @@ impl Tileset {
             stats: WriteStats::default(),
             written: std::collections::BTreeSet::new(),
             given: std::collections::BTreeSet::new(),
+            compress: Compress::Auto,
         }
     }
 
@@ -988,6 +999,10 @@ pub struct WriteStats {
     pub triangles: usize,
     /// Bounding volumes that had to grow (content poking out, or a child's volume).
     pub volumes_grown: usize,
+    /// Contents written with `EXT_meshopt_compression` (the rest plain).
+    pub meshopt_contents: usize,
+    /// Of those, contents that came Draco-compressed (Draco is not written).
+    pub draco_as_meshopt: usize,
 }
 
 /// Writes a tileset content by content ([`Tileset::writer`]).
@@ -1000,9 +1015,17 @@ pub struct TilesetWriter<'a> {
     stats: WriteStats,
     written: std::collections::BTreeSet<String>,
     given: std::collections::BTreeSet<ContentRef>,
+    compress: Compress,
 }
 
 impl TilesetWriter<'_> {
+    /// How contents are compressed: [`Compress::Auto`] (the default) writes each content
+    /// the way it came ([`Content::compression`]).
+    pub fn compress(mut self, c: Compress) -> Self {
+        self.compress = c;
+        self
+    }
+
     /// Writes content `r` (a scene-frame mesh) and grows its tile's volumes to it.
     pub fn add(&mut self, r: ContentRef, mesh: &Mesh) -> Result<()> {
         let ts = self.ts;
@@ -1024,7 +1047,10 @@ impl TilesetWriter<'_> {
             )));
         }
         let path = fsx::safe_join(&self.out, &rel, &ts.path)?;
-        glb::write(&path, &tile_mesh)?;
+        let (compression, swapped) = self.compress.resolve(c.compression);
+        glb::write_with(&path, &tile_mesh, compression)?;
+        self.stats.meshopt_contents += usize::from(compression == Compression::Meshopt);
+        self.stats.draco_as_meshopt += usize::from(swapped);
         self.written.insert(rel);
         self.given.insert(r);
         self.stats.contents += 1;
@@ -1136,6 +1162,13 @@ impl TilesetWriter<'_> {
             fsx::write_json_atomic(&path, json)?;
         }
         stats.tiles = ts.tiles.len();
+        if stats.draco_as_meshopt > 0 {
+            let what = ts.path.display().to_string();
+            eprintln!(
+                "{}",
+                crate::mesh::compress::draco_warning(&what, stats.draco_as_meshopt)
+            );
+        }
         Ok(self.stats)
     }
 }

@@ -195,6 +195,57 @@ fn glb_round_trip_is_bit_exact() {
     }
 }
 
+/// `--compress meshopt` (EXT_meshopt_compression, lossless): the same mesh bit for bit,
+/// the extension required, a fallback buffer without bytes, smaller geometry; Draco is
+/// refused in one line.
+#[test]
+fn meshopt_glb_reads_back_bit_exact() {
+    use deocclude::mesh::compress::{Compression, MESHOPT};
+    for m in [rich_mesh(), simple_mesh([512345.25, 5234567.5, 0.0])] {
+        let bytes = glb::to_bytes_with(&m, Compression::Meshopt).unwrap();
+        let back = deocclude::mesh::gltf_read::load_from_bytes(
+            &bytes,
+            Path::new("m.glb"),
+            UpAxis::Y,
+            &limits(),
+        )
+        .unwrap();
+        assert_bits_eq(&m, &back);
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("streamed.glb");
+        glb::write_streamed_with(&p, &m, Compression::Meshopt).unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), bytes);
+        assert_eq!(Compression::of_file(&p), Compression::Meshopt);
+        let n = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+        let j: Value = serde_json::from_slice(&bytes[20..20 + n]).unwrap();
+        assert_eq!(j["extensionsRequired"], json!([MESHOPT]));
+        assert_eq!(j["buffers"][1]["extensions"][MESHOPT]["fallback"], true);
+        assert!(j["buffers"][1].get("uri").is_none());
+        for v in j["bufferViews"].as_array().unwrap() {
+            // Every geometry view is compressed; only images stay in buffer 0 as they are.
+            assert_eq!(
+                v["buffer"] == 1,
+                v["extensions"][MESHOPT].is_object(),
+                "{v}"
+            );
+        }
+    }
+    // A large regular grid compresses well below its plain size.
+    let big = Mesh {
+        primitives: vec![grid_primitive(200, 0.0, None)],
+        ..Default::default()
+    };
+    let plain = glb::to_bytes(&big).unwrap().len();
+    let packed = glb::to_bytes_with(&big, Compression::Meshopt)
+        .unwrap()
+        .len();
+    assert!(packed * 2 < plain, "meshopt {packed} B vs plain {plain} B");
+    let e = glb::to_bytes_with(&big, Compression::Draco)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("Draco output is not written"), "{e}");
+}
+
 #[test]
 fn glb_writer_layout_follows_the_spec() {
     let m = rich_mesh();

@@ -23,6 +23,7 @@ pub mod topology;
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
 use deocclude::fsx;
+use deocclude::mesh::compress::{COMPRESS_VALUES, Compress, Compression};
 use deocclude::mesh::{self, Mesh, MeshLimits, UpAxis};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -107,6 +108,12 @@ pub struct Args {
     /// its merges can reach, so the geometry is the whole level's (docs/3d-tiles.md).
     #[arg(long, default_value_t = tiles::DEFAULT_CHUNK_TRIANGLES)]
     pub chunk_triangles: usize,
+    /// Geometry compression of the output GLB (of every tile with a tileset). auto: as
+    /// the input came (meshopt in, meshopt out; Draco in, meshopt out with a warning, as
+    /// Draco is not written yet; plain in, plain out); none: plain glTF; meshopt: lossless
+    /// EXT_meshopt_compression (docs/3d-tiles.md).
+    #[arg(long, default_value = "auto", value_name = COMPRESS_VALUES)]
+    pub compress: Compress,
     /// Use the mesh even if its hash differs from the one recorded in the scene.
     #[arg(long)]
     pub force: bool,
@@ -413,7 +420,8 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
             .unwrap_or(Path::new("."))
             .join("remesh.json");
         // Written as encoded, so the file's bytes are not held twice.
-        mesh::glb::write_streamed(&args.out, &out)
+        let compression = args.compress.for_input(&args.mesh);
+        mesh::glb::write_streamed_with(&args.out, &out, compression)
             .with_context(|| format!("{}: cannot write the GLB", args.out.display()))?;
         drop(out);
         report.timing.write_s = t.elapsed().as_secs_f64();
@@ -425,7 +433,10 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
         }
         pb.inc(1);
         pb.finish_and_clear();
-        let line = summary(&report, &args.out);
+        let mut line = summary(&report, &args.out);
+        if compression != Compression::None {
+            line.push_str(&format!(" ({})", compression.as_str()));
+        }
         // One line, like every stage; the full report is remesh.json.
         if !args.quiet {
             eprintln!("{line}");
@@ -437,6 +448,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
 /// Entry point of the binary.
 pub fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    args.compress.check().map_err(anyhow::Error::msg)?;
     if deocclude::tiles::is_tileset(&args.mesh) {
         return tiles::run(&args).map(|_| ());
     }

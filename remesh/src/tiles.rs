@@ -589,7 +589,7 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
             .push(r);
     }
     let stage = fsx::StagingDir::new(&args.out)?;
-    let mut writer = ts.writer(stage.path());
+    let mut writer = ts.writer(stage.path()).compress(args.compress);
     let mut tiles = Vec::with_capacity(refs.len());
     let ctx = |r: ContentRef| format!("tile {} ({})", r.0, ts.tiles[r.0].contents[r.1].rel);
     let load = |r: ContentRef| ts.load_content(r, up, &limits).with_context(|| ctx(r));

@@ -4,6 +4,7 @@ use crate::bake::{self, Params, Stats};
 use crate::inputs;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, ValueEnum};
+use deocclude::mesh::compress::{COMPRESS_VALUES, Compress, Compression};
 use deocclude::mesh::{self, MeshLimits, UpAxis};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -84,6 +85,12 @@ pub struct Cli {
     /// Up axis of the mesh file (default: y for glTF, z for OBJ and PLY).
     #[arg(long, value_enum)]
     pub up: Option<Up>,
+    /// Geometry compression of the output GLB (of every tile with a tileset). auto: as
+    /// the input came (meshopt in, meshopt out; Draco in, meshopt out with a warning, as
+    /// Draco is not written yet; plain in, plain out); none: plain glTF; meshopt: lossless
+    /// EXT_meshopt_compression (docs/3d-tiles.md).
+    #[arg(long, default_value = "auto", value_name = COMPRESS_VALUES)]
+    pub compress: Compress,
     /// Worker threads (default: all cores).
     #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
@@ -124,6 +131,7 @@ pub fn run() -> Result<()> {
 
 /// Runs with parsed arguments.
 pub fn run_with(cli: Cli) -> Result<()> {
+    cli.compress.check().map_err(anyhow::Error::msg)?;
     if !(cli.feather.is_finite() && cli.feather >= 0.0) {
         bail!("--feather must be a number ≥ 0, got {}", cli.feather);
     }
@@ -218,7 +226,8 @@ fn run_inner(cli: &Cli) -> Result<()> {
     );
     // Nor are the rasters: both go before the GLB is encoded, and the mesh once it is.
     drop(inp);
-    let bytes = mesh::glb::to_bytes(&baked).map_err(flat)?;
+    let compression = cli.compress.for_input(&cli.mesh);
+    let bytes = mesh::glb::to_bytes_with(&baked, compression).map_err(flat)?;
     drop(baked);
     let seconds = t0.elapsed().as_secs_f64();
     let report = Report {
@@ -260,7 +269,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
     if !cli.quiet {
         eprintln!(
             "texture-bake: {} texels of {} triangles baked into {} texture(s), {} gutter texels, \
-             cross-chart triangles {} found / {} fixed ({} outside the mask){}, {:.2} s → {}",
+             cross-chart triangles {} found / {} fixed ({} outside the mask){}, {:.2} s → {}{}",
             stats.texels_baked,
             stats.triangles_baked,
             stats.images_baked.len(),
@@ -277,7 +286,11 @@ fn run_inner(cli: &Cli) -> Result<()> {
                 String::new()
             },
             seconds,
-            cli.out.display()
+            cli.out.display(),
+            match compression {
+                Compression::None => String::new(),
+                c => format!(" ({})", c.as_str()),
+            }
         );
     }
     Ok(())

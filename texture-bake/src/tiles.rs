@@ -85,7 +85,7 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
     // Each baked content is written into the staging folder at once: only one tile's
     // input and output are held at a time, whatever the size of the tileset.
     let stage = fsx::StagingDir::new(&cli.out).map_err(flat)?;
-    let mut writer = ts.writer(stage.path());
+    let mut writer = ts.writer(stage.path()).compress(cli.compress);
     let mut tiles = Vec::with_capacity(refs.len());
     for &r in &refs {
         let tile = &ts.tiles[r.0];

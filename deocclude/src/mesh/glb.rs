@@ -8,7 +8,11 @@
 //! f32, and the origin is written as an f64 JSON number, so reading the file back with
 //! [`super::gltf_read`] gives the same [`Mesh`] bit for bit. Primitives without triangles
 //! are left out (glTF has no empty accessors).
+//!
+//! With [`Compression::Meshopt`] the same accessors are written, their bufferViews
+//! compressed by [`super::compress`] (lossless: the read-back is still bit for bit).
 
+use super::compress::{self, Compression};
 use super::{Mesh, Wrap, from_scene};
 use crate::error::{Error, Result};
 use image::RgbaImage;
@@ -22,12 +26,22 @@ const UNSIGNED_INT: u32 = 5125;
 
 /// Encodes `mesh` as GLB bytes (after [`Mesh::validate`]).
 pub fn to_bytes(mesh: &Mesh) -> Result<Vec<u8>> {
-    encode(mesh, Path::new("<GLB output>"))
+    to_bytes_with(mesh, Compression::None)
+}
+
+/// [`to_bytes`] with the geometry stored as `compression` says.
+pub fn to_bytes_with(mesh: &Mesh, compression: Compression) -> Result<Vec<u8>> {
+    encode(mesh, Path::new("<GLB output>"), compression)
 }
 
 /// Writes `mesh` to `path` atomically.
 pub fn write(path: &Path, mesh: &Mesh) -> Result<()> {
-    let bytes = encode(mesh, path)?;
+    write_with(path, mesh, Compression::None)
+}
+
+/// [`write`] with the geometry stored as `compression` says.
+pub fn write_with(path: &Path, mesh: &Mesh, compression: Compression) -> Result<()> {
+    let bytes = encode(mesh, path, compression)?;
     crate::fsx::write_bytes_atomic(path, &bytes)
 }
 
@@ -45,6 +59,8 @@ struct Bin {
     data: Vec<u8>,
     views: Vec<Value>,
     accessors: Vec<Value>,
+    /// Set when the geometry views are meshopt-compressed.
+    meshopt: Option<compress::Meshopt>,
 }
 
 impl Bin {
@@ -65,14 +81,30 @@ impl Bin {
         self.views.len() - 1
     }
 
-    fn floats<const N: usize>(&mut self, items: &[[f32; N]], with_bounds: bool) -> usize {
+    /// A vertex attribute view: plain, or meshopt-compressed (ATTRIBUTES mode).
+    fn vertex_view<T>(&mut self, items: &[T], bytes: &[u8]) -> std::result::Result<usize, String> {
+        let Some(m) = self.meshopt.as_mut() else {
+            return Ok(self.view(bytes, Some(ARRAY_BUFFER)));
+        };
+        let encoded = compress::encode_vertices(items)?;
+        let (stride, count) = (size_of::<T>(), items.len());
+        let v = m.view(&mut self.data, &encoded, bytes.len(), count, Some(stride));
+        self.views.push(v);
+        Ok(self.views.len() - 1)
+    }
+
+    fn floats<const N: usize>(
+        &mut self,
+        items: &[[f32; N]],
+        with_bounds: bool,
+    ) -> std::result::Result<usize, String> {
         let mut bytes = Vec::with_capacity(items.len() * N * 4);
         for it in items {
             for c in it {
                 bytes.extend_from_slice(&c.to_le_bytes());
             }
         }
-        let view = self.view(&bytes, Some(ARRAY_BUFFER));
+        let view = self.vertex_view(items, &bytes)?;
         let ty = match N {
             2 => "VEC2",
             3 => "VEC3",
@@ -97,24 +129,38 @@ impl Bin {
             acc["max"] = json!(hi.as_slice());
         }
         self.accessors.push(acc);
-        self.accessors.len() - 1
+        Ok(self.accessors.len() - 1)
     }
 
-    fn indices(&mut self, tris: &[[u32; 3]]) -> usize {
+    /// The indices of a primitive with `vertices` vertices (plain, or meshopt INDICES).
+    fn indices(
+        &mut self,
+        tris: &[[u32; 3]],
+        vertices: usize,
+    ) -> std::result::Result<usize, String> {
         let mut bytes = Vec::with_capacity(tris.len() * 12);
         for t in tris {
             for i in t {
                 bytes.extend_from_slice(&i.to_le_bytes());
             }
         }
-        let view = self.view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
+        let view = match self.meshopt.as_mut() {
+            None => self.view(&bytes, Some(ELEMENT_ARRAY_BUFFER)),
+            Some(m) => {
+                let encoded = compress::encode_indices(tris, vertices)?;
+                let n = tris.len() * 3;
+                let v = m.view(&mut self.data, &encoded, bytes.len(), n, None);
+                self.views.push(v);
+                self.views.len() - 1
+            }
+        };
         self.accessors.push(json!({
             "bufferView": view,
             "componentType": UNSIGNED_INT,
             "count": tris.len() * 3,
             "type": "SCALAR",
         }));
-        self.accessors.len() - 1
+        Ok(self.accessors.len() - 1)
     }
 }
 
@@ -154,12 +200,17 @@ fn png_bytes(img: &RgbaImage, ctx: &Path) -> Result<Vec<u8>> {
 /// whole file in memory a second time: the GLB header, JSON chunk and binary chunk go to
 /// the file one after the other (what [`to_bytes`] returns is their concatenation).
 pub fn write_streamed(path: &Path, mesh: &Mesh) -> Result<()> {
-    let parts = encode_parts(mesh, path)?;
+    write_streamed_with(path, mesh, Compression::None)
+}
+
+/// [`write_streamed`] with the geometry stored as `compression` says.
+pub fn write_streamed_with(path: &Path, mesh: &Mesh, compression: Compression) -> Result<()> {
+    let parts = encode_parts(mesh, path, compression)?;
     crate::fsx::write_atomic(path, |w| write_parts(w, &parts))
 }
 
-fn encode(mesh: &Mesh, ctx: &Path) -> Result<Vec<u8>> {
-    let parts = encode_parts(mesh, ctx)?;
+fn encode(mesh: &Mesh, ctx: &Path, compression: Compression) -> Result<Vec<u8>> {
+    let parts = encode_parts(mesh, ctx, compression)?;
     let (header, json_bytes, bin) = &parts;
     let mut out = Vec::with_capacity(header.len() + json_bytes.len() + 8 + bin.len());
     write_parts(&mut out, &parts).expect("writing to a Vec cannot fail");
@@ -181,32 +232,52 @@ fn write_parts(
 
 /// The GLB in parts: the 20 header bytes up to the JSON chunk's data, the padded JSON
 /// chunk data, the padded binary chunk data.
-fn encode_parts(mesh: &Mesh, ctx: &Path) -> Result<([u8; 20], Vec<u8>, Vec<u8>)> {
+fn encode_parts(
+    mesh: &Mesh,
+    ctx: &Path,
+    compression: Compression,
+) -> Result<([u8; 20], Vec<u8>, Vec<u8>)> {
     mesh.validate(ctx)?;
     let mut bin = Bin::default();
+    match compression {
+        Compression::None => {}
+        Compression::Meshopt => bin.meshopt = Some(compress::Meshopt::default()),
+        Compression::Draco => {
+            return Err(Error::invalid(format!(
+                "{}: Draco output is not written yet (only read): use meshopt or none",
+                ctx.display()
+            )));
+        }
+    }
+    let enc_err = |e: String| Error::format(ctx, format!("meshopt encoding failed: {e}"));
 
     let mut prims = Vec::new();
     for p in mesh.primitives.iter().filter(|p| !p.indices.is_empty()) {
         // Scene (x, y, z) → glTF (x, z, −y): exact in f32.
         let pos: Vec<[f32; 3]> = p.positions.iter().map(|v| [v[0], v[2], -v[1]]).collect();
         let mut attrs = serde_json::Map::new();
-        attrs.insert("POSITION".into(), json!(bin.floats(&pos, true)));
+        let acc = bin.floats(&pos, true).map_err(enc_err)?;
+        attrs.insert("POSITION".into(), json!(acc));
         if let Some(n) = &p.normals {
             let n: Vec<[f32; 3]> = n.iter().map(|v| [v[0], v[2], -v[1]]).collect();
-            attrs.insert("NORMAL".into(), json!(bin.floats(&n, false)));
+            let acc = bin.floats(&n, false).map_err(enc_err)?;
+            attrs.insert("NORMAL".into(), json!(acc));
         }
         if let Some(uv) = &p.uv0 {
-            attrs.insert("TEXCOORD_0".into(), json!(bin.floats(uv, false)));
+            let acc = bin.floats(uv, false).map_err(enc_err)?;
+            attrs.insert("TEXCOORD_0".into(), json!(acc));
         }
         if let Some(uv) = &p.uv1 {
-            attrs.insert("TEXCOORD_1".into(), json!(bin.floats(uv, false)));
+            let acc = bin.floats(uv, false).map_err(enc_err)?;
+            attrs.insert("TEXCOORD_1".into(), json!(acc));
         }
         if let Some(c) = &p.colors {
-            attrs.insert("COLOR_0".into(), json!(bin.floats(c, false)));
+            let acc = bin.floats(c, false).map_err(enc_err)?;
+            attrs.insert("COLOR_0".into(), json!(acc));
         }
         let mut prim = json!({
             "attributes": attrs,
-            "indices": bin.indices(&p.indices),
+            "indices": bin.indices(&p.indices, p.positions.len()).map_err(enc_err)?,
             "mode": 4,
         });
         if let Some(m) = p.material {
@@ -293,7 +364,14 @@ fn encode_parts(mesh: &Mesh, ctx: &Path) -> Result<([u8; 20], Vec<u8>, Vec<u8>)>
     while !bin.data.len().is_multiple_of(4) {
         bin.data.push(0);
     }
-    obj.insert("buffers".into(), json!([{ "byteLength": bin.data.len() }]));
+    let mut buffers = vec![json!({ "byteLength": bin.data.len() })];
+    if let Some(m) = &bin.meshopt {
+        buffers.push(m.fallback_buffer());
+        // Required: the fallback buffer has no bytes to fall back on.
+        obj.insert("extensionsUsed".into(), json!([compress::MESHOPT]));
+        obj.insert("extensionsRequired".into(), json!([compress::MESHOPT]));
+    }
+    obj.insert("buffers".into(), Value::Array(buffers));
     obj.insert(
         "bufferViews".into(),
         Value::Array(std::mem::take(&mut bin.views)),

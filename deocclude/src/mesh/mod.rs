@@ -14,6 +14,7 @@
 //! scene-frame Z is world Z.
 
 pub mod blend;
+pub mod compress;
 pub mod decode;
 pub mod glb;
 pub mod gltf_read;

@@ -49,35 +49,11 @@ pub(super) fn sniff(path: &Path) -> Result<Sniffed> {
 }
 
 /// Whether a mesh content has a triangle primitive (mode 4, 5, 6 or none given), from its
-/// glTF JSON alone (a GLB's or b3dm's JSON chunk: the buffers are not read). Content that
-/// cannot be classified here counts as a mesh: reading it then fails with the reader's own
-/// error, naming the file.
-pub(super) fn has_triangles(path: &Path, kind: ContentKind) -> bool {
-    use std::io::{Read, Seek, SeekFrom};
-    let json = || -> Option<Vec<u8>> {
-        let mut f = std::fs::File::open(path).ok()?;
-        let mut word = |at: u64| -> Option<u64> {
-            let mut b = [0u8; 4];
-            f.seek(SeekFrom::Start(at)).ok()?;
-            f.read_exact(&mut b).ok()?;
-            Some(u32::from_le_bytes(b) as u64)
-        };
-        let glb = match kind {
-            ContentKind::Gltf => return fsx::read_limited(path, MAX_JSON_BYTES, "file size").ok(),
-            ContentKind::Glb => 0,
-            // b3dm header: magic, version, length, then the four table lengths.
-            ContentKind::B3dm => 28 + (0..4).map(|k| word(12 + 4 * k)).sum::<Option<u64>>()?,
-        };
-        let len = word(glb + 12)?;
-        if len > MAX_JSON_BYTES {
-            return None;
-        }
-        let mut v = vec![0u8; len as usize];
-        f.seek(SeekFrom::Start(glb + 20)).ok()?;
-        f.read_exact(&mut v).ok()?;
-        Some(v)
-    };
-    let Some(j) = json().and_then(|b| serde_json::from_slice::<Value>(&b).ok()) else {
+/// glTF JSON alone (a GLB's or b3dm's JSON chunk, [`crate::mesh::compress::gltf_json`]:
+/// the buffers are not read). Content that cannot be classified here (`None`) counts as a
+/// mesh: reading it then fails with the reader's own error, naming the file.
+pub(super) fn has_triangles(json: Option<&Value>) -> bool {
+    let Some(j) = json else {
         return true;
     };
     let mut prims = j

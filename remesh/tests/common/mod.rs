@@ -50,6 +50,7 @@ impl Fixture {
             atlas_max: 8192,
             atlas_margin: 4,
             chunk_triangles: remesh::tiles::DEFAULT_CHUNK_TRIANGLES,
+            compress: Default::default(),
             force: false,
             jobs: None,
             quiet: true,
