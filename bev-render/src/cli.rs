@@ -197,7 +197,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
             pool.install(|| TiledScene::open(&mesh_path, up, &limits, derive))?,
         ))
     } else {
-        Input::Whole(pool.install(|| mesh::load(&mesh_path, up, &limits))?)
+        Input::Whole(pool.install(|| deocclude::inputs::load_mesh(&mesh_path, up, &limits))?)
     };
     let origin = match &input {
         Input::Whole(m) => m.origin,

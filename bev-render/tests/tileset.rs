@@ -291,7 +291,7 @@ fn tile_by_tile_render_is_byte_identical_to_the_merged_mesh() {
     let d = tmp.path();
     let ts = write_tileset(&d.join("tiles"));
     let lim = MeshLimits::default();
-    let merged = mesh::load(&ts, None, &lim).unwrap();
+    let merged = deocclude::inputs::load_mesh(&ts, None, &lim).unwrap();
     let total = merged.triangle_count();
     assert_eq!(total, 2 * 96 * 64 + 4);
     // Given GSD, and derived (the median texel size: the streamed median).

@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release -p deocclude --example read_mesh -- FILE [RUNS]`
 
-use deocclude::mesh::{self, MeshLimits};
+use deocclude::mesh::MeshLimits;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -25,7 +25,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut tris = 0;
     for _ in 0..runs {
         let t = Instant::now();
-        let m = mesh::load(&path, None, &MeshLimits::default())?;
+        let m = deocclude::inputs::load_mesh(&path, None, &MeshLimits::default())?;
         times.push(t.elapsed().as_secs_f64());
         tris = m.triangle_count();
     }

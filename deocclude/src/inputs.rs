@@ -13,9 +13,23 @@ use crate::error::{Error, Result};
 use crate::fsx;
 use crate::layers::MaskLayers;
 use crate::manifest::{MANIFEST_FILE, PatchEntry, Scene, StageManifest, keys, patch_id};
+use crate::mesh::{Mesh, MeshLimits, UpAxis};
 use crate::raster::{self, Gray16Image, HeightMap};
 use image::{GrayImage, RgbImage};
 use std::path::{Path, PathBuf};
+
+/// Reads what a stage's `--mesh` names: a mesh file ([`crate::mesh::load`]) or a 3D Tiles
+/// tileset (`tileset.json` or its folder), whose finest level of detail comes back as one
+/// scene-frame mesh ([`crate::tiles::load_finest`]), validated like a file's. Here, not in
+/// `mesh`, because the tileset reader is built on `mesh`.
+pub fn load_mesh(path: &Path, up: Option<UpAxis>, limits: &MeshLimits) -> Result<Mesh> {
+    if !crate::tiles::is_tileset(path) {
+        return crate::mesh::load(path, up, limits);
+    }
+    let mesh = crate::tiles::load_finest(path, up, limits)?;
+    mesh.validate(path)?;
+    Ok(mesh)
+}
 
 /// Fails unless a raster read from `path` has the scene's patch size `n`.
 pub fn check_patch_size(

@@ -248,14 +248,14 @@ impl Mesh {
 
 /// Reads a mesh by its extension (`.glb`, `.gltf`, `.obj`, `.ply`), applying `up`
 /// instead of the format's default up axis ([`default_up`]) when given, and validates it.
+/// A 3D Tiles tileset is not a mesh file: `deocclude::inputs::load_mesh` reads either
+/// (this module does not know tilesets, which are built on it).
 pub fn load(path: &Path, up: Option<UpAxis>, limits: &MeshLimits) -> Result<Mesh> {
     let ext = path
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
     let mesh = match ext.as_str() {
-        // A 3D Tiles tileset (`tileset.json` or its folder): its finest level of detail.
-        _ if crate::tiles::is_tileset(path) => crate::tiles::load_finest(path, up, limits)?,
         "glb" | "gltf" => gltf_read::load(path, up.unwrap_or(UpAxis::Y), limits)?,
         "obj" => obj_read::load(path, up.unwrap_or(UpAxis::Z), limits)?,
         "ply" => ply_read::load(path, up.unwrap_or(UpAxis::Z), limits)?,

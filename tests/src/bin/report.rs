@@ -621,7 +621,7 @@ fn run(args: Args) -> Result<()> {
             RgbImage::from_fn(ww, wh, |x, y| Rgb(rgb_at(&l, imgs, win.0 + x, win.1 + y)))
         };
         let limits = mesh::MeshLimits::default();
-        let m0 = mesh::load(mesh_path, None, &limits)?;
+        let m0 = deocclude::inputs::load_mesh(mesh_path, None, &limits)?;
         let m1 = mesh::load(&remeshed, None, &limits)?;
         let a = wireframe(&l, &m0, &crop(&before.color), win, zoom);
         let b = wireframe(&l, &m1, &crop(after_color), win, zoom);
