@@ -8,17 +8,9 @@ use clap::{ArgGroup, Parser, ValueEnum};
 use deocclude::geotiff::Unit;
 use deocclude::grid::Bounds;
 use deocclude::manifest::SourceInfo;
-use deocclude::mesh::{self, MeshLimits, UpAxis};
+use deocclude::mesh::{self, MeshLimits};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-#[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Up {
-    /// Y is up (glTF's convention; the default for .glb/.gltf).
-    Y,
-    /// Z is up (the default for .obj and .ply, usual for geospatial data).
-    Z,
-}
 
 /// A length unit of a GeoTIFF's CRS axes or values.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -115,9 +107,8 @@ pub struct Cli {
         conflicts_with_all = ["gsd", "patch_size", "overlap", "bounds"]
     )]
     pub like: Option<PathBuf>,
-    /// Up axis of the input file; default: by format (glTF y, OBJ z).
-    #[arg(long, value_enum)]
-    pub up: Option<Up>,
+    #[command(flatten)]
+    pub mesh_input: deocclude::cli::MeshInput,
     /// Tileset input: triangles of read tiles kept in memory, beyond those the patches
     /// being drawn and the next ones need, for later patches (more: fewer re-reads, more
     /// memory).
@@ -131,12 +122,8 @@ pub struct Cli {
     /// path; same output, memory of the whole tileset). For comparisons.
     #[arg(long, hide = true)]
     pub whole_mesh: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long, value_name = "N")]
-    pub jobs: Option<usize>,
-    /// No progress bar and no summary.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub run: deocclude::cli::Run,
 }
 
 /// Runs the stage with the process's arguments.
@@ -157,24 +144,14 @@ pub fn run_with(cli: Cli) -> Result<()> {
     if cli.patch_size == 0 {
         anyhow::bail!("--patch-size must be at least 1 pixel");
     }
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = cli.jobs {
-        if j == 0 {
-            anyhow::bail!("--jobs must be at least 1");
-        }
-        pool = pool.num_threads(j);
-    }
-    let pool = pool.build().context("cannot start the worker threads")?;
+    let pool = cli.run.pool()?;
     if let Some(dsm) = &cli.dsm {
         return pool.install(|| run_dsm(&cli, dsm, bounds, t0));
     }
     let Some(mesh_path) = cli.mesh.clone() else {
         anyhow::bail!("pass --mesh FILE or --dsm FILE");
     };
-    let up = cli.up.map(|u| match u {
-        Up::Y => UpAxis::Y,
-        Up::Z => UpAxis::Z,
-    });
+    let up = cli.mesh_input.up_axis();
     let format = format_of(&mesh_path);
     let streamed = deocclude::tiles::is_tileset(&mesh_path) && !cli.whole_mesh;
     let mut opts = RenderOptions {
@@ -182,7 +159,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
         patch_size: cli.patch_size,
         overlap: cli.overlap,
         bounds,
-        quiet: cli.quiet,
+        quiet: cli.run.quiet,
     };
     let like = cli
         .like
@@ -253,17 +230,17 @@ pub fn run_with(cli: Cli) -> Result<()> {
     };
     let (manifest, stats) = match &mut input {
         Input::Whole(m) => {
-            pool.install(|| scene::render_plan(m, source, &plan, cli.quiet, &cli.out))?
+            pool.install(|| scene::render_plan(m, source, &plan, cli.run.quiet, &cli.out))?
         }
         Input::Tiled(t) => {
             let so = StreamOptions {
                 cache_triangles: cli.tile_cache_triangles,
                 block_patches: cli.block_patches.unwrap_or(0),
             };
-            pool.install(|| t.render(source, &plan, cli.quiet, &cli.out, &so))?
+            pool.install(|| t.render(source, &plan, cli.run.quiet, &cli.out, &so))?
         }
     };
-    if !cli.quiet {
+    if !cli.run.quiet {
         let secs = t0.elapsed().as_secs_f64();
         eprintln!(
             "bev-render: {} patches ({}×{}) of {}² px at {} m/px{why} from {} triangles, \
@@ -328,10 +305,10 @@ fn run_dsm(cli: &Cli, dsm: &Path, bounds: Option<Bounds>, t0: Instant) -> Result
         xy_unit: cli.xy_unit.map(Unit::from),
         z_unit: cli.z_unit.map(Unit::from),
         crs_wkt,
-        quiet: cli.quiet,
+        quiet: cli.run.quiet,
     };
     let (m, st) = dsm::render_dsm(&opts, &cli.out)?;
-    if !cli.quiet {
+    if !cli.run.quiet {
         let g = &m.grid;
         let r = m.georef.as_ref().expect("a DSM scene has a georef");
         eprintln!(

@@ -4,9 +4,12 @@
 //! others only through files; this crate is the one place that defines those files:
 //! manifests ([`manifest`]), the patch grid and its camera ([`grid`]), the overlap sampling
 //! rule ([`mosaic`]), what a masked pixel asks for ([`layers`]), raster encodings ([`raster`]), meshes in and out ([`mesh`]), atomic
-//! writes and path safety ([`fsx`]). `docs/artefacts.md` is the human-readable twin of this
+//! writes and path safety ([`fsx`]), and the command-line flags every stage shares (`cli`,
+//! behind the `cli` feature). `docs/artefacts.md` is the human-readable twin of this
 //! crate; keep them in step.
 
+#[cfg(feature = "cli")]
+pub mod cli;
 pub mod error;
 pub mod fsx;
 pub mod geotiff;

@@ -138,12 +138,8 @@ pub struct Args {
     /// pixel) and fill it, instead of streaming. Same output bytes.
     #[arg(long)]
     pub whole_mosaic: bool,
-    /// Worker threads (0 = all cores).
-    #[arg(long, default_value_t = 0, value_name = "N")]
-    pub jobs: usize,
-    /// No progress bars, no table.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub run: deocclude::cli::Run,
 }
 
 /// Runs the stage from the command line.
@@ -151,12 +147,9 @@ pub fn run() -> Result<()> {
     run_args(&Args::parse()).map(|_| ())
 }
 
-/// Runs the stage with `args` on a pool of `args.jobs` workers.
+/// Runs the stage with `args` on the pool `--jobs` asks for.
 pub fn run_args(args: &Args) -> Result<Outcome> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.jobs)
-        .build()
-        .context("cannot start the worker pool")?;
+    let pool = args.run.pool()?;
     pool.install(|| run_with(args))
 }
 
@@ -385,7 +378,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
     let relit = shadows::relight_scene(&ordered, &masks, &relight::Params::default())?;
     let relight_s = t_relight.elapsed().as_secs_f64();
     let (mut mos, regions) = if args.whole_mosaic {
-        let (mut m, r) = build_mosaic(&ordered, &masks, args.quiet)?;
+        let (mut m, r) = build_mosaic(&ordered, &masks, args.run.quiet)?;
         let (gw, _) = grid.global_size();
         for i in 0..ordered.manifest.patches.len() {
             let (ox, oy) = grid.patch_origin_px(i as u32 / grid.cols, i as u32 % grid.cols);
@@ -424,7 +417,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         color_model: color_model.as_ref(),
         do_color: true,
         do_height: true,
-        progress: Some(deocclude::progress::bar(0, "filling", args.quiet)),
+        progress: Some(deocclude::progress::bar(0, "filling", args.run.quiet)),
     };
     let (gw, gh) = grid.global_size();
     let locate_err = |e: fill::FillError| {
@@ -435,7 +428,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
     };
     let (fills, stats, sstats) = match mos.take() {
         Some(mut mos) => {
-            if !args.quiet {
+            if !args.run.quiet {
                 eprintln!(
                     "inpaint: {} patches, {gw}×{gh} global pixels, {} masked",
                     patches.len(),
@@ -460,7 +453,8 @@ fn run_with(args: &Args) -> Result<Outcome> {
                 window_px: args.max_window_pixels.max(1),
                 cache_patches: args.cache_patches,
             };
-            let pb = deocclude::progress::bar(patches.len() as u64, "reading masks", args.quiet);
+            let pb =
+                deocclude::progress::bar(patches.len() as u64, "reading masks", args.run.quiet);
             let got = stream::inpaint_streamed(&src, &opts, budget, with_instances, Some(&pb));
             pb.finish_and_clear();
             if let Some(pb) = &opts.progress {
@@ -470,7 +464,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
                 stream::StreamError::Read(e) => e,
                 stream::StreamError::Fill(e) => locate_err(e),
             })?;
-            if !args.quiet {
+            if !args.run.quiet {
                 eprintln!(
                     "inpaint: {} patches, {gw}×{gh} global pixels, {} masked; streamed in {} \
                      height and {} colour batches (largest crop {} px, {} over the budget), \
@@ -491,7 +485,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
     };
 
     let staging = fsx::StagingDir::new(&args.out)?;
-    let pb = deocclude::progress::bar(patches.len() as u64, "writing", args.quiet);
+    let pb = deocclude::progress::bar(patches.len() as u64, "writing", args.run.quiet);
     let (lo, hi) = (scene.manifest.height_min, scene.manifest.height_max);
     // Each output patch is its input read again with only the masked pixels replaced
     // by the fill: no patch is held longer than it takes to write it.
@@ -621,7 +615,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
     });
     fsx::write_json_atomic(&staging.file(manifest::MANIFEST_FILE)?, &man)?;
     staging.commit()?;
-    if !args.quiet {
+    if !args.run.quiet {
         print_table(&pm, &summary);
         if relit.colour_only > 0 {
             let (mut g, mut pen, mut w) = ([0.0f64; 3], 0.0f64, 0.0f64);

@@ -258,15 +258,3 @@ pub fn run(
 pub fn report_path(out: &Path) -> PathBuf {
     out.with_extension("json")
 }
-
-/// The worker pool of `--jobs`.
-pub fn pool(jobs: Option<usize>) -> Result<rayon::ThreadPool> {
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = jobs {
-        if j == 0 {
-            bail!("--jobs must be at least 1");
-        }
-        builder = builder.num_threads(j);
-    }
-    builder.build().context("cannot start the worker threads")
-}

@@ -21,10 +21,10 @@ pub mod tiles;
 pub mod topology;
 
 use anyhow::{Context, bail};
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use deocclude::fsx;
-use deocclude::mesh::compress::{COMPRESS_VALUES, Compress, Compression};
-use deocclude::mesh::{self, Mesh, MeshLimits, UpAxis};
+use deocclude::mesh::compress::Compression;
+use deocclude::mesh::{self, Mesh, MeshLimits};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -45,13 +45,6 @@ Writes the GLB and, next to it, remesh.json (the full report; stderr gets one su
 line). Nothing is written when an input is inconsistent: a mesh that is not the one the
 scene was rendered from (unless --force), missing or wrongly sized mask/inpainted
 patches, a merge distance ≤ 0.";
-
-/// Which axis of the mesh file points up.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Up {
-    Y,
-    Z,
-}
 
 /// Write inpainted heights into a mesh (elevation replacement + distance merge) and show
 /// the inpainted color through a second UV set into an orthophoto atlas.
@@ -74,10 +67,8 @@ pub struct Args {
     /// input's samples bit for bit outside, same georeferencing (docs/geotiff.md).
     #[arg(long, value_name = "FILE", conflicts_with = "mesh")]
     pub dsm: Option<PathBuf>,
-    /// Up axis of the mesh file (default: y for glTF, z for OBJ and PLY), as given to
-    /// bev-render.
-    #[arg(long, value_enum)]
-    pub up: Option<Up>,
+    #[command(flatten)]
+    pub mesh_input: deocclude::cli::MeshInput,
     /// Scene folder written by bev-render (manifest.json, color/, height/ …).
     #[arg(long)]
     pub scene: PathBuf,
@@ -108,21 +99,13 @@ pub struct Args {
     /// its merges can reach, so the geometry is the whole level's (docs/3d-tiles.md).
     #[arg(long, default_value_t = tiles::DEFAULT_CHUNK_TRIANGLES)]
     pub chunk_triangles: usize,
-    /// Geometry compression of the output GLB (of every tile with a tileset). auto: as
-    /// the input came (meshopt in, meshopt out; Draco in, meshopt out with a warning, as
-    /// Draco is not written yet; plain in, plain out); none: plain glTF; meshopt: lossless
-    /// EXT_meshopt_compression (docs/3d-tiles.md).
-    #[arg(long, default_value = "auto", value_name = COMPRESS_VALUES)]
-    pub compress: Compress,
+    #[command(flatten)]
+    pub output: deocclude::cli::Output,
     /// Use the mesh even if its hash differs from the one recorded in the scene.
     #[arg(long)]
     pub force: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// No progress bar and no summary line.
-    #[arg(long, short)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub run: deocclude::cli::Run,
 }
 
 /// Tuning of the whole stage.
@@ -353,21 +336,11 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
     if ext.as_deref() != Some("glb") {
         bail!("{}: the output must be a .glb file", args.out.display());
     }
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = args.jobs {
-        if j == 0 {
-            bail!("--jobs must be at least 1");
-        }
-        builder = builder.num_threads(j);
-    }
-    let pool = builder.build().context("cannot start the worker threads")?;
+    let pool = args.run.pool()?;
     pool.install(|| {
-        let pb = deocclude::progress::bar(4, "remesh", args.quiet);
+        let pb = deocclude::progress::bar(4, "remesh", args.run.quiet);
         let t = Instant::now();
-        let up = args.up.map(|u| match u {
-            Up::Y => UpAxis::Y,
-            Up::Z => UpAxis::Z,
-        });
+        let up = args.mesh_input.up_axis();
         let inputs = Inputs::load(&args.scene, &args.masks, &args.inpainted)?;
         pb.inc(1);
         let mesh = mesh::load(&args.mesh, up, &MeshLimits::default())?;
@@ -420,7 +393,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
             .unwrap_or(Path::new("."))
             .join("remesh.json");
         // Written as encoded, so the file's bytes are not held twice.
-        let compression = args.compress.for_input(&args.mesh);
+        let compression = args.output.compress.for_input(&args.mesh);
         mesh::glb::write_streamed_with(&args.out, &out, compression)
             .with_context(|| format!("{}: cannot write the GLB", args.out.display()))?;
         drop(out);
@@ -438,7 +411,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
             line.push_str(&format!(" ({})", compression.as_str()));
         }
         // One line, like every stage; the full report is remesh.json.
-        if !args.quiet {
+        if !args.run.quiet {
             eprintln!("{line}");
         }
         Ok(report)
@@ -448,12 +421,12 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
 /// Entry point of the binary.
 pub fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    args.compress.check().map_err(anyhow::Error::msg)?;
+    args.output.compress.check().map_err(anyhow::Error::msg)?;
     if deocclude::tiles::is_tileset(&args.mesh) {
         return tiles::run(&args).map(|_| ());
     }
     if let Some(d) = &args.dsm {
-        let pool = dsm::pool(args.jobs)?;
+        let pool = args.run.pool()?;
         return pool.install(|| {
             dsm::run(
                 d,
@@ -462,7 +435,7 @@ pub fn run() -> anyhow::Result<()> {
                 &args.inpainted,
                 &args.out,
                 args.force,
-                args.quiet,
+                args.run.quiet,
             )
             .map(|_| ())
         });

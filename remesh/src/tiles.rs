@@ -44,15 +44,15 @@
 
 use crate::topology::Welded;
 use crate::{
-    AtlasParams, GeometryParams, InputInfo, Inputs, Params, Sampler, Up, remesh_mesh_owned,
+    AtlasParams, GeometryParams, InputInfo, Inputs, Params, Sampler, remesh_mesh_owned,
     triangles_in_mask,
 };
 use anyhow::{Context, bail};
 use deocclude::fsx;
 use deocclude::labels::UnionFind;
+use deocclude::mesh::MeshLimits;
 use deocclude::mesh::blend::{self, BlendMask};
 use deocclude::mesh::{Material, Mesh, Primitive, Texture};
-use deocclude::mesh::{MeshLimits, UpAxis};
 use deocclude::tiles::{ContentRef, Tileset, WriteStats};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -184,14 +184,7 @@ pub fn run(args: &Args) -> anyhow::Result<TilesetReport> {
     if args.chunk_triangles == 0 {
         bail!("--chunk-triangles must be at least 1");
     }
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = args.jobs {
-        if j == 0 {
-            bail!("--jobs must be at least 1");
-        }
-        builder = builder.num_threads(j);
-    }
-    let pool = builder.build().context("cannot start the worker threads")?;
+    let pool = args.run.pool()?;
     pool.install(|| run_inner(args))
 }
 
@@ -569,13 +562,10 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
             src.path
         );
     }
-    let up = args.up.map(|u| match u {
-        Up::Y => UpAxis::Y,
-        Up::Z => UpAxis::Z,
-    });
+    let up = args.mesh_input.up_axis();
     let limits = MeshLimits::default();
     let refs = ts.contents();
-    let pb = deocclude::progress::bar(refs.len() as u64, "remesh tiles", args.quiet);
+    let pb = deocclude::progress::bar(refs.len() as u64, "remesh tiles", args.run.quiet);
     let mut levels = vec![];
     // One level of detail is remeshed as one mesh (or chunk by chunk with the same
     // result, module docs) and cut back into its tiles, so vertex merges near a tile
@@ -589,7 +579,7 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
             .push(r);
     }
     let stage = fsx::StagingDir::new(&args.out)?;
-    let mut writer = ts.writer(stage.path()).compress(args.compress);
+    let mut writer = ts.writer(stage.path()).compress(args.output.compress);
     let mut tiles = Vec::with_capacity(refs.len());
     let ctx = |r: ContentRef| format!("tile {} ({})", r.0, ts.tiles[r.0].contents[r.1].rel);
     let load = |r: ContentRef| ts.load_content(r, up, &limits).with_context(|| ctx(r));
@@ -817,7 +807,7 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
     fsx::write_json_atomic(&stage.path().join(REPORT_FILE), &report)?;
     stage.commit()?;
     pb.finish_and_clear();
-    if !args.quiet {
+    if !args.run.quiet {
         let moved: usize = report.levels.iter().map(|t| t.points_moved).sum();
         let merged: usize = report.levels.iter().map(|t| t.points_merged).sum();
         let before: usize = report

@@ -190,7 +190,7 @@ fn port_scene_remesh_meets_the_truth() {
     // 7. Deterministic: the same inputs give the same bytes (with another thread count).
     let mut again = fx.args();
     again.out = fx.dir.path().join("again").join("remeshed.glb");
-    again.jobs = Some(1);
+    again.run.jobs = Some(1);
     remesh::run_args(&again).unwrap();
     assert!(std::fs::read(&again.out).unwrap() == std::fs::read(&out_path).unwrap());
     let json: serde_json::Value = serde_json::from_slice(

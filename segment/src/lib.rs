@@ -16,7 +16,6 @@ pub mod refine;
 pub mod region;
 pub mod yolo;
 
-use anyhow::Context;
 use backend::{Backend, Detection, PatchInput};
 use clap::{Parser, ValueEnum};
 use deocclude::manifest::{PatchEntry, Scene};
@@ -131,12 +130,9 @@ pub struct Args {
     /// Longest shadow searched, metres.
     #[arg(long, default_value_t = 40.0)]
     pub shadow_max: f64,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// No progress bar and no summary line.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    #[serde(flatten)]
+    pub run: deocclude::cli::Run,
 }
 
 /// What a run did, for the summary line and the manifest.
@@ -507,7 +503,7 @@ pub fn make_backend(args: &Args, scene: &Scene) -> Result<Box<dyn Backend>> {
                 args.iou,
                 args.window,
                 args.window_overlap,
-                args.jobs.unwrap_or(0),
+                args.run.jobs.unwrap_or(0),
             )?)
         }
         BackendKind::External => {
@@ -527,13 +523,15 @@ pub fn run_args(args: &Args) -> anyhow::Result<Summary> {
     if args.window == Some(0) {
         anyhow::bail!("--window must be at least 1 pixel");
     }
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.jobs.unwrap_or(0))
-        .build()
-        .context("thread pool")?;
+    let pool = args.run.pool()?;
     pool.install(|| -> anyhow::Result<Summary> {
         let backend = make_backend(args, &scene)?;
-        Ok(segment_scene(&scene, args, backend.as_ref(), args.quiet)?)
+        Ok(segment_scene(
+            &scene,
+            args,
+            backend.as_ref(),
+            args.run.quiet,
+        )?)
     })
 }
 
@@ -541,7 +539,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Summary> {
 pub fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let s = run_args(&args)?;
-    if !args.quiet {
+    if !args.run.quiet {
         let sun = match &s.sun {
             Some(x) => format!(
                 "sun az {:.1}° el {:.1}° ({})",

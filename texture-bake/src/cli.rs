@@ -3,9 +3,9 @@
 use crate::bake::{self, Params, Stats};
 use crate::inputs;
 use anyhow::{Context, Result, bail};
-use clap::{Parser, ValueEnum};
-use deocclude::mesh::compress::{COMPRESS_VALUES, Compress, Compression};
-use deocclude::mesh::{self, MeshLimits, UpAxis};
+use clap::Parser;
+use deocclude::mesh::compress::Compression;
+use deocclude::mesh::{self, MeshLimits};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -13,91 +13,7 @@ use std::time::Instant;
 /// File name of the report written next to the output GLB.
 pub const REPORT_FILE: &str = "texture-bake.json";
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Up {
-    Y,
-    Z,
-}
-
-/// Bake the inpainted bird's-eye-view color into the mesh's original texture atlas.
-///
-/// Every triangle touching the removal mask is rasterized in its own UV space at the
-/// texture's resolution; each texel's 3D position is projected into the BEV and the
-/// inpainted color blended in with a feathered mask. Chart borders are padded (gutters)
-/// so mipmaps do not bleed. The output GLB uses only TEXCOORD_0 and the original
-/// materials; texels outside the mask stay bit for bit. `remesh` output (with its
-/// TEXCOORD_1 atlas primitives) is folded back first; triangles whose UVs a vertex merge
-/// pulled across atlas charts are repaired and counted.
-#[derive(Debug, Parser)]
-#[command(
-    name = "texture-bake",
-    version,
-    after_help = "\
-Examples:
-  # Bake into the remeshed mesh (geometry fixed by remesh, TEXCOORD_1 folded back):
-  texture-bake --mesh out/remeshed.glb --scene scene --masks masks \\
-      --inpainted inpainted --out out/baked.glb
-
-  # Bake into the original mesh, wider gutters and a softer mask edge:
-  texture-bake --mesh port.glb --scene scene --masks masks --inpainted inpainted \\
-      --out baked.glb --gutter 8 --feather 4 --jobs 4
-
-The report (texels and triangles baked, cross-chart triangles, time) goes to stderr and
-to texture-bake.json beside the output GLB."
-)]
-pub struct Cli {
-    /// Mesh to bake into (.glb, .gltf, .obj, .ply): the original or remesh's output. A
-    /// primitive colored by COLOR_0 without a texture gets the inpainted color in the
-    /// vertex colors of its vertices inside the mask (feathered like the texels). A 3D
-    /// Tiles tileset.json: every tile baked, --out is then a folder (docs/3d-tiles.md).
-    #[arg(
-        long,
-        value_name = "FILE",
-        required_unless_present = "ortho",
-        default_value = "-",
-        hide_default_value = true
-    )]
-    pub mesh: PathBuf,
-    /// Instead of a mesh: the orthophoto GeoTIFF of a `bev-render --dsm --ortho` scene.
-    /// Writes the cleaned orthophoto to --out (.tif): inpainted color inside the mask
-    /// (feathered), the input's pixels bit for bit outside, same georeferencing.
-    #[arg(long, value_name = "FILE", conflicts_with = "mesh")]
-    pub ortho: Option<PathBuf>,
-    /// Scene folder written by bev-render (manifest.json).
-    #[arg(long, value_name = "DIR")]
-    pub scene: PathBuf,
-    /// Masks folder (stage manifest of kind "masks", key "mask").
-    #[arg(long, value_name = "DIR")]
-    pub masks: PathBuf,
-    /// Inpainted folder (stage manifest of kind "inpainted", key "color").
-    #[arg(long, value_name = "DIR")]
-    pub inpainted: PathBuf,
-    /// Output GLB.
-    #[arg(long, value_name = "FILE")]
-    pub out: PathBuf,
-    /// Rings of gutter texels padded around baked texels at chart borders.
-    #[arg(long, default_value_t = 4, value_name = "PX")]
-    pub gutter: u32,
-    /// Width of the mask's soft edge in BEV pixels: the inpainted color fades in over
-    /// this distance inside the mask (≤ 1: hard edge).
-    #[arg(long, default_value_t = 2.0, value_name = "PX")]
-    pub feather: f64,
-    /// Up axis of the mesh file (default: y for glTF, z for OBJ and PLY).
-    #[arg(long, value_enum)]
-    pub up: Option<Up>,
-    /// Geometry compression of the output GLB (of every tile with a tileset). auto: as
-    /// the input came (meshopt in, meshopt out; Draco in, meshopt out with a warning, as
-    /// Draco is not written yet; plain in, plain out); none: plain glTF; meshopt: lossless
-    /// EXT_meshopt_compression (docs/3d-tiles.md).
-    #[arg(long, default_value = "auto", value_name = COMPRESS_VALUES)]
-    pub compress: Compress,
-    /// Worker threads (default: all cores).
-    #[arg(long, value_name = "N")]
-    pub jobs: Option<usize>,
-    /// No progress bar and no summary line.
-    #[arg(long)]
-    pub quiet: bool,
-}
+pub use crate::args::Cli;
 
 #[derive(Debug, Serialize)]
 struct InputRecord {
@@ -131,12 +47,12 @@ pub fn run() -> Result<()> {
 
 /// Runs with parsed arguments.
 pub fn run_with(cli: Cli) -> Result<()> {
-    cli.compress.check().map_err(anyhow::Error::msg)?;
+    cli.output.compress.check().map_err(anyhow::Error::msg)?;
     if !(cli.feather.is_finite() && cli.feather >= 0.0) {
         bail!("--feather must be a number ≥ 0, got {}", cli.feather);
     }
     if let Some(ortho) = &cli.ortho {
-        let pool = pool(cli.jobs)?;
+        let pool = cli.run.pool()?;
         return pool.install(|| {
             crate::ortho::run(
                 ortho,
@@ -145,7 +61,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
                 &cli.inpainted,
                 &cli.out,
                 cli.feather,
-                cli.quiet,
+                cli.run.quiet,
             )
             .map(|_| ())
         });
@@ -154,7 +70,10 @@ pub fn run_with(cli: Cli) -> Result<()> {
         bail!("--gutter {} is absurd (at most 64 texels)", cli.gutter);
     }
     if deocclude::tiles::is_tileset(&cli.mesh) {
-        return pool(cli.jobs)?.install(|| crate::tiles::run(&cli).map(|_| ()));
+        return cli
+            .run
+            .pool()?
+            .install(|| crate::tiles::run(&cli).map(|_| ()));
     }
     let ext_ok = cli
         .out
@@ -163,28 +82,17 @@ pub fn run_with(cli: Cli) -> Result<()> {
     if !ext_ok {
         bail!("{}: the output must be a .glb file", cli.out.display());
     }
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = cli.jobs {
-        if j == 0 {
-            bail!("--jobs must be at least 1");
-        }
-        pool = pool.num_threads(j);
-    }
-    let pool = pool.build().context("cannot start the worker threads")?;
-    pool.install(|| run_inner(&cli))
+    cli.run.pool()?.install(|| run_inner(&cli))
 }
 
 fn run_inner(cli: &Cli) -> Result<()> {
     let t0 = Instant::now();
-    let up = cli.up.map(|u| match u {
-        Up::Y => UpAxis::Y,
-        Up::Z => UpAxis::Z,
-    });
+    let up = cli.mesh_input.up_axis();
     let mesh = mesh::load(&cli.mesh, up, &MeshLimits::default()).map_err(flat)?;
     let inp = inputs::open(&cli.scene, &cli.masks, &cli.inpainted, cli.feather).map_err(flat)?;
     let params = Params {
         gutter: cli.gutter,
-        quiet: cli.quiet,
+        quiet: cli.run.quiet,
     };
     // Baked in place: the input mesh is not read past the bake.
     let (mut baked, stats) = bake::bake_owned(mesh, &inp.bev, &params)
@@ -226,7 +134,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
     );
     // Nor are the rasters: both go before the GLB is encoded, and the mesh once it is.
     drop(inp);
-    let compression = cli.compress.for_input(&cli.mesh);
+    let compression = cli.output.compress.for_input(&cli.mesh);
     let bytes = mesh::glb::to_bytes_with(&baked, compression).map_err(flat)?;
     drop(baked);
     let seconds = t0.elapsed().as_secs_f64();
@@ -266,7 +174,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
         let _ = std::fs::remove_file(&report_path);
         return Err(flat(e));
     }
-    if !cli.quiet {
+    if !cli.run.quiet {
         eprintln!(
             "texture-bake: {} texels of {} triangles baked into {} texture(s), {} gutter texels, \
              cross-chart triangles {} found / {} fixed ({} outside the mask){}, {:.2} s → {}{}",
@@ -316,15 +224,4 @@ fn record(role: &'static str, path: &Path) -> Result<InputRecord> {
         path: path.display().to_string(),
         sha256: deocclude::fsx::sha256_file(path).map_err(flat)?,
     })
-}
-
-fn pool(jobs: Option<usize>) -> Result<rayon::ThreadPool> {
-    let mut pool = rayon::ThreadPoolBuilder::new();
-    if let Some(j) = jobs {
-        if j == 0 {
-            bail!("--jobs must be at least 1");
-        }
-        pool = pool.num_threads(j);
-    }
-    pool.build().context("cannot start the worker threads")
 }

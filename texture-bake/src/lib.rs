@@ -10,6 +10,7 @@
 //! - [`bake`]: the bake itself and the gutters.
 //! - [`cli`]: the command line. Design notes: `docs/texture-bake.md`.
 
+pub mod args;
 pub mod bake;
 pub mod charts;
 pub mod cli;

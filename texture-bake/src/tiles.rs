@@ -9,12 +9,12 @@
 //! it is baked ([`deocclude::tiles::TilesetWriter`]), so the memory held is one tile's
 //! input and output plus the scene's rasters, not the tileset.
 
+use crate::args::Cli;
 use crate::bake::{self, Params, Stats};
-use crate::cli::{Cli, Up};
 use crate::inputs;
 use anyhow::{Context, Result, bail};
 use deocclude::fsx;
-use deocclude::mesh::{MeshLimits, UpAxis};
+use deocclude::mesh::MeshLimits;
 use deocclude::tiles::{Tileset, WriteStats};
 use serde::Serialize;
 use std::time::Instant;
@@ -70,10 +70,7 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
             cli.out.display()
         );
     }
-    let up = cli.up.map(|u| match u {
-        Up::Y => UpAxis::Y,
-        Up::Z => UpAxis::Z,
-    });
+    let up = cli.mesh_input.up_axis();
     let inp = inputs::open(&cli.scene, &cli.masks, &cli.inpainted, cli.feather).map_err(flat)?;
     let params = Params {
         gutter: cli.gutter,
@@ -81,11 +78,11 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
     };
     let limits = MeshLimits::default();
     let refs = ts.contents();
-    let pb = deocclude::progress::bar(refs.len() as u64, "texture-bake tiles", cli.quiet);
+    let pb = deocclude::progress::bar(refs.len() as u64, "texture-bake tiles", cli.run.quiet);
     // Each baked content is written into the staging folder at once: only one tile's
     // input and output are held at a time, whatever the size of the tileset.
     let stage = fsx::StagingDir::new(&cli.out).map_err(flat)?;
-    let mut writer = ts.writer(stage.path()).compress(cli.compress);
+    let mut writer = ts.writer(stage.path()).compress(cli.output.compress);
     let mut tiles = Vec::with_capacity(refs.len());
     for &r in &refs {
         let tile = &ts.tiles[r.0];
@@ -137,7 +134,7 @@ pub fn run(cli: &Cli) -> Result<TilesetReport> {
     fsx::write_json_atomic(&stage.path().join(REPORT_FILE), &report).map_err(flat)?;
     stage.commit().map_err(flat)?;
     pb.finish_and_clear();
-    if !cli.quiet {
+    if !cli.run.quiet {
         let texels: u64 = report.tiles.iter().map(|t| t.stats.texels_baked).sum();
         eprintln!(
             "texture-bake: tileset of {} tiles, {} contents: {texels} texels baked, {} bounding \

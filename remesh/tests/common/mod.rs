@@ -40,7 +40,7 @@ impl Fixture {
         remesh::Args {
             mesh: self.mesh_path.clone(),
             dsm: None,
-            up: None,
+            mesh_input: Default::default(),
             scene: self.scene.clone(),
             masks: self.masks.clone(),
             inpainted: self.inpainted.clone(),
@@ -50,10 +50,9 @@ impl Fixture {
             atlas_max: 8192,
             atlas_margin: 4,
             chunk_triangles: remesh::tiles::DEFAULT_CHUNK_TRIANGLES,
-            compress: Default::default(),
+            output: Default::default(),
             force: false,
-            jobs: None,
-            quiet: true,
+            run: deocclude::cli::Run::quiet(),
         }
     }
 }
