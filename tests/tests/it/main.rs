@@ -4,6 +4,7 @@
 
 mod bad_input;
 mod common;
+mod compress_out;
 mod compressed;
 mod crash;
 mod determinism;
