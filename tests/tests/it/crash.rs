@@ -252,7 +252,10 @@ fn random_sigkills_leave_complete_or_absent_artefacts() {
         // hits a re-run over a complete previous output.
         let t0 = Instant::now();
         run_ok(&mut (c.cmd)());
-        let full = t0.elapsed();
+        // The kill times are fractions of a run's duration, which the machine's load (other
+        // tests of this binary run beside this one) can stretch: a run that finished before
+        // its kill shrinks the scale to the time it was given.
+        let mut full = t0.elapsed();
         let (mut kills, mut present, mut absent, mut finished) = (0, 0, 0, 0);
         let mut hidden_max = 0;
         for k in 0..KILLS {
@@ -268,6 +271,7 @@ fn random_sigkills_leave_complete_or_absent_artefacts() {
                 kills += 1;
             } else {
                 finished += 1;
+                full = full.min(at);
             }
             child.wait().unwrap();
             match (c.check)() {
@@ -295,7 +299,7 @@ fn random_sigkills_leave_complete_or_absent_artefacts() {
         }
         let (_, hid) = entries(&run_dir);
         eprintln!(
-            "{}: full run {full:?}; {kills} SIGKILLs landed ({finished} runs finished first): \
+            "{}: kill-time scale {full:?}; {kills} SIGKILLs landed ({finished} runs finished first): \
              output complete {present}×, absent {absent}×; hidden leftovers at most {hidden_max}, \
              {} after the re-run",
             c.name,
