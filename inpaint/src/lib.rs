@@ -61,6 +61,11 @@ pub enum NanBorderArg {
     Ignore,
 }
 
+/// A geometry pixel whose fill lies within this of its own measured height (m) keeps the
+/// measured one: the fill found the same surface. 2 cm is under the fill's error on flat
+/// ground next to a footprint and far under any occluder's height.
+pub const KEEP_SURFACE_M: f32 = 0.02;
+
 const EXAMPLES: &str = "\
 Examples:
   inpaint --scene scene --masks masks --out inpainted
@@ -524,7 +529,14 @@ fn run_with(args: &Args) -> Result<Outcome> {
                     }
                     let (c, h) = fills.value(gx, gy);
                     rgb.put_pixel(x as u32, y as u32, image::Rgb(c));
-                    hm.set(x as u32, y as u32, h);
+                    // Where the fill lands on the pixel's own surface (the ground in a
+                    // footprint's dilation rim), the measured height stays, bit for bit:
+                    // it is the better estimate of the same surface, and remesh then has
+                    // nothing to move there.
+                    let h0 = hm.get(x as u32, y as u32);
+                    if !(h0.is_finite() && (h - h0).abs() <= KEEP_SURFACE_M) {
+                        hm.set(x as u32, y as u32, h);
+                    }
                 }
             }
             let crel = format!("color/{}.png", entry.id);

@@ -104,6 +104,9 @@ fn texture(x: u32, y: u32) -> [u8; 3] {
     [(40 + (x * 3) % 150) as u8, (60 + (y * 5) % 120) as u8, 200]
 }
 
+/// The keep-surface rule's tolerance (m).
+const KEEP_M: f32 = inpaint::KEEP_SURFACE_M;
+
 fn z(x: u32, y: u32) -> f32 {
     10.0 + 0.05 * x as f32 + 0.02 * y as f32
 }
@@ -178,7 +181,7 @@ fn lama_shaped_models_are_cropped_resized_and_pasted_inside_the_mask_only() {
                     for v in c {
                         assert!((v as i32 - 64).abs() <= 1, "colour {c:?} at ({gx}, {gy})");
                     }
-                    heights.push(hm.get(x, y));
+                    heights.push((hm.get(x, y), z(gx, gy)));
                     inner += 1;
                 }
                 lo = lo.min(hm.get(x, y));
@@ -200,8 +203,18 @@ fn lama_shaped_models_are_cropped_resized_and_pasted_inside_the_mask_only() {
         }
     }
     let want = klo + 0.75 * (khi - klo);
-    for h in heights {
-        assert!((h - want).abs() < 0.05, "height {h}, expected {want}");
+    // A fill within 2 cm of the pixel's measured height keeps the measured height, bit for
+    // bit (docs/artefacts.md); every other pixel gets the model's value.
+    for (h, z0) in heights {
+        if h.to_bits() == z0.to_bits() {
+            assert!((z0 - want).abs() < 0.05 + KEEP_M, "kept {z0}, fill {want}");
+        } else {
+            assert!((h - want).abs() < 0.05, "height {h}, expected {want}");
+            assert!(
+                (h - z0).abs() > KEEP_M,
+                "fill {h} within 2 cm of {z0} not kept"
+            );
+        }
     }
     assert!(lo >= klo - 1e-3 && hi <= khi + 1e-3);
 }
@@ -332,7 +345,7 @@ fn the_model_input_is_rgb_in_0_1_with_a_zeroed_hole_and_normalised_heights() {
             hm.to_str().unwrap(),
         ]);
         assert!(ok, "{err}");
-        let mut inner = 0;
+        let (mut inner, mut kept) = (0, 0);
         for p in &scene.manifest.patches {
             let rgb = raster::read_rgb(&out.join(format!("color/{}.png", p.id))).unwrap();
             let hmap = raster::read_exr(&out.join(format!("height/{}.exr", p.id))).unwrap();
@@ -348,15 +361,28 @@ fn the_model_input_is_rgb_in_0_1_with_a_zeroed_hole_and_normalised_heights() {
                     inner += 1;
                     let c = rgb.get_pixel(x, y).0;
                     assert_eq!(c, GROUND, "{color_model}: colour at ({gx}, {gy})");
-                    let h = hmap.get(x, y);
-                    assert!(
-                        (h - mid).abs() < 1e-4,
-                        "{height_model}: height {h} at ({gx}, {gy}), expected {mid} \
-                         (known heights {klo}..{khi})"
-                    );
+                    // Where the model's fill lands within 2 cm of the pixel's measured
+                    // height, the measured height stays, bit for bit; elsewhere the fill.
+                    // The fill is `mid` to 1e-4, so within that of the 2 cm either holds.
+                    let (h, z0) = (hmap.get(x, y), z(gx, gy));
+                    let d = (mid - z0).abs();
+                    let is_fill = (h - mid).abs() < 1e-4;
+                    let is_kept = h.to_bits() == z0.to_bits();
+                    if d < KEEP_M - 1e-4 {
+                        kept += 1;
+                        assert!(is_kept, "{height_model}: {h} at ({gx}, {gy}), kept {z0}");
+                    } else {
+                        assert!(
+                            is_fill || (is_kept && d <= KEEP_M + 1e-4),
+                            "{height_model}: height {h} at ({gx}, {gy}), expected {mid} \
+                             (known heights {klo}..{khi})"
+                        );
+                    }
                 }
             }
         }
         assert!(inner > 100, "{inner}");
+        // The ramp crosses the fill's height inside the hole: the rule is exercised.
+        assert!(kept > 0, "{height_model}: no pixel within 2 cm of the fill");
     }
 }

@@ -70,6 +70,49 @@ fn dsm_mask(scene: &Path, masks: &Path) -> (Vec<bool>, u32, u32) {
     (out, gr.width, gr.height)
 }
 
+/// How far above the highest border pixel of its masked region a pixel must stand to be
+/// certainly off the fill's surface: the fill (harmonic, or the step-aware fill from one
+/// level of the border) stays within the border's heights up to the solver's tolerance, so
+/// it cannot land within the keep-surface rule's 2 cm of such a pixel (3 cm of margin).
+const ABOVE_BORDER_M: f64 = inpaint::KEEP_SURFACE_M as f64 + 0.03;
+
+/// Masked DSM pixels (`src` in feet, as the Autzen DSM) standing more than
+/// [`ABOVE_BORDER_M`] above every unmasked 8-neighbour of their 8-connected masked region.
+fn above_border(mask: &[bool], w: usize, h: usize, src: &geotiff::GeoTiff) -> Vec<bool> {
+    let z = |i: usize| src.samples.get(i) * 0.3048;
+    let mut region = vec![usize::MAX; w * h];
+    let mut out = vec![false; w * h];
+    for start in 0..w * h {
+        if !mask[start] || region[start] != usize::MAX {
+            continue;
+        }
+        let (mut members, mut stack, mut top) = (vec![], vec![start], f64::NEG_INFINITY);
+        region[start] = start;
+        while let Some(p) = stack.pop() {
+            members.push(p);
+            let (x, y) = ((p % w) as i64, (p / w) as i64);
+            for (nx, ny) in (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (x + dx, y + dy))) {
+                if nx < 0 || ny < 0 || nx >= w as i64 || ny >= h as i64 {
+                    continue;
+                }
+                let q = ny as usize * w + nx as usize;
+                if !mask[q] {
+                    if z(q).is_finite() && !src.is_nodata(src.samples.get(q)) {
+                        top = top.max(z(q));
+                    }
+                } else if region[q] == usize::MAX {
+                    region[q] = start;
+                    stack.push(q);
+                }
+            }
+        }
+        for p in members {
+            out[p] = top.is_finite() && z(p) > top + ABOVE_BORDER_M;
+        }
+    }
+    out
+}
+
 /// rasterio's view of input and output: transform, CRS, dtype, nodata equal; with a mask
 /// file (u8 per pixel), samples outside bit-identical and the count changed inside.
 const COMPARE: &str = r#"
@@ -197,9 +240,32 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
     }
     let masked = mask.iter().filter(|&&m| m).count();
     let mean = sum / changed.max(1) as f64;
-    eprintln!("autzen DSM: {masked} px masked, {changed} changed, mean height change {mean:.3} m");
-    // Cars (~1.5 m) and trees are removed: the surface drops where they stood.
-    assert!(masked > 2000 && changed as f64 > 0.95 * masked as f64);
+    let ab = above_border(&mask, w as usize, h as usize, &src);
+    let (above, above_changed) = (
+        ab.iter().filter(|&&a| a).count(),
+        (0..mask.len())
+            .filter(|&i| ab[i] && !out.samples.same_bits(&src.samples, i))
+            .count(),
+    );
+    eprintln!(
+        "autzen DSM: {masked} px masked, {changed} changed, mean height change {mean:.3} m; \
+         {above} stand more than {ABOVE_BORDER_M:.2} m above their region's border, \
+         {above_changed} of them changed"
+    );
+    // Cars (~1.5 m) and trees are removed: every pixel standing above all the ground
+    // around its region changes (a fill bounded by the border cannot land within 2 cm of
+    // it), and the surface drops where they stood. Ground in the mask's dilated rim keeps
+    // its measured height.
+    // Measured: 7207 of the 46 564 masked pixels (15 %) stand that far above their region's
+    // border, all of them changed; 42 472 changed in all.
+    assert!(
+        masked > 2000 && above as f64 > 0.1 * masked as f64,
+        "only {above} of {masked} masked pixels stand above their region's border"
+    );
+    assert_eq!(
+        above_changed, above,
+        "pixels above their border kept their height"
+    );
     assert!(mean < -0.3, "mean height change {mean} m");
     let report = json(&std::fs::read_to_string(d.join("out/cleaned-dsm.json")).unwrap());
     assert_eq!(report["pixels_changed"], changed as u64);
@@ -228,7 +294,9 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
     }
     assert_eq!(r["masked"], masked as u64);
     assert_eq!(r["inside_changed"], changed as u64);
-    assert!((r["mean_change"].as_f64().unwrap() * 0.3048 - mean).abs() < 1e-3);
+    // rasterio's mean is over every masked pixel, kept ones (a change of 0) included.
+    let mean_masked = sum / masked as f64;
+    assert!((r["mean_change"].as_f64().unwrap() * 0.3048 - mean_masked).abs() < 1e-3);
 
     // The orthophoto, in its own 1 ft grid: outside the mask (nearest BEV pixel, the
     // bake's rule) bit for bit.

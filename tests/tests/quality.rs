@@ -32,9 +32,10 @@ const PSNR_OVER_TELEA_MIN_DB: f64 = 0.5;
 // (vehicle). Target 0.7-1.4 for every class.
 const TEXTURE_RATIO_RANGE: (f64, f64) = (0.25, 1.5);
 // Shadow-only pixels (truth shadow outside every true footprint): fraction whose height
-// changed, measured 0.21: segment's layer keeps its own footprints' dilated rims as
-// geometry, and those rims reach into the shadow. Target 0: bit-identical.
-const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.3;
+// changed in inpainted/, measured 0.037 (0.21 before a fill that lands on the pixel's own
+// surface kept the measured height): segment's layer keeps its own footprints' dilated
+// rims as geometry, and the rims reach into the shadow. Target 0: bit-identical.
+const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.06;
 // Shadow-only colour PSNR, measured 19.0 dB. Target ≥ 22 dB.
 const SHADOW_PSNR_MIN_DB: f64 = 18.0;
 // Vessels: hull pixels of the wrong surface, measured 0.014. Target ≤ 0.02.
