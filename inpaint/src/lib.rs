@@ -14,6 +14,7 @@
 
 pub mod fill;
 pub mod metrics;
+pub mod offsets;
 pub mod onnx_fill;
 pub mod patchmatch;
 pub mod relight;
@@ -115,6 +116,13 @@ pub struct Args {
     /// PatchMatch patch side in pixels (odd, 3-15).
     #[arg(long, default_value_t = 7, value_name = "PX")]
     pub patch_size: usize,
+    /// Dominant patch offsets (He & Sun 2012): how many peaks of the offset histogram a
+    /// hole's colour may be copied at, so regular structure (slab joints, bay and lane
+    /// markings) continues at its period. Used only where those offsets explain the
+    /// structure around the hole; 0 is plain PatchMatch everywhere (docs/inpaint.md,
+    /// "Regular structure").
+    #[arg(long, default_value_t = 60, value_name = "K")]
+    pub offsets: usize,
     /// Least height (metres) of a built step: where a masked region's border heights form
     /// two levels this far apart that meet at a sharp wall (a quay, a loading dock, a
     /// building), the hole is cut along the wall and each side filled, height and colour,
@@ -416,6 +424,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         },
         patchmatch: patchmatch::Params {
             patch: args.patch_size,
+            offsets: args.offsets,
             ..Default::default()
         },
         guide_height: args.guide_height.then_some(args.guide_weight),
@@ -619,6 +628,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         "height_model": args.height_model.as_ref().map(|p| p.display().to_string()),
         "guide_height": args.guide_height.then_some(args.guide_weight),
         "patch_size": args.patch_size,
+        "offsets": args.offsets,
         "nan_border": format!("{:?}", args.nan_border).to_lowercase(),
         "step_split": args.step_split,
     });

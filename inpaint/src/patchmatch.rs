@@ -22,6 +22,7 @@
 //!
 //! Everything is deterministic for a given seed.
 
+use crate::offsets;
 use crate::solve;
 
 /// Relative residual of the colour solves (start and offset correction): colour levels
@@ -45,6 +46,9 @@ pub struct Params {
     /// blurred EM estimate favour flat sources; each round matches against the sharper
     /// copy and picks more textured ones (measured in docs/inpaint.md).
     pub sharp_iters: usize,
+    /// Dominant patch offsets tried at every hole patch at every scale ([`offsets`]): how
+    /// many (the paper's K); 0 is plain PatchMatch.
+    pub offsets: usize,
 }
 
 impl Default for Params {
@@ -57,6 +61,7 @@ impl Default for Params {
             seed: 0x5eed,
             sharpen: true,
             sharp_iters: 5,
+            offsets: offsets::Params::default().k,
         }
     }
 }
@@ -223,6 +228,9 @@ struct Field<'a> {
     /// sources of each label.
     tlabel: Vec<u8>,
     by_label: Vec<Vec<u32>>,
+    /// Dominant offsets of the known region at this level ([`offsets`]), tried at every
+    /// target in every PatchMatch iteration.
+    offsets: Vec<(i32, i32)>,
 }
 
 impl<'a> Field<'a> {
@@ -289,6 +297,7 @@ impl<'a> Field<'a> {
             dist: vec![f32::INFINITY; n],
             tlabel,
             by_label,
+            offsets: Vec::new(),
         }
     }
 
@@ -368,6 +377,8 @@ impl<'a> Field<'a> {
     fn patchmatch(&mut self, px: &[[f32; 4]], iters: usize, rng: &mut Rng) {
         let w = self.lv.w;
         let max_r = self.lv.w.max(self.lv.h) as i64;
+        // Taken for the loop (try_candidate borrows the field mutably), put back after.
+        let offsets = std::mem::take(&mut self.offsets);
         for it in 0..iters {
             let forward = it % 2 == 0;
             let n = self.targets.len();
@@ -391,6 +402,10 @@ impl<'a> Field<'a> {
                         sy as i64 + (ty as i64 - ny),
                     );
                 }
+                // Regular structure: copy from one of the periods the known region repeats at.
+                for &(dx, dy) in &offsets {
+                    self.try_candidate(px, k, tx as i64 + dx as i64, ty as i64 + dy as i64);
+                }
                 let mut rad = max_r;
                 while rad >= 1 {
                     let (sx, sy) = self.nnf[k];
@@ -402,6 +417,7 @@ impl<'a> Field<'a> {
                 }
             }
         }
+        self.offsets = offsets;
     }
 
     /// The EM vote: every hole pixel becomes the similarity-weighted mean of what the
@@ -648,6 +664,47 @@ pub fn complete_labelled(
         }
         levels.push(next);
     }
+    let dominant = if params.offsets > 0 {
+        let op = offsets::Params {
+            k: params.offsets,
+            ..Default::default()
+        };
+        let valid = Field::new(&levels[0], r).valid;
+        let found = offsets::dominant(w, h, &levels[0].px, &valid, r, &op, params.seed);
+        // Only where the structure around the hole repeats at these offsets: on stochastic
+        // texture (grass, worn asphalt) the peaks are chance, copies at them double the
+        // texture's variance, and plain PatchMatch does better (docs/inpaint.md).
+        let reach = offsets::REACH_RADII * r;
+        let regular = offsets::explained(w, h, &levels[0].px, &valid, hole, &found, r, reach)
+            .is_some_and(|e| e <= offsets::MAX_UNEXPLAINED);
+        if regular { found } else { Vec::new() }
+    } else {
+        Vec::new()
+    };
+    // Regular structure first (offsets.rs): when every hole pixel has a dominant offset
+    // landing on a known pixel, the offset labelling is the completion (it copies known
+    // pixels only, so no PatchMatch estimate is needed); otherwise PatchMatch below, with
+    // the dominant offsets as candidates.
+    if !dominant.is_empty() {
+        let mut px = levels[0].px.clone();
+        if offsets::label_fill(
+            w,
+            h,
+            &mut px,
+            hole,
+            &levels[0].label,
+            &dominant,
+            r,
+            COLOR_TOL,
+        ) {
+            for (p, v) in px.iter().enumerate() {
+                if hole[p] {
+                    rgb[3 * p..3 * p + 3].copy_from_slice(&v[..3]);
+                }
+            }
+            return Ok(());
+        }
+    }
     let mut rng = Rng(params.seed | 1);
     let coarsest = levels.len() - 1;
     init_smooth(levels.last_mut().unwrap())?;
@@ -678,6 +735,7 @@ pub fn complete_labelled(
         if field.sources.is_empty() {
             return Err(CompleteError::NoSource);
         }
+        field.offsets = offsets::coarsen(&dominant, l as u32, params.patch);
         // Matches: upsampled from the coarser level where possible, random otherwise.
         for k in 0..field.targets.len() {
             let (tx, ty) = field.targets[k];

@@ -315,28 +315,62 @@ pub(crate) fn figures(ctx: &Ctx, r: &Scored, region: &[bool]) -> Figures {
         f.texture_ratio = Some(go / gt);
     }
     // Edges inside the region eroded by 3 px.
-    let inner3 = morph::erode(region, w, h, 3);
-    let ours: Vec<bool> = (0..w * h).map(|i| inner3[i] && r.edges[i] == 1).collect();
-    let truth: Vec<bool> = (0..w * h)
-        .map(|i| inner3[i] && ctx.truth_edges[i] == 1)
-        .collect();
-    let (no, nt) = (count(&ours), count(&truth));
-    if nt > 0 {
-        let near_truth = morph::dilate_disc(&truth, w, h, 2);
-        let near_ours = morph::dilate_disc(&ours, w, h, 2);
-        let tp_p = (0..w * h).filter(|&i| ours[i] && near_truth[i]).count() as f64;
-        let tp_r = (0..w * h).filter(|&i| truth[i] && near_ours[i]).count() as f64;
-        let p = if no > 0 { tp_p / no as f64 } else { 0.0 };
-        let rc = tp_r / nt as f64;
+    if let Some((p, rc, f1)) = edge_scores(w, h, &r.edges, &ctx.truth_edges, region) {
         f.edge_precision = Some(p);
         f.edge_recall = Some(rc);
-        f.edge_f1 = Some(if p + rc > 0.0 {
-            2.0 * p * rc / (p + rc)
-        } else {
-            0.0
-        });
+        f.edge_f1 = Some(f1);
     }
     f
+}
+
+/// Precision, recall and F1 of the edge maps `ours` and `truth` (1 = edge, as
+/// [`canny::edges`]) inside `region` eroded by 3 px, with the 2 px (Euclidean) tolerance of
+/// the definition; `None` when the truth has no edge there.
+pub fn edge_scores(
+    w: usize,
+    h: usize,
+    ours: &[u8],
+    truth: &[u8],
+    region: &[bool],
+) -> Option<(f64, f64, f64)> {
+    let inner3 = morph::erode(region, w, h, 3);
+    let ours: Vec<bool> = (0..w * h).map(|i| inner3[i] && ours[i] == 1).collect();
+    let truth: Vec<bool> = (0..w * h).map(|i| inner3[i] && truth[i] == 1).collect();
+    let (no, nt) = (count(&ours), count(&truth));
+    if nt == 0 {
+        return None;
+    }
+    let near_truth = morph::dilate_disc(&truth, w, h, 2);
+    let near_ours = morph::dilate_disc(&ours, w, h, 2);
+    let tp_p = (0..w * h).filter(|&i| ours[i] && near_truth[i]).count() as f64;
+    let tp_r = (0..w * h).filter(|&i| truth[i] && near_ours[i]).count() as f64;
+    let p = if no > 0 { tp_p / no as f64 } else { 0.0 };
+    let rc = tp_r / nt as f64;
+    let f1 = if p + rc > 0.0 {
+        2.0 * p * rc / (p + rc)
+    } else {
+        0.0
+    };
+    Some((p, rc, f1))
+}
+
+/// [`edge_scores`] of two RGB images: OpenCV's Canny of each, inside `region` eroded by
+/// 3 px.
+pub fn edge_f1(
+    w: usize,
+    h: usize,
+    ours: &[[u8; 3]],
+    truth: &[[u8; 3]],
+    region: &[bool],
+) -> Option<(f64, f64, f64)> {
+    let edges = |c: &[[u8; 3]]| {
+        canny::edges(&canny::Gray {
+            w,
+            h,
+            data: c.iter().map(|&p| canny::cv_gray(p)).collect(),
+        })
+    };
+    edge_scores(w, h, &edges(ours), &edges(truth), region)
 }
 
 fn count(m: &[bool]) -> u64 {
