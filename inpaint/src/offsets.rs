@@ -758,6 +758,47 @@ mod tests {
     }
 
     #[test]
+    fn a_masked_row_of_parked_cars_is_not_regular_structure() {
+        // Bays every 25 px with a car in each; the whole row is one hole but for the cars'
+        // 2 px ends, which repeat at the bay period around it. That period lands inside
+        // the row, so the offsets that can fill it explain nothing.
+        let (w, h) = (240, 150);
+        let hash = |x: usize, y: usize| {
+            let mut v = (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                ^ (y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
+            v ^= v >> 31;
+            v = v.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+            (v >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let px: Vec<[f32; 4]> = (0..w * h)
+            .map(|p| {
+                let (x, y) = (p % w, p / w);
+                let in_row = (45..105).contains(&y);
+                let v = if in_row && x % 25 == 0 {
+                    220.0
+                } else if in_row && (50..100).contains(&y) && (4..22).contains(&(x % 25)) {
+                    40.0 + 30.0 * ((x / 25) % 3) as f32
+                } else {
+                    100.0
+                } + 16.0 * hash(x, y);
+                [v, v, v, 0.0]
+            })
+            .collect();
+        let hole: Vec<bool> = (0..w * h)
+            .map(|p| (20..220).contains(&(p % w)) && (52..98).contains(&(p / w)))
+            .collect();
+        let valid = valid_all(w, h, 3, &hole);
+        let offs = dominant(w, h, &px, &valid, 3, &Params::default(), 9);
+        assert!(
+            offs.iter()
+                .any(|&(dx, dy)| dx.abs() % 25 <= 1 && dy.abs() <= 1),
+            "the bay period is a dominant offset: {offs:?}"
+        );
+        let e = explained(w, h, &px, &valid, &hole, &offs, 3, REACH_RADII * 3);
+        assert!(e.is_none_or(|e| e > MAX_UNEXPLAINED), "unexplained {e:?}");
+    }
+
+    #[test]
     fn coarsen_halves_rounds_and_dedups() {
         assert_eq!(
             coarsen(&[(46, 0), (47, 1), (2, 0), (0, -23)], 1, 7),
