@@ -8,6 +8,7 @@ mod pipeline;
 mod port;
 mod quality;
 mod real_data;
+mod regular;
 mod shadows;
 mod stream;
 mod wide_masks;
