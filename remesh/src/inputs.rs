@@ -140,6 +140,27 @@ pub struct Inputs {
 }
 
 impl Inputs {
+    /// The report's record of what was read: the mesh (or tileset, as `role`) and the three
+    /// folders, each with its hash.
+    pub fn report_inputs(
+        &self,
+        role: &str,
+        source: &Path,
+        sha256: String,
+    ) -> Vec<crate::InputInfo> {
+        let info = |role: &str, path: &Path, sha256: &str| crate::InputInfo {
+            role: role.into(),
+            path: path.display().to_string(),
+            sha256: sha256.into(),
+        };
+        vec![
+            info(role, source, &sha256),
+            info("scene", &self.scene.dir, &self.scene.manifest_sha256),
+            info("masks", &self.masks_dir, &self.masks_sha256),
+            info("inpainted", &self.inpainted_dir, &self.inpainted_sha256),
+        ]
+    }
+
     /// Opens and checks the three folders: manifests of the right kind naming exactly the
     /// scene's patches, every file present (and, as it is read, of the patch size).
     pub fn load(scene_dir: &Path, masks_dir: &Path, inpainted_dir: &Path) -> Result<Self> {

@@ -361,28 +361,7 @@ pub fn run_args(args: &Args) -> anyhow::Result<Report> {
         let (out, mut report) = remesh_mesh_owned(mesh, &inputs, &params)?;
         pb.inc(1);
         let t = Instant::now();
-        report.inputs = vec![
-            InputInfo {
-                role: "mesh".into(),
-                path: args.mesh.display().to_string(),
-                sha256: mesh_sha,
-            },
-            InputInfo {
-                role: "scene".into(),
-                path: args.scene.display().to_string(),
-                sha256: inputs.scene.manifest_sha256.clone(),
-            },
-            InputInfo {
-                role: "masks".into(),
-                path: args.masks.display().to_string(),
-                sha256: inputs.masks_sha256.clone(),
-            },
-            InputInfo {
-                role: "inpainted".into(),
-                path: args.inpainted.display().to_string(),
-                sha256: inputs.inpainted_sha256.clone(),
-            },
-        ];
+        report.inputs = inputs.report_inputs("mesh", &args.mesh, mesh_sha);
         // The rasters are not read past this point: free them before the GLB is encoded.
         drop(inputs);
         report.timing.load_s = load_s;

@@ -776,28 +776,7 @@ fn run_inner(args: &Args) -> anyhow::Result<TilesetReport> {
     let report = TilesetReport {
         tool: "remesh".into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        inputs: vec![
-            InputInfo {
-                role: "tileset".into(),
-                path: json.display().to_string(),
-                sha256: sha,
-            },
-            InputInfo {
-                role: "scene".into(),
-                path: args.scene.display().to_string(),
-                sha256: inputs.scene.manifest_sha256.clone(),
-            },
-            InputInfo {
-                role: "masks".into(),
-                path: args.masks.display().to_string(),
-                sha256: inputs.masks_sha256.clone(),
-            },
-            InputInfo {
-                role: "inpainted".into(),
-                path: args.inpainted.display().to_string(),
-                sha256: inputs.inpainted_sha256.clone(),
-            },
-        ],
+        inputs: inputs.report_inputs("tileset", &json, sha),
         chunk_triangles: args.chunk_triangles,
         levels,
         tiles,

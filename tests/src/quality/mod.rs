@@ -266,20 +266,13 @@ pub fn psnr(se: f64, n: u64) -> f64 {
     }
 }
 
-/// Colour, height, texture and edge figures of `r` inside `region` (global mask).
-pub(crate) fn figures(ctx: &Ctx, r: &Scored, region: &[bool]) -> Figures {
-    let (w, h) = (ctx.frame.w, ctx.frame.h);
+/// Colour PSNR and height RMSE / worst error of `r` against the truth over `pixels`
+/// (global indices; those without a truth surface are left out). A result pixel without a
+/// surface counts as [`MISSING_HEIGHT_M`].
+pub(crate) fn errors(ctx: &Ctx, r: &Scored, pixels: impl Iterator<Item = usize>) -> Figures {
     let (mut n, mut c_se, mut h_se, mut h_max) = (0u64, 0f64, 0f64, 0f64);
     let th = ctx.truth.height.as_ref().expect("the truth is a scene");
-    for i in region
-        .iter()
-        .enumerate()
-        .filter(|(_, v)| **v)
-        .map(|(i, _)| i)
-    {
-        if th[i].is_nan() {
-            continue;
-        }
+    for i in pixels.filter(|&i| !th[i].is_nan()) {
         n += 1;
         let (a, b) = (r.surface.color[i], ctx.truth.color[i]);
         for k in 0..3 {
@@ -304,6 +297,18 @@ pub(crate) fn figures(ctx: &Ctx, r: &Scored, region: &[bool]) -> Figures {
         f.height_rmse_m = Some((h_se / n as f64).sqrt());
         f.height_max_m = Some(h_max);
     }
+    f
+}
+
+/// Colour, height, texture and edge figures of `r` inside `region` (global mask).
+pub(crate) fn figures(ctx: &Ctx, r: &Scored, region: &[bool]) -> Figures {
+    let (w, h) = (ctx.frame.w, ctx.frame.h);
+    let inside = region
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| **v)
+        .map(|(i, _)| i);
+    let mut f = errors(ctx, r, inside);
     // Texture inside the region eroded by 2 px.
     let inner2 = morph::erode(region, w, h, 2);
     let (mut go, mut gt) = (0f64, 0f64);

@@ -12,7 +12,7 @@
 //! hull to the nearest edge pixel of the result.
 
 use super::load::Truth;
-use super::{Ctx, Figures, Instance, Scored, psnr};
+use super::{Ctx, Figures, Instance, Scored};
 
 /// Height RMSE and colour PSNR of one object's footprint (`bb` its inclusive box).
 pub(crate) fn instance_figures(
@@ -23,40 +23,10 @@ pub(crate) fn instance_figures(
     bb: [usize; 4],
 ) -> Figures {
     let w = ctx.frame.w;
-    let th = ctx.truth.height.as_ref().expect("the truth is a scene");
-    let (mut n, mut c_se, mut h_se, mut h_max) = (0u64, 0f64, 0f64, 0f64);
-    for y in bb[1]..=bb[3] {
-        for x in bb[0]..=bb[2] {
-            let i = y * w + x;
-            if tm.instances[i] != id || th[i].is_nan() {
-                continue;
-            }
-            n += 1;
-            let (a, b) = (r.surface.color[i], ctx.truth.color[i]);
-            for k in 0..3 {
-                let d = a[k] as f64 - b[k] as f64;
-                c_se += d * d;
-            }
-            if let Some(hm) = &r.surface.height {
-                let d = if hm[i].is_nan() {
-                    super::MISSING_HEIGHT_M
-                } else {
-                    (hm[i] - th[i]).abs() as f64
-                };
-                h_se += d * d;
-                h_max = h_max.max(d);
-            }
-        }
-    }
-    let mut f = Figures {
-        color_psnr_db: psnr(c_se, n),
-        ..Figures::default()
-    };
-    if r.surface.height.is_some() && n > 0 {
-        f.height_rmse_m = Some((h_se / n as f64).sqrt());
-        f.height_max_m = Some(h_max);
-    }
-    f
+    let pixels = (bb[1]..=bb[3])
+        .flat_map(|y| (bb[0]..=bb[2]).map(move |x| y * w + x))
+        .filter(|&i| tm.instances[i] == id);
+    super::errors(ctx, r, pixels)
 }
 
 /// The window around a hull and its water/quay split.
