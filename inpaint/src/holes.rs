@@ -1,12 +1,13 @@
 //! What a hole is: the mosaic a fill reads, its 8-connected masked components (labelled
 //! from row runs, split by instance ids), and the windows and crops the fills work on.
 //!
-//! One labelling for both drivers: [`crate::fill::inpaint_mosaic`] runs it on the whole
-//! mask ([`components_by`]), [`crate::stream`] on the runs it gathers patch by patch
-//! ([`Runs`], [`run_components`]), so the same holes are filled either way. It sits below
+//! One labelling for both drivers and for segment: [`deocclude::labels`]'s run labelling,
+//! which [`crate::fill::inpaint_mosaic`] runs on the whole mask ([`components_by`]) and
+//! [`crate::stream`] on the runs it gathers patch by patch, so the same holes are filled
+//! either way. It sits below
 //! `fill`, `stream` and `onnx_fill`, which all speak in these types.
 
-use deocclude::labels::UnionFind;
+use deocclude::labels::{Comps, Runs, mask_runs, run_components};
 
 /// A global raster: colour, height and the fill mask, row-major.
 #[derive(Debug, Clone)]
@@ -49,46 +50,25 @@ pub fn components(w: usize, h: usize, mask: &[bool]) -> Vec<Component> {
 /// its own surroundings, the other one left out. A component is kept whole when one of
 /// its parts would touch no unmasked pixel (enclosed by the others: nothing to fill from).
 pub fn components_by(w: usize, h: usize, mask: &[bool], regions: Option<&[u16]>) -> Vec<Component> {
-    // The streamed path's run labelling ([`run_components`]): one implementation of the
+    // The streamed path's run labelling (deocclude::labels): one implementation of the
     // component rule for both paths, and a scan of runs instead of a per-pixel flood.
-    let mut list = Vec::new();
-    for (y, row) in mask.chunks_exact(w).take(h).enumerate() {
-        let mut x = 0;
-        while let Some(x0) = next_masked(row, x) {
-            let id = regions.map_or(0, |r| r[y * w + x0]);
-            let mut x1 = x0 + 1;
-            while x1 < w && row[x1] && regions.is_none_or(|r| r[y * w + x1] == id) {
-                x1 += 1;
-            }
-            list.push(Run {
-                y: y as u32,
-                x0: x0 as u32,
-                x1: x1 as u32,
-                id,
-            });
-            x = x1;
-        }
-    }
-    let runs = Runs::new(list, h, regions.is_none());
+    let runs = mask_runs(mask, w, h, regions);
     let comps = run_components(&runs, w, h, regions.is_some());
     (0..comps.len())
-        .map(|k| comps.component(k, &runs, w))
+        .map(|k| component(&comps, k, &runs, w))
         .collect()
 }
 
-/// The first masked pixel of `row` at or after `from`. Most of a mask is unmasked: those
-/// stretches are skipped 32 pixels at a time by an OR over the block, which compiles to
-/// a few vector instructions (a byte-by-byte search was 2.7 % of a biharmonic bench call,
-/// run before the workers start).
-fn next_masked(row: &[bool], from: usize) -> Option<usize> {
-    let mut x = from;
-    while let Some(block) = row.get(x..x + 32) {
-        if block.iter().fold(false, |a, &b| a | b) {
-            break;
-        }
-        x += 32;
+/// Component `k` of `comps` in the form the fills take (global pixel indices, its box).
+pub(crate) fn component(comps: &Comps, k: usize, runs: &Runs, gw: usize) -> Component {
+    let [x0, y0, x1, y1] = comps.bbox[k].map(|v| v as usize);
+    Component {
+        pixels: comps.pixels(k, runs, gw),
+        x0,
+        y0,
+        x1,
+        y1,
     }
-    row[x..].iter().position(|&m| m).map(|s| x + s)
 }
 
 /// A window of the mosaic: `[x0, x1) × [y0, y1)`.
@@ -221,229 +201,6 @@ impl<'a> Crop<'a> {
             y1: h,
         };
         (std::borrow::Cow::Owned(m), lc, lw)
-    }
-}
-
-/// One run of masked pixels of the global mask: row `y`, columns `[x0, x1)`, one
-/// instance id.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub(crate) struct Run {
-    pub(crate) y: u32,
-    pub(crate) x0: u32,
-    pub(crate) x1: u32,
-    pub(crate) id: u16,
-}
-
-/// The owner-rule global mask as runs, sorted in scan order, indexed by row.
-pub(crate) struct Runs {
-    pub(crate) runs: Vec<Run>,
-    pub(crate) row_start: Vec<usize>,
-}
-
-impl Runs {
-    pub(crate) fn new(mut runs: Vec<Run>, gh: usize, merge_ids: bool) -> Runs {
-        runs.sort_unstable();
-        let mut out: Vec<Run> = Vec::with_capacity(runs.len());
-        for r in runs {
-            match out.last_mut() {
-                Some(l) if l.y == r.y && l.x1 >= r.x0 && (merge_ids || l.id == r.id) => {
-                    l.x1 = l.x1.max(r.x1)
-                }
-                _ => out.push(r),
-            }
-        }
-        let mut row_start = vec![0; gh + 1];
-        for r in &out {
-            row_start[r.y as usize + 1] += 1;
-        }
-        for y in 0..gh {
-            row_start[y + 1] += row_start[y];
-        }
-        Runs {
-            runs: out,
-            row_start,
-        }
-    }
-    pub(crate) fn row(&self, y: usize) -> &[Run] {
-        &self.runs[self.row_start[y]..self.row_start[y + 1]]
-    }
-    /// Index of the first run of row `y` ending after column `x`.
-    pub(crate) fn first_after(&self, y: usize, x: u32) -> usize {
-        let row = self.row(y);
-        self.row_start[y] + row.partition_point(|r| r.x1 <= x)
-    }
-    /// The run holding `(x, y)`.
-    pub(crate) fn find(&self, x: u32, y: usize) -> Option<usize> {
-        let k = self.first_after(y, x);
-        (k < self.row_start[y + 1] && self.runs[k].x0 <= x).then_some(k)
-    }
-    /// Whether some pixel of row `y` in `[x0, x1)` is not masked.
-    pub(crate) fn gap_in(&self, y: usize, x0: u32, x1: u32) -> bool {
-        let mut pos = x0;
-        for r in &self.runs[self.first_after(y, x0)..self.row_start[y + 1]] {
-            if r.x0 > pos {
-                return true;
-            }
-            pos = r.x1;
-            if pos >= x1 {
-                return false;
-            }
-        }
-        pos < x1
-    }
-}
-
-/// The components: each a list of runs (CSR), with its bounding box.
-pub(crate) struct Comps {
-    /// Component of every run, and the run's offset in its component's pixel order.
-    pub(crate) run_comp: Vec<u32>,
-    pub(crate) run_off: Vec<u32>,
-    pub(crate) start: Vec<usize>,
-    pub(crate) runs: Vec<u32>,
-    pub(crate) bbox: Vec<[u32; 4]>,
-}
-
-impl Comps {
-    pub(crate) fn len(&self) -> usize {
-        self.bbox.len()
-    }
-    pub(crate) fn runs_of(&self, k: usize) -> &[u32] {
-        &self.runs[self.start[k]..self.start[k + 1]]
-    }
-    /// Component `k` in the form the fills take (global pixel indices).
-    pub(crate) fn component(&self, k: usize, runs: &Runs, gw: usize) -> Component {
-        let mut pixels = Vec::new();
-        for &r in self.runs_of(k) {
-            let r = runs.runs[r as usize];
-            let row = r.y as usize * gw;
-            pixels.extend((r.x0 as usize..r.x1 as usize).map(|x| row + x));
-        }
-        let [x0, y0, x1, y1] = self.bbox[k].map(|v| v as usize);
-        Component {
-            pixels,
-            x0,
-            y0,
-            x1,
-            y1,
-        }
-    }
-}
-
-/// 8-connected components of the runs, split by instance id as
-/// [`components_by`] splits them when `regions`, ordered by their first pixel.
-pub(crate) fn run_components(runs: &Runs, gw: usize, gh: usize, regions: bool) -> Comps {
-    let rs = &runs.runs;
-    let n = rs.len();
-    let mut plain = UnionFind::new(n);
-    let mut parts = UnionFind::new(n);
-    for y in 0..gh {
-        let (a0, a1) = (runs.row_start[y], runs.row_start[y + 1]);
-        for a in a0..a1 {
-            // Touching runs of one row (different ids, or they would be one run).
-            if a + 1 < a1 && rs[a].x1 == rs[a + 1].x0 {
-                plain.union(a as u32, a as u32 + 1);
-                if rs[a].id == rs[a + 1].id {
-                    parts.union(a as u32, a as u32 + 1);
-                }
-            }
-            if y + 1 >= gh {
-                continue;
-            }
-            // Runs of the next row 8-adjacent to this one.
-            let below_end = runs.row_start[y + 2];
-            let from = runs.first_after(y + 1, rs[a].x0.saturating_sub(1));
-            for b in from..below_end {
-                if rs[b].x0 > rs[a].x1 {
-                    break;
-                }
-                plain.union(a as u32, b as u32);
-                if rs[a].id == rs[b].id {
-                    parts.union(a as u32, b as u32);
-                }
-            }
-        }
-    }
-    // A part is filled on its own only if every part of its plain component touches an
-    // unmasked pixel (4-adjacent, inside the lattice).
-    let key: Vec<u32> = if regions {
-        let touches = |r: &Run| {
-            let y = r.y as usize;
-            (r.x0 > 0 && runs.find(r.x0 - 1, y).is_none())
-                || ((r.x1 as usize) < gw && runs.find(r.x1, y).is_none())
-                || (y > 0 && runs.gap_in(y - 1, r.x0, r.x1))
-                || (y + 1 < gh && runs.gap_in(y + 1, r.x0, r.x1))
-        };
-        let mut part_ground = vec![false; n];
-        for (k, r) in rs.iter().enumerate() {
-            if touches(r) {
-                let p = parts.find(k as u32);
-                part_ground[p as usize] = true;
-            }
-        }
-        let mut split_ok = vec![true; n];
-        for (k, &ground) in part_ground.iter().enumerate() {
-            if parts.find(k as u32) == k as u32 && !ground {
-                let q = plain.find(k as u32);
-                split_ok[q as usize] = false;
-            }
-        }
-        (0..n as u32)
-            .map(|k| {
-                let q = plain.find(k);
-                if split_ok[q as usize] {
-                    parts.find(k)
-                } else {
-                    q
-                }
-            })
-            .collect()
-    } else {
-        (0..n as u32).map(|k| plain.find(k)).collect()
-    };
-    // Numbered by first pixel: runs are in scan order and a root is its set's first run.
-    let mut id_of = vec![u32::MAX; n];
-    let mut run_comp = vec![0u32; n];
-    let mut count = 0u32;
-    for k in 0..n {
-        let root = key[k] as usize;
-        if id_of[root] == u32::MAX {
-            id_of[root] = count;
-            count += 1;
-        }
-        run_comp[k] = id_of[root];
-    }
-    drop(key);
-    let nc = count as usize;
-    let mut start = vec![0usize; nc + 1];
-    for &c in &run_comp {
-        start[c as usize + 1] += 1;
-    }
-    for c in 0..nc {
-        start[c + 1] += start[c];
-    }
-    let mut fill_at = start.clone();
-    let mut list = vec![0u32; n];
-    let mut run_off = vec![0u32; n];
-    let mut pix = vec![0u32; nc];
-    let mut bbox = vec![[u32::MAX, u32::MAX, 0, 0]; nc];
-    for (k, r) in rs.iter().enumerate() {
-        let c = run_comp[k] as usize;
-        list[fill_at[c]] = k as u32;
-        fill_at[c] += 1;
-        run_off[k] = pix[c];
-        pix[c] += r.x1 - r.x0;
-        let b = &mut bbox[c];
-        b[0] = b[0].min(r.x0);
-        b[1] = b[1].min(r.y);
-        b[2] = b[2].max(r.x1 - 1);
-        b[3] = b[3].max(r.y);
-    }
-    Comps {
-        run_comp,
-        run_off,
-        start,
-        runs: list,
-        bbox,
     }
 }
 

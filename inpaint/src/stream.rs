@@ -27,8 +27,9 @@
 //! is exceeded by that one component (counted in [`StreamStats::over_budget`]).
 
 use crate::fill::{self, ColorFill, FillError, FillStats, Options};
-use crate::holes::{Component, Comps, Crop, Mosaic, Run, Runs, Window, run_components};
+use crate::holes::{self, Component, Crop, Mosaic, Window};
 use deocclude::grid::Grid;
+use deocclude::labels::{Comps, Run, Runs, run_components};
 use deocclude::mosaic;
 use deocclude::raster::{Gray16Image, HeightMap};
 use image::{GrayImage, RgbImage};
@@ -426,7 +427,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
         // Heights.
         let items: Vec<(u32, Window)> = (0..nc)
             .map(|k| {
-                let c = d.comps.component(k, &d.runs, gw);
+                let c = holes::component(&d.comps, k, &d.runs, gw);
                 (k as u32, fill::height_window(&c, opts, gw, gh))
             })
             .collect();
@@ -439,7 +440,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
             let m = d.crop(&u, None)?;
             let comps: Vec<(u32, Component)> = list
                 .iter()
-                .map(|&(k, _)| (k, d.comps.component(k as usize, &d.runs, gw)))
+                .map(|&(k, _)| (k, holes::component(&d.comps, k as usize, &d.runs, gw)))
                 .collect();
             let crop = Crop {
                 m: &m,
@@ -474,7 +475,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
         // Colours: a context that widened past its crop is done again on a wider one.
         let mut todo: Vec<(u32, usize, Window)> = (0..nc)
             .map(|k| {
-                let c = d.comps.component(k, &d.runs, gw);
+                let c = holes::component(&d.comps, k, &d.runs, gw);
                 let margin = fill::color_margin(&c, opts.patchmatch.patch);
                 (k as u32, margin, fill::color_window(&c, opts, gw, gh))
             })
@@ -501,7 +502,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
                 let (runs, comps) = (&d.runs, &d.comps);
                 let res = in_waves(&list, budget.window_px, &mut d.cache.stats, |i| {
                     let k = list[i].0;
-                    let c = comps.component(k as usize, runs, gw);
+                    let c = holes::component(&comps, k as usize, runs, gw);
                     let r = fill::fill_color(&crop, &c, opts, margin_of[&k]);
                     if first {
                         tick();
