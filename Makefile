@@ -5,6 +5,7 @@
 #   make all MESH=map.glb OUT=dir  run every stage on your own mesh
 #   make test                      the test suite (installs what it needs under this folder)
 #   make bench                     benchmarks, side by side with the peers where installed
+#   make bench-decode              glTF decode time and memory against gltf-transform
 #
 # Every stage's target is the manifest it writes, so a second `make` does nothing and
 # touching the masks re-runs only inpaint and later stages. Swap a stage for any tool that
@@ -90,7 +91,7 @@ export GLTF_VALIDATOR_DIR ?= $(CURDIR)/tools
 REPORT ?= $(BIN)/report
 
 .PHONY: help build all demo demo-port2 demo-autzen view test test-skips setup ort venv node bench \
-        bench-deps bench-pipeline lint fmt clean-demo
+        bench-deps bench-pipeline bench-decode lint fmt clean-demo
 
 help:
 	@sed -n '2,13p' Makefile | sed 's/^# \{0,1\}//'
@@ -264,6 +265,14 @@ bench-deps: venv
 
 bench: ort
 	$(CARGO) bench --workspace
+
+# Our glTF reader against gltf-transform on the test port's Draco/meshopt/quantize variants
+# (docs/3d-tiles.md); fails when we are more than 2x slower on any file.
+bench-decode: node
+	$(CARGO) build --release -p deocclude --example read_mesh
+	$(CARGO) build -p deocclude-tests --bin gen-scene
+	$(PYTHON) bench/decode.py --reader target/release/examples/read_mesh \
+	  --gen-scene target/debug/gen-scene --max-ratio 2
 
 bench-pipeline:
 	$(CARGO) build --release --workspace --bins
