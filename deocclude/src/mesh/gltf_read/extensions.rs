@@ -7,6 +7,7 @@ use super::{Buf, Reader};
 use crate::error::Result;
 use crate::mesh::decode::{draco, instancing, meshopt};
 use glam::DMat4;
+use gltf::Semantic;
 use gltf::accessor::Dimensions;
 use std::borrow::Cow;
 
@@ -82,7 +83,12 @@ impl Reader<'_> {
                     .ok_or_else(|| bad(format!("bufferView {vi} does not exist")))?;
                 let (buf, range) = self.view_range(&view)?;
                 let bytes = buf.read(range.start, range.len(), &mut scratch)?;
-                let d = draco::decode(bytes).map_err(bad)?;
+                let mut d = draco::decode(bytes).map_err(bad)?;
+                if let Some((_, pos)) = prim.attributes().find(|(s, _)| *s == Semantic::Positions)
+                    && pos.count() != d.points()
+                {
+                    d.drop_unused_points();
+                }
                 let mut out = Vec::new();
                 let attrs = ext.get("attributes").and_then(|a| a.as_object());
                 for (name, uid) in attrs.into_iter().flatten() {
