@@ -2,9 +2,10 @@
 """Decode speed and memory of our glTF reader against gltf-transform's, same files, same run
 (issue 20; figures in docs/3d-tiles.md).
 
-The test port (gen-scene --preset test) is converted by tools/node_modules' gltf-transform
-into Draco, meshopt and quantize variants, twice: as written (with the 868 x 1172 PNG atlas)
-and geometry only (images removed, so neither side decodes one). Each file is read by
+The test port (gen-scene --preset test) and, where ../shared/data has it, the real Autzen lot
+mesh are converted by tools/node_modules' gltf-transform into Draco, meshopt and quantize
+variants, twice: as written (with their PNG atlas) and geometry only (images removed, so
+neither side decodes one). Each file is read by
 `deocclude/examples/read_mesh.rs` (`deocclude::inputs::load_mesh`) and by
 `bench/gltf_transform_read.mjs` (NodeIO + the draco3dgltf and meshoptimizer decoders; on the
 textured files with `--images`, so it decodes the atlas to RGBA8 as our reader does), each
@@ -99,16 +100,24 @@ def main():
     port = w / "in/port.glb"
     if not port.is_file():
         run([gen, "--quiet", "--preset", "test", "--out", w / "in"])
-    files = {"plain": port}
-    geo = w / "geometry.glb"
-    strip_images(port, geo)
-    files["plain, no image"] = geo
-    for v in ("draco", "meshopt", "quantize"):
-        for name, src in (("", port), (", no image", geo)):
-            dst = w / f"{v}{'-geo' if name else ''}.glb"
-            if not dst.is_file() or dst.stat().st_mtime < src.stat().st_mtime:
-                run([GT, v, src, dst])
-            files[v + name] = dst
+    # The real Autzen lot mesh (../shared/data, 98 936 triangles) beside the test port
+    # where the shared data is there.
+    sources = [("port", port)]
+    lot = ROOT.parent / "shared/data/autzen-lot-north/lot-north-textured.glb"
+    if lot.is_file():
+        sources.append(("lot", lot))
+    files = {}
+    for tag, src0 in sources:
+        geo = w / f"{tag}-geometry.glb"
+        strip_images(src0, geo)
+        files[f"{tag}: plain"] = src0
+        files[f"{tag}: plain, no image"] = geo
+        for v in ("draco", "meshopt", "quantize"):
+            for name, src in (("", src0), (", no image", geo)):
+                dst = w / f"{tag}-{v}{'-geo' if name else ''}.glb"
+                if not dst.is_file() or dst.stat().st_mtime < src.stat().st_mtime:
+                    run([GT, v, src, dst])
+                files[f"{tag}: {v}{name}"] = dst
     rows = []
     for label, f in files.items():
         textured = "no image" not in label
