@@ -13,7 +13,9 @@
 //! ([`shadows`], [`relight`]) instead of filled.
 
 pub mod fill;
+pub mod holes;
 pub mod metrics;
+pub mod offsets;
 pub mod onnx_fill;
 pub mod patchmatch;
 pub mod relight;
@@ -60,6 +62,11 @@ pub enum NanBorderArg {
     /// Leave such pixels out of the boundary (zero-flux) and keep their NaN.
     Ignore,
 }
+
+/// A geometry pixel whose fill lies within this of its own measured height (m) keeps the
+/// measured one: the fill found the same surface. 2 cm is under the fill's error on flat
+/// ground next to a footprint and far under any occluder's height.
+pub const KEEP_SURFACE_M: f32 = 0.02;
 
 const EXAMPLES: &str = "\
 Examples:
@@ -110,6 +117,13 @@ pub struct Args {
     /// PatchMatch patch side in pixels (odd, 3-15).
     #[arg(long, default_value_t = 7, value_name = "PX")]
     pub patch_size: usize,
+    /// Dominant patch offsets (He & Sun 2012): how many peaks of the offset histogram a
+    /// hole's colour may be copied at, so regular structure (slab joints, bay and lane
+    /// markings) continues at its period. Used only where those offsets explain the
+    /// structure around the hole; 0 is plain PatchMatch everywhere (docs/inpaint.md,
+    /// "Regular structure").
+    #[arg(long, default_value_t = 60, value_name = "K")]
+    pub offsets: usize,
     /// Least height (metres) of a built step: where a masked region's border heights form
     /// two levels this far apart that meet at a sharp wall (a quay, a loading dock, a
     /// building), the hole is cut along the wall and each side filled, height and colour,
@@ -404,6 +418,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         },
         patchmatch: patchmatch::Params {
             patch: args.patch_size,
+            offsets: args.offsets,
             ..Default::default()
         },
         guide_height: args.guide_height.then_some(args.guide_weight),
@@ -518,7 +533,14 @@ fn run_with(args: &Args) -> Result<Outcome> {
                     }
                     let (c, h) = fills.value(gx, gy);
                     rgb.put_pixel(x as u32, y as u32, image::Rgb(c));
-                    hm.set(x as u32, y as u32, h);
+                    // Where the fill lands on the pixel's own surface (the ground in a
+                    // footprint's dilation rim), the measured height stays, bit for bit:
+                    // it is the better estimate of the same surface, and remesh then has
+                    // nothing to move there.
+                    let h0 = hm.get(x as u32, y as u32);
+                    if !(h0.is_finite() && (h - h0).abs() <= KEEP_SURFACE_M) {
+                        hm.set(x as u32, y as u32, h);
+                    }
                 }
             }
             let crel = format!("color/{}.png", entry.id);
@@ -601,6 +623,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         "height_model": args.height_model.as_ref().map(|p| p.display().to_string()),
         "guide_height": args.guide_height.then_some(args.guide_weight),
         "patch_size": args.patch_size,
+        "offsets": args.offsets,
         "nan_border": format!("{:?}", args.nan_border).to_lowercase(),
         "step_split": args.step_split,
     });
