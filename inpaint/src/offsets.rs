@@ -307,6 +307,15 @@ fn near_hole(w: usize, h: usize, hole: &[bool], reach: usize) -> Vec<bool> {
 /// neighbouring cars into the row.
 pub const MAX_UNEXPLAINED: f64 = 0.25;
 
+/// Known patches sampled for the first, cheap test ([`explained`] of the statistics of this
+/// many samples, against [`PRE_MAX_UNEXPLAINED`]); only a component that passes it gets
+/// the full statistics ([`Params::max_samples`]) and the real test.
+pub const PRE_SAMPLES: usize = 2_000;
+
+/// The cheap test's bound: looser than [`MAX_UNEXPLAINED`], because fewer samples find
+/// fewer and weaker peaks, so the same structure scores higher.
+pub const PRE_MAX_UNEXPLAINED: f64 = 0.5;
+
 /// Pixels (Chebyshev) around a hole whose windows [`explained`] scores, in patch radii.
 pub const REACH_RADII: usize = 3;
 
@@ -338,17 +347,28 @@ pub fn explained(
         .iter()
         .copied()
         .filter(|&(dx, dy)| {
-            let lands = holes
-                .iter()
-                .filter(|&&p| {
-                    let (x, y) = ((p % w) as i64 + dx as i64, (p / w) as i64 + dy as i64);
-                    x >= 0
-                        && y >= 0
-                        && x < w as i64
-                        && y < h as i64
-                        && !hole[y as usize * w + x as usize]
-                })
-                .count();
+            // Counted until the answer is known: this runs for every offset of every
+            // component, most of which fail the test, over holes of up to a vessel's size.
+            let (mut lands, mut misses) = (0usize, 0usize);
+            for &p in &holes {
+                let (x, y) = ((p % w) as i64 + dx as i64, (p / w) as i64 + dy as i64);
+                let known = x >= 0
+                    && y >= 0
+                    && x < w as i64
+                    && y < h as i64
+                    && !hole[y as usize * w + x as usize];
+                if known {
+                    lands += 1;
+                    if 2 * lands >= holes.len() {
+                        return true;
+                    }
+                } else {
+                    misses += 1;
+                    if 2 * misses > holes.len() {
+                        return false;
+                    }
+                }
+            }
             2 * lands >= holes.len()
         })
         .collect();

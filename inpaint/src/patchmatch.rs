@@ -670,14 +670,33 @@ pub fn complete_labelled(
             ..Default::default()
         };
         let valid = Field::new(&levels[0], r).valid;
-        let found = offsets::dominant(w, h, &levels[0].px, &valid, r, &op, params.seed);
         // Only where the structure around the hole repeats at these offsets: on stochastic
         // texture (grass, worn asphalt) the peaks are chance, copies at them double the
-        // texture's variance, and plain PatchMatch does better (docs/inpaint.md).
+        // texture's variance, and plain PatchMatch does better (docs/inpaint.md). Most
+        // components fail that test, so it is tried first on the statistics of a small
+        // sample, which cost a fraction of the full ones (offsets::PRE_SAMPLES).
         let reach = offsets::REACH_RADII * r;
-        let regular = offsets::explained(w, h, &levels[0].px, &valid, hole, &found, r, reach)
-            .is_some_and(|e| e <= offsets::MAX_UNEXPLAINED);
-        if regular { found } else { Vec::new() }
+        let score = |max_samples: usize| {
+            let op = offsets::Params { max_samples, ..op };
+            let found = offsets::dominant(w, h, &levels[0].px, &valid, r, &op, params.seed);
+            let e = offsets::explained(w, h, &levels[0].px, &valid, hole, &found, r, reach);
+            (found, e)
+        };
+        let (pre_found, pre) = score(offsets::PRE_SAMPLES.min(op.max_samples));
+        let known = valid.iter().filter(|&&v| v).count();
+        let (found, e) = if !pre.is_some_and(|e| e <= offsets::PRE_MAX_UNEXPLAINED) {
+            (Vec::new(), None)
+        } else if known <= offsets::PRE_SAMPLES {
+            // Every known patch was a sample already: these are the full statistics.
+            (pre_found, pre)
+        } else {
+            score(op.max_samples)
+        };
+        if e.is_some_and(|e| e <= offsets::MAX_UNEXPLAINED) {
+            found
+        } else {
+            Vec::new()
+        }
     } else {
         Vec::new()
     };
