@@ -183,6 +183,7 @@ pub fn dominant(
     // Histogram of the offsets, smoothed with a Gaussian (σ = √2, as in the paper).
     let (hw, hh) = (2 * w + 1, 2 * h + 1);
     let mut hist = vec![0.0f32; hw * hh];
+    let mut cells: Vec<usize> = Vec::with_capacity(nn.len());
     for (k, &(b, d)) in nn.iter().enumerate() {
         if !d.is_finite() {
             continue;
@@ -191,11 +192,22 @@ pub fn dominant(
         let dx = (b % w) as i64 - (a % w) as i64 + w as i64;
         let dy = (b / w) as i64 - (a / w) as i64 + h as i64;
         hist[dy as usize * hw + dx as usize] += 1.0;
+        cells.push(dy as usize * hw + dx as usize);
     }
     let g: Vec<f32> = (-3i32..=3).map(|i| (-(i * i) as f32 / 4.0).exp()).collect();
+    // The histogram spans (2w+1)·(2h+1) cells, but only the cells within 3 of a match are
+    // non-zero after the smoothing, and a dense pass costs O(crop) for every component, most
+    // of which then fail the test. Each touched cell is summed exactly as the dense separable
+    // pass sums it (zero terms included), so the values and the peaks are the same bit for
+    // bit. A computed cell is positive (a match lies within the kernel), which marks it.
     let mut tmp = vec![0.0f32; hw * hh];
-    for y in 0..hh {
-        for x in 0..hw {
+    let mut rows: Vec<usize> = Vec::new();
+    for &q in &cells {
+        let (cx, y) = (q % hw, q / hw);
+        for x in cx.saturating_sub(3)..(cx + 4).min(hw) {
+            if tmp[y * hw + x] != 0.0 {
+                continue;
+            }
             let mut s = 0.0;
             for (i, &gi) in g.iter().enumerate() {
                 let xx = x as i64 + i as i64 - 3;
@@ -204,10 +216,17 @@ pub fn dominant(
                 }
             }
             tmp[y * hw + x] = s;
+            rows.push(y * hw + x);
         }
     }
-    for y in 0..hh {
-        for x in 0..hw {
+    let mut hist = vec![0.0f32; hw * hh];
+    let mut support: Vec<usize> = Vec::new();
+    for &q in &rows {
+        let (x, cy) = (q % hw, q / hw);
+        for y in cy.saturating_sub(3)..(cy + 4).min(hh) {
+            if hist[y * hw + x] != 0.0 {
+                continue;
+            }
             let mut s = 0.0;
             for (i, &gi) in g.iter().enumerate() {
                 let yy = y as i64 + i as i64 - 3;
@@ -216,32 +235,33 @@ pub fn dominant(
                 }
             }
             hist[y * hw + x] = s;
+            support.push(y * hw + x);
         }
     }
     // Peaks: local maxima over the 8 neighbours (ties broken by position, so the result is
-    // unique), strongest first. A peak of less than two matches is noise.
+    // unique), strongest first. A peak of less than two matches is noise. Cells outside
+    // the support are zero, never a peak.
     let one = g.iter().map(|v| v * v).fold(0.0f32, f32::max);
     let mut peaks: Vec<(f32, usize)> = Vec::new();
-    for y in 0..hh {
-        for x in 0..hw {
-            let v = hist[y * hw + x];
-            if v < 2.0 * one {
-                continue;
-            }
-            let mut is_max = true;
-            'nb: for ny in y.saturating_sub(1)..(y + 2).min(hh) {
-                for nx in x.saturating_sub(1)..(x + 2).min(hw) {
-                    let q = ny * hw + nx;
-                    let u = hist[q];
-                    if q != y * hw + x && (u > v || (u == v && q < y * hw + x)) {
-                        is_max = false;
-                        break 'nb;
-                    }
+    for &c in &support {
+        let (x, y) = (c % hw, c / hw);
+        let v = hist[c];
+        if v < 2.0 * one {
+            continue;
+        }
+        let mut is_max = true;
+        'nb: for ny in y.saturating_sub(1)..(y + 2).min(hh) {
+            for nx in x.saturating_sub(1)..(x + 2).min(hw) {
+                let q = ny * hw + nx;
+                let u = hist[q];
+                if q != c && (u > v || (u == v && q < c)) {
+                    is_max = false;
+                    break 'nb;
                 }
             }
-            if is_max {
-                peaks.push((v, y * hw + x));
-            }
+        }
+        if is_max {
+            peaks.push((v, c));
         }
     }
     peaks.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
