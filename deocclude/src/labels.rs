@@ -195,9 +195,14 @@ pub struct Comps {
 }
 
 impl Comps {
+    /// Number of components.
     pub fn len(&self) -> usize {
         self.bbox.len()
     }
+    pub fn is_empty(&self) -> bool {
+        self.bbox.is_empty()
+    }
+    /// The runs (indices into [`Runs::runs`]) of component `k`.
     pub fn runs_of(&self, k: usize) -> &[u32] {
         &self.runs[self.start[k]..self.start[k + 1]]
     }

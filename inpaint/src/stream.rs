@@ -502,7 +502,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
                 let (runs, comps) = (&d.runs, &d.comps);
                 let res = in_waves(&list, budget.window_px, &mut d.cache.stats, |i| {
                     let k = list[i].0;
-                    let c = holes::component(&comps, k as usize, runs, gw);
+                    let c = holes::component(comps, k as usize, runs, gw);
                     let r = fill::fill_color(&crop, &c, opts, margin_of[&k]);
                     if first {
                         tick();
