@@ -763,18 +763,20 @@ mod tests {
         assert!(e <= MAX_UNEXPLAINED / 2.0, "unexplained {e:.3}");
     }
 
+    /// A hash of `(x, y)` in [0, 1): reproducible grain for the generated grounds.
+    fn noise(x: u64, y: u64) -> f32 {
+        let mut v = x.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ y.wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
+        v ^= v >> 31;
+        v = v.wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        (v >> 40) as f32 / (1u64 << 24) as f32
+    }
+
     #[test]
     fn stochastic_texture_is_not_regular_structure() {
         // Blotchy ground (value noise at 9 px) with a per-pixel grain: it repeats nowhere,
         // yet its offset histogram still has peaks.
         let (w, h) = (180, 150);
-        let hash = |x: i64, y: i64| {
-            let mut v = (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-                ^ (y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
-            v ^= v >> 31;
-            v = v.wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            (v >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let hash = |x: i64, y: i64| noise(x as u64, y as u64);
         let px: Vec<[f32; 4]> = (0..w * h)
             .map(|p| {
                 let (x, y) = ((p % w) as f32 / 9.0, (p / w) as f32 / 9.0);
@@ -803,13 +805,7 @@ mod tests {
         // 2 px ends, which repeat at the bay period around it. That period lands inside
         // the row, so the offsets that can fill it explain nothing.
         let (w, h) = (240, 150);
-        let hash = |x: usize, y: usize| {
-            let mut v = (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-                ^ (y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
-            v ^= v >> 31;
-            v = v.wrapping_mul(0xbf58_476d_1ce4_e5b9);
-            (v >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let hash = |x: usize, y: usize| noise(x as u64, y as u64);
         let px: Vec<[f32; 4]> = (0..w * h)
             .map(|p| {
                 let (x, y) = (p % w, p / w);

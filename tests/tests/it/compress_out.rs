@@ -344,38 +344,10 @@ fn a_meshopt_tileset_goes_out_meshopt_compressed() {
     }
 
     // CesiumJS in headless Chromium shows the compressed tileset.
-    let chromium = std::env::var_os("CHROMIUM")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"));
-    let have = chromium.is_file()
-        && root()
-            .join("tools/node_modules/cesium/Build/Cesium/Cesium.js")
-            .is_file()
-        && root().join("viewer/node_modules/playwright-core").is_dir();
-    if !have {
-        deocclude::testkit::skip_current(&format!(
-            "CesiumJS check: needs {}, tools/node_modules/cesium and viewer/node_modules \
-             (apt-get install chromium; make setup)",
-            chromium.display()
-        ));
+    let shot = d.join("cesium.png");
+    if cesium_view(&d.join("baked-tiles/tileset.json"), &shot).is_none() {
         return;
     }
-    let shot = d.join("cesium.png");
-    let out = Command::new("node")
-        .arg(root().join("viewer/test/cesium-test.mjs"))
-        .arg("--tileset")
-        .arg(d.join("baked-tiles/tileset.json"))
-        .args(["--min-tiles", "5", "--screenshot"])
-        .arg(&shot)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{stdout}");
-    assert!(
-        stdout.contains("4 passed, 0 failed") || stdout.contains("5 passed, 0 failed"),
-        "{stdout}"
-    );
     if let Ok(keep) = std::env::var("DEOCCLUDE_KEEP_SHOT") {
         std::fs::copy(&shot, keep).unwrap();
     }

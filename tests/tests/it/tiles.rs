@@ -294,38 +294,10 @@ fn tileset_round_trips_through_the_pipeline() {
     }
 
     // CesiumJS in headless Chromium: every tile loads, the tileset draws.
-    let chromium = std::env::var_os("CHROMIUM")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"));
-    let have = chromium.is_file()
-        && root()
-            .join("tools/node_modules/cesium/Build/Cesium/Cesium.js")
-            .is_file()
-        && root().join("viewer/node_modules/playwright-core").is_dir();
-    if !have {
-        deocclude::testkit::skip_current(&format!(
-            "CesiumJS check: needs {}, tools/node_modules/cesium and viewer/node_modules \
-             (apt-get install chromium; make setup)",
-            chromium.display()
-        ));
-        return;
-    }
     let shot = d.join("cesium.png");
-    let out = Command::new("node")
-        .arg(root().join("viewer/test/cesium-test.mjs"))
-        .arg("--tileset")
-        .arg(d.join("baked-tiles/tileset.json"))
-        .args(["--min-tiles", "5", "--screenshot"])
-        .arg(&shot)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{stdout}");
-    assert!(
-        stdout.contains("4 passed, 0 failed") || stdout.contains("5 passed, 0 failed"),
-        "{stdout}"
-    );
+    let Some(stdout) = cesium_view(&d.join("baked-tiles/tileset.json"), &shot) else {
+        return;
+    };
     assert!(stdout.contains("lat 53.5407"), "{stdout}");
     assert!(shot.is_file());
 }

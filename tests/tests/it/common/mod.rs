@@ -285,3 +285,41 @@ pub fn num(v: &serde_json::Value, path: &str) -> f64 {
     x.as_f64()
         .unwrap_or_else(|| panic!("{path} missing in {v:#}"))
 }
+
+/// Loads `tileset` in CesiumJS in headless Chromium (`viewer/test/cesium-test.mjs`, at least
+/// five tiles, a screenshot to `shot`) and asserts every tile loaded; the script's output.
+/// `None` (a recorded skip) where Chromium, CesiumJS or playwright are not installed.
+pub fn cesium_view(tileset: &Path, shot: &Path) -> Option<String> {
+    let chromium = std::env::var_os("CHROMIUM")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/usr/bin/chromium"));
+    let have = chromium.is_file()
+        && root()
+            .join("tools/node_modules/cesium/Build/Cesium/Cesium.js")
+            .is_file()
+        && root().join("viewer/node_modules/playwright-core").is_dir();
+    if !have {
+        deocclude::testkit::skip_current(&format!(
+            "CesiumJS check: needs {}, tools/node_modules/cesium and viewer/node_modules \
+             (apt-get install chromium; make setup)",
+            chromium.display()
+        ));
+        return None;
+    }
+    let out = Command::new("node")
+        .arg(root().join("viewer/test/cesium-test.mjs"))
+        .arg("--tileset")
+        .arg(tileset)
+        .args(["--min-tiles", "5", "--screenshot"])
+        .arg(shot)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    eprintln!("{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("4 passed, 0 failed") || stdout.contains("5 passed, 0 failed"),
+        "{stdout}"
+    );
+    Some(stdout)
+}
