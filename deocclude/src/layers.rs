@@ -145,6 +145,42 @@ impl MaskLayers {
         self.image(|r| r == GEOMETRY)
     }
 
+    /// The geometry pixels whose height `after` (the inpainted patch) does not equal
+    /// `before` (the scene's) bit for bit, as a 0/255 image: where vertices move.
+    ///
+    /// A geometry pixel whose fill landed on its own measured surface keeps that height
+    /// (inpaint's keep-surface rule), so it needs no new geometry: moving the vertices
+    /// there to a resampled height would change the mesh where nothing changed (a dilation
+    /// rim in a shadow). It is still recoloured: it stays in [`Self::mask_image`].
+    pub fn moved_geometry_image(
+        &self,
+        before: &raster::HeightMap,
+        after: &raster::HeightMap,
+    ) -> GrayImage {
+        let sized = |m: &raster::HeightMap| (m.width, m.height) == (self.width, self.height);
+        if !(sized(before) && sized(after)) {
+            return self.geometry_image();
+        }
+        let data = self
+            .roles
+            .iter()
+            .zip(before.data.iter().zip(&after.data))
+            .map(|(&r, (b, a))| {
+                if r == GEOMETRY && b.to_bits() != a.to_bits() {
+                    255
+                } else {
+                    0
+                }
+            })
+            .collect();
+        GrayImage::from_raw(self.width, self.height, data).expect("sized")
+    }
+
+    /// Whether any pixel is geometry.
+    pub fn has_geometry(&self) -> bool {
+        self.roles.contains(&GEOMETRY)
+    }
+
     fn image(&self, f: impl Fn(u8) -> bool) -> GrayImage {
         let data = self
             .roles

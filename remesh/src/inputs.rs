@@ -26,8 +26,9 @@ use std::path::{Path, PathBuf};
 pub struct Rasters {
     /// The whole mask: what is recoloured (atlas, vertex colours).
     pub mask: MaskStore,
-    /// Its geometry part (`deocclude::layers`): where heights are replaced. Colour-only
-    /// (shadow) pixels are in `mask` only, so no vertex there ever moves.
+    /// Its geometry part whose height changed (`deocclude::layers`): where heights are
+    /// replaced. Colour-only (shadow) pixels, and geometry pixels inpaint left at their
+    /// measured height, are in `mask` only, so no vertex there ever moves.
     pub geometry: MaskStore,
     pub heights: HeightLayer,
     pub colors: ColorLayer,
@@ -176,13 +177,18 @@ impl Inputs {
         // The mask and its geometry part, through the one reader of the two layers (it
         // refuses a shadow layer of another size or outside the mask).
         let mask = MaskStore::build(&grid, |i| Ok(masks.read_mask_layers(&ids[i])?.mask_image()))?;
-        let geometry = if masks.any_has(keys::SHADOW) {
-            MaskStore::build(&grid, |i| {
-                Ok(masks.read_mask_layers(&ids[i])?.geometry_image())
-            })?
-        } else {
-            mask.clone()
-        };
+        // Vertices move only where the height changed: a geometry pixel that inpaint
+        // left at its measured height (keep-surface rule) is recoloured, not moved.
+        let entries = scene.entries()?;
+        let geometry = MaskStore::build(&grid, |i| {
+            let layers = masks.read_mask_layers(&ids[i])?;
+            if !layers.has_geometry() {
+                return Ok(layers.geometry_image());
+            }
+            let before = scene.read_height(entries[i])?;
+            let after = inpainted.read_height(&ids[i], keys::HEIGHT)?;
+            Ok(layers.moved_geometry_image(&before, &after))
+        })?;
         let heights = HeightLayer::new(&grid, {
             let (inp, ids) = (inpainted.clone(), ids.clone());
             move |i| Ok(inp.read_height(&ids[i], keys::HEIGHT)?.data)
