@@ -240,6 +240,8 @@ struct Estimate {
     pen: f32,
     /// Same-surface pairs the gain came from (how much to trust it as a donor).
     support: usize,
+    /// Median luminance (linear) of the surface's lit partners.
+    lit_lum: f32,
 }
 
 impl Estimate {
@@ -301,6 +303,26 @@ impl Ctx<'_> {
             }
         }
         acc.map(|v| v / n.max(1.0))
+    }
+
+    /// Median luminance of the lit pixels within [`REF_RADIUS`] of lit pixel `q` on its
+    /// surface (heights within `tol`).
+    fn lit_reference(&self, q: usize, tol: f32) -> Option<f32> {
+        let (x, y) = ((q % self.w) as i64, (q / self.w) as i64);
+        let mut v = Vec::with_capacity(((2 * REF_RADIUS + 1) * (2 * REF_RADIUS + 1)) as usize);
+        for dy in -REF_RADIUS..=REF_RADIUS {
+            for dx in -REF_RADIUS..=REF_RADIUS {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= self.w as i64 || ny >= self.h as i64 {
+                    continue;
+                }
+                let j = ny as usize * self.w + nx as usize;
+                if self.roles[j] == 0 && (self.height[j] - self.height[q]).abs() <= tol {
+                    v.push(luminance(self.lin[j]));
+                }
+            }
+        }
+        (!v.is_empty()).then(|| median(&mut v).max(1e-6))
     }
 
     /// The nearest lit pixel of shadowed pixel `i` when it lies on the same surface.
@@ -449,6 +471,8 @@ pub fn relight(
             prof: vec![1.0; p.profile_bands],
             pen: 0.0,
             support: 0,
+            // No lit reference: every partner counts.
+            lit_lum: 0.0,
         }));
     let mut out = vec![];
     for region in &work {
@@ -493,24 +517,63 @@ pub fn relight(
     (out, stats)
 }
 
-/// α of shadowed pixel `i`: the surface's profile, except that within the profile's reach
-/// of the lit side a pixel already about as bright as its lit partner (the layer reached
-/// past the shadow's edge) is not brightened. (A per-pixel α measured against the partner
-/// was tried: on textured ground a partner a few pixels off is another spot of the texture,
-/// and the noise cost 12 dB on the unit scene.)
+/// α of shadowed pixel `i`: the surface's profile, except within the profile's reach of
+/// the lit side, where each pixel is judged against the lit ground around its partner:
+/// about as bright as it (the layer reached past the shadow's edge, e.g. segment's
+/// dilation ring), it is not brightened; as dark as the umbra (own α
+/// `log(l / l_ref) / log(g)` ≥ [`UMBRA_OWN`]) where a step profile (penumbra at most
+/// [`STEP_PENUMBRA`]) says mostly lit, it takes its own α. The profile alone leaves such a pixel dark wherever most of the region's
+/// first bands are lit ring but this stretch of the edge is not.
+///
+/// The reference is the median luminance of the lit same-surface pixels within
+/// [`REF_RADIUS`] of the partner: one partner pixel may be a white line beside dark asphalt,
+/// which would make lit asphalt look shadowed. A reference as dark against its surface's
+/// lit pixels as a shadow is dark is no reference (it lies in a shadow the layer missed):
+/// then the profile. (A per-pixel α everywhere was tried: on textured ground a partner a few
+/// pixels off is another spot of the texture, and the noise cost 12 dB on the unit scene;
+/// the decision lit / shadowed is more robust than the value.)
 fn alpha_at(ctx: &Ctx<'_>, i: usize, e: &Estimate, base: f32, p: &Params) -> f32 {
     let a = e.alpha(ctx.d_lit[i], base);
     if ctx.d_lit[i] - base >= e.prof.len() as f32 {
         return a;
     }
+    let lg = luminance(e.gain).max(1e-6).ln();
+    if lg > -0.05 {
+        return a;
+    }
     let Some(q) = ctx.partner(i, p.surface_tol) else {
         return a;
     };
-    let lg = luminance(e.gain).max(1e-6).ln();
-    let r = (luminance(ctx.lin[i]).max(1e-6) / luminance(ctx.local(q)).max(1e-6)).ln();
-    // Closer in log-luminance to lit than to shadowed: lit already.
-    if r > 0.5 * lg { 0.0 } else { a }
+    let Some(lr) = ctx.lit_reference(q, p.surface_tol) else {
+        return a;
+    };
+    let dark = |l: f32, reference: f32| (l / reference).ln() < 0.5 * lg;
+    if e.lit_lum > 0.0 && dark(lr, e.lit_lum) {
+        return a;
+    }
+    let l = luminance(ctx.lin[i]).max(1e-6);
+    if !dark(l, lr) {
+        return 0.0;
+    }
+    // Only a pixel as dark as the umbra where a step profile says "mostly lit" takes its
+    // own α: in a soft penumbra the profile is the better (noise-free) value.
+    let own = ((l / lr).ln() / lg).clamp(0.0, 1.0);
+    if e.pen <= STEP_PENUMBRA && a < 0.5 && own >= UMBRA_OWN {
+        own
+    } else {
+        a
+    }
 }
+
+/// Own α from which a pixel the profile calls mostly lit counts as umbra.
+const UMBRA_OWN: f32 = 0.75;
+
+/// Widest measured penumbra (px) whose profile is a step (lit ring, then umbra), where a
+/// pixel may take its own α: a soft penumbra's profile is the better value.
+const STEP_PENUMBRA: f32 = 2.0;
+
+/// Radius (px) of the lit neighbourhood whose median is a pixel's lit reference.
+const REF_RADIUS: i64 = 3;
 
 /// Pair log ratios farther than this (Euclidean, natural log per channel) from the
 /// patch's dominant one are pairs of two materials.
@@ -692,6 +755,7 @@ fn estimate(shadow: &[u32], lits: &[u32], ctx: &Ctx<'_>, p: &Params) -> Option<E
             prof: vec![0.0; p.profile_bands],
             pen: 0.0,
             support: lits.len(),
+            lit_lum: luminance(lit_med),
         });
     }
     // The measured profile: median raw α per 1-px band from the lit side, each pixel
@@ -740,6 +804,7 @@ fn estimate(shadow: &[u32], lits: &[u32], ctx: &Ctx<'_>, p: &Params) -> Option<E
         prof,
         pen,
         support,
+        lit_lum,
     })
 }
 
