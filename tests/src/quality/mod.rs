@@ -5,8 +5,9 @@
 //! Definitions (`shared/notes/quality-metrics.md`), all on the north-up truth grid:
 //! - regions: the footprints of each class (vehicle = cars and trucks, container, vessel)
 //!   from the generator's object polygons (pixel centre inside), all footprints together
-//!   (`occluders`), and the shadow-only pixels (`shadows`: truth shadow alpha ≥ 0.5 and
-//!   outside every footprint dilated 3×3);
+//!   (`occluders`), and the shadow-only pixels (`shadows`: truth shadow alpha ≥ 0.5,
+//!   outside every footprint dilated 3×3, and showing the clean ground in the input: its
+//!   height within [`GROUND_SEEN_M`] of the clean one);
 //! - height RMSE (m) inside the region, a missing height counting as a 10 m error;
 //! - colour PSNR (dB, RGB, peak 255) against the clean render;
 //! - texture ratio: mean Sobel magnitude of the luma (0.299 R + 0.587 G + 0.114 B) inside
@@ -15,7 +16,8 @@
 //!   eroded by 3 px; precision = result edges within 2 px of a truth edge, recall = truth
 //!   edges within 2 px of a result edge;
 //! - per vessel ([`vessel`]): the wrong-surface fraction and the quay-edge error;
-//! - shadow-only pixels: the fraction whose height differs from the input by one bit or more.
+//! - shadow-only pixels: the fraction whose height differs from the input by one bit or
+//!   more, and by more than [`HEIGHT_CHANGED_TOL_M`].
 //!
 //! Results scored: `before` (the input scene), `ours` (`inpainted/`), `final_mesh` (the
 //! baked mesh rendered again, `after/`), `telea` (`telea/`, OpenCV's Telea colour with
@@ -75,6 +77,11 @@ pub struct Figures {
     /// Shadow-only pixels: fraction whose height is not bit-identical to the input's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub heights_changed_frac: Option<f64>,
+    /// Shadow-only pixels: fraction whose height moved by more than
+    /// [`HEIGHT_CHANGED_TOL_M`] (the final mesh is a new triangulation: a triangle with a
+    /// moved corner re-interpolates a kept pixel by micrometres).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heights_moved_frac: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub height_change_max_m: Option<f64>,
 }
@@ -378,6 +385,14 @@ pub fn edge_f1(
     edge_scores(w, h, &edges(ours), &edges(truth), region)
 }
 
+/// A shadow pixel whose input height is this far from the clean one does not show the
+/// ground: it is the occluder's own rendering past its footprint polygon (a 2.5D mesh's
+/// wall triangles span one grid cell), so removing it is right and it is not shadow-only.
+pub const GROUND_SEEN_M: f32 = 0.02;
+
+/// A shadow-only height changed by more than this (m) counts as moved.
+pub const HEIGHT_CHANGED_TOL_M: f32 = 0.001;
+
 fn count(m: &[bool]) -> u64 {
     m.iter().filter(|&&v| v).count() as u64
 }
@@ -388,18 +403,24 @@ fn shadow_figures(ctx: &Ctx, r: &Scored, region: &[bool]) -> Figures {
     // Texture inside a thin shadow is often all border; the 2-px erosion is kept (the
     // definition), so a sliver may have no texture figure.
     if let (Some(hm), Some(hb)) = (&r.surface.height, &ctx.before.height) {
-        let (mut n, mut changed, mut dmax) = (0u64, 0u64, 0f64);
+        let (mut n, mut changed, mut moved, mut dmax) = (0u64, 0u64, 0u64, 0f64);
         for i in (0..region.len()).filter(|&i| region[i]) {
             n += 1;
             if hm[i].to_bits() != hb[i].to_bits() {
                 changed += 1;
+                let d = (hm[i] - hb[i]).abs();
+                // A surface gained or lost is a move too.
+                if d.is_nan() || d > HEIGHT_CHANGED_TOL_M {
+                    moved += 1;
+                }
                 if hm[i].is_finite() && hb[i].is_finite() {
-                    dmax = dmax.max((hm[i] - hb[i]).abs() as f64);
+                    dmax = dmax.max(d as f64);
                 }
             }
         }
         if n > 0 {
             f.heights_changed_frac = Some(changed as f64 / n as f64);
+            f.heights_moved_frac = Some(moved as f64 / n as f64);
             f.height_change_max_m = Some(dmax);
         }
     }
@@ -439,8 +460,12 @@ fn measure(
     };
     let occ: Vec<bool> = tm.instances.iter().map(|&v| v != 0).collect();
     let near_occ = morph::dilate(&occ, w, h, 1);
+    let ground_seen = |i: usize| match (&before.height, &truth.height) {
+        (Some(b), Some(t)) => (b[i] - t[i]).abs() <= GROUND_SEEN_M,
+        _ => true,
+    };
     let shadows: Vec<bool> = (0..w * h)
-        .map(|i| tm.shadow_alpha[i] >= 128 && !near_occ[i])
+        .map(|i| tm.shadow_alpha[i] >= 128 && !near_occ[i] && ground_seen(i))
         .collect();
     let mut regions = BTreeMap::new();
     let mut region_masks: Vec<(&str, Vec<bool>)> = vec![("occluders", occ.clone())];

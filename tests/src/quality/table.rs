@@ -67,6 +67,13 @@ fn rows(region: &str) -> Vec<Row> {
             fmt: pct,
         });
         r.push(Row {
+            label: "heights moved > 1 mm",
+            unit: "%",
+            truth: "0",
+            get: |f| f.heights_moved_frac,
+            fmt: pct,
+        });
+        r.push(Row {
             label: "largest height change",
             unit: "m",
             truth: "0",

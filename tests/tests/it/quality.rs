@@ -31,13 +31,19 @@ const PSNR_OVER_TELEA_MIN_DB: f64 = 0.5;
 // Texture ratio of the fill inside the footprints: measured 0.35 (container) to 1.23
 // (vehicle). Target 0.7-1.4 for every class.
 const TEXTURE_RATIO_RANGE: (f64, f64) = (0.25, 1.5);
-// Shadow-only pixels (truth shadow outside every true footprint): fraction whose height
-// changed in inpainted/, measured 0.037 (0.21 before a fill that lands on the pixel's own
-// surface kept the measured height): segment's layer keeps its own footprints' dilated
-// rims as geometry, and the rims reach into the shadow. Target 0: bit-identical.
-const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.06;
-// Shadow-only colour PSNR, measured 19.0 dB. Target ≥ 22 dB.
-const SHADOW_PSNR_MIN_DB: f64 = 18.0;
+// Shadow-only pixels (truth shadow outside every true footprint, showing the clean ground
+// in the input): fraction whose height changed in inpainted/, measured 0.006 (0.037 before
+// the pixels where the input shows the occluder's own wall triangles past its footprint
+// polygon were left out of the region, 0.21 before the keep-surface rule). What is left is
+// segment masking the loading dock and the pier as occluders (#19). Target 0: bit-identical.
+const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.01;
+// The same in the final mesh, counting moves of more than 1 mm (a kept vertex never moves,
+// but a triangle with a moved corner re-interpolates a kept pixel): measured 0.009 (0.116
+// before remesh moved vertices only where the inpainted height changed).
+const SHADOW_HEIGHTS_MOVED_FINAL_MAX: f64 = 0.015;
+// Shadow-only colour PSNR, measured 20.0 dB (19.0 before the lit reference of the
+// penumbra test). Target ≥ 22 dB.
+const SHADOW_PSNR_MIN_DB: f64 = 19.5;
 // Vessels: hull pixels of the wrong surface, measured 0.014. Target ≤ 0.02.
 const VESSEL_WRONG_SURFACE_MAX: f64 = 0.02;
 // Vessels: mean distance of the hidden quay edge from the truth, measured 6.05 px: the
@@ -158,6 +164,11 @@ fn every_class_is_scored_on_the_hard_port_with_default_flags() {
     assert!(
         ch <= SHADOW_HEIGHTS_CHANGED_MAX,
         "shadow heights changed: {ch}"
+    );
+    let mv = fig(&q, "shadows", "final_mesh").heights_moved_frac.unwrap();
+    assert!(
+        mv <= SHADOW_HEIGHTS_MOVED_FINAL_MAX,
+        "shadow heights moved in the final mesh: {mv}"
     );
     assert!(
         s.color_psnr_db >= SHADOW_PSNR_MIN_DB,
