@@ -61,6 +61,7 @@ fn main() {
             min_area: 2.0,
             max_area: 3000.0,
             max_green: None,
+            remove: segment::objects::Class::ALL.into_iter().filter(|c| c.removed_by_default()).collect(),
         };
         let t_open = time("height backend: ground opening (50 m window), 2048² patch, 1 core", 3, || {
             segment::morph::opening(&hm, r)
@@ -97,7 +98,7 @@ fn main() {
                             continue;
                         }
                         let m = Region::from_fn(bx0 as i32, by0 as i32, (bx1 - bx0) as u32, (by1 - by0) as u32, |_, _| true);
-                        v.push(Refined { class: "raised".into(), score: 1.0, footprint: m.clone(), mask: m, shadow: Region::empty(), height_m: 1.5 });
+                        v.push(Refined { class: "raised".into(), score: 1.0, footprint: m.clone(), mask: m, shadow: Region::empty(), height_m: 1.5, features: None, remove: true });
                     }
                 }
                 per_patch.push(v);

@@ -1,16 +1,18 @@
-//! The model-free backend: anything raised and compact is an occluder.
+//! The model-free backend: raised objects above a terrain-following ground, each
+//! classified and removed or kept.
 //!
-//! normalized height (nDSM) = height − ground, where the ground is the grey-scale opening
-//! of the height patch with a window wider than the largest occluder (computed once per
-//! patch by the pipeline, [`crate::morph::opening`]). Pixels more than `min_height` above
-//! the ground form 8-connected components; those with a footprint between `min_area` and
-//! `max_area` square metres are detections, each cut at half its local height (the middle
-//! of the drape ramp, where the true edge lies). Geometry alone cannot tell a car from a
-//! kiosk, a tree or a small building: all are raised and compact (see docs/segment.md).
-//! `max_green` optionally drops components whose colour is vegetation-green.
+//! normalized height (nDSM) = height − ground, where the ground is the progressive
+//! morphological filter's estimate (computed once per patch by the pipeline,
+//! [`crate::ground::pmf_ground`]). Pixels more than `min_height` above the ground form
+//! 8-connected components; each is split into objects at height steps and narrow necks
+//! ([`crate::objects::split`]), each object cut at half its local height (the middle of
+//! the drape ramp, where the true edge lies), measured and classified
+//! ([`crate::objects::classify`]). Vehicles, containers and vessels are removed by
+//! default; buildings, trees and terrain are kept (see docs/segment.md).
 
-use crate::backend::{Backend, Detection, PatchInput};
+use crate::backend::{Backend, Detection, Found, PatchInput};
 use crate::morph::run_components;
+use crate::objects::{self, Class};
 use crate::region::Region;
 use deocclude::Result;
 
@@ -21,8 +23,10 @@ pub struct HeightBackend {
     /// Footprint limits, square metres.
     pub min_area: f64,
     pub max_area: f64,
-    /// Drop components whose mean excess green `(2G − R − B)/(R + G + B)` exceeds this.
+    /// Objects whose mean excess green `(2G − R − B)/(R + G + B)` exceeds this are trees.
     pub max_green: Option<f64>,
+    /// Classes whose objects are removed (masked); the others are kept.
+    pub remove: Vec<Class>,
 }
 
 impl HeightBackend {
@@ -95,12 +99,10 @@ fn half_height_footprint(comp: &Region, p: &PatchInput<'_>, r: i32) -> Region {
     }
 }
 
-impl Backend for HeightBackend {
-    fn name(&self) -> &'static str {
-        "height"
-    }
-
-    fn detect(&self, p: &PatchInput<'_>) -> Result<Vec<Detection>> {
+impl HeightBackend {
+    /// Every object of the patch, classified; `remove` by the class and the footprint
+    /// limits.
+    pub fn objects(&self, p: &PatchInput<'_>) -> Vec<Found> {
         let (w, h) = (p.height.width as usize, p.height.height as usize);
         let thr = self.min_height as f32;
         // Raised runs of every row, then their 8-connected components.
@@ -130,34 +132,56 @@ impl Backend for HeightBackend {
             })
             .collect();
         let px_area = p.gsd * p.gsd;
+        let edge = self.edge_px(p.gsd);
         let mut out = vec![];
         for comp in run_components(&rows) {
-            let a = comp.area as f64 * px_area;
-            if a < self.min_area || a > self.max_area {
+            if (comp.area as f64) * px_area < self.min_area {
                 continue;
             }
-            if let Some(mg) = self.max_green {
-                let mut green = 0.0f64;
-                for &(y, x0, x1) in &comp.runs {
-                    for x in x0..x1 {
-                        let [r, g, bl] = p.color.get_pixel(x, y).0;
-                        let s = r as f64 + g as f64 + bl as f64;
-                        if s > 0.0 {
-                            green += (2.0 * g as f64 - r as f64 - bl as f64) / s;
-                        }
-                    }
-                }
-                if green / comp.area as f64 > mg {
+            for piece in objects::split(&comp.region(), p, edge) {
+                if (piece.area() as f64) * px_area < self.min_area {
                     continue;
                 }
+                let region = half_height_footprint(&piece, p, edge);
+                let f = objects::features(&region, p);
+                let mut class = objects::classify(&f);
+                if let Some(mg) = self.max_green
+                    && f.exg > mg
+                    && class.removed_by_default()
+                {
+                    class = Class::Tree;
+                }
+                let remove = self.remove.contains(&class) && f.area_m2 <= self.max_area;
+                out.push(Found {
+                    det: Detection {
+                        class: class.name().into(),
+                        score: 1.0,
+                        region,
+                    },
+                    features: Some(f),
+                    remove,
+                });
             }
-            let region = half_height_footprint(&comp.region(), p, self.edge_px(p.gsd));
-            out.push(Detection {
-                class: "raised".into(),
-                score: 1.0,
-                region,
-            });
         }
-        Ok(out)
+        out
+    }
+}
+
+impl Backend for HeightBackend {
+    fn name(&self) -> &'static str {
+        "height"
+    }
+
+    fn detect(&self, p: &PatchInput<'_>) -> Result<Vec<Detection>> {
+        Ok(self
+            .objects(p)
+            .into_iter()
+            .filter(|f| f.remove)
+            .map(|f| f.det)
+            .collect())
+    }
+
+    fn find(&self, p: &PatchInput<'_>) -> Result<Vec<Found>> {
+        Ok(self.objects(p))
     }
 }

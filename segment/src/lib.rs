@@ -8,9 +8,11 @@
 
 pub mod backend;
 pub mod external;
+pub mod ground;
 pub mod height;
 pub mod merge;
 pub mod morph;
+pub mod objects;
 pub mod output;
 pub mod refine;
 pub mod region;
@@ -88,24 +90,35 @@ pub struct Args {
     /// Overlap between inference windows, fraction (backend onnx).
     #[arg(long, default_value_t = 0.25)]
     pub window_overlap: f64,
-    /// Square dilation kernel: pixels (`5` = 5×5, the paper's) or metres with an `m`
-    /// suffix (`0.25m`); 0 or 1 switches it off.
-    #[arg(long, default_value = "5")]
+    /// Square dilation kernel side: metres (`0.15m`, the paper's 5×5 px at 6 cm) or
+    /// pixels (`5px`, or a bare `5`); 0 switches it off.
+    #[arg(long, default_value = "0.15m")]
     pub dilate: String,
-    /// Ground estimate window, metres: wider than the largest occluder's narrow side.
+    /// Largest window of the ground filter, metres: wider than the largest occluder's
+    /// narrow side.
     #[arg(long, default_value_t = 50.0)]
     pub ground_window: f64,
+    /// Steepest terrain the ground filter follows (rise over run per window step).
+    #[arg(long, default_value_t = 0.3)]
+    pub ground_slope: f64,
+    /// Classes removed besides vehicle, container, vessel (backend height), e.g.
+    /// `--remove trees` or `--remove tree,building`.
+    #[arg(long, value_delimiter = ',')]
+    pub remove: Vec<String>,
+    /// Classes kept although removed by default (backend height), e.g. `--keep vessel`.
+    #[arg(long, value_delimiter = ',')]
+    pub keep: Vec<String>,
     /// Height above the ground estimate that counts as raised, metres (backend height).
     #[arg(long, default_value_t = 0.5)]
     pub min_height: f64,
-    /// Smallest footprint kept, square metres (backend height).
-    #[arg(long, default_value_t = 2.0)]
+    /// Smallest object footprint, square metres (backend height).
+    #[arg(long, default_value_t = 1.0)]
     pub min_area: f64,
-    /// Largest footprint kept, square metres (backend height).
+    /// Largest footprint removed, square metres (backend height).
     #[arg(long, default_value_t = 3000.0)]
     pub max_area: f64,
-    /// Drop raised components whose mean excess green (2G−R−B)/(R+G+B) exceeds this
-    /// (vegetation; backend height), e.g. 0.08.
+    /// Objects whose mean excess green (2G−R−B)/(R+G+B) exceeds this are trees
+    /// (backend height), e.g. 0.05.
     #[arg(long)]
     pub max_green: Option<f64>,
     /// Grow each mask at most this far (metres) until its border lies on the ground.
@@ -147,28 +160,41 @@ pub struct Summary {
     pub sun: Option<Sun>,
     /// `given`, `estimated` or `none`.
     pub sun_source: String,
+    /// Removed objects by class.
     pub classes: std::collections::BTreeMap<String, usize>,
+    /// Kept objects by class (listed in the detections, never masked).
+    pub kept: std::collections::BTreeMap<String, usize>,
     /// Masked fraction of the scene (owner pixels).
     pub masked_fraction: f64,
 }
 
-/// Parses `--dilate`: a kernel side in pixels, or metres with an `m` suffix.
-pub fn dilate_radius(spec: &str, gsd: f64) -> Result<u32> {
+/// Parses a length given in metres (`0.25m`) or pixels (`5px`, or a bare number) into
+/// pixels at `gsd`.
+pub fn length_px(flag: &str, spec: &str, gsd: f64) -> Result<f64> {
     let s = spec.trim();
     let bad = || {
         Error::invalid(format!(
-            "--dilate {spec:?}: expected pixels (5) or metres (0.25m)"
+            "{flag} {spec:?}: expected metres (0.25m) or pixels (5px)"
         ))
     };
-    let side = if let Some(m) = s.strip_suffix('m') {
-        let m: f64 = m.trim().parse().map_err(|_| bad())?;
-        if !(m.is_finite() && m >= 0.0) {
-            return Err(bad());
-        }
-        (m / gsd).round() as u64
+    let (num, metres) = if let Some(m) = s.strip_suffix("px") {
+        (m, false)
+    } else if let Some(m) = s.strip_suffix('m') {
+        (m, true)
     } else {
-        s.parse::<u64>().map_err(|_| bad())?
+        (s, false)
     };
+    let v: f64 = num.trim().parse().map_err(|_| bad())?;
+    if !(v.is_finite() && v >= 0.0) {
+        return Err(bad());
+    }
+    Ok(if metres { v / gsd } else { v })
+}
+
+/// Parses `--dilate`: a kernel side in metres (`0.15m`) or pixels (`5px`, `5`); returns
+/// the radius in pixels.
+pub fn dilate_radius(spec: &str, gsd: f64) -> Result<u32> {
+    let side = length_px("--dilate", spec, gsd)?.round() as u64;
     if side > 1001 {
         return Err(Error::invalid(format!(
             "--dilate {spec:?}: kernel of {side} px is absurd"
@@ -178,10 +204,32 @@ pub fn dilate_radius(spec: &str, gsd: f64) -> Result<u32> {
     Ok((side.max(1) as u32) / 2)
 }
 
+/// The classes removed: vehicle, container, vessel, plus `--remove`, minus `--keep`.
+pub fn removed_classes(a: &Args) -> Result<Vec<objects::Class>> {
+    let parse = |list: &[String], flag: &str| -> Result<Vec<objects::Class>> {
+        list.iter()
+            .filter(|s| !s.trim().is_empty())
+            .map(|s| {
+                objects::Class::parse(s).ok_or_else(|| {
+                    Error::invalid(format!(
+                        "{flag} {s:?}: not a class (vehicle, container, vessel, building, tree, terrain)"
+                    ))
+                })
+            })
+            .collect()
+    };
+    let add = parse(&a.remove, "--remove")?;
+    let keep = parse(&a.keep, "--keep")?;
+    Ok(objects::Class::ALL
+        .into_iter()
+        .filter(|c| (c.removed_by_default() || add.contains(c)) && !keep.contains(c))
+        .collect())
+}
+
 /// Checked, resolved parameters of a run.
 #[derive(Debug, Clone)]
 pub struct Params {
-    pub ground_radius: usize,
+    pub ground: ground::PmfParams,
     pub dilate_radius: u32,
     pub grow_px: u32,
     pub grow_tol: f32,
@@ -201,6 +249,8 @@ impl Params {
             }
         };
         pos(a.ground_window, "--ground-window")?;
+        pos(a.ground_slope, "--ground-slope")?;
+        removed_classes(a)?;
         pos(a.min_height, "--min-height")?;
         pos(a.max_area, "--max-area")?;
         pos(a.shadow_max, "--shadow-max")?;
@@ -228,7 +278,11 @@ impl Params {
             .transpose()
             .map_err(Error::invalid)?;
         Ok(Params {
-            ground_radius: (a.ground_window / gsd / 2.0).round().max(1.0) as usize,
+            ground: ground::PmfParams {
+                max_window_m: a.ground_window,
+                slope: a.ground_slope,
+                ..Default::default()
+            },
             dilate_radius: dilate_radius(&a.dilate, gsd)?,
             grow_px: if a.no_grow {
                 0
@@ -254,10 +308,10 @@ struct Loaded {
     ground: HeightMap,
 }
 
-fn load(scene: &Scene, p: &PatchEntry, ground_radius: usize) -> Result<Loaded> {
+fn load(scene: &Scene, p: &PatchEntry, gp: &ground::PmfParams) -> Result<Loaded> {
     let color = scene.read_color(p)?;
     let height = scene.read_height(p)?;
-    let ground = morph::opening(&height, ground_radius);
+    let (ground, _) = ground::pmf_ground(&height, scene.manifest.grid.gsd, gp);
     Ok(Loaded {
         color,
         height,
@@ -274,6 +328,20 @@ struct Grown {
     det: Detection,
     footprint: Region,
     height_m: f32,
+    features: Option<objects::Features>,
+    /// False: a kept object (building, tree, terrain): never grown, shadowed or masked.
+    remove: bool,
+}
+
+/// The pixels of the kept objects of a patch: no mask grows, dilates or casts into them.
+fn kept_mask(grown: &[Grown], w: u32, h: u32) -> Vec<bool> {
+    let mut m = vec![false; w as usize * h as usize];
+    for g in grown.iter().filter(|g| !g.remove) {
+        for (x, y) in g.footprint.pixels() {
+            m[y as usize * w as usize + x as usize] = true;
+        }
+    }
+    m
 }
 
 fn objects_mask(grown: &[Grown], w: u32, h: u32) -> Vec<bool> {
@@ -298,7 +366,13 @@ fn shadows_for(l: &Loaded, grown: &[Grown], sun: &Sun, sp: &ShadowParams, gsd: f
     };
     grown
         .iter()
-        .map(|g| refine::extend_shadow(&g.footprint, &g.det.region, g.height_m, sun, &ctx, sp))
+        .map(|g| {
+            if g.remove {
+                refine::extend_shadow(&g.footprint, &g.det.region, g.height_m, sun, &ctx, sp)
+            } else {
+                Region::empty()
+            }
+        })
         .collect()
 }
 
@@ -327,7 +401,7 @@ pub fn segment_scene(
         .par_iter()
         .enumerate()
         .map(|(i, p)| -> Result<_> {
-            let l = load(scene, p, params.ground_radius)?;
+            let l = load(scene, p, &params.ground)?;
             let input = PatchInput {
                 id: &p.id,
                 index: i,
@@ -336,22 +410,36 @@ pub fn segment_scene(
                 height: &l.height,
                 ground: &l.ground,
             };
-            let dets = backend.detect(&input)?;
-            let grown: Vec<Grown> = dets
+            let found = backend.find(&input)?;
+            let (pw, ph) = (l.height.width, l.height.height);
+            let mut kept = vec![false; pw as usize * ph as usize];
+            for f in found.iter().filter(|f| !f.remove) {
+                for (x, y) in f.det.region.pixels() {
+                    kept[y as usize * pw as usize + x as usize] = true;
+                }
+            }
+            let grown: Vec<Grown> = found
                 .into_iter()
-                .map(|d| {
-                    let footprint = refine::grow_to_ground(
-                        &d.region,
-                        &l.height,
-                        &l.ground,
-                        params.grow_tol,
-                        params.grow_px,
-                    );
+                .map(|f| {
+                    let footprint = if f.remove {
+                        refine::grow_to_ground(
+                            &f.det.region,
+                            &l.height,
+                            &l.ground,
+                            params.grow_tol,
+                            params.grow_px,
+                            Some(&kept),
+                        )
+                    } else {
+                        f.det.region.clone()
+                    };
                     let height_m = refine::object_height(&footprint, &l.height, &l.ground);
                     Grown {
-                        det: d,
+                        det: f.det,
                         footprint,
                         height_m,
+                        features: f.features,
+                        remove: f.remove,
                     }
                 })
                 .collect();
@@ -370,6 +458,7 @@ pub fn segment_scene(
                     };
                     ev = grown
                         .iter()
+                        .filter(|g| g.remove)
                         .filter_map(|g| {
                             refine::shadow_evidence(
                                 &g.footprint,
@@ -411,7 +500,7 @@ pub fn segment_scene(
                     let r = if f.0.is_empty() {
                         vec![]
                     } else {
-                        let l = load(scene, p, params.ground_radius)?;
+                        let l = load(scene, p, &params.ground)?;
                         shadows_for(&l, &f.0, sun, sp, gsd)
                     };
                     pb.inc(1);
@@ -435,6 +524,10 @@ pub fn segment_scene(
         .iter()
         .zip(&shadows)
         .map(|(f, sh)| {
+            let kept =
+                f.0.iter()
+                    .any(|g| !g.remove)
+                    .then(|| kept_mask(&f.0, size, size));
             f.0.iter()
                 .zip(sh)
                 .map(|(g, s)| {
@@ -442,15 +535,30 @@ pub fn segment_scene(
                         s.contains(x, y) && !g.det.region.contains(x, y)
                     })
                     .trimmed();
-                    let mask = g
-                        .footprint
-                        .union(&shadow)
-                        .dilate_square(params.dilate_radius, size, size)
-                        .trimmed();
-                    let footprint = g
-                        .footprint
-                        .dilate_square(params.dilate_radius, size, size)
-                        .trimmed();
+                    // Dilation never reaches into a kept object.
+                    let outside_kept = |d: Region| match &kept {
+                        Some(k) => Region::from_fn(d.x0, d.y0, d.w, d.h, |x, y| {
+                            d.contains(x, y) && !k[y as usize * size as usize + x as usize]
+                        })
+                        .trimmed(),
+                        None => d.trimmed(),
+                    };
+                    let (mask, footprint) = if g.remove {
+                        (
+                            outside_kept(g.footprint.union(&shadow).dilate_square(
+                                params.dilate_radius,
+                                size,
+                                size,
+                            )),
+                            outside_kept(g.footprint.dilate_square(
+                                params.dilate_radius,
+                                size,
+                                size,
+                            )),
+                        )
+                    } else {
+                        (g.footprint.clone(), g.footprint.clone())
+                    };
                     Refined {
                         class: g.det.class.clone(),
                         score: g.det.score,
@@ -458,6 +566,8 @@ pub fn segment_scene(
                         shadow,
                         footprint,
                         height_m: g.height_m,
+                        features: g.features,
+                        remove: g.remove,
                     }
                 })
                 .collect()
@@ -466,17 +576,20 @@ pub fn segment_scene(
     let detections = refined.iter().map(|v| v.len()).sum();
     let objects = merge::merge(&grid, &refined);
     let mut classes = std::collections::BTreeMap::new();
+    let mut kept = std::collections::BTreeMap::new();
     for o in &objects {
-        *classes.entry(o.class.clone()).or_insert(0usize) += 1;
+        let m = if o.remove { &mut classes } else { &mut kept };
+        *m.entry(o.class.clone()).or_insert(0usize) += 1;
     }
     let summary = Summary {
         patches: n,
         detections,
-        objects: objects.len(),
+        objects: objects.iter().filter(|o| o.remove).count(),
         objects_with_shadow: objects.iter().filter(|o| !o.shadow.is_empty()).count(),
         sun,
         sun_source: sun_source.into(),
         classes,
+        kept,
         masked_fraction: 0.0,
     };
     output::write(scene, args, &objects, summary, &pb)
@@ -490,6 +603,7 @@ pub fn make_backend(args: &Args, scene: &Scene) -> Result<Box<dyn Backend>> {
             min_area: args.min_area,
             max_area: args.max_area,
             max_green: args.max_green,
+            remove: removed_classes(args)?,
         }),
         BackendKind::Onnx => {
             let model = args

@@ -32,6 +32,10 @@ pub struct Refined {
     pub footprint: Region,
     /// Object height above the ground estimate, metres.
     pub height_m: f32,
+    /// Measured features (backend height).
+    pub features: Option<crate::objects::Features>,
+    /// False for kept objects (listed, never masked).
+    pub remove: bool,
 }
 
 /// One merged object, in global pixels.
@@ -50,6 +54,8 @@ pub struct Object {
     pub footprint: Region,
     /// Number of detections (over all patches) merged into this object.
     pub members: usize,
+    pub features: Option<crate::objects::Features>,
+    pub remove: bool,
 }
 
 /// Merges the detections of all patches (`per_patch[i]` = patch index `i`, row-major).
@@ -89,7 +95,11 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
                 break;
             }
             let (a, b) = (&items[i], &items[j]);
-            if a.patch == b.patch || b.bbox[1] >= a.bbox[3] || a.bbox[1] >= b.bbox[3] {
+            if a.patch == b.patch
+                || a.det.remove != b.det.remove
+                || b.bbox[1] >= a.bbox[3]
+                || a.bbox[1] >= b.bbox[3]
+            {
                 continue;
             }
             let inter = a.mask.intersection(&b.mask);
@@ -164,6 +174,8 @@ pub fn merge(grid: &Grid, per_patch: &[Vec<Refined>]) -> Vec<Object> {
             shadow,
             footprint,
             members: members.len(),
+            features: first.det.features,
+            remove: first.det.remove,
         });
     }
     // Ids in a stable, geometric order: by the top-left of the mask.

@@ -32,28 +32,26 @@ pub struct DetectionRecord {
     pub height_m: f32,
     /// Patch whose detection was kept for this object.
     pub source: String,
+    /// `remove` (painted into the mask) or `keep` (a building, tree or terrain: listed
+    /// with its features, never masked).
+    pub decision: String,
+    /// What the height backend measured (absent for other backends); `center_px` is in
+    /// the source patch's pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features: Option<crate::objects::Features>,
 }
 
-fn color_of(id: u32) -> [u8; 3] {
-    // Golden-angle hues: neighbouring ids get distinct colours.
-    let h = (id as f64 * 137.508) % 360.0;
-    let (s, v) = (0.85, 1.0);
-    let c = v * s;
-    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
-    let (r, g, b) = match (h / 60.0) as u32 {
-        0 => (c, x, 0.0),
-        1 => (x, c, 0.0),
-        2 => (0.0, c, x),
-        3 => (0.0, x, c),
-        4 => (x, 0.0, c),
-        _ => (c, 0.0, x),
-    };
-    let m = v - c;
-    [
-        ((r + m) * 255.0) as u8,
-        ((g + m) * 255.0) as u8,
-        ((b + m) * 255.0) as u8,
-    ]
+/// Outline colour of a class in the overlay (docs/segment.md has the legend).
+fn class_color(class: &str) -> [u8; 3] {
+    match class {
+        "vehicle" => [255, 230, 0],
+        "container" => [255, 140, 0],
+        "vessel" => [255, 0, 255],
+        "building" => [0, 160, 255],
+        "tree" => [0, 200, 0],
+        "terrain" => [160, 110, 60],
+        _ => [255, 255, 255],
+    }
 }
 
 pub(crate) fn write(
@@ -83,9 +81,12 @@ pub(crate) fn write(
             let mut mask = GrayImage::new(size, size);
             let mut inst = Gray16Image::new(size, size);
             let mut shadow = GrayImage::new(size, size);
-            // Every object's dilated footprint: these pixels get new geometry even where
-            // another object's shadow covers them (the footprint wins).
+            // Every removed object's dilated footprint: these pixels get new geometry even
+            // where another object's shadow covers them (the footprint wins).
             let mut footprint = GrayImage::new(size, size);
+            // Every object's id for the overlay, kept ones included.
+            let mut all = Gray16Image::new(size, size);
+            let mut cls: BTreeMap<u32, (&str, bool)> = BTreeMap::new();
             let mut records = vec![];
             let pi_idx = scene.manifest.patch_index(p.row, p.col).unwrap_or(pi);
             for oi in objects_in_patch(&grid, objects, pi_idx) {
@@ -97,8 +98,13 @@ pub(crate) fn write(
                     if x < 0 || y < 0 || x >= size as i32 || y >= size as i32 {
                         continue;
                     }
-                    mask.put_pixel(x as u32, y as u32, Luma([255]));
-                    inst.put_pixel(x as u32, y as u32, Luma([o.id as u16]));
+                    if o.remove {
+                        mask.put_pixel(x as u32, y as u32, Luma([255]));
+                        inst.put_pixel(x as u32, y as u32, Luma([o.id as u16]));
+                    }
+                    if o.remove || all.get_pixel(x as u32, y as u32).0[0] == 0 {
+                        all.put_pixel(x as u32, y as u32, Luma([o.id as u16]));
+                    }
                     area += 1;
                     b = [b[0].min(x), b[1].min(y), b[2].max(x + 1), b[3].max(y + 1)];
                 }
@@ -110,7 +116,7 @@ pub(crate) fn write(
                     shadow.put_pixel(x as u32, y as u32, Luma([255]));
                     sh += 1;
                 }
-                for (gx, gy) in o.footprint.pixels() {
+                for (gx, gy) in o.footprint.pixels().filter(|_| o.remove) {
                     let (x, y) = (gx - ox, gy - oy);
                     if x >= 0 && y >= 0 && x < size as i32 && y < size as i32 {
                         footprint.put_pixel(x as u32, y as u32, Luma([255]));
@@ -129,7 +135,10 @@ pub(crate) fn write(
                     shadow_px: sh,
                     height_m: o.height_m,
                     source: src.id.clone(),
+                    decision: if o.remove { "remove" } else { "keep" }.into(),
+                    features: o.features,
                 });
+                cls.insert(o.id, (o.class.as_str(), o.remove));
             }
             // The shadow layer is the colour-only part of the mask (docs/artefacts.md,
             // deocclude::layers): the shadows outside every dilated footprint. A grown rim
@@ -141,17 +150,15 @@ pub(crate) fn write(
             }
             let color = raster::read_rgb(&scene.path(&p.files.color)?)?;
             let mut overlay = color.clone();
+            // Fill colour by decision (red = removed, green = kept; shadows blue), outline
+            // colour by class.
             for (x, y, px) in overlay.enumerate_pixels_mut() {
-                let id = inst.get_pixel(x, y).0[0];
+                let id = all.get_pixel(x, y).0[0];
                 if id == 0 {
                     continue;
                 }
-                let is_shadow = shadow.get_pixel(x, y).0[0] > 0;
-                let c = if is_shadow {
-                    [40, 80, 255]
-                } else {
-                    color_of(id as u32)
-                };
+                let (class, remove) = cls.get(&(id as u32)).copied().unwrap_or(("", true));
+                let is_shadow = remove && shadow.get_pixel(x, y).0[0] > 0;
                 let edge = [(-1i32, 0i32), (1, 0), (0, -1), (0, 1)]
                     .iter()
                     .any(|(dx, dy)| {
@@ -160,9 +167,17 @@ pub(crate) fn write(
                             || ny < 0
                             || nx >= size as i32
                             || ny >= size as i32
-                            || inst.get_pixel(nx as u32, ny as u32).0[0] != id
+                            || all.get_pixel(nx as u32, ny as u32).0[0] != id
                     });
-                let a = if edge { 1.0 } else { 0.45 };
+                let (c, a) = if edge {
+                    (class_color(class), 1.0)
+                } else if is_shadow {
+                    ([40, 80, 255], 0.45)
+                } else if remove {
+                    ([255, 40, 40], 0.45)
+                } else {
+                    ([40, 255, 90], 0.25)
+                };
                 let o = px.0;
                 *px = Rgb(std::array::from_fn(|k| {
                     (o[k] as f32 * (1.0 - a) + c[k] as f32 * a).round() as u8

@@ -42,13 +42,15 @@ fn ndsm(height: &HeightMap, ground: &HeightMap, x: i32, y: i32) -> f32 {
 }
 
 /// Grows `r` over connected pixels more than `tol` metres above the ground, at most
-/// `max_px` pixels (Chebyshev) beyond the original mask.
+/// `max_px` pixels (Chebyshev) beyond the original mask, never into `blocked` pixels
+/// (row-major over the patch: the kept objects, a building wall beside a car).
 pub fn grow_to_ground(
     r: &Region,
     height: &HeightMap,
     ground: &HeightMap,
     tol: f32,
     max_px: u32,
+    blocked: Option<&[bool]>,
 ) -> Region {
     if max_px == 0 {
         return r.clone();
@@ -80,6 +82,9 @@ pub fn grow_to_ground(
                 continue;
             }
             let v = ndsm(height, ground, nx, ny);
+            if blocked.is_some_and(|b| b[ny as usize * w as usize + nx as usize]) {
+                continue;
+            }
             if v > tol {
                 dist[k] = d + 1;
                 out.bits[k] = true;
@@ -713,9 +718,9 @@ mod tests {
         }
         let ground = HeightMap::new(n, n, 0.0);
         let core = Region::from_fn(15, 15, 10, 10, |_, _| true);
-        let g = grow_to_ground(&core, &hm, &ground, 0.05, 10);
+        let g = grow_to_ground(&core, &hm, &ground, 0.05, 10, None);
         assert_eq!(g.bbox(), Some([12, 12, 28, 28]));
-        let capped = grow_to_ground(&core, &hm, &ground, 0.05, 1);
+        let capped = grow_to_ground(&core, &hm, &ground, 0.05, 1, None);
         assert_eq!(capped.bbox(), Some([14, 14, 26, 26]));
         assert!((object_height(&core, &hm, &ground) - 2.0).abs() < 1e-6);
     }

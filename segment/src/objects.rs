@@ -1,0 +1,561 @@
+//! Objects out of raised regions, and what each object is.
+//!
+//! A raised region of the normalised height (nDSM) is rarely one object on a real map:
+//! cars touch building walls and tree crowns, a row of cars joins through the kerb of its
+//! island, a car stands on a berm. [`split`] cuts a region into objects:
+//! - **height steps**: pixels higher than [`TALL_M`] form tall cores (buildings, trees,
+//!   stacks, vessels, trucks); each core takes the pixels above half its local height
+//!   (its walls down to the middle of the drape ramp) and the steeply descending rest of
+//!   its ramp; what remains is low (cars, kerbs) and is split apart from the cores, so a
+//!   car against a wall or under the edge of a crown is its own object;
+//! - **narrow necks and dips**: a low piece too large for one vehicle is thresholded at
+//!   rising heights; the level that yields the most pieces of at least
+//!   [`MIN_PIECE_M2`] decides, and every piece grows back over its own ramp; the kerb or
+//!   island that joined them stays a low remainder.
+//!
+//! [`features`] measures each object (footprint area, minimum-area rectangle and
+//! rectangularity, height, roughness of the top, slope of the sides, excess green,
+//! luminance texture) and [`classify`] decides vehicle / container / vessel (removed by
+//! default) against building / tree / terrain (kept). The rules and their thresholds are
+//! in docs/segment.md with the figures they were set from.
+
+use crate::backend::PatchInput;
+use crate::morph::label_components;
+use crate::region::Region;
+use std::collections::VecDeque;
+
+/// Height above the ground that makes a pixel part of a tall core, metres.
+pub const TALL_M: f32 = 2.6;
+/// Smallest piece a neck split may produce, square metres.
+pub const MIN_PIECE_M2: f64 = 1.2;
+
+/// What an object is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Class {
+    Vehicle,
+    Container,
+    Vessel,
+    Building,
+    Tree,
+    Terrain,
+}
+
+impl Class {
+    pub const ALL: [Class; 6] = [
+        Class::Vehicle,
+        Class::Container,
+        Class::Vessel,
+        Class::Building,
+        Class::Tree,
+        Class::Terrain,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Class::Vehicle => "vehicle",
+            Class::Container => "container",
+            Class::Vessel => "vessel",
+            Class::Building => "building",
+            Class::Tree => "tree",
+            Class::Terrain => "terrain",
+        }
+    }
+
+    /// Parses a class name, singular or plural (`trees`, `vehicles`).
+    pub fn parse(s: &str) -> Option<Class> {
+        let s = s.trim().to_ascii_lowercase();
+        let s = s.strip_suffix('s').unwrap_or(&s);
+        Class::ALL.into_iter().find(|c| c.name() == s)
+    }
+
+    /// Removed unless the user says otherwise: the dynamic occluders of the paper.
+    pub fn removed_by_default(self) -> bool {
+        matches!(self, Class::Vehicle | Class::Container | Class::Vessel)
+    }
+}
+
+/// Measured features of one object (footprint at half height).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Features {
+    pub area_m2: f64,
+    /// Minimum-area rectangle: long side, short side (metres), long side's direction
+    /// (degrees, counter-clockwise from the patch's +x, in [0, 180)), centre (patch px).
+    pub length_m: f64,
+    pub width_m: f64,
+    pub angle_deg: f64,
+    pub center_px: [f64; 2],
+    /// Footprint area over the rectangle's.
+    pub rectangularity: f64,
+    /// 95th percentile of the nDSM over the footprint, metres.
+    pub height_m: f64,
+    /// Median absolute difference between a top pixel and the mean of its neighbours,
+    /// metres: smooth roofs and car bodies are low, crowns high.
+    pub roughness_m: f64,
+    /// Median height gradient on the footprint's edge, metres per metre.
+    pub edge_slope: f64,
+    /// Mean excess green (2G − R − B)/(R + G + B).
+    pub exg: f64,
+    /// Standard deviation of the luminance, 0..255.
+    pub texture: f64,
+    /// Touches a pixel without surface or the patch border (its shape may be cut).
+    pub cut: bool,
+}
+
+/// One object of a patch: its footprint, its features and its class.
+#[derive(Debug, Clone)]
+pub struct Object {
+    pub region: Region,
+    pub features: Features,
+    pub class: Class,
+}
+
+#[inline]
+fn nd(p: &PatchInput<'_>, x: i32, y: i32) -> f32 {
+    let i = y as usize * p.height.width as usize + x as usize;
+    let v = p.height.data[i] - p.ground.data[i];
+    if v.is_nan() { 0.0 } else { v }
+}
+
+const N8: [(i32, i32); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+/// Components of `bits` (8-connected) inside region `r`'s box, as regions.
+fn components(r: &Region, bits: &[bool]) -> Vec<Region> {
+    let (w, h) = (r.w as usize, r.h as usize);
+    let (lab, n) = label_components(bits, w, h);
+    let mut out: Vec<Region> = (0..n).map(|_| Region::new(r.x0, r.y0, r.w, r.h)).collect();
+    for (k, &l) in lab.iter().enumerate() {
+        if l > 0 {
+            out[l as usize - 1].bits[k] = true;
+        }
+    }
+    out.into_iter().map(|c| c.trimmed()).collect()
+}
+
+/// Splits one raised component (pixels above the raised threshold) into objects.
+pub fn split(comp: &Region, p: &PatchInput<'_>, edge_px: i32) -> Vec<Region> {
+    let (bw, bh) = (comp.w as usize, comp.h as usize);
+    let px_area = p.gsd * p.gsd;
+    let v: Vec<f32> = (0..bw * bh)
+        .map(|k| {
+            if comp.bits[k] {
+                nd(p, comp.x0 + (k % bw) as i32, comp.y0 + (k / bw) as i32)
+            } else {
+                f32::NEG_INFINITY
+            }
+        })
+        .collect();
+    let tall: Vec<bool> = v.iter().map(|&z| z > TALL_M).collect();
+    let mut owner = vec![u32::MAX; bw * bh];
+    let mut out = vec![];
+    if tall.iter().any(|&t| t) {
+        let cores = components(comp, &tall);
+        // Each core's local top; a raised pixel above half of it belongs to the core.
+        let mut best = vec![f32::NEG_INFINITY; bw * bh];
+        for (ci, c) in cores.iter().enumerate() {
+            let mut top = vec![f32::NEG_INFINITY; bw * bh];
+            for (x, y) in c.pixels() {
+                let k = (y - comp.y0) as usize * bw + (x - comp.x0) as usize;
+                top[k] = v[k];
+            }
+            crate::morph::max_filter(&mut top, bw, bh, edge_px as usize);
+            for k in 0..bw * bh {
+                if comp.bits[k] && top[k] > best[k] && v[k] > 0.5 * top[k] {
+                    best[k] = top[k];
+                    owner[k] = ci as u32;
+                }
+            }
+        }
+        // The rest of a core's ramp: raised pixels reached by a steep descent from it,
+        // within the ramp's width.
+        let drop = (0.5 * p.gsd) as f32;
+        let reach = (edge_px * 2).max(2);
+        let mut dist = vec![i32::MAX; bw * bh];
+        let mut q = VecDeque::new();
+        for k in 0..bw * bh {
+            if owner[k] != u32::MAX {
+                dist[k] = 0;
+                q.push_back(k);
+            }
+        }
+        while let Some(k) = q.pop_front() {
+            let (x, y) = ((k % bw) as i32, (k / bw) as i32);
+            for (dx, dy) in N8 {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= bw as i32 || ny >= bh as i32 {
+                    continue;
+                }
+                let j = ny as usize * bw + nx as usize;
+                if !comp.bits[j] || owner[j] != u32::MAX || dist[k] + 1 > reach {
+                    continue;
+                }
+                if v[j] < v[k] - drop {
+                    owner[j] = owner[k];
+                    dist[j] = dist[k] + 1;
+                    q.push_back(j);
+                }
+            }
+        }
+        for ci in 0..cores.len() {
+            let mut r = Region::new(comp.x0, comp.y0, comp.w, comp.h);
+            for (b, &o) in r.bits.iter_mut().zip(&owner) {
+                *b = o == ci as u32;
+            }
+            let r = r.trimmed();
+            if !r.is_empty() {
+                out.push(r);
+            }
+        }
+    }
+    let low: Vec<bool> = (0..bw * bh)
+        .map(|k| comp.bits[k] && owner[k] == u32::MAX)
+        .collect();
+    for piece in components(comp, &low) {
+        out.extend(split_necks(&piece, p, px_area));
+    }
+    out
+}
+
+/// Splits a low piece at dips and narrow necks when it is larger than one vehicle.
+fn split_necks(piece: &Region, p: &PatchInput<'_>, px_area: f64) -> Vec<Region> {
+    let area = piece.area() as f64 * px_area;
+    let rect = min_area_rect(piece);
+    let (l, w) = (rect.0 * p.gsd, rect.1 * p.gsd);
+    if area < 14.0 && l < 7.0 && w < 3.0 {
+        return vec![piece.clone()];
+    }
+    let (bw, bh) = (piece.w as usize, piece.h as usize);
+    let v: Vec<f32> = (0..bw * bh)
+        .map(|k| {
+            if piece.bits[k] {
+                nd(p, piece.x0 + (k % bw) as i32, piece.y0 + (k / bw) as i32)
+            } else {
+                f32::NEG_INFINITY
+            }
+        })
+        .collect();
+    let min_px = (MIN_PIECE_M2 / px_area).ceil() as usize;
+    let mut best: Vec<Region> = vec![];
+    for t in [0.7f32, 0.85, 1.0, 1.15, 1.3, 1.45, 1.6] {
+        let bits: Vec<bool> = v.iter().map(|&z| z > t).collect();
+        let seeds: Vec<Region> = components(piece, &bits)
+            .into_iter()
+            .filter(|c| c.area() >= min_px)
+            .collect();
+        if seeds.len() > best.len() {
+            best = seeds;
+        }
+    }
+    if best.len() < 2 {
+        return vec![piece.clone()];
+    }
+    // Grow the seeds back over the piece together (breadth first), each only over pixels
+    // above half its own height: the ramps return to their object, the kerb does not.
+    let mut owner = vec![u32::MAX; bw * bh];
+    let mut q = VecDeque::new();
+    let mut half = vec![];
+    for (si, s) in best.iter().enumerate() {
+        let mut hs: Vec<f32> = s
+            .pixels()
+            .map(|(x, y)| v[(y - piece.y0) as usize * bw + (x - piece.x0) as usize])
+            .collect();
+        hs.sort_by(|a, b| a.total_cmp(b));
+        half.push(0.5 * hs[(hs.len() - 1) * 95 / 100]);
+        for (x, y) in s.pixels() {
+            let k = (y - piece.y0) as usize * bw + (x - piece.x0) as usize;
+            owner[k] = si as u32;
+            q.push_back(k);
+        }
+    }
+    while let Some(k) = q.pop_front() {
+        let (x, y) = ((k % bw) as i32, (k / bw) as i32);
+        let o = owner[k];
+        for (dx, dy) in N8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= bw as i32 || ny >= bh as i32 {
+                continue;
+            }
+            let j = ny as usize * bw + nx as usize;
+            if piece.bits[j] && owner[j] == u32::MAX && v[j] > half[o as usize] {
+                owner[j] = o;
+                q.push_back(j);
+            }
+        }
+    }
+    let mut out = vec![];
+    for si in 0..best.len() {
+        let mut r = Region::new(piece.x0, piece.y0, piece.w, piece.h);
+        for (b, &o) in r.bits.iter_mut().zip(&owner) {
+            *b = o == si as u32;
+        }
+        out.push(r.trimmed());
+    }
+    let rest: Vec<bool> = (0..bw * bh)
+        .map(|k| piece.bits[k] && owner[k] == u32::MAX)
+        .collect();
+    out.extend(components(piece, &rest));
+    out
+}
+
+/// Minimum-area rectangle of a region's pixel squares: (long side, short side, angle of
+/// the long side in degrees [0, 180), centre x, centre y), sides in pixels.
+pub fn min_area_rect(r: &Region) -> (f64, f64, f64, f64, f64) {
+    // The hull of the pixel squares needs only each row's first and last pixel.
+    let mut pts: Vec<(f64, f64)> = vec![];
+    let w = r.w as usize;
+    for (j, row) in r.bits.chunks_exact(w.max(1)).enumerate() {
+        let (Some(a), Some(b)) = (row.iter().position(|&v| v), row.iter().rposition(|&v| v)) else {
+            continue;
+        };
+        let y = (r.y0 + j as i32) as f64;
+        let (xa, xb) = ((r.x0 + a as i32) as f64, (r.x0 + b as i32) as f64 + 1.0);
+        pts.extend([(xa, y), (xa, y + 1.0), (xb, y), (xb, y + 1.0)]);
+    }
+    if pts.is_empty() {
+        return (0.0, 0.0, 0.0, 0.0, 0.0);
+    }
+    let hull = convex_hull(pts);
+    let mut best = (f64::INFINITY, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let n = hull.len();
+    for i in 0..n {
+        let (a, b) = (hull[i], hull[(i + 1) % n]);
+        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+        let len = (dx * dx + dy * dy).sqrt();
+        if len == 0.0 {
+            continue;
+        }
+        let (ux, uy) = (dx / len, dy / len);
+        let (mut u0, mut u1, mut v0, mut v1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for &(x, y) in &hull {
+            let u = x * ux + y * uy;
+            let v = -x * uy + y * ux;
+            u0 = u0.min(u);
+            u1 = u1.max(u);
+            v0 = v0.min(v);
+            v1 = v1.max(v);
+        }
+        let area = (u1 - u0) * (v1 - v0);
+        if area < best.0 {
+            let (cu, cv) = (0.5 * (u0 + u1), 0.5 * (v0 + v1));
+            let (cx, cy) = (cu * ux - cv * uy, cu * uy + cv * ux);
+            let (su, sv) = (u1 - u0, v1 - v0);
+            // Image y points down: the angle counter-clockwise on the map is −atan2.
+            let ang_u = (-uy).atan2(ux).to_degrees();
+            let (l, s, ang) = if su >= sv {
+                (su, sv, ang_u)
+            } else {
+                (sv, su, ang_u + 90.0)
+            };
+            best = (area, l, s, ang.rem_euclid(180.0), cx, cy);
+        }
+    }
+    (best.1, best.2, best.3, best.4, best.5)
+}
+
+fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    pts.sort_by(|a, b| a.partial_cmp(b).expect("finite points"));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
+    let mut lower: Vec<(f64, f64)> = vec![];
+    for &p in &pts {
+        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0.0 {
+            lower.pop();
+        }
+        lower.push(p);
+    }
+    let mut upper: Vec<(f64, f64)> = vec![];
+    for &p in pts.iter().rev() {
+        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0.0 {
+            upper.pop();
+        }
+        upper.push(p);
+    }
+    lower.pop();
+    upper.pop();
+    lower.extend(upper);
+    lower
+}
+
+/// Measures an object's footprint.
+pub fn features(r: &Region, p: &PatchInput<'_>) -> Features {
+    let (w, h) = (p.height.width as i32, p.height.height as i32);
+    let gsd = p.gsd;
+    let n = r.area().max(1);
+    let (l, s, ang, cx, cy) = min_area_rect(r);
+    let mut hs: Vec<f32> = r.pixels().map(|(x, y)| nd(p, x, y)).collect();
+    hs.sort_by(|a, b| a.total_cmp(b));
+    let height = hs
+        .get((hs.len().max(1) - 1) * 95 / 100)
+        .copied()
+        .unwrap_or(0.0) as f64;
+    let z = |x: i32, y: i32| p.height.data[y as usize * w as usize + x as usize];
+    let inside = |x: i32, y: i32| x >= 0 && y >= 0 && x < w && y < h;
+    let (mut rough, mut slopes) = (vec![], vec![]);
+    let (mut exg, mut lum, mut lum2) = (0.0f64, 0.0f64, 0.0f64);
+    let mut cut = false;
+    for (x, y) in r.pixels() {
+        let [cr, cg, cb] = p.color.get_pixel(x as u32, y as u32).0;
+        let sum = cr as f64 + cg as f64 + cb as f64;
+        if sum > 0.0 {
+            exg += (2.0 * cg as f64 - cr as f64 - cb as f64) / sum;
+        }
+        let yl = 0.299 * cr as f64 + 0.587 * cg as f64 + 0.114 * cb as f64;
+        lum += yl;
+        lum2 += yl * yl;
+        let mut edge = false;
+        let mut nsum = 0.0f32;
+        let mut nn = 0;
+        for (dx, dy) in N8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if !inside(nx, ny) || z(nx, ny).is_nan() {
+                cut = true;
+                edge = true;
+                continue;
+            }
+            if !r.contains(nx, ny) {
+                edge = true;
+            } else {
+                nsum += z(nx, ny);
+                nn += 1;
+            }
+        }
+        if nn == 8 {
+            rough.push((z(x, y) - nsum / 8.0).abs());
+        }
+        if edge && inside(x - 1, y) && inside(x + 1, y) && inside(x, y - 1) && inside(x, y + 1) {
+            let gx = (z(x + 1, y) - z(x - 1, y)) as f64 / (2.0 * gsd);
+            let gy = (z(x, y + 1) - z(x, y - 1)) as f64 / (2.0 * gsd);
+            let g = (gx * gx + gy * gy).sqrt();
+            if g.is_finite() {
+                slopes.push(g);
+            }
+        }
+    }
+    let med = |v: &mut Vec<f64>| -> f64 {
+        if v.is_empty() {
+            return 0.0;
+        }
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    let mut rough: Vec<f64> = rough.into_iter().map(|v| v as f64).collect();
+    let nf = n as f64;
+    let mean_l = lum / nf;
+    Features {
+        area_m2: nf * gsd * gsd,
+        length_m: l * gsd,
+        width_m: s * gsd,
+        angle_deg: ang,
+        center_px: [cx, cy],
+        rectangularity: if l * s > 0.0 { nf / (l * s) } else { 0.0 },
+        height_m: height,
+        roughness_m: med(&mut rough),
+        edge_slope: med(&mut slopes),
+        exg: exg / nf,
+        texture: (lum2 / nf - mean_l * mean_l).max(0.0).sqrt(),
+        cut,
+    }
+}
+
+/// Decides what an object is from its features. The thresholds were read off the
+/// feature distributions of the hand-labelled objects of autzen-lot-north (cars: height
+/// 1.0-1.7 m, width 1.4-2.5 m, roughness ≤ 0.23 m; crowns: height 2.6-7.8 m, roughness up
+/// to 0.8 m; docs/segment.md) and the generated port's cars, containers and vessels.
+pub fn classify(f: &Features) -> Class {
+    // Low, or low with gentle sides: a kerb, an island, a hedge foot, a berm's shoulder.
+    if f.height_m < 0.8 || (f.edge_slope < 0.45 && f.height_m < 2.0) {
+        return Class::Terrain;
+    }
+    if f.exg > 0.08 && f.height_m >= 1.5 {
+        return Class::Tree;
+    }
+    let flat = f.roughness_m < 0.05;
+    let vehicle_shape = (1.8..=14.0).contains(&f.length_m)
+        && (0.8..=3.6).contains(&f.width_m)
+        && (1.2..=45.0).contains(&f.area_m2)
+        && f.rectangularity >= 0.38;
+    // Cars and vans; above 2.5 m only a flat, boxy and long one (a truck, a bus).
+    if vehicle_shape
+        && f.roughness_m <= 0.3
+        && (f.height_m <= 2.5
+            || (f.height_m <= 4.5 && flat && f.rectangularity >= 0.7 && f.length_m >= 5.0))
+    {
+        return Class::Vehicle;
+    }
+    let elongated = f.width_m > 0.0 && f.length_m / f.width_m >= 2.5;
+    if f.roughness_m < 0.08
+        && elongated
+        && f.length_m >= 15.0
+        && f.width_m >= 4.0
+        && f.height_m >= 2.0
+        && f.area_m2 < 3000.0
+        && !f.cut
+    {
+        return Class::Vessel;
+    }
+    if flat
+        && f.rectangularity >= 0.7
+        && f.length_m >= 5.0
+        && f.width_m >= 2.0
+        && f.height_m >= 2.0
+        && f.area_m2 < 300.0
+        && !f.cut
+    {
+        return Class::Container;
+    }
+    if f.roughness_m < 0.15 && (f.area_m2 >= 40.0 || (f.cut && f.area_m2 >= 20.0)) {
+        return Class::Building;
+    }
+    if f.height_m >= 2.0 || f.roughness_m >= 0.15 {
+        return Class::Tree;
+    }
+    Class::Terrain
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn min_area_rect_of_a_rotated_bar() {
+        // A 3 px wide bar along the diagonal.
+        let r = Region::from_fn(0, 0, 40, 40, |x, y| (x - y).abs() <= 1 && x < 30);
+        let (l, s, ang, _, _) = min_area_rect(&r);
+        assert!(
+            (ang - 135.0).abs() < 1.0 || (ang - 45.0).abs() < 1.0,
+            "{ang}"
+        );
+        assert!(l > 40.0 && s < 4.0, "{l} {s}");
+        let b = Region::from_fn(5, 7, 10, 4, |_, _| true);
+        let (l, s, ang, cx, cy) = min_area_rect(&b);
+        assert_eq!((l, s), (10.0, 4.0));
+        assert!(ang.abs() < 1e-9 || (ang - 180.0).abs() < 1e-9, "{ang}");
+        assert_eq!((cx, cy), (10.0, 9.0));
+    }
+
+    #[test]
+    fn class_names_parse_singular_and_plural() {
+        assert_eq!(Class::parse("trees"), Some(Class::Tree));
+        assert_eq!(Class::parse("Vehicle"), Some(Class::Vehicle));
+        assert_eq!(Class::parse("boat"), None);
+    }
+}
