@@ -138,6 +138,7 @@ impl HeightBackend {
             if (comp.area as f64) * px_area < self.min_area {
                 continue;
             }
+            let mut pieces = vec![];
             for piece in objects::split(&comp.region(), p, edge) {
                 if (piece.area() as f64) * px_area < self.min_area {
                     continue;
@@ -151,6 +152,18 @@ impl HeightBackend {
                 {
                     class = Class::Tree;
                 }
+                pieces.push((region, f, class));
+            }
+            // A flat block that is part of a raised complex with a building is a wing of
+            // it, not a vessel or a container (those stand apart: water, aisles).
+            if pieces.iter().any(|x| x.2 == Class::Building) {
+                for x in &mut pieces {
+                    if matches!(x.2, Class::Vessel | Class::Container) {
+                        x.2 = Class::Building;
+                    }
+                }
+            }
+            for (region, f, class) in pieces {
                 let remove = self.remove.contains(&class) && f.area_m2 <= self.max_area;
                 out.push(Found {
                     det: Detection {

@@ -485,10 +485,11 @@ pub fn classify(f: &Features) -> Class {
     if f.height_m < 0.8 || (f.edge_slope < 0.45 && f.height_m < 2.0) {
         return Class::Terrain;
     }
-    if f.exg > 0.08 && f.height_m >= 1.5 {
+    let flat = f.roughness_m < 0.05;
+    // Green and not a flat box (a green container is still a container).
+    if f.exg > 0.08 && f.height_m >= 1.5 && !(flat && f.rectangularity >= 0.8) {
         return Class::Tree;
     }
-    let flat = f.roughness_m < 0.05;
     let vehicle_shape = (1.8..=14.0).contains(&f.length_m)
         && (0.8..=3.6).contains(&f.width_m)
         && (1.2..=45.0).contains(&f.area_m2)

@@ -120,7 +120,8 @@ fn port_scene_height_backend_grow_and_shadows() {
         let det: Vec<serde_json::Value> =
             fsx::read_json(&out.join(format!("detections/{}.json", p.id))).unwrap();
         let inst = raster::read_gray16(&out.join(format!("instances/{}.png", p.id))).unwrap();
-        for d in det {
+        // Kept objects (buildings, trees, terrain) are listed but never masked.
+        for d in det.into_iter().filter(|d| d["decision"] != "keep") {
             let id = d["id"].as_u64().unwrap() as u16;
             let (mut on, mut all) = (0, 0);
             for (k, px) in inst.as_raw().iter().enumerate() {
