@@ -98,7 +98,7 @@ pub struct Features {
     pub exg: f64,
     /// Standard deviation of the luminance, 0..255.
     pub texture: f64,
-    /// Touches a pixel without surface or the patch border (its shape may be cut).
+    /// Touches a pixel without surface: the data ends there and the shape may be cut.
     pub cut: bool,
 }
 
@@ -426,7 +426,12 @@ pub fn features(r: &Region, p: &PatchInput<'_>) -> Features {
         let mut nn = 0;
         for (dx, dy) in N8 {
             let (nx, ny) = (x + dx, y + dy);
-            if !inside(nx, ny) || z(nx, ny).is_nan() {
+            if !inside(nx, ny) {
+                // A patch border does not cut: the merge joins the views of neighbours.
+                edge = true;
+                continue;
+            }
+            if z(nx, ny).is_nan() {
                 cut = true;
                 edge = true;
                 continue;
