@@ -159,8 +159,19 @@ pub fn split(comp: &Region, p: &PatchInput<'_>, edge_px: i32) -> Vec<Region> {
     let mut out = vec![];
     if tall.iter().any(|&t| t) {
         let cores = components(comp, &tall);
-        // Each core's local top; a raised pixel above half of it belongs to the core.
+        // A core's own pixels are its own, whatever stands beside them: the deck of a
+        // vessel at the foot of its superstructure is below half the local top, and
+        // taking it out of the core made it a ring-shaped "tree" inside the vessel that
+        // then blocked the vessel's growth to the ground (port test, border 4 m high).
         let mut best = vec![f32::NEG_INFINITY; bw * bh];
+        for (ci, c) in cores.iter().enumerate() {
+            for (x, y) in c.pixels() {
+                let k = (y - comp.y0) as usize * bw + (x - comp.x0) as usize;
+                owner[k] = ci as u32;
+                best[k] = f32::INFINITY;
+            }
+        }
+        // Each core's local top; a raised pixel above half of it belongs to the core.
         for (ci, c) in cores.iter().enumerate() {
             let mut top = vec![f32::NEG_INFINITY; bw * bh];
             for (x, y) in c.pixels() {

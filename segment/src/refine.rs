@@ -525,18 +525,25 @@ fn azimuth_of_shadow(d: (f64, f64)) -> f64 {
     (-d.0).atan2(d.1).to_degrees().rem_euclid(360.0)
 }
 
-/// Combines per-object evidence: the direction with the most (weighted) objects within
-/// 30°, refined twice by the weighted circular mean of the objects within 30° of it;
+/// Combines per-object evidence: the direction with the most objects within 30°
+/// (weighted by concentration × seen shadow length), refined twice by the weighted
+/// circular mean of the objects within 30° of it;
 /// elevation from the lower quartile of `atan(h / L)` over the agreeing objects.
 pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
     if ev.is_empty() {
         return None;
     }
+    // An object says more about the direction the longer the shadow it shows: one whose
+    // shadow is hidden (by neighbours, a wall) pulls only by incidental darkness. Weighting
+    // by concentration alone read 140.9° for 135° on the generated port once stacks and
+    // single containers were split into objects (false shadow area 0.070); by
+    // concentration × seen length 136.7°, false area 0.048.
+    let wt = |e: &ShadowEvidence| e.weight * e.length_m.max(0.0);
     let mean = |sel: &dyn Fn(&ShadowEvidence) -> bool| -> Option<(f64, f64)> {
         let (mut sx, mut sy) = (0.0, 0.0);
         for e in ev.iter().filter(|e| sel(e)) {
-            sx += e.weight * e.dir.0;
-            sy += e.weight * e.dir.1;
+            sx += wt(e) * e.dir.0;
+            sy += wt(e) * e.dir.1;
         }
         let l = (sx * sx + sy * sy).sqrt();
         (l > 0.0).then(|| (sx / l, sy / l))
@@ -547,7 +554,7 @@ pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
     let support = |c: (f64, f64)| -> f64 {
         ev.iter()
             .filter(|e| e.dir.0 * c.0 + e.dir.1 * c.1 >= cos30)
-            .map(|e| e.weight)
+            .map(wt)
             .sum()
     };
     let mut d = ev
