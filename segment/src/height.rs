@@ -163,6 +163,7 @@ impl HeightBackend {
                     }
                 }
             }
+            absorb_flat_slices(&mut pieces, p);
             for (region, f, class) in pieces {
                 let remove = self.remove.contains(&class) && f.area_m2 <= self.max_area;
                 out.push(Found {
@@ -177,6 +178,62 @@ impl HeightBackend {
             }
         }
         out
+    }
+}
+
+/// Largest flat slice that joins a removed neighbour, square metres (under one car).
+const SLICE_M2: f64 = 8.0;
+
+/// A small, flat, steep-sided piece that the fallback rules kept (tree or terrain, not
+/// green) and that touches a removed piece of the same raised component is a slice of it:
+/// a single container standing right at the height-step level is cut into a core and a
+/// remainder, and the remainder, 2.6 m high and 2 m², was kept as a "tree", leaving a wall
+/// of container in every filled hole (tests/pipeline.rs: inpainted height RMSE 0.25 m).
+/// Crowns are rough and green; a kerb or an island is low and stays terrain.
+fn absorb_flat_slices(pieces: &mut Vec<(Region, objects::Features, Class)>, p: &PatchInput<'_>) {
+    let is_slice = |f: &objects::Features, c: Class| {
+        matches!(c, Class::Tree | Class::Terrain)
+            && f.roughness_m < 0.05
+            && f.exg <= 0.08
+            && f.height_m >= 0.8
+            && f.edge_slope >= 0.45
+            && f.area_m2 <= SLICE_M2
+    };
+    let (w, h) = (p.height.width, p.height.height);
+    // Each slice joins the largest removed piece it touches (8-neighbours).
+    let mut joins: Vec<(usize, usize)> = vec![];
+    for (i, (r, f, c)) in pieces.iter().enumerate() {
+        if !is_slice(f, *c) {
+            continue;
+        }
+        let near = r.dilate_square(1, w, h);
+        let host = (0..pieces.len())
+            .filter(|&j| j != i && pieces[j].2.removed_by_default())
+            .filter(|&j| near.intersection(&pieces[j].0) > 0)
+            .max_by_key(|&j| pieces[j].0.area());
+        if let Some(j) = host {
+            joins.push((i, j));
+        }
+    }
+    if joins.is_empty() {
+        return;
+    }
+    let mut hosts: Vec<usize> = joins.iter().map(|x| x.1).collect();
+    hosts.sort_unstable();
+    hosts.dedup();
+    for &j in &hosts {
+        let mut joined = pieces[j].0.clone();
+        for &(i, _) in joins.iter().filter(|x| x.1 == j) {
+            joined = joined.union(&pieces[i].0);
+        }
+        let joined = joined.trimmed();
+        pieces[j].1 = objects::features(&joined, p);
+        pieces[j].0 = joined;
+    }
+    let mut gone: Vec<usize> = joins.iter().map(|x| x.0).collect();
+    gone.sort_unstable();
+    for i in gone.into_iter().rev() {
+        pieces.remove(i);
     }
 }
 

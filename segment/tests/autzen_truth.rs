@@ -187,7 +187,11 @@ fn autzen_lot_north_against_hand_labels() {
     };
     let glb = dir.join("lot-north-textured.glb");
     let tmp = tempfile::tempdir().unwrap();
-    let sc = tmp.path().join("scene");
+    // SEGMENT_AUTZEN_OUT=DIR keeps the masks there and the scene beside them, to look at.
+    let sc = match std::env::var_os("SEGMENT_AUTZEN_OUT") {
+        Some(o) => Path::new(&o).with_file_name("scene"),
+        None => tmp.path().join("scene"),
+    };
     // What `make all MESH=…` does: bev-render's own defaults (GSD derived from the texture).
     let opts = RenderOptions {
         gsd: None,
