@@ -189,14 +189,21 @@ const SLICE_M2: f64 = 8.0;
 /// a single container standing right at the height-step level is cut into a core and a
 /// remainder, and the remainder, 2.6 m high and 2 m², was kept as a "tree", leaving a wall
 /// of container in every filled hole (tests/pipeline.rs: inpainted height RMSE 0.25 m).
-/// Crowns are rough and green; a kerb or an island is low and stays terrain.
+/// Crowns are rough and green; a kerb or an island, low and wider than a ramp, stays
+/// terrain.
 fn absorb_flat_slices(pieces: &mut Vec<(Region, objects::Features, Class)>, p: &PatchInput<'_>) {
+    // A sliver: a strip of a neighbour's drape ramp left over by the split, at most a
+    // ramp wide or a thin outline (a removed object's foot along a quay: 11 × 0.1 m,
+    // 0.65 m high, kept as terrain, stopped the containers' masks growing to the ground
+    // and left a 0.6 m ridge in the cleaned tileset, tests/tiles.rs).
+    let ramp_m = 2.0 * (0.3f64).max(2.0 * p.gsd);
     let is_slice = |f: &objects::Features, c: Class| {
+        let block = f.height_m >= 0.8 && f.edge_slope >= 0.45;
+        let sliver = f.width_m <= ramp_m || f.rectangularity < 0.3;
         matches!(c, Class::Tree | Class::Terrain)
             && f.roughness_m < 0.05
             && f.exg <= 0.08
-            && f.height_m >= 0.8
-            && f.edge_slope >= 0.45
+            && (block || sliver)
             && f.area_m2 <= SLICE_M2
     };
     let (w, h) = (p.height.width, p.height.height);
