@@ -90,9 +90,9 @@ pub struct Args {
     /// Overlap between inference windows, fraction (backend onnx).
     #[arg(long, default_value_t = 0.25)]
     pub window_overlap: f64,
-    /// Square dilation kernel side: metres (`0.15m`, the paper's 5×5 px at 6 cm) or
+    /// Square dilation kernel side: metres (`0.3m`, the paper's 5×5 px at 6 cm) or
     /// pixels (`5px`, or a bare `5`); 0 switches it off.
-    #[arg(long, default_value = "0.15m")]
+    #[arg(long, default_value = "0.3m")]
     pub dilate: String,
     /// Largest window of the ground filter, metres: wider than the largest occluder's
     /// narrow side.
@@ -191,10 +191,12 @@ pub fn length_px(flag: &str, spec: &str, gsd: f64) -> Result<f64> {
     Ok(if metres { v / gsd } else { v })
 }
 
-/// Parses `--dilate`: a kernel side in metres (`0.15m`) or pixels (`5px`, `5`); returns
+/// Parses `--dilate`: a kernel side in metres (`0.3m`) or pixels (`5px`, `5`); returns
 /// the radius in pixels.
 pub fn dilate_radius(spec: &str, gsd: f64) -> Result<u32> {
-    let side = length_px("--dilate", spec, gsd)?.round() as u64;
+    // 0.15 m at 0.1 m/px is 1.4999…: a metre length on a pixel grid is rounded as the
+    // decimal it was written as, not one ulp below it.
+    let side = (length_px("--dilate", spec, gsd)? + 1e-9).round() as u64;
     if side > 1001 {
         return Err(Error::invalid(format!(
             "--dilate {spec:?}: kernel of {side} px is absurd"
