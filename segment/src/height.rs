@@ -181,8 +181,10 @@ impl HeightBackend {
     }
 }
 
-/// Largest flat slice that joins a removed neighbour, square metres (under one car).
-const SLICE_M2: f64 = 8.0;
+/// Largest flat slice that joins a removed neighbour, square metres: a vessel's
+/// superstructure block split off at the 2.6 m step (13.7 m² on the demo port, kept as a
+/// "tree" and left standing in the hull's hole) is one.
+const SLICE_M2: f64 = 20.0;
 
 /// A small, flat, steep-sided piece that the fallback rules kept (tree or terrain, not
 /// green) and that touches a removed piece of the same raised component is a slice of it:
