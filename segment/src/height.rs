@@ -200,7 +200,11 @@ fn absorb_flat_slices(pieces: &mut Vec<(Region, objects::Features, Class)>, p: &
     // and left a 0.6 m ridge in the cleaned tileset, tests/tiles.rs).
     let ramp_m = 2.0 * (0.3f64).max(2.0 * p.gsd);
     let is_slice = |f: &objects::Features, c: Class| {
-        let block = f.height_m >= 0.8 && f.edge_slope >= 0.45;
+        // A "tree" that is smooth and not green is no crown: a flat deck strip of a hull
+        // whose border runs on flat into the hull (edge slope 0), kept as a tree beside
+        // the removed vessel, left a hole round the superstructure on the quality port
+        // (vessel height RMSE 2.0 m); it needs no steep sides to be a slice.
+        let block = f.height_m >= 0.8 && (f.edge_slope >= 0.45 || c == Class::Tree);
         let sliver = f.width_m <= ramp_m || f.rectangularity < 0.3;
         matches!(c, Class::Tree | Class::Terrain)
             && f.roughness_m < 0.05
