@@ -8,6 +8,7 @@
 use crate::common;
 use common::*;
 use deocclude::geotiff::{self, Samples};
+use deocclude::layers::{MaskLayers, Role};
 use deocclude::manifest::{MANIFEST_FILE, Scene, StageManifest, StagePatch, ToolInfo, keys};
 use deocclude::mosaic;
 use deocclude::raster::{self, HeightMap};
@@ -45,26 +46,27 @@ fn fails(cmd: &mut Command) -> String {
 
 /// The DSM-pixel mask of a scene rendered on the DSM's lattice: true where the owner
 /// patch's mask is set.
-fn dsm_mask(scene: &Path, masks: &Path) -> (Vec<bool>, u32, u32) {
+fn dsm_mask(scene: &Path, masks: &Path) -> (Vec<Role>, u32, u32) {
     let sc = Scene::open(scene).unwrap();
     let m = &sc.manifest;
     let gr = m.georef.as_ref().unwrap();
     let mm = StageManifest::open(masks, "masks", Some(m)).unwrap();
-    let imgs: Vec<GrayImage> = m
+    let layers: Vec<MaskLayers> = m
         .patches
         .iter()
-        .map(|p| raster::read_gray8(&mm.file(masks, &p.id, keys::MASK).unwrap()).unwrap())
+        .map(|p| MaskLayers::read(&mm, masks, &p.id).unwrap())
         .collect();
     let g = m.grid;
     let (dc, dr) = (
         (g.x0 / g.gsd).round() as i64,
         (-g.y0 / g.gsd).round() as i64,
     );
-    let mut out = vec![false; gr.width as usize * gr.height as usize];
+    let mut out = vec![Role::Keep; gr.width as usize * gr.height as usize];
     for r in 0..gr.height as i64 {
         for c in 0..gr.width as i64 {
-            out[(r * gr.width as i64 + c) as usize] = mosaic::locate(&g, c - dc, r - dr)
-                .is_some_and(|(k, x, y)| imgs[k].get_pixel(x, y).0[0] >= 128);
+            if let Some((k, x, y)) = mosaic::locate(&g, c - dc, r - dr) {
+                out[(r * gr.width as i64 + c) as usize] = layers[k].role(x, y);
+            }
         }
     }
     (out, gr.width, gr.height)
@@ -229,18 +231,24 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
     let (mask, w, h) = dsm_mask(&d.join("scene"), &d.join("masks"));
     assert_eq!((w, h), (src.width, src.height));
     let (mut changed, mut sum) = (0usize, 0.0f64);
-    for (i, &inside) in mask.iter().enumerate() {
+    for (i, &role) in mask.iter().enumerate() {
         let same = out.samples.same_bits(&src.samples, i);
-        if !inside {
-            assert!(same, "pixel {i} outside the mask changed");
-        } else if !same {
-            changed += 1;
-            sum += (out.samples.get(i) - src.samples.get(i)) * 0.3048;
+        match role {
+            Role::Keep => assert!(same, "pixel {i} outside the mask changed"),
+            // A cast shadow keeps its height (deocclude::layers): only its colour is redone.
+            Role::ColourOnly => assert!(same, "colour-only pixel {i} changed height"),
+            Role::Geometry if !same => {
+                changed += 1;
+                sum += (out.samples.get(i) - src.samples.get(i)) * 0.3048;
+            }
+            Role::Geometry => {}
         }
     }
-    let masked = mask.iter().filter(|&&m| m).count();
+    let masked = mask.iter().filter(|&&r| r == Role::Geometry).count();
+    let colour = mask.iter().filter(|&&r| r == Role::ColourOnly).count();
     let mean = sum / changed.max(1) as f64;
-    let ab = above_border(&mask, w as usize, h as usize, &src);
+    let geom: Vec<bool> = mask.iter().map(|&r| r == Role::Geometry).collect();
+    let ab = above_border(&geom, w as usize, h as usize, &src);
     let (above, above_changed) = (
         ab.iter().filter(|&&a| a).count(),
         (0..mask.len())
@@ -248,16 +256,14 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
             .count(),
     );
     eprintln!(
-        "autzen DSM: {masked} px masked, {changed} changed, mean height change {mean:.3} m; \
-         {above} stand more than {ABOVE_BORDER_M:.2} m above their region's border, \
-         {above_changed} of them changed"
+        "autzen DSM: {masked} px masked as geometry ({colour} colour-only), {changed} changed, \
+         mean height change {mean:.3} m; {above} stand more than {ABOVE_BORDER_M:.2} m above \
+         their region's border, {above_changed} of them changed"
     );
-    // Cars (~1.5 m) and trees are removed: every pixel standing above all the ground
-    // around its region changes (a fill bounded by the border cannot land within 2 cm of
-    // it), and the surface drops where they stood. Ground in the mask's dilated rim keeps
-    // its measured height.
-    // Measured: 7207 of the 46 564 masked pixels (15 %) stand that far above their region's
-    // border, all of them changed; 42 472 changed in all.
+    // Cars (~1.5 m) and trees are removed: every geometry pixel standing above all the
+    // ground around its region changes (a fill bounded by the border cannot land within
+    // 2 cm of it), and the surface drops where they stood. Ground in the mask's dilated rim
+    // keeps its measured height, and so does a cast shadow (colour-only).
     assert!(
         masked > 2000 && above as f64 > 0.1 * masked as f64,
         "only {above} of {masked} masked pixels stand above their region's border"
@@ -277,7 +283,9 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
     let mask_file = d.join("mask.bin");
     std::fs::write(
         &mask_file,
-        mask.iter().map(|&m| m as u8).collect::<Vec<_>>(),
+        mask.iter()
+            .map(|&r| (r != Role::Keep) as u8)
+            .collect::<Vec<_>>(),
     )
     .unwrap();
     let r = json(&py(COMPARE, &[&dsm, &clean_dsm, &mask_file]));
@@ -292,10 +300,10 @@ fn autzen_dsm_and_ortho_through_the_pipeline() {
     ] {
         assert_eq!(r[k], true, "{k}: {r}");
     }
-    assert_eq!(r["masked"], masked as u64);
+    assert_eq!(r["masked"], (masked + colour) as u64);
     assert_eq!(r["inside_changed"], changed as u64);
     // rasterio's mean is over every masked pixel, kept ones (a change of 0) included.
-    let mean_masked = sum / masked as f64;
+    let mean_masked = sum / (masked + colour).max(1) as f64;
     assert!((r["mean_change"].as_f64().unwrap() * 0.3048 - mean_masked).abs() < 1e-3);
 
     // The orthophoto, in its own 1 ft grid: outside the mask (nearest BEV pixel, the
