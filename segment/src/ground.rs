@@ -72,16 +72,33 @@ pub fn pmf_ground(hm: &HeightMap, gsd: f64, p: &PmfParams) -> (HeightMap, Vec<bo
     let mut flagged = vec![false; w * h];
     let mut surf = hm.clone();
     let mut prev_side = 1usize;
+    // The surface before the previous step, and its window side.
+    let mut before: Option<(HeightMap, usize)> = None;
     for r in radii(gsd, p.max_window_m) {
         let opened = morph::opening(&surf, r);
         let side = 2 * r + 1;
-        let dh = (p.dh0 + p.slope * (side - prev_side) as f64 * gsd).min(p.dh_max) as f32;
+        let thr = |from: usize| (p.dh0 + p.slope * (side - from) as f64 * gsd).min(p.dh_max) as f32;
+        let dh = thr(prev_side);
         for ((f, &s), &o) in flagged.iter_mut().zip(&surf.data).zip(&opened.data) {
             if s - o > dh {
                 *f = true;
             }
         }
-        surf = opened;
+        // The last two steps taken as one: an object whose height falls off in steps (a
+        // car's bonnet, 0.92 m high, in front of its cabin) loses it over several steps,
+        // each drop under that step's threshold (0.36-0.6 m), so it stayed a ground sample
+        // and the interpolated ground climbed onto it (tests/tiles.rs: a 0.7-0.9 m strip
+        // left in the cleaned tileset). Terrain's loss grows with the window, not with
+        // the number of steps, so one threshold over both is the same slope allowance.
+        if let Some((b, from)) = &before {
+            let dh2 = thr(*from);
+            for ((f, &s), &o) in flagged.iter_mut().zip(&b.data).zip(&opened.data) {
+                if s - o > dh2 {
+                    *f = true;
+                }
+            }
+        }
+        before = Some((std::mem::replace(&mut surf, opened), prev_side));
         prev_side = side;
     }
     // Keep ground samples off the drape ramp around flagged pixels.
