@@ -16,6 +16,7 @@ pub mod objects;
 pub mod output;
 pub mod refine;
 pub mod region;
+pub mod sun;
 pub mod yolo;
 
 use backend::{Backend, Detection, PatchInput};
@@ -26,7 +27,7 @@ use deocclude::{Error, Result};
 use image::RgbImage;
 use merge::Refined;
 use rayon::prelude::*;
-use refine::{ShadowCtx, ShadowEvidence, ShadowParams, Sun};
+use refine::{ShadowCtx, ShadowParams, Sun};
 use region::Region;
 use std::path::{Path, PathBuf};
 
@@ -321,8 +322,9 @@ fn load(scene: &Scene, p: &PatchEntry, gp: &ground::PmfParams) -> Result<Loaded>
     })
 }
 
-/// Per patch after pass 1: grown detections, sun evidence, shadows (when the sun was given).
-type FirstPass = (Vec<Grown>, Vec<ShadowEvidence>, Option<Vec<Region>>);
+/// Per patch after pass 1: grown detections, sun samples (when the sun is estimated),
+/// shadows (when the sun was given).
+type FirstPass = (Vec<Grown>, Option<sun::SunSamples>, Option<Vec<Region>>);
 
 /// One detection after grow-to-ground, with its height.
 #[derive(Debug, Clone)]
@@ -445,8 +447,8 @@ pub fn segment_scene(
                     }
                 })
                 .collect();
-            let mut ev = vec![];
             let mut shadows = None;
+            let mut samples = None;
             if let Some(sp) = &params.shadow {
                 if estimate {
                     let lum = refine::luminance(&l.color);
@@ -458,33 +460,27 @@ pub fn segment_scene(
                         objects: &objects,
                         gsd,
                     };
-                    ev = grown
+                    let removed: Vec<(&Region, f32)> = grown
                         .iter()
                         .filter(|g| g.remove)
-                        .filter_map(|g| {
-                            refine::shadow_evidence(
-                                &g.footprint,
-                                &g.det.region,
-                                g.height_m,
-                                &ctx,
-                                sp,
-                            )
-                        })
+                        .map(|g| (&g.footprint, g.height_m))
                         .collect();
+                    samples = Some(sun::samples(&removed, &ctx, sp));
                 } else if let Some(sun) = &params.sun {
                     shadows = Some(shadows_for(&l, &grown, sun, sp, gsd));
                 }
             }
             pb.inc(1);
-            Ok((grown, ev, shadows))
+            Ok((grown, samples, shadows))
         })
         .collect::<Result<_>>()?;
     let (sun, sun_source) = match (&params.shadow, params.sun) {
         (None, _) => (None, "none"),
         (Some(_), Some(s)) => (Some(s), "given"),
-        (Some(_), None) => {
-            let all: Vec<ShadowEvidence> = first.iter().flat_map(|f| f.1.iter().copied()).collect();
-            match refine::estimate_sun(&all) {
+        (Some(sp), None) => {
+            let samples: Vec<&sun::SunSamples> =
+                first.iter().filter_map(|f| f.1.as_ref()).collect();
+            match sun::estimate(&samples, sp) {
                 Some(s) => (Some(s), "estimated"),
                 None => (None, "none"),
             }

@@ -8,12 +8,8 @@
 //! the ground.
 //!
 //! **Shadows.** A cast shadow is a dark region attached to the object on the side away
-//! from the sun, at most `h / tan(elevation)` long. For every detection we collect the dark
-//! ground pixels attached to it within a search box ([`shadow_evidence`]); the offset of
-//! their centroid from the object's gives a shadow direction per object, the weighted
-//! circular mean over all objects of the scene (with outliers dropped) gives the sun
-//! azimuth ([`estimate_sun`]); the elevation is the median over objects of what the tips
-//! of their shadows say, seen along rays through each object ([`ray_elevation`]). Each
+//! from the sun, at most `h / tan(elevation)` long. The sun, when not given, is the one
+//! whose shadows cast from the heights best match the dark ground ([`crate::sun`]). Each
 //! mask is then extended over the dark pixels attached to it inside its swept shadow
 //! volume ([`extend_shadow`]): the part of the ground that a sun ray grazing one of its
 //! columns' tops still reaches, where the search may step over lit strips up to 0.25 m
@@ -250,242 +246,6 @@ fn close_strips(sh: &mut Region, r: &Region, swept: &Region, ctx: &ShadowCtx<'_>
     }
 }
 
-/// What one object says about the sun.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ShadowEvidence {
-    /// Unit shadow direction in pixel axes (x east, y south).
-    pub dir: (f64, f64),
-    /// Number of attached dark pixels.
-    pub weight: f64,
-    /// Object height, metres, and shadow length beyond the object along `dir`, metres.
-    pub height_m: f64,
-    pub length_m: f64,
-    /// Sun elevation (degrees, 0 = not measured) this object's shadow gives along each of
-    /// 36 directions (10° steps of shadow azimuth from north, clockwise; measured within
-    /// 40° of `dir` only), for re-measuring once the scene's azimuth is known
-    /// ([`ray_elevation`]).
-    pub elevations_deg: [f32; 36],
-}
-
-/// What one object says about the sun: the darkness around it, as a direction.
-///
-/// Over a band of ground pixels around the mask (1 px to about half the object's height
-/// away), each pixel darker than the band's median pulls the direction towards itself by
-/// its luminance deficit. A cast shadow starts right at the object on the side away from
-/// the sun, so it dominates the band on that side; uniformly dark ground, bright lines and
-/// neighbouring objects (excluded) pull equally in all directions or not at all. The
-/// shadow's length is then measured along that direction.
-pub fn shadow_evidence(
-    r: &Region,
-    core: &Region,
-    obj_height: f32,
-    ctx: &ShadowCtx<'_>,
-    p: &ShadowParams,
-) -> Option<ShadowEvidence> {
-    if obj_height <= p.tol || r.is_empty() {
-        return None;
-    }
-    let band = ((0.5 * obj_height as f64 / ctx.gsd).round() as u32).clamp(3, 60);
-    let search = r.padded(band, ctx.w(), ctx.h());
-    let near = r.dilate_square(band, ctx.w(), ctx.h());
-    let (cx, cy) = r.centroid()?;
-    let mut px = vec![];
-    for (x, y) in near.pixels() {
-        if !r.contains(x, y) && ctx.is_ground(x, y, p.tol) {
-            px.push((x, y, ctx.lum[ctx.idx(x, y)]));
-        }
-    }
-    if px.len() < 16 {
-        return None;
-    }
-    let mut l: Vec<f32> = px.iter().map(|t| t.2).collect();
-    let mid = l.len() / 2;
-    let (_, med, _) = l.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
-    let med = *med;
-    let (mut sx, mut sy, mut sw) = (0.0f64, 0.0f64, 0.0f64);
-    for &(x, y, v) in &px {
-        let deficit = (med - v).max(0.0) as f64;
-        if deficit <= 0.0 {
-            continue;
-        }
-        let (vx, vy) = (x as f64 - cx, y as f64 - cy);
-        let n = (vx * vx + vy * vy).sqrt().max(1e-9);
-        sx += deficit * vx / n;
-        sy += deficit * vy / n;
-        sw += deficit;
-    }
-    let len = (sx * sx + sy * sy).sqrt();
-    // Concentration of the darkness: 0 for darkness all around, 1 for one direction.
-    if sw <= 0.0 || len / sw < 0.15 {
-        return None;
-    }
-    let dir = (sx / len, sy / len);
-    let refl = reference_luma(r, &search, ctx, p.tol).unwrap_or(med);
-    let length_m = shadow_length(r, core, dir, refl, ctx, p)? * ctx.gsd;
-    let mut elevations_deg = [0f32; 36];
-    let cos40 = 40f64.to_radians().cos();
-    for (k, e) in elevations_deg.iter_mut().enumerate() {
-        let a = (k as f64 * 10.0).to_radians();
-        // Shadow azimuth a (from north, clockwise) in pixel axes.
-        let d = (a.sin(), -a.cos());
-        if d.0 * dir.0 + d.1 * dir.1 >= cos40 {
-            *e = ray_elevation(r, d, refl, ctx, p).unwrap_or(0.0) as f32;
-        }
-    }
-    Some(ShadowEvidence {
-        dir,
-        weight: len / sw,
-        height_m: obj_height as f64,
-        length_m,
-        elevations_deg,
-    })
-}
-
-/// Sun elevation (degrees) from one object's shadow along `dir`: the median over rays.
-///
-/// Each ray enters the grown mask `r` on the sun side and crosses it along `dir`, noting
-/// the height above ground of every column it passes; beyond the object it runs over dark
-/// ground to the first lit ground pixel (gaps of up to 2 px, texture speckles, are
-/// bridged): the shadow's tip `T`. The column at distance `t` before the tip with height
-/// `z` is the one whose top casts it when `tan(el) = max z / (T − t)`. A ray whose shadow
-/// runs into another object, raised ground, the patch edge or `max_length_m` is censored
-/// (the tip is not seen) and dropped, so packed rows of cars and container stacks, whose
-/// shadows fall on their neighbours, do not read as a high sun.
-fn ray_elevation(
-    r: &Region,
-    dir: (f64, f64),
-    reference: f32,
-    ctx: &ShadowCtx<'_>,
-    p: &ShadowParams,
-) -> Option<f64> {
-    let thr = p.dark * reference;
-    let max = (p.max_length_m / ctx.gsd).ceil() as i32;
-    let (w, h) = (ctx.w() as i32, ctx.h() as i32);
-    let at = |x: i32, y: i32, k: i32| {
-        (
-            (x as f64 + dir.0 * k as f64).round() as i32,
-            (y as f64 + dir.1 * k as f64).round() as i32,
-        )
-    };
-    let inside = |q: (i32, i32)| q.0 >= 0 && q.1 >= 0 && q.0 < w && q.1 < h;
-    let dark_ground = |q: (i32, i32)| {
-        inside(q)
-            && !r.contains(q.0, q.1)
-            && ctx.lum[ctx.idx(q.0, q.1)] < thr
-            && ctx.is_ground(q.0, q.1, p.tol)
-    };
-    // Lit strips narrower than this inside a shadow are bridged: texture speckles, and
-    // painted lines (a parking bay line is 0.1-0.15 m wide and runs right where the
-    // shadow of the car beside it falls).
-    let gap = ((0.3 / ctx.gsd).ceil() as i32).max(2);
-    let mut els = vec![];
-    let mut cols: Vec<(i32, f32)> = vec![];
-    'rays: for (x, y) in r.pixels() {
-        let b = at(x, y, -1);
-        if r.contains(b.0, b.1) {
-            continue;
-        }
-        cols.clear();
-        let mut k = 0;
-        loop {
-            let q = at(x, y, k);
-            if !inside(q) {
-                continue 'rays;
-            }
-            if !r.contains(q.0, q.1) {
-                break;
-            }
-            cols.push((k, ndsm(ctx.height, ctx.ground, q.0, q.1)));
-            k += 1;
-        }
-        let start = k;
-        let tip = loop {
-            let q = at(x, y, k);
-            if k - start > max || !inside(q) || r.contains(q.0, q.1) {
-                continue 'rays;
-            }
-            if dark_ground(q) {
-                k += 1;
-                continue;
-            }
-            let lit_ground = ctx.lum[ctx.idx(q.0, q.1)] >= thr && ctx.is_ground(q.0, q.1, p.tol);
-            if !lit_ground {
-                continue 'rays;
-            }
-            if (1..=gap).any(|g| dark_ground(at(x, y, k + g))) {
-                k += 1;
-                continue;
-            }
-            break k;
-        };
-        if tip == start {
-            continue;
-        }
-        let t = tip as f64 - 0.5;
-        let tan = cols
-            .iter()
-            .filter(|c| c.1 > p.tol)
-            .map(|&(kc, z)| z as f64 / ((t - kc as f64) * ctx.gsd))
-            .fold(0.0, f64::max);
-        if tan > 0.0 {
-            els.push(tan.atan().to_degrees());
-        }
-    }
-    if els.len() < 3 {
-        return None;
-    }
-    els.sort_by(|a, b| a.total_cmp(b));
-    Some(els[els.len() / 2])
-}
-
-/// Shadow length (pixels) beyond the object along `dir`: from every border pixel of the
-/// detected `core` facing `dir`, the run of dark pixels (below `p.dark` × `reference`) over
-/// the grown rim and the ground; the 90th percentile of the runs that start dark.
-fn shadow_length(
-    r: &Region,
-    core: &Region,
-    dir: (f64, f64),
-    reference: f32,
-    ctx: &ShadowCtx<'_>,
-    p: &ShadowParams,
-) -> Option<f64> {
-    let thr = p.dark * reference;
-    let max = (p.max_length_m / ctx.gsd).ceil() as i32;
-    let mut runs = vec![];
-    for (x, y) in core.pixels() {
-        let fx = (x as f64 + dir.0).round() as i32;
-        let fy = (y as f64 + dir.1).round() as i32;
-        if core.contains(fx, fy) {
-            continue;
-        }
-        let mut run = 0;
-        for k in 1..=max {
-            let qx = (x as f64 + dir.0 * k as f64).round() as i32;
-            let qy = (y as f64 + dir.1 * k as f64).round() as i32;
-            if qx < 0 || qy < 0 || qx >= ctx.w() as i32 || qy >= ctx.h() as i32 {
-                break;
-            }
-            if core.contains(qx, qy) {
-                continue;
-            }
-            let dark = ctx.lum[ctx.idx(qx, qy)] < thr;
-            let passable = r.contains(qx, qy) || ctx.is_ground(qx, qy, p.tol);
-            if !(dark && passable) {
-                break;
-            }
-            run = k;
-        }
-        if run > 0 {
-            runs.push(run as f64);
-        }
-    }
-    if runs.len() < 3 {
-        return None;
-    }
-    runs.sort_by(|a, b| a.total_cmp(b));
-    Some(runs[((runs.len() - 1) as f64 * 0.9).round() as usize])
-}
-
 /// Sun position: azimuth clockwise from north and elevation above the horizon, degrees.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Sun {
@@ -518,75 +278,6 @@ impl Sun {
             elevation_deg: v[1],
         })
     }
-}
-
-fn azimuth_of_shadow(d: (f64, f64)) -> f64 {
-    // Shadow (dx, dy) in pixel axes; the sun lies opposite: east = −dx, north = +dy.
-    (-d.0).atan2(d.1).to_degrees().rem_euclid(360.0)
-}
-
-/// Combines per-object evidence: the direction with the most objects within 30°
-/// (weighted by concentration × seen shadow length), refined twice by the weighted
-/// circular mean of the objects within 30° of it;
-/// elevation from the lower quartile of `atan(h / L)` over the agreeing objects.
-pub fn estimate_sun(ev: &[ShadowEvidence]) -> Option<Sun> {
-    if ev.is_empty() {
-        return None;
-    }
-    // An object says more about the direction the longer the shadow it shows: one whose
-    // shadow is hidden (by neighbours, a wall) pulls only by incidental darkness. Weighting
-    // by concentration alone read 140.9° for 135° on the generated port once stacks and
-    // single containers were split into objects (false shadow area 0.070); by
-    // concentration × seen length 136.7°, false area 0.048.
-    let wt = |e: &ShadowEvidence| e.weight * e.length_m.max(0.0);
-    let mean = |sel: &dyn Fn(&ShadowEvidence) -> bool| -> Option<(f64, f64)> {
-        let (mut sx, mut sy) = (0.0, 0.0);
-        for e in ev.iter().filter(|e| sel(e)) {
-            sx += wt(e) * e.dir.0;
-            sy += wt(e) * e.dir.1;
-        }
-        let l = (sx * sx + sy * sy).sqrt();
-        (l > 0.0).then(|| (sx / l, sy / l))
-    };
-    let cos30 = 30f64.to_radians().cos();
-    // Start from the densest direction (the mode), not the mean: a few objects on odd
-    // ground (a vessel on dark water, a container between others) must not drag it.
-    let support = |c: (f64, f64)| -> f64 {
-        ev.iter()
-            .filter(|e| e.dir.0 * c.0 + e.dir.1 * c.1 >= cos30)
-            .map(wt)
-            .sum()
-    };
-    let mut d = ev
-        .iter()
-        .map(|e| e.dir)
-        .max_by(|a, b| support(*a).total_cmp(&support(*b)))?;
-    if let Some(n) = mean(&|_| true).filter(|_| ev.len() == 1) {
-        d = n;
-    }
-    for _ in 0..2 {
-        let c = d;
-        if let Some(n) = mean(&|e| e.dir.0 * c.0 + e.dir.1 * c.1 >= cos30) {
-            d = n;
-        }
-    }
-    // Lengths re-measured along the scene's direction (nearest 10° step).
-    let az_shadow = (azimuth_of_shadow(d) + 180.0).rem_euclid(360.0);
-    let k = ((az_shadow / 10.0).round() as usize) % 36;
-    let mut els: Vec<f64> = ev
-        .iter()
-        .filter(|e| e.dir.0 * d.0 + e.dir.1 * d.1 >= cos30 && e.elevations_deg[k] > 0.0)
-        .map(|e| e.elevations_deg[k] as f64)
-        .collect();
-    if els.is_empty() {
-        return None;
-    }
-    els.sort_by(|a, b| a.total_cmp(b));
-    Some(Sun {
-        azimuth_deg: azimuth_of_shadow(d),
-        // Censored rays are already dropped per object: the median over objects.
-        elevation_deg: els[els.len() / 2].clamp(1.0, 89.0),
-    })
 }
 
 /// The shadow of one object: dark ground pixels attached to its grown mask `r` inside the
@@ -690,6 +381,11 @@ pub fn extend_shadow(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn azimuth_of_shadow(d: (f64, f64)) -> f64 {
+        // Shadow (dx, dy) in pixel axes; the sun lies opposite: east = −dx, north = +dy.
+        (-d.0).atan2(d.1).to_degrees().rem_euclid(360.0)
+    }
 
     #[test]
     fn sun_direction_conventions() {

@@ -3,6 +3,7 @@
 //! runs one module.
 
 mod autzen;
+mod autzen_truth;
 mod cli;
 mod common;
 mod onnx;

@@ -13,7 +13,7 @@
 //!
 //! Figures: docs/segment.md. Skipped when ../shared/data is missing.
 
-mod common;
+use crate::common;
 
 use bev_render::RenderOptions;
 use common::args;
@@ -363,17 +363,17 @@ fn dsm_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, cell: f64) {
     let files = PatchFiles {
         color: format!("color/{id}.png"),
         height: format!("height/{id}.exr"),
-        height16: format!("height16/{id}.tif"),
-        coverage: format!("coverage/{id}.png"),
+        height16: Some(format!("height16/{id}.tif")),
+        coverage: Some(format!("coverage/{id}.png")),
     };
     raster::write_png(&dir.join(&files.color), &img).unwrap();
     raster::write_exr(&dir.join(&files.height), &hm).unwrap();
     raster::write_tiff16(
-        &dir.join(&files.height16),
+        &dir.join(files.height16.as_deref().unwrap()),
         &raster::normalize16(&hm, 0.0, 200.0),
     )
     .unwrap();
-    raster::write_png(&dir.join(&files.coverage), &cov).unwrap();
+    raster::write_png(&dir.join(files.coverage.as_deref().unwrap()), &cov).unwrap();
     let (x0, y0) = grid.patch_nw(0, 0);
     let m = SceneManifest {
         version: deocclude::CONTRACT_VERSION,
