@@ -541,21 +541,21 @@ pub fn segment_scene(
                         .trimmed(),
                         None => d.trimmed(),
                     };
-                    let (mask, footprint) = if g.remove {
+                    let dilate = |r: &Region| {
+                        outside_kept(r.dilate_square(params.dilate_radius, size, size))
+                    };
+                    let (mask, footprint, shadow) = if g.remove {
+                        // The shadow's dilation rim is ground in penumbra: colour-only like
+                        // the shadow. As geometry it crossed the walls beside a truck
+                        // backed onto a dock, and inpaint's step analysis lost them
+                        // (quality port: vehicle height RMSE 0.055 m).
                         (
-                            outside_kept(g.footprint.union(&shadow).dilate_square(
-                                params.dilate_radius,
-                                size,
-                                size,
-                            )),
-                            outside_kept(g.footprint.dilate_square(
-                                params.dilate_radius,
-                                size,
-                                size,
-                            )),
+                            dilate(&g.footprint.union(&shadow)),
+                            dilate(&g.footprint),
+                            dilate(&shadow),
                         )
                     } else {
-                        (g.footprint.clone(), g.footprint.clone())
+                        (g.footprint.clone(), g.footprint.clone(), shadow)
                     };
                     Refined {
                         class: g.det.class.clone(),

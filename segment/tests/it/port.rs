@@ -203,6 +203,7 @@ fn port_scene_height_backend_grow_and_shadows() {
     let sun = s.sun.expect("sun estimated");
     let truth_sun = ps.model.sun();
     let d = (sun.azimuth_deg - truth_sun.azimuth_deg + 540.0) % 360.0 - 180.0;
+    let rim = segment::dilate_radius("0.3m", scene.manifest.grid.gsd).unwrap();
     let mut f = ShadowFigures::default();
     for pi in 0..n {
         let p = &scene.manifest.patches[pi];
@@ -223,13 +224,15 @@ fn port_scene_height_backend_grow_and_shadows() {
             }
             raster::write_png(&Path::new(&dbg).join(format!("{}.png", p.id)), &img).unwrap();
         }
-        f.add(owners[pi].iter().copied(), &got, &mask, &occ, &sh);
+        let w = scene.manifest.grid.patch_size as usize;
+        f.add(owners[pi].iter().copied(), w, rim, &got, &mask, &occ, &sh);
     }
     eprintln!(
         "shadows: sun az {:.1}° el {:.1}° (truth {:.1}°, {:.1}°: azimuth error {d:.1}°), {f}",
         sun.azimuth_deg, sun.elevation_deg, truth_sun.azimuth_deg, truth_sun.elevation_deg
     );
-    assert!(d.abs() <= 10.0, "azimuth error {d}");
+    // Measured 0.0° with the shadow-matching estimate (1.7° with the darkness pull).
+    assert!(d.abs() <= 3.0, "azimuth error {d}");
     // 0.807 before the search stepped over shadowed painted lines (0.878 with it).
     f.check(0.9, 0.9);
 }

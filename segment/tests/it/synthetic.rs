@@ -272,14 +272,17 @@ fn shadows_are_found_and_the_sun_estimated() {
         "sun estimate az {:.1} el {:.1} (truth {:?})",
         sun.azimuth_deg, sun.elevation_deg, s.sun
     );
-    assert!(d.abs() <= 10.0, "azimuth off by {d}°");
+    // Measured 0.0° (elevation 34.0° for 35°).
+    assert!(d.abs() <= 3.0, "azimuth off by {d}°");
+    let rim = segment::dilate_radius("0.3m", 0.1).unwrap();
+    let p_w = m.grid.patch_size as usize;
     let mut f = ShadowFigures::default();
     for (pi, p) in m.patches.iter().enumerate() {
         let (occ, sh) = s.truth(&m, pi);
         let got =
             gray_bits(&raster::read_gray8(&out.join(format!("shadow/{}.png", p.id))).unwrap());
         let mask = gray_bits(&raster::read_gray8(&out.join(format!("{}.png", p.id))).unwrap());
-        f.add(0..sh.len(), &got, &mask, &occ, &sh);
+        f.add(0..sh.len(), p_w, rim, &got, &mask, &occ, &sh);
     }
     eprintln!("{f}");
     f.check(0.95, 0.95);

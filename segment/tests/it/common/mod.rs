@@ -250,6 +250,9 @@ pub fn args(scene: &Path, out: &Path, extra: &[&str]) -> segment::Args {
 /// kept), so it must stay off the true footprints; the footprints' dilated rim is geometry
 /// even where it lies in shadow, so shadow coverage counts the whole mask (everything
 /// masked is recoloured), and the layer's own coverage counts the shadow outside geometry.
+/// The mask's dilation rim round a shadow is colour-only too (ground in penumbra: relight
+/// leaves a pixel as bright as its lit partner as it is), so the layer's false area counts
+/// only what lies beyond the truth shadow dilated by the same kernel.
 #[derive(Default)]
 pub struct ShadowFigures {
     shadow: usize,
@@ -257,21 +260,28 @@ pub struct ShadowFigures {
     shadow_layer: usize,
     shadow_not_geometry: usize,
     layer: usize,
+    layer_beyond_rim: usize,
     layer_on_occluder: usize,
     layer_outside_mask: usize,
 }
 
 impl ShadowFigures {
-    /// Adds the pixels `ks` of one patch: the layer, the mask, the truth occluders and shadow.
+    /// Adds the pixels `ks` of one patch (`w` pixels wide): the layer, the mask, the truth
+    /// occluders and shadow; `rim` is the mask's dilation radius in pixels.
+    #[allow(clippy::too_many_arguments)]
     pub fn add(
         &mut self,
         ks: impl Iterator<Item = usize>,
+        w: usize,
+        rim: u32,
         layer: &[bool],
         mask: &[bool],
         occ: &[bool],
         sh: &[bool],
     ) {
+        let near = dilate_bits(sh, w, rim as usize);
         for k in ks {
+            self.layer_beyond_rim += (layer[k] && !near[k]) as usize;
             let geometry = mask[k] && !layer[k];
             self.shadow += sh[k] as usize;
             self.shadow_masked += (sh[k] && mask[k]) as usize;
@@ -293,9 +303,9 @@ impl ShadowFigures {
         self.shadow_layer as f64 / self.shadow_not_geometry.max(1) as f64
     }
 
-    /// Layer pixels outside the truth shadow, as a share of the truth shadow.
+    /// Layer pixels beyond the truth shadow's dilation rim, as a share of the truth shadow.
     pub fn false_area(&self) -> f64 {
-        (self.layer - self.shadow_layer) as f64 / self.shadow.max(1) as f64
+        self.layer_beyond_rim as f64 / self.shadow.max(1) as f64
     }
 
     /// Layer pixels on a true occluder (they would keep the occluder's height).
@@ -313,6 +323,26 @@ impl ShadowFigures {
         assert!(self.false_area() < 0.05, "{self}");
         assert!(self.on_occluder() <= 0.01, "{self}");
     }
+}
+
+/// `b` (`w` wide, row-major) dilated by a square of radius `r`.
+pub fn dilate_bits(b: &[bool], w: usize, r: usize) -> Vec<bool> {
+    let h = b.len() / w.max(1);
+    let mut rows = vec![false; b.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
+            rows[y * w + x] = b[y * w + x0..y * w + x1].iter().any(|&v| v);
+        }
+    }
+    let mut out = vec![false; b.len()];
+    for y in 0..h {
+        for x in 0..w {
+            let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
+            out[y * w + x] = (y0..y1).any(|yy| rows[yy * w + x]);
+        }
+    }
+    out
 }
 
 impl std::fmt::Display for ShadowFigures {
