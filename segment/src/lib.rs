@@ -545,14 +545,22 @@ pub fn segment_scene(
                         outside_kept(r.dilate_square(params.dilate_radius, size, size))
                     };
                     let (mask, footprint, shadow) = if g.remove {
-                        // The shadow's dilation rim is ground in penumbra: colour-only like
-                        // the shadow. As geometry it crossed the walls beside a truck
-                        // backed onto a dock, and inpaint's step analysis lost them
-                        // (quality port: vehicle height RMSE 0.055 m).
+                        // The shadow layer reaches one pixel past the detected shadow (its
+                        // penumbra edge: relit, or left as it is where already lit); the
+                        // rest of the dilation rim is geometry. A whole rim as geometry
+                        // crossed the dock walls beside the trucks and inpaint's step
+                        // analysis lost them (quality port at 10 cm, a one-pixel rim:
+                        // vehicle height RMSE 0.055 -> 0.016 m); a whole rim as
+                        // colour-only at 5 cm (three pixels) left dark streaks along the
+                        // shadows' edges (pipeline port: occluder texture ratio 0.688).
                         (
                             dilate(&g.footprint.union(&shadow)),
                             dilate(&g.footprint),
-                            dilate(&shadow),
+                            outside_kept(shadow.dilate_square(
+                                params.dilate_radius.min(1),
+                                size,
+                                size,
+                            )),
                         )
                     } else {
                         (g.footprint.clone(), g.footprint.clone(), shadow)

@@ -250,9 +250,10 @@ pub fn args(scene: &Path, out: &Path, extra: &[&str]) -> segment::Args {
 /// kept), so it must stay off the true footprints; the footprints' dilated rim is geometry
 /// even where it lies in shadow, so shadow coverage counts the whole mask (everything
 /// masked is recoloured), and the layer's own coverage counts the shadow outside geometry.
-/// The mask's dilation rim round a shadow is colour-only too (ground in penumbra: relight
-/// leaves a pixel as bright as its lit partner as it is), so the layer's false area counts
-/// only what lies beyond the truth shadow dilated by the same kernel.
+/// The layer reaches one pixel of the mask's dilation rim past the detected shadow (its
+/// penumbra edge: relight leaves a pixel as bright as its lit partner as it is), so the
+/// layer's false area counts only what lies beyond the truth shadow dilated by the mask's
+/// kernel.
 #[derive(Default)]
 pub struct ShadowFigures {
     shadow: usize,
