@@ -12,6 +12,7 @@ pub mod ground;
 pub mod height;
 pub mod merge;
 pub mod morph;
+pub mod obb;
 pub mod objects;
 pub mod output;
 pub mod refine;
@@ -616,7 +617,7 @@ pub fn make_backend(args: &Args, scene: &Scene) -> Result<Box<dyn Backend>> {
                 .model
                 .as_deref()
                 .ok_or_else(|| Error::invalid("--backend onnx needs --model FILE"))?;
-            Box::new(yolo::OnnxBackend::open(
+            let mut b = yolo::OnnxBackend::open(
                 model,
                 args.classes.as_deref(),
                 args.min_score,
@@ -624,7 +625,9 @@ pub fn make_backend(args: &Args, scene: &Scene) -> Result<Box<dyn Backend>> {
                 args.window,
                 args.window_overlap,
                 args.run.jobs.unwrap_or(0),
-            )?)
+            )?;
+            b.min_height = args.min_height;
+            Box::new(b)
         }
         BackendKind::External => {
             let dir = args

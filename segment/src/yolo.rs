@@ -90,10 +90,10 @@ impl Letterbox {
     }
 
     /// Input-pixel x of a patch-pixel edge coordinate, and back.
-    fn patch_x(&self, u: f64) -> f64 {
+    pub(crate) fn patch_x(&self, u: f64) -> f64 {
         (u - self.pad_x as f64) / self.gain + self.wx0 as f64
     }
-    fn patch_y(&self, v: f64) -> f64 {
+    pub(crate) fn patch_y(&self, v: f64) -> f64 {
         (v - self.pad_y as f64) / self.gain + self.wy0 as f64
     }
 
@@ -369,7 +369,11 @@ pub struct OnnxBackend {
     model: Mutex<Model>,
     input: String,
     out_det: String,
-    out_protos: String,
+    /// The prototypes' output (YOLO-seg); None for an oriented-box model ([`crate::obb`]).
+    out_protos: Option<String>,
+    /// Oriented boxes: least height above the ground of the box's pixels that are the
+    /// occluder ([`crate::obb::footprint`]), metres.
+    pub min_height: f64,
     /// Model input side.
     pub size: u32,
     pub names: BTreeMap<usize, String>,
@@ -416,12 +420,12 @@ impl OnnxBackend {
         )?;
         let ins = model.inputs();
         let outs = model.outputs();
-        if ins.len() != 1 || outs.len() != 2 {
+        if ins.len() != 1 || !(outs.len() == 2 || (outs.len() == 1 && outs[0].shape.len() == 3)) {
             return Err(shape_err(
                 path,
                 &ins,
                 &outs,
-                "needs one input and two outputs",
+                "needs one input and two outputs (segmentation) or one (oriented boxes)",
             ));
         }
         let inp = &ins[0];
@@ -433,12 +437,15 @@ impl OnnxBackend {
                 "input is not [1, 3, S, S] f32",
             ));
         }
-        let (det, pro) = match (outs[0].shape.len(), outs[1].shape.len()) {
-            (3, 4) => (&outs[0], &outs[1]),
-            (4, 3) => (&outs[1], &outs[0]),
-            _ => return Err(shape_err(path, &ins, &outs, "output ranks are not 3 and 4")),
+        let (det, pro) = match outs.len() {
+            1 => (&outs[0], None),
+            _ => match (outs[0].shape.len(), outs[1].shape.len()) {
+                (3, 4) => (&outs[0], Some(&outs[1])),
+                (4, 3) => (&outs[1], Some(&outs[0])),
+                _ => return Err(shape_err(path, &ins, &outs, "output ranks are not 3 and 4")),
+            },
         };
-        if !det.is_f32() || !pro.is_f32() {
+        if !det.is_f32() || !pro.is_none_or(|p| p.is_f32()) {
             return Err(shape_err(path, &ins, &outs, "outputs are not f32"));
         }
         let size = match (inp.shape[2], inp.shape[3]) {
@@ -482,14 +489,19 @@ impl OnnxBackend {
                 &format!("input size {size} is not a multiple of 32"),
             ));
         }
-        let nm = pro.shape[1];
+        // An oriented-box model's one extra row is the angle.
+        let nm = pro.map_or(1, |p| p.shape[1]);
         let rows = det.shape[1];
         if nm > 0 && rows > 0 && rows < 4 + nm + 1 {
             return Err(shape_err(
                 path,
                 &ins,
                 &outs,
-                "output0 has too few rows for boxes, classes and mask coefficients",
+                if pro.is_some() {
+                    "output0 has too few rows for boxes, classes and mask coefficients"
+                } else {
+                    "output0 has too few rows for boxes, classes and the angle"
+                },
             ));
         }
         let names = model.class_names()?;
@@ -541,7 +553,8 @@ impl OnnxBackend {
         Ok(OnnxBackend {
             input: inp.name.clone(),
             out_det: det.name.clone(),
-            out_protos: pro.name.clone(),
+            out_protos: pro.map(|p| p.name.clone()),
+            min_height: 0.5,
             model: Mutex::new(model),
             size,
             names,
@@ -555,12 +568,16 @@ impl OnnxBackend {
         })
     }
 
-    /// Candidates of one patch after NMS (the backend's work without the class names).
-    pub fn candidates(&self, color: &RgbImage) -> Result<Vec<Candidate>> {
+    /// Runs the model on every window of a patch; `each` decodes one window's outputs
+    /// (the letterbox, the outputs, the window index).
+    fn windows(
+        &self,
+        color: &RgbImage,
+        mut each: impl FnMut(&Letterbox, &[deocclude::onnx::OutputF32], usize) -> Result<()>,
+    ) -> Result<()> {
         let (pw, ph) = color.dimensions();
         let xs = window_starts(pw, self.window, self.overlap);
         let ys = window_starts(ph, self.window, self.overlap);
-        let mut all = vec![];
         let mut wi = 0;
         for &y in &ys {
             for &x in &xs {
@@ -573,12 +590,43 @@ impl OnnxBackend {
                     let mut m = self.model.lock().unwrap_or_else(|p| p.into_inner());
                     m.run_f32(&[(&self.input, &[1, 3, s, s], &input)])?
                 };
-                let get = |name: &str| {
-                    outs.iter()
-                        .find(|o| o.name == name)
-                        .ok_or_else(|| Error::invalid(format!("model gave no output {name}")))
-                };
-                let (d, pr) = (get(&self.out_det)?, get(&self.out_protos)?);
+                each(&lb, &outs, wi)?;
+                wi += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Oriented candidates of one patch after rotated NMS (oriented-box models only).
+    pub fn obb_candidates(&self, color: &RgbImage) -> Result<Vec<crate::obb::ObbCandidate>> {
+        let mut all = vec![];
+        self.windows(color, |lb, outs, wi| {
+            let d = output(outs, &self.out_det)?;
+            if !self.names.is_empty() && d.shape.len() == 3 && d.shape[1] != 4 + self.names.len() + 1
+            {
+                return Err(Error::invalid(format!(
+                    "model output {} has shape {:?}, expected [1, {}, N] for {} classes and the angle",
+                    d.name,
+                    d.shape,
+                    4 + self.names.len() + 1,
+                    self.names.len()
+                )));
+            }
+            all.extend(crate::obb::decode_window(&d.data, &d.shape, lb, &self.params, wi)?);
+            Ok(())
+        })?;
+        Ok(crate::obb::nms(all, self.params.iou))
+    }
+
+    /// Candidates of one patch after NMS (the backend's work without the class names);
+    /// none for an oriented-box model ([`Self::obb_candidates`]).
+    pub fn candidates(&self, color: &RgbImage) -> Result<Vec<Candidate>> {
+        let Some(out_protos) = &self.out_protos else {
+            return Ok(vec![]);
+        };
+        let mut all = vec![];
+        self.windows(color, |lb, outs, wi| {
+                let (d, pr) = (output(outs, &self.out_det)?, output(outs, out_protos)?);
                 let nc = self.names.len();
                 if !self.names.is_empty()
                     && d.shape.len() == 3
@@ -598,15 +646,30 @@ impl OnnxBackend {
                     &d.shape,
                     &pr.data,
                     &pr.shape,
-                    &lb,
+                    lb,
                     &self.params,
                     wi,
                 )?);
-                wi += 1;
-            }
-        }
+                Ok(())
+        })?;
         Ok(nms(all, self.params.iou))
     }
+
+    fn class_name(&self, k: usize) -> String {
+        self.names
+            .get(&k)
+            .cloned()
+            .unwrap_or_else(|| format!("class{k}"))
+    }
+}
+
+fn output<'a>(
+    outs: &'a [deocclude::onnx::OutputF32],
+    name: &str,
+) -> Result<&'a deocclude::onnx::OutputF32> {
+    outs.iter()
+        .find(|o| o.name == name)
+        .ok_or_else(|| Error::invalid(format!("model gave no output {name}")))
 }
 
 impl Backend for OnnxBackend {
@@ -615,16 +678,24 @@ impl Backend for OnnxBackend {
     }
 
     fn detect(&self, p: &PatchInput<'_>) -> Result<Vec<Detection>> {
+        if self.out_protos.is_none() {
+            return Ok(self
+                .obb_candidates(p.color)?
+                .into_iter()
+                .map(|c| Detection {
+                    class: self.class_name(c.class),
+                    score: c.score,
+                    region: crate::obb::footprint(&c.obb, p.height, p.ground, self.min_height),
+                })
+                .filter(|d| !d.region.is_empty())
+                .collect());
+        }
         Ok(self
             .candidates(p.color)?
             .into_iter()
             .filter(|c| !c.mask.is_empty())
             .map(|c| Detection {
-                class: self
-                    .names
-                    .get(&c.class)
-                    .cloned()
-                    .unwrap_or_else(|| format!("class{}", c.class)),
+                class: self.class_name(c.class),
                 score: c.score,
                 region: c.mask.trimmed(),
             })

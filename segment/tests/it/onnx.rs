@@ -597,3 +597,132 @@ fn the_model_input_is_placed_letterboxed_resized_rgb_and_scaled() {
     assert_eq!(got.len(), 1);
     assert_probes(&got[0], &up, "32-px window in a 64² input");
 }
+
+/// An oriented-box model (Ultralytics YOLO-OBB layout, `output0` `[1, 4+nc+1, N]`, the
+/// angle in the last row) with constant outputs.
+const MAKE_OBB_MODEL: &str = r#"
+import sys, json
+import numpy as np
+import onnx
+from onnx import helper, TensorProto, numpy_helper
+out, spec = sys.argv[1], json.loads(sys.argv[2])
+S, nc = spec["size"], spec["nc"]
+dets = spec["dets"]
+o0 = np.zeros((1, 4 + nc + 1, len(dets)), np.float32)
+for j, (cx, cy, w, h, c, s, a) in enumerate(dets):
+    o0[0, 0:4, j] = [cx, cy, w, h]
+    o0[0, 4 + c, j] = s
+    o0[0, 4 + nc, j] = a
+nodes = [
+    helper.make_node("ReduceMean", ["images"], ["m"], keepdims=0),
+    helper.make_node("Mul", ["m", "zero"], ["z"]),
+    helper.make_node("Add", ["c0", "z"], ["output0"]),
+]
+inits = [numpy_helper.from_array(o0, "c0"),
+         numpy_helper.from_array(np.zeros((), np.float32), "zero")]
+g = helper.make_graph(nodes, "yolo-obb-const",
+    [helper.make_tensor_value_info("images", TensorProto.FLOAT, [1, 3, S, S])],
+    [helper.make_tensor_value_info("output0", TensorProto.FLOAT, list(o0.shape))], inits)
+m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 17)])
+m.ir_version = 8
+helper.set_model_props(m, {"names": "{0: 'small vehicle', 1: 'ship'}", "task": "obb", "imgsz": f"[{S}, {S}]"})
+onnx.save(m, out)
+"#;
+
+/// Oriented boxes decode exactly: the angle from the last row, rotated NMS (probiou) drops
+/// a duplicate, and each box becomes the raised pixels inside it (the whole box over flat
+/// ground).
+#[test]
+fn oriented_boxes_decode_exactly_and_keep_the_raised_pixels_inside() {
+    if !ready() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // Input pixels = patch pixels (a 64² patch in a 64² input, gain 1, no padding).
+    // A: small vehicle 0.9 over flat ground, 24 × 10 px turned 0.5 rad; its class score
+    // sits in row 4, so a decoder reading the angle there turns it 0.9 rad instead.
+    // A': a duplicate of A (0.6), half a pixel and 0.02 rad off: suppressed (probiou 0.97).
+    // B: ship 0.8, 14 × 12 px turned 0.3 rad round an 8 × 8 px box 1 m high: the box.
+    // C: small vehicle 0.2, below --min-score.
+    let spec = serde_json::json!({
+        "size": 64, "nc": 2,
+        "dets": [
+            [20.0, 20.0, 24.0, 10.0, 0, 0.9, 0.5],
+            [20.5, 20.0, 24.0, 10.0, 0, 0.6, 0.52],
+            [44.0, 40.0, 14.0, 12.0, 1, 0.8, 0.3],
+            [10.0, 50.0, 8.0, 8.0, 0, 0.2, 0.0],
+        ],
+    });
+    let Some(model) = build_model(MAKE_OBB_MODEL, dir.path(), "obb.onnx", spec) else {
+        return;
+    };
+    let s = Synth {
+        boxes: vec![common::BoxObj {
+            x0: 4.0,
+            y0: 2.0,
+            x1: 4.8,
+            y1: 2.8,
+            h: 1.0,
+        }],
+        sun: (135.0, 35.0),
+        ramp: 0.01,
+        shadow_factor: 0.5,
+    };
+    let sc = dir.path().join("scene");
+    s.write_scene(
+        &sc,
+        Bounds {
+            min_x: 0.0,
+            min_y: 0.0,
+            max_x: 6.4,
+            max_y: 6.4,
+        },
+        0.1,
+        64,
+        0.0,
+    );
+    let out = dir.path().join("masks");
+    let m = model.display().to_string();
+    let mut a: Vec<&str> = RAW.to_vec();
+    a.extend(["onnx", "--model", &m]);
+    let sum = segment::run_args(&args(&sc, &out, &a)).unwrap();
+    let det: Vec<serde_json::Value> =
+        deocclude::fsx::read_json(&out.join("detections/r000c000.json")).unwrap();
+    let inst = raster::read_gray16(&out.join("instances/r000c000.png")).unwrap();
+    let inside = |cx: f64, cy: f64, w: f64, h: f64, t: f64, x: u32, y: u32| {
+        let (dx, dy) = (x as f64 + 0.5 - cx, y as f64 + 0.5 - cy);
+        let (u, v) = (dx * t.cos() + dy * t.sin(), -dx * t.sin() + dy * t.cos());
+        u.abs() <= w / 2.0 && v.abs() <= h / 2.0
+    };
+    let want_a = |x: u32, y: u32| inside(20.0, 20.0, 24.0, 10.0, 0.5, x, y);
+    let want_b = |x: u32, y: u32| (40..48).contains(&x) && (36..44).contains(&y);
+    let got: Vec<(String, u32)> = det
+        .iter()
+        .map(|d| {
+            (
+                d["class"].as_str().unwrap().to_string(),
+                (d["score"].as_f64().unwrap() * 100.0).round() as u32,
+            )
+        })
+        .collect();
+    assert_eq!(
+        got,
+        vec![("small vehicle".to_string(), 90), ("ship".to_string(), 80)],
+        "{det:?}"
+    );
+    for (d, want) in det
+        .iter()
+        .zip([&want_a as &dyn Fn(u32, u32) -> bool, &want_b])
+    {
+        let k = d["id"].as_u64().unwrap() as u16;
+        let n = inst
+            .enumerate_pixels()
+            .filter(|(x, y, p)| {
+                assert_eq!(p.0[0] == k, want(*x, *y), "instance {k} at {x},{y}");
+                p.0[0] == k
+            })
+            .count();
+        assert_eq!(d["area_px"].as_u64().unwrap() as usize, n);
+    }
+    assert_eq!(sum.objects, 2);
+}
