@@ -38,7 +38,8 @@ use std::path::{Path, PathBuf};
 pub enum BackendKind {
     /// Model-free: anything raised and compact above a ground estimate (default).
     Height,
-    /// A YOLOv8/YOLO11 instance-segmentation model (ONNX, Ultralytics export).
+    /// A YOLOv8/YOLO11 instance-segmentation or oriented-box (`*-obb`, DOTA) model
+    /// (ONNX, Ultralytics export).
     Onnx,
     /// Masks another tool wrote (`--masks-in`), validated and refined.
     External,

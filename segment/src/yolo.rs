@@ -1,5 +1,6 @@
 //! The `onnx` backend: YOLOv8 / YOLO11 instance segmentation as exported by Ultralytics
-//! (`nms=False`), through ONNX Runtime ([`deocclude::onnx`]).
+//! (`nms=False`), through ONNX Runtime ([`deocclude::onnx`]); a model with one output is
+//! an oriented-box (`*-obb`) model, decoded by [`crate::obb`].
 //!
 //! Model layout: input `[1, 3, S, S]` f32 RGB in 0..1; `output0` `[1, 4 + nc + nm, N]`
 //! (cx, cy, w, h in input pixels; nc class scores, already sigmoid; nm mask
