@@ -1,16 +1,18 @@
-//! The model-free backend: anything raised and compact is an occluder.
+//! The model-free backend: raised objects above a terrain-following ground, each
+//! classified and removed or kept.
 //!
-//! normalized height (nDSM) = height − ground, where the ground is the grey-scale opening
-//! of the height patch with a window wider than the largest occluder (computed once per
-//! patch by the pipeline, [`crate::morph::opening`]). Pixels more than `min_height` above
-//! the ground form 8-connected components; those with a footprint between `min_area` and
-//! `max_area` square metres are detections, each cut at half its local height (the middle
-//! of the drape ramp, where the true edge lies). Geometry alone cannot tell a car from a
-//! kiosk, a tree or a small building: all are raised and compact (see docs/segment.md).
-//! `max_green` optionally drops components whose colour is vegetation-green.
+//! normalized height (nDSM) = height − ground, where the ground is the progressive
+//! morphological filter's estimate (computed once per patch by the pipeline,
+//! [`crate::ground::pmf_ground`]). Pixels more than `min_height` above the ground form
+//! 8-connected components; each is split into objects at height steps and narrow necks
+//! ([`crate::objects::split`]), each object cut at half its local height (the middle of
+//! the drape ramp, where the true edge lies), measured and classified
+//! ([`crate::objects::classify`]). Vehicles, containers and vessels are removed by
+//! default; buildings, trees and terrain are kept (see docs/segment.md).
 
-use crate::backend::{Backend, Detection, PatchInput};
+use crate::backend::{Backend, Detection, Found, PatchInput};
 use crate::morph::run_components;
+use crate::objects::{self, Class};
 use crate::region::Region;
 use deocclude::Result;
 
@@ -21,8 +23,10 @@ pub struct HeightBackend {
     /// Footprint limits, square metres.
     pub min_area: f64,
     pub max_area: f64,
-    /// Drop components whose mean excess green `(2G − R − B)/(R + G + B)` exceeds this.
+    /// Objects whose mean excess green `(2G − R − B)/(R + G + B)` exceeds this are trees.
     pub max_green: Option<f64>,
+    /// Classes whose objects are removed (masked); the others are kept.
+    pub remove: Vec<Class>,
 }
 
 impl HeightBackend {
@@ -95,12 +99,10 @@ fn half_height_footprint(comp: &Region, p: &PatchInput<'_>, r: i32) -> Region {
     }
 }
 
-impl Backend for HeightBackend {
-    fn name(&self) -> &'static str {
-        "height"
-    }
-
-    fn detect(&self, p: &PatchInput<'_>) -> Result<Vec<Detection>> {
+impl HeightBackend {
+    /// Every object of the patch, classified; `remove` by the class and the footprint
+    /// limits.
+    pub fn objects(&self, p: &PatchInput<'_>) -> Vec<Found> {
         let (w, h) = (p.height.width as usize, p.height.height as usize);
         let thr = self.min_height as f32;
         // Raised runs of every row, then their 8-connected components.
@@ -130,34 +132,139 @@ impl Backend for HeightBackend {
             })
             .collect();
         let px_area = p.gsd * p.gsd;
+        let edge = self.edge_px(p.gsd);
         let mut out = vec![];
         for comp in run_components(&rows) {
-            let a = comp.area as f64 * px_area;
-            if a < self.min_area || a > self.max_area {
+            if (comp.area as f64) * px_area < self.min_area {
                 continue;
             }
-            if let Some(mg) = self.max_green {
-                let mut green = 0.0f64;
-                for &(y, x0, x1) in &comp.runs {
-                    for x in x0..x1 {
-                        let [r, g, bl] = p.color.get_pixel(x, y).0;
-                        let s = r as f64 + g as f64 + bl as f64;
-                        if s > 0.0 {
-                            green += (2.0 * g as f64 - r as f64 - bl as f64) / s;
-                        }
-                    }
-                }
-                if green / comp.area as f64 > mg {
+            let mut pieces = vec![];
+            for piece in objects::split(&comp.region(), p, edge) {
+                if (piece.area() as f64) * px_area < self.min_area {
                     continue;
                 }
+                let region = half_height_footprint(&piece, p, edge);
+                let f = objects::features(&region, p);
+                let mut class = objects::classify(&f);
+                if let Some(mg) = self.max_green
+                    && f.exg > mg
+                    && class.removed_by_default()
+                {
+                    class = Class::Tree;
+                }
+                pieces.push((region, f, class));
             }
-            let region = half_height_footprint(&comp.region(), p, self.edge_px(p.gsd));
-            out.push(Detection {
-                class: "raised".into(),
-                score: 1.0,
-                region,
-            });
+            // A flat block that is part of a raised complex with a building is a wing of
+            // it, not a vessel or a container (those stand apart: water, aisles).
+            if pieces.iter().any(|x| x.2 == Class::Building) {
+                for x in &mut pieces {
+                    if matches!(x.2, Class::Vessel | Class::Container) {
+                        x.2 = Class::Building;
+                    }
+                }
+            }
+            absorb_flat_slices(&mut pieces, p);
+            for (region, f, class) in pieces {
+                let remove = self.remove.contains(&class) && f.area_m2 <= self.max_area;
+                out.push(Found {
+                    det: Detection {
+                        class: class.name().into(),
+                        score: 1.0,
+                        region,
+                    },
+                    features: Some(f),
+                    remove,
+                });
+            }
         }
-        Ok(out)
+        out
+    }
+}
+
+/// Largest flat slice that joins a removed neighbour, square metres: a vessel's
+/// superstructure block split off at the 2.6 m step (13.7 m² on the demo port, kept as a
+/// "tree" and left standing in the hull's hole) is one.
+const SLICE_M2: f64 = 20.0;
+
+/// A small, flat, steep-sided piece that the fallback rules kept (tree or terrain, not
+/// green) and that touches a removed piece of the same raised component is a slice of it:
+/// a single container standing right at the height-step level is cut into a core and a
+/// remainder, and the remainder, 2.6 m high and 2 m², was kept as a "tree", leaving a wall
+/// of container in every filled hole (tests/pipeline.rs: inpainted height RMSE 0.25 m).
+/// Crowns are rough and green; a kerb or an island, low and wider than a ramp, stays
+/// terrain.
+fn absorb_flat_slices(pieces: &mut Vec<(Region, objects::Features, Class)>, p: &PatchInput<'_>) {
+    // A sliver: a strip of a neighbour's drape ramp left over by the split, at most a
+    // ramp wide or a thin outline (a removed object's foot along a quay: 11 × 0.1 m,
+    // 0.65 m high, kept as terrain, stopped the containers' masks growing to the ground
+    // and left a 0.6 m ridge in the cleaned tileset, tests/tiles.rs).
+    let ramp_m = 2.0 * (0.3f64).max(2.0 * p.gsd);
+    let is_slice = |f: &objects::Features, c: Class| {
+        // A "tree" that is smooth and not green is no crown: a flat deck strip of a hull
+        // whose border runs on flat into the hull (edge slope 0), kept as a tree beside
+        // the removed vessel, left a hole round the superstructure on the quality port
+        // (vessel height RMSE 2.0 m); it needs no steep sides to be a slice.
+        let block = f.height_m >= 0.8 && (f.edge_slope >= 0.45 || c == Class::Tree);
+        let sliver = f.width_m <= ramp_m || f.rectangularity < 0.3;
+        matches!(c, Class::Tree | Class::Terrain)
+            && f.roughness_m < 0.05
+            && f.exg <= 0.08
+            && (block || sliver)
+            && f.area_m2 <= SLICE_M2
+    };
+    let (w, h) = (p.height.width, p.height.height);
+    // Each slice joins the largest removed piece it touches (8-neighbours).
+    let mut joins: Vec<(usize, usize)> = vec![];
+    for (i, (r, f, c)) in pieces.iter().enumerate() {
+        if !is_slice(f, *c) {
+            continue;
+        }
+        let near = r.dilate_square(1, w, h);
+        let host = (0..pieces.len())
+            .filter(|&j| j != i && pieces[j].2.removed_by_default())
+            .filter(|&j| near.intersection(&pieces[j].0) > 0)
+            .max_by_key(|&j| pieces[j].0.area());
+        if let Some(j) = host {
+            joins.push((i, j));
+        }
+    }
+    if joins.is_empty() {
+        return;
+    }
+    let mut hosts: Vec<usize> = joins.iter().map(|x| x.1).collect();
+    hosts.sort_unstable();
+    hosts.dedup();
+    for &j in &hosts {
+        let mut joined = pieces[j].0.clone();
+        for &(i, _) in joins.iter().filter(|x| x.1 == j) {
+            joined = joined.union(&pieces[i].0);
+        }
+        let joined = joined.trimmed();
+        pieces[j].1 = objects::features(&joined, p);
+        pieces[j].0 = joined;
+    }
+    let mut gone: Vec<usize> = joins.iter().map(|x| x.0).collect();
+    gone.sort_unstable();
+    for i in gone.into_iter().rev() {
+        pieces.remove(i);
+    }
+}
+
+impl Backend for HeightBackend {
+    fn name(&self) -> &'static str {
+        "height"
+    }
+
+    fn detect(&self, p: &PatchInput<'_>) -> Result<Vec<Detection>> {
+        Ok(self
+            .objects(p)
+            .into_iter()
+            .filter(|f| f.remove)
+            .map(|f| f.det)
+            .collect())
+    }
+
+    fn find(&self, p: &PatchInput<'_>) -> Result<Vec<Found>> {
+        Ok(self.objects(p))
     }
 }

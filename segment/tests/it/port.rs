@@ -120,7 +120,8 @@ fn port_scene_height_backend_grow_and_shadows() {
         let det: Vec<serde_json::Value> =
             fsx::read_json(&out.join(format!("detections/{}.json", p.id))).unwrap();
         let inst = raster::read_gray16(&out.join(format!("instances/{}.png", p.id))).unwrap();
-        for d in det {
+        // Kept objects (buildings, trees, terrain) are listed but never masked.
+        for d in det.into_iter().filter(|d| d["decision"] != "keep") {
             let id = d["id"].as_u64().unwrap() as u16;
             let (mut on, mut all) = (0, 0);
             for (k, px) in inst.as_raw().iter().enumerate() {
@@ -202,6 +203,7 @@ fn port_scene_height_backend_grow_and_shadows() {
     let sun = s.sun.expect("sun estimated");
     let truth_sun = ps.model.sun();
     let d = (sun.azimuth_deg - truth_sun.azimuth_deg + 540.0) % 360.0 - 180.0;
+    let rim = segment::dilate_radius("0.3m", scene.manifest.grid.gsd).unwrap();
     let mut f = ShadowFigures::default();
     for pi in 0..n {
         let p = &scene.manifest.patches[pi];
@@ -222,13 +224,15 @@ fn port_scene_height_backend_grow_and_shadows() {
             }
             raster::write_png(&Path::new(&dbg).join(format!("{}.png", p.id)), &img).unwrap();
         }
-        f.add(owners[pi].iter().copied(), &got, &mask, &occ, &sh);
+        let w = scene.manifest.grid.patch_size as usize;
+        f.add(owners[pi].iter().copied(), w, rim, &got, &mask, &occ, &sh);
     }
     eprintln!(
         "shadows: sun az {:.1}° el {:.1}° (truth {:.1}°, {:.1}°: azimuth error {d:.1}°), {f}",
         sun.azimuth_deg, sun.elevation_deg, truth_sun.azimuth_deg, truth_sun.elevation_deg
     );
-    assert!(d.abs() <= 10.0, "azimuth error {d}");
+    // Measured 0.0° with the shadow-matching estimate (1.7° with the darkness pull).
+    assert!(d.abs() <= 3.0, "azimuth error {d}");
     // 0.807 before the search stepped over shadowed painted lines (0.878 with it).
     f.check(0.9, 0.9);
 }
