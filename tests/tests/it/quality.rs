@@ -28,34 +28,36 @@ const PSNR_GAIN_MIN_DB: f64 = 8.0;
 // Against OpenCV Telea on the same masks, when cv2 is installed: measured +0.9 dB
 // (container) to +12.4 dB (vessel). Target: Telea + 1 dB for every class.
 const PSNR_OVER_TELEA_MIN_DB: f64 = 0.5;
-// Texture ratio of the fill inside the footprints: measured 0.35 (container) to 1.23
-// (vehicle). Target 0.7-1.4 for every class.
-const TEXTURE_RATIO_RANGE: (f64, f64) = (0.25, 1.5);
+// Texture ratio of the fill inside the footprints: measured 0.51 (container) to 1.00
+// (vehicle, vessel). Target 0.7-1.4 for every class.
+const TEXTURE_RATIO_RANGE: (f64, f64) = (0.4, 1.5);
 // Shadow-only pixels (truth shadow outside every true footprint, showing the clean ground
-// in the input): fraction whose height changed in inpainted/, measured 0.006 (0.037 before
-// the pixels where the input shows the occluder's own wall triangles past its footprint
-// polygon were left out of the region, 0.21 before the keep-surface rule). What is left is
-// segment masking the loading dock and the pier as occluders (#19). Target 0: bit-identical.
-const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.01;
+// in the input): fraction whose height changed in inpainted/, measured 0.002 (0.006 before
+// segment's per-object decisions kept the loading dock, 0.037 before the pixels where the
+// input shows the occluder's own wall triangles past its footprint polygon were left out of
+// the region, 0.21 before the keep-surface rule). What is left is the pier, which segment
+// still removes with the boat. Target 0: bit-identical.
+const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.005;
 // The same in the final mesh, counting moves of more than 1 mm (a kept vertex never moves,
 // but a triangle with a moved corner re-interpolates a kept pixel): measured 0.009 (0.116
 // before remesh moved vertices only where the inpainted height changed).
 const SHADOW_HEIGHTS_MOVED_FINAL_MAX: f64 = 0.015;
-// Shadow-only colour PSNR, measured 20.0 dB (19.0 before the lit reference of the
-// penumbra test). Target ≥ 22 dB.
-const SHADOW_PSNR_MIN_DB: f64 = 19.5;
+// Shadow-only colour PSNR, measured 21.3 dB (19.0 before the lit reference of the
+// penumbra test and segment's sun from its shadows). Target ≥ 22 dB.
+const SHADOW_PSNR_MIN_DB: f64 = 20.8;
 // Vessels: hull pixels of the wrong surface, measured 0.014. Target ≤ 0.02.
 const VESSEL_WRONG_SURFACE_MAX: f64 = 0.02;
 // Vessels: mean distance of the hidden quay edge from the truth, measured 6.05 px: the
 // flush hull's 248 edge pixels lie on the truth, the pier's 51 under the small boat are
 // gone with the pier. Target ≤ 1 px.
 const QUAY_EDGE_MEAN_MAX_PX: f64 = 8.0;
-// Edge F1 inside the footprints eroded 3 px: measured 0.00 (container) to 0.20 (vessel).
-// Target ≥ 0.5.
-const EDGE_F1_MIN: f64 = 0.0;
+// Edge F1 inside the footprints eroded 3 px: measured 0.11 (container), 0.49 (vehicle),
+// 0.98 (vessel). Target ≥ 0.5.
+const EDGE_F1_MIN: f64 = 0.08;
 // The occluder mask (less its shadow extension) against the true footprints: measured
-// 0.55 (the height backend also removes the warehouse, the dock and the pier).
-const OCCLUDER_IOU_MIN: f64 = 0.45;
+// 0.80 (0.55 before segment's per-object decisions kept the warehouse and the dock; the
+// pier still goes with the boat).
+const OCCLUDER_IOU_MIN: f64 = 0.72;
 
 fn fig(q: &Quality, region: &str, method: &str) -> quality::Figures {
     q.get(region, method)
