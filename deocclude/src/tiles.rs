@@ -29,8 +29,9 @@
 //!
 //! # Modules
 //! The model (this file), `reader` (JSON → tiles, contents → scene frame), `writer`
-//! (tiles → JSON and GLBs), `geodesy` (WGS84, ENU frames, volume arithmetic) and
-//! `content` (what a content file holds, by its bytes).
+//! (tiles → JSON and GLBs), `implicit` (implicit tiling: subtree files, availability,
+//! subdivision), `geodesy` (WGS84, ENU frames, volume arithmetic) and `content` (what a
+//! content file holds, by its bytes).
 
 use crate::error::{Error, Result};
 use crate::fsx;
@@ -42,12 +43,14 @@ use std::path::{Path, PathBuf};
 
 mod content;
 mod geodesy;
+pub mod implicit;
 mod reader;
 mod writer;
 pub use content::{ImageSizes, unwrap_b3dm};
 use content::{Sniffed, has_triangles, placeholder_images, sniff, strip_root_translation};
 use geodesy::*;
 pub use geodesy::{ecef_to_geodetic, enu_frame, geodetic_to_ecef, grow_box};
+pub use implicit::{ImplicitCoord, ImplicitRoot, Scheme};
 use reader::*;
 pub use reader::{load_finest, merge, reorigin};
 pub use writer::{TilesetWriter, WriteStats};
@@ -116,6 +119,8 @@ pub struct Content {
     pub pointer: String,
     /// How its geometry came compressed (what `--compress auto` writes it back as).
     pub compression: Compression,
+    /// In an implicit tile: which of the tree's content templates it is.
+    pub template: Option<usize>,
 }
 
 /// One tile.
@@ -137,6 +142,9 @@ pub struct Tile {
     /// Root tile frame ← this tile's frame (every transform below the root composed).
     pub local: DMat4,
     pub contents: Vec<Content>,
+    /// Where the tile sits in an implicit tree (`None` for an explicit tile). Implicit
+    /// tiles below level 0 have no JSON of their own: `pointer` is their root's.
+    pub implicit: Option<ImplicitCoord>,
 }
 
 /// One JSON file of the tileset (the main one first, then external tilesets).
@@ -202,6 +210,8 @@ pub struct Tileset {
     pub up: UpAxis,
     /// Contents without triangles, carried through unchanged ([`CarriedContent`]).
     pub carried: Vec<CarriedContent>,
+    /// The implicit trees (`implicitTiling`), whose tiles are in `tiles` too.
+    pub implicit: Vec<ImplicitRoot>,
 }
 
 /// A content without triangles (a `pnts`, `i3dm`, `cmpt`, `vctr` or `geom` file, or a glTF
@@ -216,15 +226,18 @@ pub struct CarriedContent {
     pub rel: String,
     /// What it holds (`pnts`, `i3dm`, ..., or `glTF without triangles`).
     pub what: String,
+    /// In an implicit tile: which of the tree's content templates it is.
+    pub template: Option<usize>,
 }
 
-/// 3D Tiles extensions a tileset may require: glTF content (read as any glTF) and metadata
-/// (which neither places nor shapes geometry).
+/// 3D Tiles extensions a tileset may require: glTF content (read as any glTF), metadata
+/// (which neither places nor shapes geometry) and implicit tiling (`implicit`).
 pub const TILESET_EXTENSIONS: &[&str] = &[
     "3DTILES_content_gltf",
     "3DTILES_metadata",
     "3DTILES_batch_table_hierarchy",
     "3DTILES_draco_point_compression",
+    "3DTILES_implicit_tiling",
 ];
 
 /// A content of a tile: `(tile index, index in the tile's contents)`.

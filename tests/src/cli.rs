@@ -117,6 +117,18 @@ enum Command {
         /// Scene size WxH in metres (default: the preset's).
         #[arg(long, value_parser = parse_size)]
         size: Option<[f64; 2]>,
+        /// Write 3D Tiles 1.1 implicit tiling: `quadtree` or `octree`.
+        #[arg(long)]
+        implicit: Option<String>,
+        /// Levels per subtree file (implicit tiling).
+        #[arg(long, default_value_t = 2)]
+        subtree_levels: u32,
+        /// JSON subtrees (with a .bin buffer) instead of binary .subtree files.
+        #[arg(long)]
+        json_subtrees: bool,
+        /// A region root volume instead of a box (implicit tiling).
+        #[arg(long)]
+        region: bool,
     },
 }
 
@@ -252,7 +264,21 @@ pub fn run() -> Result<()> {
             b3dm,
             leaves,
             size,
+            implicit,
+            subtree_levels,
+            json_subtrees,
+            region,
         }) => {
+            let implicit = match implicit.as_deref() {
+                None => None,
+                Some(s @ ("quadtree" | "octree")) => Some(crate::tiles::ImplicitParams {
+                    octree: s == "octree",
+                    subtree_levels,
+                    json_subtrees,
+                    region,
+                }),
+                Some(s) => bail!("--implicit {s:?}: expected quadtree or octree"),
+            };
             let preset = preset.preset();
             let t0 = Instant::now();
             let mut params = PortParams::preset(preset, seed);
@@ -264,6 +290,7 @@ pub fn run() -> Result<()> {
                 coarse_step,
                 b3dm,
                 leaves,
+                implicit,
                 ..Default::default()
             };
             if let Some([lat, lon, h]) = at {

@@ -15,7 +15,8 @@
 
 use crate::port::{Atlas, PortScene};
 use deocclude::mesh::{Mesh, Primitive, Texture, glb};
-use deocclude::tiles::{enu_frame, geodetic_to_ecef};
+use deocclude::tiles::implicit::{self as imp, ImplicitCoord, Scheme, SubtreeBits};
+use deocclude::tiles::{ecef_to_geodetic, enu_frame, geodetic_to_ecef};
 use deocclude::{Error, Result, fsx};
 use serde::Serialize;
 use serde_json::{Value, json};
@@ -35,6 +36,21 @@ pub struct TilesetParams {
     /// Leaf tiles per side (2: the four quadrants). More leaves make a level that a
     /// bounded-memory stage has to cut into chunks.
     pub leaves: usize,
+    /// Write the tree as 3D Tiles 1.1 implicit tiling instead of explicit tiles.
+    pub implicit: Option<ImplicitParams>,
+}
+
+/// The implicit form of the tileset: the root at level 0 and the leaves at level
+/// log2(`leaves`) of a quadtree (or octree, every leaf in the lowest layer), the levels
+/// between without content, content and subtree URIs templated.
+#[derive(Debug, Clone)]
+pub struct ImplicitParams {
+    pub octree: bool,
+    pub subtree_levels: u32,
+    /// JSON subtrees with an external `.bin` buffer instead of binary `.subtree` files.
+    pub json_subtrees: bool,
+    /// A `region` root volume (EPSG:4979) instead of a box.
+    pub region: bool,
 }
 
 impl Default for TilesetParams {
@@ -47,6 +63,7 @@ impl Default for TilesetParams {
             coarse_step: 4,
             b3dm: false,
             leaves: 2,
+            implicit: None,
         }
     }
 }
@@ -279,6 +296,9 @@ pub fn write_tileset(scene: &PortScene, out: &Path, p: &TilesetParams) -> Result
         .filter(|(_, m)| !m.primitives.is_empty())
         .collect();
 
+    if let Some(ip) = &p.implicit {
+        return write_implicit(scene, out, p, ip, &root, root_error, &leaves, [w, h]);
+    }
     let stage = fsx::StagingDir::new(out)?;
     let ext = if p.b3dm { "b3dm" } else { "glb" };
     let write = |name: &str, mesh: &Mesh| -> Result<String> {
@@ -344,6 +364,207 @@ pub fn write_tileset(scene: &PortScene, out: &Path, p: &TilesetParams) -> Result
     Ok(TilesetSummary {
         tiles: 1 + leaves.len(),
         levels: 2,
+        vertices,
+        triangles,
+        root_geometric_error: root_error,
+    })
+}
+
+/// [`write_tileset`] in implicit form ([`ImplicitParams`]).
+#[allow(clippy::too_many_arguments)]
+fn write_implicit(
+    scene: &PortScene,
+    out: &Path,
+    p: &TilesetParams,
+    ip: &ImplicitParams,
+    root: &Mesh,
+    root_error: f64,
+    leaves: &[(usize, Mesh)],
+    [w, h]: [f64; 2],
+) -> Result<TilesetSummary> {
+    let k = p.leaves;
+    if !k.is_power_of_two() || p.b3dm || ip.subtree_levels == 0 {
+        return Err(Error::invalid(
+            "implicit tiling needs a power of two of leaves per side, GLB content and at \
+             least one subtree level",
+        ));
+    }
+    let leaf_level = k.trailing_zeros();
+    let scheme = if ip.octree {
+        Scheme::Octree
+    } else {
+        Scheme::Quadtree
+    };
+    // The root volume spans the port exactly in X and Y, so the subdivision's cells are
+    // the leaves' cells; triangles cut by centroid reach a little over their cell's edge.
+    let mut all_box = box_of(root);
+    for (_, m) in leaves {
+        all_box = union_box(&all_box, &box_of(m));
+    }
+    let bx = [
+        0.0,
+        0.0,
+        all_box[2],
+        w / 2.0,
+        0.0,
+        0.0,
+        0.0,
+        h / 2.0,
+        0.0,
+        0.0,
+        0.0,
+        all_box[11],
+    ];
+    let enu = enu_frame(geodetic_to_ecef(
+        p.lat_deg.to_radians(),
+        p.lon_deg.to_radians(),
+        p.height,
+    ));
+    let volume = if ip.region {
+        let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+        for sx in [-1.0, 1.0] {
+            for sy in [-1.0, 1.0] {
+                for sz in [-1.0, 1.0] {
+                    let q = glam::DVec3::new(sx * bx[3], sy * bx[7], bx[2] + sz * bx[11]);
+                    let (lat, lon, hh) = ecef_to_geodetic(enu.transform_point3(q));
+                    for (i, v) in [lon, lat, hh].into_iter().enumerate() {
+                        lo[i] = lo[i].min(v);
+                        hi[i] = hi[i].max(v);
+                    }
+                }
+            }
+        }
+        json!({ "region": [lo[0], lo[1], hi[0], hi[1], lo[2], hi[2]] })
+    } else {
+        json!({ "box": bx.to_vec() })
+    };
+    let (content_t, subtree_t) = match (ip.octree, ip.json_subtrees) {
+        (false, j) => (
+            "content/{level}/{x}/{y}.glb",
+            if j {
+                "subtrees/{level}/{x}/{y}.json"
+            } else {
+                "subtrees/{level}/{x}/{y}.subtree"
+            },
+        ),
+        (true, j) => (
+            "content/{level}/{x}/{y}/{z}.glb",
+            if j {
+                "subtrees/{level}/{x}/{y}/{z}.json"
+            } else {
+                "subtrees/{level}/{x}/{y}/{z}.subtree"
+            },
+        ),
+    };
+    let stage = fsx::StagingDir::new(out)?;
+    let at = |level: u32, x: u64, y: u64| ImplicitCoord {
+        root: 0,
+        level,
+        x,
+        y,
+        z: 0,
+    };
+    // (tile, has content) for the root, the leaves and every tile between.
+    let mut tiles: Vec<(ImplicitCoord, bool)> = vec![(at(0, 0, 0), true)];
+    glb::write(&stage.file(&imp::expand(content_t, &tiles[0].0))?, root)?;
+    for (q, leaf) in leaves {
+        let (x, y) = ((q % k) as u64, (q / k) as u64);
+        let c = at(leaf_level, x, y);
+        if leaf_level > 0 {
+            glb::write(&stage.file(&imp::expand(content_t, &c))?, leaf)?;
+        }
+        for l in 1..leaf_level {
+            let s = leaf_level - l;
+            let a = at(l, x >> s, y >> s);
+            if !tiles.iter().any(|(t, _)| *t == a) {
+                tiles.push((a, false));
+            }
+        }
+        if leaf_level > 0 {
+            tiles.push((c, true));
+        }
+    }
+    let sl = ip.subtree_levels;
+    let mut subs: std::collections::BTreeMap<(u32, u64, u64, u64), SubtreeBits> =
+        Default::default();
+    for (c, content) in &tiles {
+        let l = c.level % sl;
+        let key = (c.level - l, c.x >> l, c.y >> l, c.z >> l);
+        let s = subs.entry(key).or_insert_with(|| SubtreeBits {
+            contents: vec![Default::default()],
+            ..Default::default()
+        });
+        let bit = imp::level_offset(scheme, l)
+            + imp::morton(scheme, c.x - (key.1 << l), c.y - (key.2 << l), 0);
+        s.tiles.insert(bit);
+        if *content {
+            s.contents[0].insert(bit);
+        }
+    }
+    let keys: Vec<_> = subs.keys().copied().collect();
+    for key in keys.iter().filter(|k| k.0 > 0) {
+        let pk = (key.0 - sl, key.1 >> sl, key.2 >> sl, key.3 >> sl);
+        let bit = imp::morton(scheme, key.1 - (pk.1 << sl), key.2 - (pk.2 << sl), 0);
+        subs.get_mut(&pk)
+            .expect("parent subtree")
+            .children
+            .insert(bit);
+    }
+    for (key, bits) in &subs {
+        let c = ImplicitCoord {
+            root: 0,
+            level: key.0,
+            x: key.1,
+            y: key.2,
+            z: key.3,
+        };
+        let rel = imp::expand(subtree_t, &c);
+        let path = stage.file(&rel)?;
+        let bin_name = format!(
+            "{}.bin",
+            path.file_stem().unwrap_or_default().to_string_lossy()
+        );
+        let (bytes, bin) =
+            imp::subtree_bytes(bits, scheme, sl, !ip.json_subtrees, &bin_name, &path)?;
+        if let Some(bin) = bin {
+            fsx::write_bytes_atomic(&path.with_file_name(&bin_name), &bin)?;
+        }
+        fsx::write_bytes_atomic(&path, &bytes)?;
+    }
+    let tileset: Value = json!({
+        "asset": { "version": "1.1", "generator": "deocclude gen-scene tileset --implicit" },
+        "geometricError": (2.0 * root_error).max(1.0),
+        "root": {
+            "transform": enu.to_cols_array().to_vec(),
+            "boundingVolume": volume,
+            "geometricError": root_error,
+            "refine": "REPLACE",
+            "content": { "uri": content_t },
+            "implicitTiling": {
+                "subdivisionScheme": if ip.octree { "OCTREE" } else { "QUADTREE" },
+                "subtreeLevels": sl,
+                "availableLevels": leaf_level + 1,
+                "subtrees": { "uri": subtree_t },
+            },
+        },
+        "extras": {
+            "deocclude_port": {
+                "preset": scene.model.params.preset.as_str(),
+                "seed": scene.model.params.seed,
+                "lat_lon_h": [p.lat_deg, p.lon_deg, p.height],
+                "coarse_step": p.coarse_step,
+            }
+        }
+    });
+    fsx::write_json_atomic(&stage.file("tileset.json")?, &tileset)?;
+    stage.commit()?;
+    let mut vertices = vec![root.vertex_count()];
+    let mut triangles = vec![root.triangle_count()];
+    vertices.extend(leaves.iter().map(|(_, m)| m.vertex_count()));
+    triangles.extend(leaves.iter().map(|(_, m)| m.triangle_count()));
+    Ok(TilesetSummary {
+        tiles: tiles.len(),
+        levels: leaf_level as usize + 1,
         vertices,
         triangles,
         root_geometric_error: root_error,

@@ -69,6 +69,22 @@ struct Builder {
     files: Vec<TilesetFile>,
     tiles: Vec<Tile>,
     carried: Vec<CarriedContent>,
+    implicit: Vec<ImplicitRoot>,
+}
+
+/// What the expansion of one implicit tree needs from its root tile.
+struct ImplicitCtx {
+    k: usize,
+    root_tile: usize,
+    file: usize,
+    file_path: PathBuf,
+    file_dir: PathBuf,
+    file_rel_dir: String,
+    scheme: Scheme,
+    subtree_levels: u32,
+    available_levels: u32,
+    subtree_uri: String,
+    contents: Vec<(String, String)>,
 }
 
 impl Builder {
@@ -101,16 +117,11 @@ impl Builder {
             .filter(|e| !TILESET_EXTENSIONS.contains(e))
             .collect();
         if !required.is_empty() {
-            let implicit = if required.contains(&"3DTILES_implicit_tiling") {
-                " (implicit tiling is not read yet: expand it to explicit tiles first)"
-            } else {
-                ""
-            };
             return Err(fmt(
                 path,
                 format!(
                     "requires the 3D Tiles extension{} {} (extensionsRequired), which deocclude \
-                     does not read{implicit}",
+                     does not read",
                     if required.len() > 1 { "s" } else { "" },
                     required.join(", ")
                 ),
@@ -151,19 +162,7 @@ impl Builder {
         let obj = v
             .as_object()
             .ok_or_else(|| fmt(file_path, format!("{ptr}: a tile must be an object")))?;
-        if obj.contains_key("implicitTiling")
-            || obj
-                .get("extensions")
-                .is_some_and(|e| e.get("3DTILES_implicit_tiling").is_some())
-        {
-            return Err(fmt(
-                file_path,
-                format!(
-                    "{ptr}: implicit tiling (subtrees, templated content URIs) is not read yet; \
-                     expand it to explicit tiles first"
-                ),
-            ));
-        }
+        let implicit = implicit::info(&v, file_path, &ptr)?;
         let volume = parse_volume(obj.get("boundingVolume"), file_path, &ptr)?;
         let geometric_error = obj
             .get("geometricError")
@@ -220,12 +219,71 @@ impl Builder {
             content_volumes: vec![],
             local,
             contents: vec![],
+            implicit: None,
         });
         let file_dir = file_path.parent().unwrap_or(Path::new(".")).to_path_buf();
         let file_rel_dir = match self.files[file].rel.rsplit_once('/') {
             Some((d, _)) => format!("{d}/"),
             None => String::new(),
         };
+        if let Some(info) = implicit {
+            if matches!(volume, Volume::Sphere(_)) {
+                return Err(fmt(
+                    file_path,
+                    format!("{ptr}: implicit tiling needs a box or region, not a sphere"),
+                ));
+            }
+            if depth + info.available_levels as usize > MAX_DEPTH {
+                return Err(fmt(
+                    file_path,
+                    format!("{ptr}: tiles nested deeper than {MAX_DEPTH}"),
+                ));
+            }
+            let mut contents = vec![];
+            for (cptr, c) in contents_json {
+                let uri = c
+                    .get("uri")
+                    .or_else(|| c.get("url"))
+                    .and_then(|u| u.as_str())
+                    .ok_or_else(|| fmt(file_path, format!("{cptr}: content without a uri")))?;
+                contents.push((uri.to_string(), cptr));
+            }
+            let k = self.implicit.len();
+            self.implicit.push(ImplicitRoot {
+                tile: index,
+                scheme: info.scheme,
+                subtree_levels: info.subtree_levels,
+                available_levels: info.available_levels,
+                subtree_uri: info.subtree_uri.clone(),
+                content_uris: contents.clone(),
+                binary_subtrees: true,
+                metadata: false,
+                subtrees: 0,
+            });
+            let ctx = ImplicitCtx {
+                k,
+                root_tile: index,
+                file,
+                file_path: file_path.to_path_buf(),
+                file_dir,
+                file_rel_dir,
+                scheme: info.scheme,
+                subtree_levels: info.subtree_levels,
+                available_levels: info.available_levels,
+                subtree_uri: info.subtree_uri,
+                contents,
+            };
+            let at = ImplicitCoord {
+                root: k,
+                level: 0,
+                x: 0,
+                y: 0,
+                z: 0,
+            };
+            let sub = self.subtree(&ctx, &at)?;
+            self.implicit_tile(&ctx, &sub, &at, 0, [0; 3], index)?;
+            return Ok(index);
+        }
         let mut externals = vec![];
         for (cptr, c) in contents_json {
             let uri = c
@@ -233,65 +291,13 @@ impl Builder {
                 .or_else(|| c.get("url"))
                 .and_then(|u| u.as_str())
                 .ok_or_else(|| fmt(file_path, format!("{cptr}: content without a uri")))?;
-            if uri.contains("://") || uri.starts_with("data:") {
-                return Err(fmt(
-                    file_path,
-                    format!("{cptr}: content uri {uri:?}: only relative file URIs are supported"),
-                ));
-            }
-            let uri_path = uri.split(['?', '#']).next().unwrap_or(uri);
-            let path = fsx::safe_join(&file_dir, uri_path, file_path)?;
-            let rel = format!("{file_rel_dir}{}", uri_path.trim_start_matches("./"));
             let cv = match c.get("boundingVolume") {
                 Some(b) => Some(parse_volume(Some(b), file_path, &cptr)?),
                 None => None,
             };
-            let kind = sniff(&path)?;
-            let json = match kind {
-                Sniffed::Mesh(_) => crate::mesh::compress::gltf_json(&path),
-                _ => None,
-            };
-            match kind {
-                Sniffed::Tileset => externals.push((rel, path)),
-                Sniffed::Carried(what) => {
-                    eprintln!(
-                        "warning: {}: {what} has no triangles: carried through unchanged (not \
-                         rendered, not cleaned)",
-                        path.display()
-                    );
-                    self.carried.push(CarriedContent {
-                        tile: index,
-                        path,
-                        rel,
-                        what,
-                    });
-                }
-                Sniffed::Mesh(_) if !has_triangles(json.as_ref()) => {
-                    let what = "glTF content without triangles".to_string();
-                    eprintln!(
-                        "warning: {}: {what}: carried through unchanged (not rendered, not cleaned)",
-                        path.display()
-                    );
-                    self.carried.push(CarriedContent {
-                        tile: index,
-                        path,
-                        rel,
-                        what,
-                    });
-                }
-                Sniffed::Mesh(kind) => {
-                    self.tiles[index].contents.push(Content {
-                        uri: uri.to_string(),
-                        path,
-                        rel,
-                        kind,
-                        pointer: cptr,
-                        compression: json
-                            .as_ref()
-                            .map_or(Compression::None, Compression::of_json),
-                    });
-                    self.tiles[index].content_volumes.push(cv);
-                }
+            let at = (file_path, file_dir.as_path(), file_rel_dir.as_str());
+            if let Some(ext) = self.content(index, at, cptr, uri, cv, None)? {
+                externals.push(ext);
             }
         }
         let nchildren = obj
@@ -348,6 +354,213 @@ impl Builder {
             self.tiles[index].children.push(child);
         }
         Ok(index)
+    }
+}
+
+impl Builder {
+    /// Adds content `uri` (named at `cptr` of the JSON file `at.0`, whose folder and
+    /// tileset-relative folder are `at.1`, `at.2`) to tile `index`; an external tileset is
+    /// returned for the caller to splice in.
+    fn content(
+        &mut self,
+        index: usize,
+        at: (&Path, &Path, &str),
+        cptr: String,
+        uri: &str,
+        cv: Option<Volume>,
+        template: Option<usize>,
+    ) -> Result<Option<(String, PathBuf)>> {
+        let (file_path, file_dir, file_rel_dir) = at;
+        if uri.contains("://") || uri.starts_with("data:") {
+            return Err(fmt(
+                file_path,
+                format!("{cptr}: content uri {uri:?}: only relative file URIs are supported"),
+            ));
+        }
+        let uri_path = uri.split(['?', '#']).next().unwrap_or(uri);
+        let path = fsx::safe_join(file_dir, uri_path, file_path)?;
+        let rel = format!("{file_rel_dir}{}", uri_path.trim_start_matches("./"));
+        let kind = sniff(&path)?;
+        let json = match kind {
+            Sniffed::Mesh(_) => crate::mesh::compress::gltf_json(&path),
+            _ => None,
+        };
+        match kind {
+            Sniffed::Tileset => return Ok(Some((rel, path))),
+            Sniffed::Carried(what) => {
+                eprintln!(
+                    "warning: {}: {what} has no triangles: carried through unchanged (not \
+                     rendered, not cleaned)",
+                    path.display()
+                );
+                self.carried.push(CarriedContent {
+                    tile: index,
+                    path,
+                    rel,
+                    what,
+                    template,
+                });
+            }
+            Sniffed::Mesh(_) if !has_triangles(json.as_ref()) => {
+                let what = "glTF content without triangles".to_string();
+                eprintln!(
+                    "warning: {}: {what}: carried through unchanged (not rendered, not cleaned)",
+                    path.display()
+                );
+                self.carried.push(CarriedContent {
+                    tile: index,
+                    path,
+                    rel,
+                    what,
+                    template,
+                });
+            }
+            Sniffed::Mesh(kind) => {
+                self.tiles[index].contents.push(Content {
+                    uri: uri.to_string(),
+                    path,
+                    rel,
+                    kind,
+                    pointer: cptr,
+                    compression: json
+                        .as_ref()
+                        .map_or(Compression::None, Compression::of_json),
+                    template,
+                });
+                self.tiles[index].content_volumes.push(cv);
+            }
+        }
+        Ok(None)
+    }
+
+    /// Reads the subtree file rooted at `at`.
+    fn subtree(&mut self, ctx: &ImplicitCtx, at: &ImplicitCoord) -> Result<implicit::Subtree> {
+        let uri = implicit::expand(&ctx.subtree_uri, at);
+        if uri.contains("://") || uri.starts_with("data:") {
+            return Err(fmt(
+                &ctx.file_path,
+                format!("subtree uri {uri:?}: only relative file URIs are supported"),
+            ));
+        }
+        let path = fsx::safe_join(&ctx.file_dir, &uri, &ctx.file_path)?;
+        let s = implicit::read_subtree(&path, ctx.scheme, ctx.subtree_levels, ctx.contents.len())?;
+        let r = &mut self.implicit[ctx.k];
+        if r.subtrees == 0 {
+            r.binary_subtrees = s.binary;
+        }
+        r.subtrees += 1;
+        r.metadata |= s.metadata;
+        Ok(s)
+    }
+
+    /// Adds the implicit tile at level `l`, coordinates `lc` of subtree `sub` (rooted at
+    /// `s`), when available, with its contents and the tiles below it (depth first,
+    /// children in Morton order, so parents come before children as in every tileset).
+    fn implicit_tile(
+        &mut self,
+        ctx: &ImplicitCtx,
+        sub: &implicit::Subtree,
+        s: &ImplicitCoord,
+        l: u32,
+        lc: [u64; 3],
+        parent: usize,
+    ) -> Result<()> {
+        let bit = implicit::level_offset(ctx.scheme, l)
+            + implicit::morton(ctx.scheme, lc[0], lc[1], lc[2]);
+        if !sub.tiles.get(bit) {
+            return Ok(());
+        }
+        let c = ImplicitCoord {
+            root: ctx.k,
+            level: s.level + l,
+            x: (s.x << l) + lc[0],
+            y: (s.y << l) + lc[1],
+            z: (s.z << l) + lc[2],
+        };
+        let index = if c.level == 0 {
+            ctx.root_tile
+        } else {
+            if self.tiles.len() >= MAX_TILES {
+                return Err(fmt(&ctx.file_path, format!("more than {MAX_TILES} tiles")));
+            }
+            let root = &self.tiles[ctx.root_tile];
+            let tile = Tile {
+                file: ctx.file,
+                pointer: root.pointer.clone(),
+                parent: Some(parent),
+                children: vec![],
+                depth: root.depth + c.level as usize,
+                geometric_error: root.geometric_error / (1u64 << c.level) as f64,
+                refine: root.refine,
+                volume: implicit::subdivide(&root.volume, ctx.scheme, &c),
+                content_volumes: vec![],
+                local: root.local,
+                contents: vec![],
+                implicit: None,
+            };
+            let i = self.tiles.len();
+            self.tiles.push(tile);
+            self.tiles[parent].children.push(i);
+            i
+        };
+        self.tiles[index].implicit = Some(c);
+        for (i, (template, cptr)) in ctx.contents.iter().enumerate() {
+            if !sub.contents.get(i).is_some_and(|b| b.get(bit)) {
+                continue;
+            }
+            let uri = implicit::expand(template, &c);
+            let at = (
+                ctx.file_path.as_path(),
+                ctx.file_dir.as_path(),
+                ctx.file_rel_dir.as_str(),
+            );
+            if let Some((_, p)) = self.content(index, at, cptr.clone(), &uri, None, Some(i))? {
+                return Err(fmt(
+                    &p,
+                    "an external tileset as implicit content is not read",
+                ));
+            }
+        }
+        if c.level + 1 >= ctx.available_levels {
+            return Ok(());
+        }
+        for child in 0..ctx.scheme_children() {
+            let nc = [
+                2 * lc[0] + (child & 1),
+                2 * lc[1] + ((child >> 1) & 1),
+                2 * lc[2] + ((child >> 2) & 1),
+            ];
+            if l + 1 < ctx.subtree_levels {
+                self.implicit_tile(ctx, sub, s, l + 1, nc, index)?;
+                continue;
+            }
+            if !sub
+                .children
+                .get(implicit::morton(ctx.scheme, nc[0], nc[1], nc[2]))
+            {
+                continue;
+            }
+            let sl = ctx.subtree_levels;
+            let at = ImplicitCoord {
+                root: ctx.k,
+                level: s.level + sl,
+                x: (s.x << sl) + nc[0],
+                y: (s.y << sl) + nc[1],
+                z: (s.z << sl) + nc[2],
+            };
+            let child_sub = self.subtree(ctx, &at)?;
+            self.implicit_tile(ctx, &child_sub, &at, 0, [0; 3], index)?;
+        }
+        Ok(())
+    }
+}
+
+impl ImplicitCtx {
+    fn scheme_children(&self) -> u64 {
+        match self.scheme {
+            Scheme::Quadtree => 4,
+            Scheme::Octree => 8,
+        }
     }
 }
 
@@ -482,6 +695,7 @@ impl Tileset {
             files: vec![],
             tiles: vec![],
             carried: vec![],
+            implicit: vec![],
         };
         b.open_file(name, &path)?;
         let root_json = &b.files[0].json["root"];
@@ -548,6 +762,7 @@ impl Tileset {
             frame,
             up,
             carried: b.carried,
+            implicit: b.implicit,
         })
     }
 

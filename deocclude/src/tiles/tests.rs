@@ -256,3 +256,106 @@ fn b3dm_damage_is_a_clear_error() {
         assert!(e.contains("damaged b3dm") && e.contains(want), "{e}");
     }
 }
+
+#[test]
+fn implicit_morton_offsets_and_subdivision() {
+    use implicit::*;
+    // Quadtree: x in the even bits, y in the odd; octree: x, y, z in turn.
+    assert_eq!(morton(Scheme::Quadtree, 1, 0, 0), 1);
+    assert_eq!(morton(Scheme::Quadtree, 0, 1, 0), 2);
+    assert_eq!(morton(Scheme::Quadtree, 3, 2, 0), 0b1101);
+    assert_eq!(morton(Scheme::Octree, 1, 1, 1), 7);
+    assert_eq!(morton(Scheme::Octree, 2, 0, 1), 0b001_100);
+    assert_eq!(level_offset(Scheme::Quadtree, 3), 1 + 4 + 16);
+    assert_eq!(level_offset(Scheme::Octree, 2), 9);
+    let c = |level, x, y, z| ImplicitCoord {
+        root: 0,
+        level,
+        x,
+        y,
+        z,
+    };
+    let root = Volume::Box([10.0, 20.0, 5.0, 8.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 2.0]);
+    // Quadtree level 2, (3, 0): the east-most, south-most sixteenth, full height.
+    let Volume::Box(b) = subdivide(&root, Scheme::Quadtree, &c(2, 3, 0, 0)) else {
+        panic!()
+    };
+    assert_eq!([b[0], b[1], b[2]], [10.0 + 6.0, 20.0 - 3.0, 5.0]);
+    assert_eq!([b[3], b[7], b[11]], [2.0, 1.0, 2.0]);
+    let Volume::Box(b) = subdivide(&root, Scheme::Octree, &c(1, 0, 1, 1)) else {
+        panic!()
+    };
+    assert_eq!([b[0], b[1], b[2]], [6.0, 22.0, 6.0]);
+    assert_eq!([b[3], b[7], b[11]], [4.0, 2.0, 1.0]);
+    // A region across the antimeridian splits its longitudes the short way round.
+    let pi = std::f64::consts::PI;
+    let r = Volume::Region([pi - 0.1, 0.0, -pi + 0.1, 0.2, -5.0, 15.0]);
+    let Volume::Region(q) = subdivide(&r, Scheme::Quadtree, &c(1, 1, 1, 0)) else {
+        panic!()
+    };
+    assert!(
+        (q[0] - pi).abs() < 1e-12 || (q[0] + pi).abs() < 1e-12,
+        "{q:?}"
+    );
+    assert!((q[2] - (-pi + 0.1)).abs() < 1e-12, "{q:?}");
+    assert_eq!([q[1], q[3], q[4], q[5]], [0.1, 0.2, -5.0, 15.0]);
+    assert_eq!(
+        expand("c/{level}/{x}/{y}/{z}.glb", &c(3, 5, 6, 7)),
+        "c/3/5/6/7.glb"
+    );
+}
+
+#[test]
+fn subtree_files_round_trip_and_damage_is_named() {
+    use implicit::*;
+    let dir = tempfile::tempdir().unwrap();
+    let mut bits = SubtreeBits {
+        contents: vec![Default::default(), Default::default()],
+        ..Default::default()
+    };
+    for i in [0u128, 1, 3, 4] {
+        bits.tiles.insert(i);
+    }
+    bits.contents[0].insert(0);
+    bits.contents[0].insert(4);
+    bits.children.insert(15);
+    for binary in [true, false] {
+        let p = dir.path().join(if binary { "0.subtree" } else { "0.json" });
+        let (b, bin) = subtree_bytes(&bits, Scheme::Quadtree, 2, binary, "0.bin", &p).unwrap();
+        std::fs::write(&p, &b).unwrap();
+        if let Some(bin) = bin {
+            std::fs::write(dir.path().join("0.bin"), bin).unwrap();
+        }
+        let s = read_subtree(&p, Scheme::Quadtree, 2, 2).unwrap();
+        assert_eq!(s.binary, binary);
+        let got: Vec<bool> = (0..5).map(|i| s.tiles.get(i)).collect();
+        assert_eq!(got, [true, true, false, true, true]);
+        assert!(s.contents[0].get(4) && !s.contents[0].get(1));
+        assert_eq!(s.contents[1], Bits::Constant(false));
+        assert!(s.children.get(15) && !s.children.get(14));
+        // Two contents written, one declared: refused, naming the file.
+        let e = read_subtree(&p, Scheme::Quadtree, 2, 1)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(&p.display().to_string()) && e.contains("contentAvailability"));
+        // Three levels need more bits than two levels' bitstreams hold.
+        let e = read_subtree(&p, Scheme::Quadtree, 3, 2)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("too short"), "{e}");
+    }
+    let p = dir.path().join("0.subtree");
+    let b = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &b[..b.len() - 3]).unwrap();
+    let e = read_subtree(&p, Scheme::Quadtree, 2, 2)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("0.subtree") && e.contains("truncated"), "{e}");
+    let mut bad = b.clone();
+    bad[4] = 2;
+    std::fs::write(&p, &bad).unwrap();
+    let e = read_subtree(&p, Scheme::Quadtree, 2, 2)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("version 2"), "{e}");
+}

@@ -64,6 +64,30 @@ impl Tileset {
             written: std::collections::BTreeSet::new(),
             given: std::collections::BTreeSet::new(),
             compress: Compress::Auto,
+            available: std::collections::BTreeSet::new(),
+            extents: std::collections::BTreeMap::new(),
+        }
+    }
+
+    /// The content URI template of implicit tree `k`, content `i`, as written: GLB
+    /// content under a `.glb` name, unless the template also names carried files.
+    fn out_template(&self, k: usize, i: usize) -> String {
+        let t = &self.implicit[k].content_uris[i].0;
+        let carried = self.carried.iter().any(|c| {
+            c.template == Some(i) && self.tiles[c.tile].implicit.is_some_and(|ic| ic.root == k)
+        });
+        if t.to_ascii_lowercase().ends_with(".glb") || carried {
+            t.clone()
+        } else {
+            with_ext(t, "glb")
+        }
+    }
+
+    /// Folder (tileset-relative, `/`-terminated or empty) of JSON file `f`.
+    fn file_rel_dir(&self, f: usize) -> String {
+        match self.files[f].rel.rsplit_once('/') {
+            Some((d, _)) => format!("{d}/"),
+            None => String::new(),
         }
     }
 
@@ -175,6 +199,16 @@ pub struct WriteStats {
     pub meshopt_contents: usize,
     /// Of those, contents that came Draco-compressed (Draco is not written).
     pub draco_as_meshopt: usize,
+    /// Tiles of implicit trees, and the subtree files written for them.
+    pub implicit_tiles: usize,
+    pub subtrees: usize,
+    /// Implicit contents left out because they came back empty (no triangles): their
+    /// availability bit is 0.
+    pub implicit_empty: usize,
+    /// Implicit tiles whose content reaches more than 1 mm outside the volume their
+    /// subdivision gives them (which cannot grow), and the farthest reach (m).
+    pub implicit_outside: usize,
+    pub implicit_outside_max_m: f64,
 }
 
 /// Writes a tileset content by content ([`Tileset::writer`]).
@@ -188,6 +222,10 @@ pub struct TilesetWriter<'a> {
     written: std::collections::BTreeSet<String>,
     given: std::collections::BTreeSet<ContentRef>,
     compress: Compress,
+    /// Implicit contents written (the others came back empty).
+    available: std::collections::BTreeSet<ContentRef>,
+    /// Per implicit tile, the extent of its written contents in its root's parameters.
+    extents: std::collections::BTreeMap<usize, implicit::Extent>,
 }
 
 impl TilesetWriter<'_> {
@@ -208,6 +246,9 @@ impl TilesetWriter<'_> {
             .and_then(|tile| tile.contents.get(ci))
             .ok_or_else(|| Error::invalid(format!("{}: no content {r:?}", ts.path.display())))?;
         let tile_mesh = ts.to_tile_frame(r, mesh);
+        if let Some(ic) = ts.tiles[t].implicit {
+            return self.add_implicit(r, ic, tile_mesh);
+        }
         let rel = match c.kind {
             ContentKind::B3dm | ContentKind::Gltf => with_ext(&c.rel, "glb"),
             ContentKind::Glb => c.rel.clone(),
@@ -253,6 +294,174 @@ impl TilesetWriter<'_> {
         Ok(())
     }
 
+    /// [`TilesetWriter::add`] for a content of an implicit tile: written at its URI
+    /// template's place, or left out (availability 0) when it has no triangles; its extent
+    /// is kept for the availability and the root volume in [`TilesetWriter::finish`].
+    fn add_implicit(&mut self, r: ContentRef, ic: ImplicitCoord, tile_mesh: Mesh) -> Result<()> {
+        let ts = self.ts;
+        let (t, ci) = r;
+        let c = &ts.tiles[t].contents[ci];
+        let i = c.template.unwrap_or(0);
+        self.given.insert(r);
+        if tile_mesh.triangle_count() == 0 {
+            self.stats.implicit_empty += 1;
+            return Ok(());
+        }
+        let rel = format!(
+            "{}{}",
+            ts.file_rel_dir(ts.tiles[t].file),
+            implicit::expand(&ts.out_template(ic.root, i), &ic)
+        );
+        if !self.written.insert(rel.clone()) {
+            return Err(Error::invalid(format!(
+                "{}: two contents would be written to {rel}",
+                ts.path.display()
+            )));
+        }
+        let path = fsx::safe_join(&self.out, &rel, &ts.path)?;
+        let (compression, swapped) = self.compress.resolve(c.compression);
+        glb::write_with(&path, &tile_mesh, compression)?;
+        self.stats.meshopt_contents += usize::from(compression == Compression::Meshopt);
+        self.stats.draco_as_meshopt += usize::from(swapped);
+        self.available.insert(r);
+        self.stats.contents += 1;
+        self.stats.vertices += tile_mesh.vertex_count();
+        self.stats.triangles += tile_mesh.triangle_count();
+        let root = &ts.implicit[ic.root];
+        let rv = ts.tiles[root.tile].volume;
+        let local = ts.tiles[t].local;
+        let e = self
+            .extents
+            .entry(t)
+            .or_insert([[f64::INFINITY, f64::NEG_INFINITY]; 3]);
+        for p in tile_points(&tile_mesh) {
+            let q = implicit::param(ts, &rv, &local, local.transform_point3(p));
+            for k in 0..3 {
+                e[k][0] = e[k][0].min(q[k]);
+                e[k][1] = e[k][1].max(q[k]);
+            }
+        }
+        Ok(())
+    }
+
+    /// The implicit trees' root volumes grown where they may grow (the axes their scheme
+    /// does not divide), every implicit tile's volume derived from its root's again, and
+    /// contents reaching outside their tile counted.
+    fn implicit_volumes(&mut self) {
+        let ts = self.ts;
+        for (k, root) in ts.implicit.iter().enumerate() {
+            let rv = ts.tiles[root.tile].volume;
+            let mut all = [[f64::INFINITY, f64::NEG_INFINITY]; 3];
+            for (&t, e) in &self.extents {
+                let Some(ic) = ts.tiles[t].implicit.filter(|c| c.root == k) else {
+                    continue;
+                };
+                for d in 0..3 {
+                    all[d][0] = all[d][0].min(e[d][0]);
+                    all[d][1] = all[d][1].max(e[d][1]);
+                }
+                let out = implicit::outside(&rv, root.scheme, &ic, e);
+                if out > 1e-3 {
+                    self.stats.implicit_outside += 1;
+                    self.stats.implicit_outside_max_m = self.stats.implicit_outside_max_m.max(out);
+                }
+            }
+            let grown = implicit::grow_root(&rv, root.scheme, &all);
+            if grown != rv {
+                self.stats.volumes_grown += 1;
+            }
+            for (t, tile) in ts.tiles.iter().enumerate() {
+                if let Some(ic) = tile.implicit.filter(|c| c.root == k) {
+                    self.vols[t] = implicit::subdivide(&grown, root.scheme, &ic);
+                    self.stats.implicit_tiles += 1;
+                }
+            }
+        }
+    }
+
+    /// Writes the subtree files of every implicit tree (availability from what was
+    /// written) and the content templates of their roots.
+    fn implicit_files(&mut self) -> Result<()> {
+        let ts = self.ts;
+        for (k, root) in ts.implicit.iter().enumerate() {
+            let rt = &ts.tiles[root.tile];
+            let carried = |t: usize, i: usize| {
+                ts.carried
+                    .iter()
+                    .any(|c| c.tile == t && c.template == Some(i))
+            };
+            let avail = &self.available;
+            let subs = implicit::collect_subtrees(ts, k, |t, i| {
+                carried(t, i)
+                    || ts.tiles[t]
+                        .contents
+                        .iter()
+                        .enumerate()
+                        .any(|(ci, c)| c.template == Some(i) && avail.contains(&(t, ci)))
+            });
+            let dir = ts.file_rel_dir(rt.file);
+            for (key, bits) in &subs {
+                let at = ImplicitCoord {
+                    root: k,
+                    level: key.0,
+                    x: key.1,
+                    y: key.2,
+                    z: key.3,
+                };
+                let rel = format!("{dir}{}", implicit::expand(&root.subtree_uri, &at));
+                let path = fsx::safe_join(&self.out, &rel, &ts.path)?;
+                let bin_name = with_ext(
+                    path.file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default()
+                        .as_str(),
+                    "bin",
+                );
+                let (bytes, bin) = implicit::subtree_bytes(
+                    bits,
+                    root.scheme,
+                    root.subtree_levels,
+                    root.binary_subtrees,
+                    &bin_name,
+                    &path,
+                )?;
+                if let Some(bin) = bin {
+                    fsx::write_bytes_atomic(&path.with_file_name(&bin_name), &bin)?;
+                }
+                fsx::write_bytes_atomic(&path, &bytes)?;
+                self.stats.subtrees += 1;
+            }
+            for (i, (_, ptr)) in root.content_uris.iter().enumerate() {
+                let uri = ts.out_template(k, i);
+                if let Some(o) = self.files[rt.file]
+                    .pointer_mut(ptr)
+                    .and_then(|v| v.as_object_mut())
+                {
+                    o.remove("url");
+                    o.insert("uri".into(), json!(uri));
+                }
+            }
+        }
+        if ts.implicit.iter().any(|r| r.metadata) {
+            eprintln!(
+                "warning: {}: implicit subtrees carried metadata (property tables): not written \
+                 back",
+                ts.path.display()
+            );
+        }
+        if self.stats.implicit_outside > 0 {
+            eprintln!(
+                "warning: {}: {} implicit tiles hold content up to {:.3} m outside the volume \
+                 their subdivision gives them (implicit volumes cannot grow across the divided \
+                 axes)",
+                ts.path.display(),
+                self.stats.implicit_outside,
+                self.stats.implicit_outside_max_m
+            );
+        }
+        Ok(())
+    }
+
     /// Contents written so far.
     pub fn written(&self) -> usize {
         self.given.len()
@@ -266,6 +475,8 @@ impl TilesetWriter<'_> {
         if self.given.len() != all.len() || all.iter().any(|r| !self.given.contains(r)) {
             return Err(ts.missing_contents(self.given.len(), all.len()));
         }
+        self.implicit_volumes();
+        self.implicit_files()?;
         let (vols, cvols, files, stats) = (
             &mut self.vols,
             &self.cvols,
@@ -274,6 +485,10 @@ impl TilesetWriter<'_> {
         );
         // Children inside parents, bottom up (children have larger indices).
         for t in (1..ts.tiles.len()).rev() {
+            // An implicit tile's volume is its root's subdivided: only the root grows.
+            if ts.tiles[t].implicit.is_some_and(|c| c.level > 0) {
+                continue;
+            }
             let p = ts.tiles[t].parent.expect("non-root tiles have parents");
             let pts = ts.sample_points(t, &vols[t]);
             let mut v = vols[p];
@@ -283,6 +498,9 @@ impl TilesetWriter<'_> {
             vols[p] = v;
         }
         for (t, tile) in ts.tiles.iter().enumerate() {
+            if tile.implicit.is_some_and(|c| c.level > 0) {
+                continue;
+            }
             let f = &mut files[tile.file];
             let obj = f
                 .pointer_mut(&tile.pointer)

@@ -10,6 +10,7 @@ mod crash;
 mod determinism;
 mod generator;
 mod geotiff;
+mod implicit;
 mod make;
 mod pipeline;
 mod ply_colors;

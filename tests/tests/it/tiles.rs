@@ -18,7 +18,7 @@ use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn gen_tileset(out: &Path, extra: &[&str]) {
+pub(crate) fn gen_tileset(out: &Path, extra: &[&str]) {
     run_ok(
         Command::new(bin("gen-scene"))
             .args(["tileset", "--preset", "test", "--out"])
@@ -27,12 +27,12 @@ fn gen_tileset(out: &Path, extra: &[&str]) {
     );
 }
 
-fn json(path: &Path) -> Value {
+pub(crate) fn json(path: &Path) -> Value {
     serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
 }
 
 /// Runs a stage expected to fail; returns its stderr (one line, the error).
-fn fails(cmd: &mut Command) -> String {
+pub(crate) fn fails(cmd: &mut Command) -> String {
     let out = cmd.output().unwrap();
     assert_eq!(out.status.code(), Some(1), "{cmd:?} should fail with 1");
     let err = String::from_utf8_lossy(&out.stderr).trim().to_string();
@@ -43,7 +43,7 @@ fn fails(cmd: &mut Command) -> String {
 
 /// Whether the 3D Tiles and glTF validators are installed; the test is skipped (its
 /// validator checks, see [`deocclude::testkit`]) when not.
-fn node_tools() -> bool {
+pub(crate) fn node_tools() -> bool {
     let ok = root().join("tools/node_modules/3d-tiles-tools").is_dir()
         && root().join("tools/node_modules/gltf-validator").is_dir();
     if !ok {
@@ -80,7 +80,7 @@ fn tree(v: &Value, out: &mut Vec<(usize, f64, usize)>, depth: usize) {
     }
 }
 
-fn heights(dir: &Path) -> Vec<(PathBuf, raster::HeightMap)> {
+pub(crate) fn heights(dir: &Path) -> Vec<(PathBuf, raster::HeightMap)> {
     let mut v: Vec<_> = std::fs::read_dir(dir.join("height"))
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -554,7 +554,7 @@ fn same_but_atlas(a: &Path, b: &Path) -> usize {
 }
 
 /// segment and inpaint on `d/scene` with the flags these small tile ports need.
-fn segment_and_inpaint(d: &Path) {
+pub(crate) fn segment_and_inpaint(d: &Path) {
     let mut seg = stage("segment");
     seg.args(["--ground-window", "12"]);
     segment_in(seg, d);
@@ -771,7 +771,7 @@ fn points_tiles_are_carried_through_and_tileset_extensions_named() {
 
     // A tileset extension we do not read is refused by name, naming the file.
     let mut t2 = t.clone();
-    t2["extensionsUsed"] = serde_json::json!(["3DTILES_implicit_tiling", "3DTILES_metadata"]);
+    t2["extensionsUsed"] = serde_json::json!(["3DTILES_bounding_volume_S2", "3DTILES_metadata"]);
     t2["extensionsRequired"] = t2["extensionsUsed"].clone();
     std::fs::write(d.join("t/tileset.json"), t2.to_string()).unwrap();
     let e = fails(
@@ -783,7 +783,7 @@ fn points_tiles_are_carried_through_and_tileset_extensions_named() {
     );
     assert!(
         e.contains("tileset.json")
-            && e.contains("3DTILES_implicit_tiling")
+            && e.contains("3DTILES_bounding_volume_S2")
             && !e.contains("3DTILES_metadata"),
         "{e}"
     );

@@ -558,3 +558,4 @@ fn first_file(dir: &Path, key: &str) -> String {
 mod manifests;
 mod meshes;
 mod rasters;
+mod subtrees;
