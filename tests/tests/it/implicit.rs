@@ -362,6 +362,10 @@ fn implicit_tileset_round_trips_through_the_pipeline() {
         &d.join("baked-tiles"),
     );
     let tin = json(&d.join("tiles/tileset.json"));
+    let rep = json(&d.join("remeshed-tiles/remesh.json"));
+    eprintln!("remesh wrote {}", rep["written"]);
+    assert_eq!(rep["written"]["subtrees"], 5, "{}", rep["written"]);
+    assert_eq!(rep["written"]["implicit_tiles"], 5, "{}", rep["written"]);
     for out in ["remeshed-tiles", "baked-tiles"] {
         let t = json(&d.join(out).join("tileset.json"));
         assert_eq!(
@@ -484,4 +488,69 @@ fn implicit_tiling_extension_of_3d_tiles_1_0_reads_like_1_1() {
     );
     assert!(back["root"].get("implicitTiling").is_none());
     assert_eq!(Tileset::open(&out).unwrap().tiles.len(), 21);
+}
+
+/// Availability follows what is written: a leaf whose content comes back empty keeps its
+/// tile but loses its content bit (and file), in its own subtree file.
+#[test]
+fn implicit_availability_is_rederived_from_the_written_contents() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    gen_tileset(
+        &d.join("t"),
+        &[
+            "--leaves",
+            "4",
+            "--implicit",
+            "quadtree",
+            "--subtree-levels",
+            "2",
+        ],
+    );
+    let ts = Tileset::open(&d.join("t")).unwrap();
+    let lim = MeshLimits::default();
+    let gone = ts
+        .tiles
+        .iter()
+        .position(|t| t.implicit.is_some_and(|c| (c.level, c.x, c.y) == (2, 1, 0)))
+        .unwrap();
+    let meshes: Vec<_> = ts
+        .contents()
+        .into_iter()
+        .map(|r| {
+            let mut m = ts.load_content(r, None, &lim).unwrap();
+            if r.0 == gone {
+                m.primitives.clear();
+            }
+            (r, m)
+        })
+        .collect();
+    let out = d.join("out");
+    std::fs::create_dir(&out).unwrap();
+    let stats = ts.write(&out, &meshes, None).unwrap();
+    assert_eq!((stats.contents, stats.implicit_empty), (16, 1), "{stats:?}");
+    assert!(!out.join("content/2/1/0.glb").exists());
+    assert!(out.join("content/2/0/0.glb").is_file());
+    let back = Tileset::open(&out).unwrap();
+    assert_eq!(back.tiles.len(), 21, "the tile stays");
+    assert_eq!(back.contents().len(), 16, "its content goes");
+    let t = back
+        .tiles
+        .iter()
+        .find(|t| t.implicit.is_some_and(|c| (c.level, c.x, c.y) == (2, 1, 0)))
+        .unwrap();
+    assert!(t.contents.is_empty());
+    // Only that leaf's subtree file changed; it now says "no content" as a constant.
+    let (a, b) = (files(&d.join("t/subtrees")), files(&out.join("subtrees")));
+    let changed: Vec<&str> = a
+        .iter()
+        .zip(&b)
+        .filter(|(x, y)| x != y)
+        .map(|(x, _)| x.0.as_str())
+        .collect();
+    assert_eq!(changed, ["2/1/0.subtree"]);
+    let sub = &b.iter().find(|f| f.0 == "2/1/0.subtree").unwrap().1;
+    let jl = u64::from_le_bytes(sub[8..16].try_into().unwrap()) as usize;
+    let j: Value = serde_json::from_slice(&sub[24..24 + jl]).unwrap();
+    assert_eq!(j["contentAvailability"][0]["constant"], 0, "{j}");
 }
