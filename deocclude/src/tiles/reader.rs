@@ -468,6 +468,18 @@ impl Builder {
         let bit = implicit::level_offset(ctx.scheme, l)
             + implicit::morton(ctx.scheme, lc[0], lc[1], lc[2]);
         if !sub.tiles.get(bit) {
+            if s.level + l == 0 {
+                // The tile holding implicitTiling is the tree's root: a tree without it
+                // would silently drop the tile's content and everything below.
+                let uri = implicit::expand(&ctx.subtree_uri, s);
+                return Err(fmt(
+                    &ctx.file_path,
+                    format!(
+                        "implicit tiling: subtree {uri} says its root tile is not available \
+                         (tileAvailability bit 0)"
+                    ),
+                ));
+            }
             return Ok(());
         }
         let c = ImplicitCoord {

@@ -100,6 +100,20 @@ fn implicit_subtrees() {
             &["0/0/0.subtree", "childSubtreeAvailability"],
         ),
         (
+            "root tile not available",
+            false,
+            Box::new(move |d| {
+                edit_subtree(&root(d), |j| {
+                    j["tileAvailability"] = json!({ "constant": 0, "availableCount": 0 })
+                })
+            }),
+            &[
+                "tileset.json",
+                "0/0/0.subtree",
+                "root tile is not available",
+            ],
+        ),
+        (
             "JSON subtree truncated",
             true,
             Box::new(move |d| half(&d.join("t/subtrees/0/0/0.json"))),
