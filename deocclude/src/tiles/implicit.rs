@@ -22,14 +22,15 @@ pub enum Scheme {
 }
 
 impl Scheme {
-    fn children(self) -> u64 {
+    pub fn children(self) -> u64 {
         match self {
             Scheme::Quadtree => 4,
             Scheme::Octree => 8,
         }
     }
 
-    fn dims(self) -> usize {
+    /// Axes divided per level: 2 for a quadtree, 3 for an octree.
+    pub fn dims(self) -> usize {
         match self {
             Scheme::Quadtree => 2,
             Scheme::Octree => 3,
@@ -55,6 +56,9 @@ pub struct ImplicitRoot {
     pub metadata: bool,
     /// Subtree files read.
     pub subtrees: usize,
+    /// The level-0 volume the tree is subdivided from (the tile's JSON `boundingVolume`;
+    /// the tile's own volume may come from metadata).
+    pub volume: Volume,
 }
 
 /// Where an implicit tile sits in its tree.
@@ -270,13 +274,151 @@ pub struct Subtree {
     pub children: Bits,
     /// Binary (`subt`) rather than JSON.
     pub binary: bool,
-    /// Property tables or tile / content / subtree metadata are present.
+    /// Property tables or tile / content / subtree metadata are present (other than the
+    /// tile volumes below).
     pub metadata: bool,
+    /// Tile volumes given by metadata (`TILE_BOUNDING_BOX`: 12 numbers per available
+    /// tile, `TILE_BOUNDING_REGION`: 6), in the order of the available tiles.
+    pub volumes: Option<(usize, Vec<f64>)>,
+    /// Available tiles before each byte of the tile bitstream (for [`Subtree::rank`]).
+    ranks: Vec<u64>,
+    /// The file (for errors found later).
+    pub path: PathBuf,
+}
+
+impl Subtree {
+    /// How many tiles before `bit` are available: the tile's row in the property table.
+    pub fn rank(&self, bit: u128) -> u128 {
+        match &self.tiles {
+            Bits::Constant(true) => bit,
+            Bits::Constant(false) => 0,
+            Bits::Stream(v) => {
+                let byte = (bit / 8) as usize;
+                let before = self.ranks.get(byte).copied().unwrap_or(0) as u128;
+                let mask = (1u16 << (bit % 8)) - 1;
+                before + (v.get(byte).copied().unwrap_or(0) as u16 & mask).count_ones() as u128
+            }
+        }
+    }
+
+    /// The metadata volume of the tile at `bit`, if the subtree gives one.
+    pub fn volume(&self, bit: u128) -> Result<Option<Volume>> {
+        let path = &self.path;
+        let Some((n, vals)) = &self.volumes else {
+            return Ok(None);
+        };
+        let r = self.rank(bit) as usize;
+        let v = vals.get(r * n..(r + 1) * n).ok_or_else(|| {
+            fmt(
+                path,
+                format!(
+                    "subtree tile metadata: {} tile volumes, tile {} has none",
+                    vals.len() / n,
+                    r
+                ),
+            )
+        })?;
+        if v.iter().any(|x| !x.is_finite()) {
+            return Err(fmt(
+                path,
+                format!("subtree tile metadata: tile {r}: non-finite volume"),
+            ));
+        }
+        Ok(Some(if *n == 12 {
+            Volume::Box(v.try_into().expect("12 numbers"))
+        } else {
+            Volume::Region(v.try_into().expect("6 numbers"))
+        }))
+    }
+}
+
+/// The schema classes (one property each, so that readers find no other) the writer
+/// stores tile volumes in, when a tile's content outgrows the cell its subdivision gives
+/// it.
+pub const VOLUME_CLASS: &str = "deocclude_tile_box";
+const VOLUME_CLASS_REGION: &str = "deocclude_tile_region";
+const VOLUME_BOX: &str = "boundingBox";
+const VOLUME_REGION: &str = "boundingRegion";
+
+/// `(class, property, numbers)` of every schema property with the semantic
+/// `TILE_BOUNDING_BOX` (12 FLOAT64) or `TILE_BOUNDING_REGION` (6 FLOAT64).
+pub fn volume_properties(tileset: &Value) -> Vec<(String, String, usize)> {
+    let mut out = vec![];
+    let classes = tileset
+        .pointer("/schema/classes")
+        .and_then(|c| c.as_object());
+    for (cn, c) in classes.into_iter().flatten() {
+        let props = c.get("properties").and_then(|p| p.as_object());
+        for (pn, p) in props.into_iter().flatten() {
+            let n = match p.get("semantic").and_then(|s| s.as_str()) {
+                Some("TILE_BOUNDING_BOX") => 12,
+                Some("TILE_BOUNDING_REGION") => 6,
+                _ => continue,
+            };
+            let ok = p.get("componentType").and_then(|t| t.as_str()) == Some("FLOAT64")
+                && p.get("array").and_then(|a| a.as_bool()) == Some(true)
+                && p.get("count").and_then(|c| c.as_u64()) == Some(n as u64);
+            if ok {
+                out.push((cn.clone(), pn.clone(), n));
+            }
+        }
+    }
+    out
+}
+
+/// Adds the writer's volume class to a tileset JSON's schema; false when the schema is
+/// external (`schemaUri`), which is not edited.
+pub fn add_volume_class(tileset: &mut Value) -> bool {
+    let Some(o) = tileset.as_object_mut() else {
+        return false;
+    };
+    if o.contains_key("schemaUri") {
+        return false;
+    }
+    let schema = o
+        .entry("schema")
+        .or_insert_with(|| json!({ "id": "deocclude" }));
+    let Some(so) = schema.as_object_mut() else {
+        return false;
+    };
+    let classes = so.entry("classes").or_insert_with(|| json!({}));
+    let Some(co) = classes.as_object_mut() else {
+        return false;
+    };
+    let prop = |n: usize, sem: &str| {
+        json!({ "type": "SCALAR", "componentType": "FLOAT64", "array": true, "count": n,
+                "semantic": sem })
+    };
+    for (class, prop_name, n, sem) in [
+        (VOLUME_CLASS, VOLUME_BOX, 12, "TILE_BOUNDING_BOX"),
+        (
+            VOLUME_CLASS_REGION,
+            VOLUME_REGION,
+            6,
+            "TILE_BOUNDING_REGION",
+        ),
+    ] {
+        co.insert(
+            class.into(),
+            json!({
+                "description": "Tile volume grown to the content (deocclude): an implicit \
+                                tile's own volume cannot grow",
+                "properties": { prop_name: prop(n, sem) }
+            }),
+        );
+    }
+    true
 }
 
 /// Reads and checks a subtree file (binary or JSON) of a tree with `levels` subtree levels
 /// and `ncontents` contents per tile; every error names the file.
-pub fn read_subtree(path: &Path, scheme: Scheme, levels: u32, ncontents: usize) -> Result<Subtree> {
+pub fn read_subtree(
+    path: &Path,
+    scheme: Scheme,
+    levels: u32,
+    ncontents: usize,
+    volume_props: &[(String, String, usize)],
+) -> Result<Subtree> {
     let bytes = fsx::read_limited(path, MAX_JSON_BYTES, "file size")?;
     let (json_bytes, bin, binary) = if bytes.starts_with(b"subt") {
         if bytes.len() < 24 {
@@ -463,20 +605,80 @@ pub fn read_subtree(path: &Path, scheme: Scheme, levels: u32, ncontents: usize) 
         "childSubtreeAvailability",
         child_bits,
     )?;
-    let metadata = [
-        "propertyTables",
-        "tileMetadata",
-        "contentMetadata",
-        "subtreeMetadata",
-    ]
-    .iter()
-    .any(|k| j.get(*k).is_some());
+    // Tile volumes from metadata: the tile property table's property with a bounding
+    // volume semantic.
+    let mut volumes = None;
+    let mut known_tables = 0;
+    if let Some(ti) = j.get("tileMetadata").and_then(|t| t.as_u64()) {
+        let table = j.pointer(&format!("/propertyTables/{ti}")).ok_or_else(|| {
+            fmt(
+                path,
+                format!("subtree: tileMetadata {ti}: no such property table"),
+            )
+        })?;
+        let class = table.get("class").and_then(|c| c.as_str()).unwrap_or("");
+        let count = table.get("count").and_then(|c| c.as_u64()).unwrap_or(0);
+        let props = table.get("properties").and_then(|p| p.as_object());
+        for (c, p, n) in volume_props {
+            let Some(values) = props
+                .and_then(|ps| ps.get(p))
+                .filter(|_| c == class)
+                .and_then(|v| v.get("values"))
+            else {
+                continue;
+            };
+            let bytes = view(values, "tile metadata")?;
+            let need = count as u128 * *n as u128 * 8;
+            if (bytes.len() as u128) < need {
+                return Err(fmt(
+                    path,
+                    format!(
+                        "subtree tile metadata: {p} holds {} bytes, {count} tiles need {need}",
+                        bytes.len()
+                    ),
+                ));
+            }
+            let vals: Vec<f64> = bytes[..need as usize]
+                .chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+                .collect();
+            volumes = Some((*n, vals));
+            if props.is_some_and(|ps| ps.len() == 1) {
+                known_tables = 1;
+            }
+            break;
+        }
+    }
+    let tables = j
+        .get("propertyTables")
+        .and_then(|t| t.as_array())
+        .map_or(0, |a| a.len());
+    let metadata = tables > known_tables
+        || ["contentMetadata", "subtreeMetadata"]
+            .iter()
+            .any(|k| j.get(*k).is_some());
+    let ranks = match &tiles {
+        Bits::Stream(v) if volumes.is_some() => {
+            let mut acc = 0u64;
+            v.iter()
+                .map(|b| {
+                    let r = acc;
+                    acc += b.count_ones() as u64;
+                    r
+                })
+                .collect()
+        }
+        _ => vec![],
+    };
     Ok(Subtree {
         tiles,
         contents,
         children,
         binary,
         metadata,
+        volumes,
+        ranks,
+        path: path.to_path_buf(),
     })
 }
 
@@ -486,6 +688,8 @@ pub struct SubtreeBits {
     pub tiles: std::collections::BTreeSet<u128>,
     pub contents: Vec<std::collections::BTreeSet<u128>>,
     pub children: std::collections::BTreeSet<u128>,
+    /// Metadata volumes by tile bit (all of the subtree's tiles, or none).
+    pub volumes: BTreeMap<u128, Volume>,
 }
 
 /// The bytes of a subtree file: binary (`subt`, bitstreams in the binary chunk) or JSON
@@ -533,6 +737,40 @@ pub fn subtree_bytes(
     let tiles = avail(&s.tiles, tile_bits);
     let contents: Vec<Value> = s.contents.iter().map(|c| avail(c, tile_bits)).collect();
     let children = avail(&s.children, child_bits);
+    let table = if s.volumes.is_empty() {
+        None
+    } else {
+        let mut bytes = vec![];
+        let (mut class, mut name) = (VOLUME_CLASS, VOLUME_BOX);
+        for bit in &s.tiles {
+            let v: Vec<f64> = match s.volumes.get(bit) {
+                Some(Volume::Box(b)) => b.to_vec(),
+                Some(Volume::Region(r)) => {
+                    (class, name) = (VOLUME_CLASS_REGION, VOLUME_REGION);
+                    r.to_vec()
+                }
+                _ => {
+                    return Err(Error::invalid(format!(
+                        "{}: a tile of the subtree has no volume to write",
+                        ctx.display()
+                    )));
+                }
+            };
+            for x in v {
+                bytes.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        while !buf.len().is_multiple_of(8) {
+            buf.push(0);
+        }
+        views.push(json!({ "buffer": 0, "byteOffset": buf.len(), "byteLength": bytes.len() }));
+        buf.extend_from_slice(&bytes);
+        Some(json!([{
+            "class": class,
+            "count": s.tiles.len(),
+            "properties": { name: { "values": views.len() - 1 } },
+        }]))
+    };
     while !buf.len().is_multiple_of(8) {
         buf.push(0);
     }
@@ -551,6 +789,10 @@ pub fn subtree_bytes(
         j.insert("contentAvailability".into(), Value::Array(contents));
     }
     j.insert("childSubtreeAvailability".into(), children);
+    if let Some(t) = table {
+        j.insert("propertyTables".into(), t);
+        j.insert("tileMetadata".into(), json!(0));
+    }
     let mut js = serde_json::to_vec(&Value::Object(j)).map_err(|e| Error::format(ctx, e))?;
     if !binary {
         return Ok((js, (!buf.is_empty()).then_some(buf)));
@@ -575,6 +817,7 @@ pub fn collect_subtrees(
     ts: &Tileset,
     k: usize,
     content: impl Fn(usize, usize) -> bool,
+    volume: impl Fn(usize) -> Option<Volume>,
 ) -> BTreeMap<(u32, u64, u64, u64), SubtreeBits> {
     let root = &ts.implicit[k];
     let (scheme, sl) = (root.scheme, root.subtree_levels);
@@ -598,6 +841,9 @@ pub fn collect_subtrees(
                 c.z - (key.3 << l),
             );
         s.tiles.insert(bit);
+        if let Some(v) = volume(t) {
+            s.volumes.insert(bit, v);
+        }
         for i in 0..nc {
             if content(t, i) {
                 s.contents[i].insert(bit);
@@ -742,4 +988,59 @@ pub(super) fn outside(root: &Volume, scheme: Scheme, c: &ImplicitCoord, e: &Exte
             over * scale[i]
         })
         .fold(0.0, f64::max)
+}
+
+/// Tile `c`'s volume `v` (its subdivided one) with the divided axes spanning `ranges`
+/// (root volume `root`'s parameters, as [`cell`] gives them) instead of its cell.
+pub(super) fn with_ranges(
+    v: &Volume,
+    root: &Volume,
+    scheme: Scheme,
+    c: &ImplicitCoord,
+    ranges: &Extent,
+) -> Volume {
+    let (cellr, _) = cell(root, scheme, c);
+    match (*v, root) {
+        (Volume::Box(mut b), Volume::Box(r)) => {
+            for i in 0..scheme.dims() {
+                let shift = (ranges[i][0] + ranges[i][1] - cellr[i][0] - cellr[i][1]) / 2.0;
+                let half = (ranges[i][1] - ranges[i][0]) / 2.0;
+                for j in 0..3 {
+                    b[j] += r[3 + 3 * i + j] * shift;
+                    b[3 + 3 * i + j] = r[3 + 3 * i + j] * half;
+                }
+            }
+            Volume::Box(b)
+        }
+        (Volume::Region(mut g), Volume::Region(_)) => {
+            g[0] = wrap_lon(ranges[0][0]);
+            g[2] = wrap_lon(ranges[0][1]);
+            g[1] = ranges[1][0];
+            g[3] = ranges[1][1];
+            if scheme == Scheme::Octree {
+                g[4] = ranges[2][0];
+                g[5] = ranges[2][1];
+            }
+            Volume::Region(g)
+        }
+        _ => *v,
+    }
+}
+
+/// [`cell`]'s ranges widened to hold `e` with 1 mm of slack, along the divided axes.
+pub(super) fn widen(root: &Volume, scheme: Scheme, c: &ImplicitCoord, e: &Extent) -> Extent {
+    let (mut r, scale) = cell(root, scheme, c);
+    for i in 0..scheme.dims() {
+        if e[i][0] > e[i][1] || scale[i] <= 0.0 {
+            continue;
+        }
+        let slack = 1e-3 / scale[i];
+        if e[i][0] < r[i][0] - 1e-3 / scale[i] {
+            r[i][0] = e[i][0] - slack;
+        }
+        if e[i][1] > r[i][1] + 1e-3 / scale[i] {
+            r[i][1] = e[i][1] + slack;
+        }
+    }
+    r
 }

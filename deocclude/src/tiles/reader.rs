@@ -85,6 +85,10 @@ struct ImplicitCtx {
     available_levels: u32,
     subtree_uri: String,
     contents: Vec<(String, String)>,
+    /// The level-0 volume the tree is subdivided from.
+    basis: Volume,
+    /// Schema properties that give tile volumes (`implicit::volume_properties`).
+    volume_props: Vec<(String, String, usize)>,
 }
 
 impl Builder {
@@ -259,6 +263,7 @@ impl Builder {
                 binary_subtrees: true,
                 metadata: false,
                 subtrees: 0,
+                volume,
             });
             let ctx = ImplicitCtx {
                 k,
@@ -272,6 +277,8 @@ impl Builder {
                 available_levels: info.available_levels,
                 subtree_uri: info.subtree_uri,
                 contents,
+                basis: volume,
+                volume_props: implicit::volume_properties(&self.files[file].json),
             };
             let at = ImplicitCoord {
                 root: k,
@@ -443,7 +450,13 @@ impl Builder {
             ));
         }
         let path = fsx::safe_join(&ctx.file_dir, &uri, &ctx.file_path)?;
-        let s = implicit::read_subtree(&path, ctx.scheme, ctx.subtree_levels, ctx.contents.len())?;
+        let s = implicit::read_subtree(
+            &path,
+            ctx.scheme,
+            ctx.subtree_levels,
+            ctx.contents.len(),
+            &ctx.volume_props,
+        )?;
         let r = &mut self.implicit[ctx.k];
         if r.subtrees == 0 {
             r.binary_subtrees = s.binary;
@@ -496,6 +509,10 @@ impl Builder {
                 return Err(fmt(&ctx.file_path, format!("more than {MAX_TILES} tiles")));
             }
             let root = &self.tiles[ctx.root_tile];
+            let volume = match sub.volume(bit)? {
+                Some(v) => v,
+                None => implicit::subdivide(&ctx.basis, ctx.scheme, &c),
+            };
             let tile = Tile {
                 file: ctx.file,
                 pointer: root.pointer.clone(),
@@ -504,7 +521,7 @@ impl Builder {
                 depth: root.depth + c.level as usize,
                 geometric_error: root.geometric_error / (1u64 << c.level) as f64,
                 refine: root.refine,
-                volume: implicit::subdivide(&root.volume, ctx.scheme, &c),
+                volume,
                 content_volumes: vec![],
                 local: root.local,
                 contents: vec![],
@@ -516,6 +533,11 @@ impl Builder {
             i
         };
         self.tiles[index].implicit = Some(c);
+        if c.level == 0
+            && let Some(v) = sub.volume(bit)?
+        {
+            self.tiles[index].volume = v;
+        }
         for (i, (template, cptr)) in ctx.contents.iter().enumerate() {
             if !sub.contents.get(i).is_some_and(|b| b.get(bit)) {
                 continue;

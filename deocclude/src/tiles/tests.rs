@@ -326,7 +326,7 @@ fn subtree_files_round_trip_and_damage_is_named() {
         if let Some(bin) = bin {
             std::fs::write(dir.path().join("0.bin"), bin).unwrap();
         }
-        let s = read_subtree(&p, Scheme::Quadtree, 2, 2).unwrap();
+        let s = read_subtree(&p, Scheme::Quadtree, 2, 2, &[]).unwrap();
         assert_eq!(s.binary, binary);
         let got: Vec<bool> = (0..5).map(|i| s.tiles.get(i)).collect();
         assert_eq!(got, [true, true, false, true, true]);
@@ -334,12 +334,12 @@ fn subtree_files_round_trip_and_damage_is_named() {
         assert_eq!(s.contents[1], Bits::Constant(false));
         assert!(s.children.get(15) && !s.children.get(14));
         // Two contents written, one declared: refused, naming the file.
-        let e = read_subtree(&p, Scheme::Quadtree, 2, 1)
+        let e = read_subtree(&p, Scheme::Quadtree, 2, 1, &[])
             .unwrap_err()
             .to_string();
         assert!(e.contains(&p.display().to_string()) && e.contains("contentAvailability"));
         // Three levels need more bits than two levels' bitstreams hold.
-        let e = read_subtree(&p, Scheme::Quadtree, 3, 2)
+        let e = read_subtree(&p, Scheme::Quadtree, 3, 2, &[])
             .unwrap_err()
             .to_string();
         assert!(e.contains("too short"), "{e}");
@@ -347,14 +347,14 @@ fn subtree_files_round_trip_and_damage_is_named() {
     let p = dir.path().join("0.subtree");
     let b = std::fs::read(&p).unwrap();
     std::fs::write(&p, &b[..b.len() - 3]).unwrap();
-    let e = read_subtree(&p, Scheme::Quadtree, 2, 2)
+    let e = read_subtree(&p, Scheme::Quadtree, 2, 2, &[])
         .unwrap_err()
         .to_string();
     assert!(e.contains("0.subtree") && e.contains("truncated"), "{e}");
     let mut bad = b.clone();
     bad[4] = 2;
     std::fs::write(&p, &bad).unwrap();
-    let e = read_subtree(&p, Scheme::Quadtree, 2, 2)
+    let e = read_subtree(&p, Scheme::Quadtree, 2, 2, &[])
         .unwrap_err()
         .to_string();
     assert!(e.contains("version 2"), "{e}");

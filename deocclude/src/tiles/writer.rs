@@ -66,6 +66,7 @@ impl Tileset {
             compress: Compress::Auto,
             available: std::collections::BTreeSet::new(),
             extents: std::collections::BTreeMap::new(),
+            overrides: std::collections::BTreeMap::new(),
         }
     }
 
@@ -205,10 +206,13 @@ pub struct WriteStats {
     /// Implicit contents left out because they came back empty (no triangles): their
     /// availability bit is 0.
     pub implicit_empty: usize,
-    /// Implicit tiles whose content reaches more than 1 mm outside the volume their
-    /// subdivision gives them (which cannot grow), and the farthest reach (m).
+    /// Implicit tiles whose content reaches more than 1 mm outside the cell their
+    /// subdivision gives them, and the farthest reach (m).
     pub implicit_outside: usize,
     pub implicit_outside_max_m: f64,
+    /// Implicit tiles given a grown volume in tile metadata (`TILE_BOUNDING_BOX` /
+    /// `TILE_BOUNDING_REGION`): those above and their ancestors.
+    pub implicit_volumes: usize,
 }
 
 /// Writes a tileset content by content ([`Tileset::writer`]).
@@ -226,6 +230,8 @@ pub struct TilesetWriter<'a> {
     available: std::collections::BTreeSet<ContentRef>,
     /// Per implicit tile, the extent of its written contents in its root's parameters.
     extents: std::collections::BTreeMap<usize, implicit::Extent>,
+    /// Implicit tiles whose volume outgrew their cell: written as tile metadata.
+    overrides: std::collections::BTreeMap<usize, Volume>,
 }
 
 impl TilesetWriter<'_> {
@@ -328,7 +334,7 @@ impl TilesetWriter<'_> {
         self.stats.vertices += tile_mesh.vertex_count();
         self.stats.triangles += tile_mesh.triangle_count();
         let root = &ts.implicit[ic.root];
-        let rv = ts.tiles[root.tile].volume;
+        let rv = root.volume;
         let local = ts.tiles[t].local;
         let e = self
             .extents
@@ -350,7 +356,7 @@ impl TilesetWriter<'_> {
     fn implicit_volumes(&mut self) {
         let ts = self.ts;
         for (k, root) in ts.implicit.iter().enumerate() {
-            let rv = ts.tiles[root.tile].volume;
+            let rv = root.volume;
             let mut all = [[f64::INFINITY, f64::NEG_INFINITY]; 3];
             for (&t, e) in &self.extents {
                 let Some(ic) = ts.tiles[t].implicit.filter(|c| c.root == k) else {
@@ -370,10 +376,43 @@ impl TilesetWriter<'_> {
             if grown != rv {
                 self.stats.volumes_grown += 1;
             }
-            for (t, tile) in ts.tiles.iter().enumerate() {
-                if let Some(ic) = tile.implicit.filter(|c| c.root == k) {
-                    self.vols[t] = implicit::subdivide(&grown, root.scheme, &ic);
-                    self.stats.implicit_tiles += 1;
+            let tree: Vec<usize> = (0..ts.tiles.len())
+                .filter(|&t| ts.tiles[t].implicit.is_some_and(|c| c.root == k))
+                .collect();
+            for &t in &tree {
+                let ic = ts.tiles[t].implicit.expect("implicit");
+                self.vols[t] = implicit::subdivide(&grown, root.scheme, &ic);
+                self.stats.implicit_tiles += 1;
+            }
+            // A tile's volume must hold its content and its children's volumes; where
+            // the cell does not, the grown volume goes into tile metadata (the cell
+            // itself stays the subdivision's).
+            let dims = root.scheme.dims();
+            let mut ranges: std::collections::BTreeMap<usize, implicit::Extent> =
+                Default::default();
+            for &t in tree.iter().rev() {
+                let ic = ts.tiles[t].implicit.expect("implicit");
+                let mut r = match self.extents.get(&t) {
+                    Some(e) => implicit::widen(&rv, root.scheme, &ic, e),
+                    None => implicit::cell(&rv, root.scheme, &ic).0,
+                };
+                for ch in &ts.tiles[t].children {
+                    if let Some(cr) = ranges.get(ch) {
+                        for i in 0..dims {
+                            r[i][0] = r[i][0].min(cr[i][0]);
+                            r[i][1] = r[i][1].max(cr[i][1]);
+                        }
+                    }
+                }
+                ranges.insert(t, r);
+            }
+            for &t in &tree {
+                let ic = ts.tiles[t].implicit.expect("implicit");
+                let cell = implicit::cell(&rv, root.scheme, &ic).0;
+                let r = &ranges[&t];
+                if (0..dims).any(|i| r[i] != cell[i]) {
+                    let v = implicit::with_ranges(&self.vols[t], &rv, root.scheme, &ic, r);
+                    self.overrides.insert(t, v);
                 }
             }
         }
@@ -390,15 +429,34 @@ impl TilesetWriter<'_> {
                     .iter()
                     .any(|c| c.tile == t && c.template == Some(i))
             };
-            let avail = &self.available;
-            let subs = implicit::collect_subtrees(ts, k, |t, i| {
-                carried(t, i)
-                    || ts.tiles[t]
-                        .contents
-                        .iter()
-                        .enumerate()
-                        .any(|(ci, c)| c.template == Some(i) && avail.contains(&(t, ci)))
-            });
+            let grown = (0..ts.tiles.len())
+                .filter(|t| ts.tiles[*t].implicit.is_some_and(|c| c.root == k))
+                .any(|t| self.overrides.contains_key(&t));
+            let with_volumes = grown && implicit::add_volume_class(&mut self.files[rt.file]);
+            if grown && !with_volumes {
+                eprintln!(
+                    "warning: {}: the tileset's schema is external (schemaUri): grown implicit \
+                     tile volumes are not written",
+                    ts.path.display()
+                );
+            }
+            let (avail, overrides, vols) = (&self.available, &self.overrides, &self.vols);
+            let subs = implicit::collect_subtrees(
+                ts,
+                k,
+                |t, i| {
+                    carried(t, i)
+                        || ts.tiles[t]
+                            .contents
+                            .iter()
+                            .enumerate()
+                            .any(|(ci, c)| c.template == Some(i) && avail.contains(&(t, ci)))
+                },
+                |t| with_volumes.then(|| overrides.get(&t).copied().unwrap_or(vols[t])),
+            );
+            if with_volumes {
+                self.stats.implicit_volumes += self.overrides.len();
+            }
             let dir = ts.file_rel_dir(rt.file);
             for (key, bits) in &subs {
                 let at = ImplicitCoord {
@@ -449,16 +507,7 @@ impl TilesetWriter<'_> {
                 ts.path.display()
             );
         }
-        if self.stats.implicit_outside > 0 {
-            eprintln!(
-                "warning: {}: {} implicit tiles hold content up to {:.3} m outside the volume \
-                 their subdivision gives them (implicit volumes cannot grow across the divided \
-                 axes)",
-                ts.path.display(),
-                self.stats.implicit_outside,
-                self.stats.implicit_outside_max_m
-            );
-        }
+
         Ok(())
     }
 
@@ -490,7 +539,7 @@ impl TilesetWriter<'_> {
                 continue;
             }
             let p = ts.tiles[t].parent.expect("non-root tiles have parents");
-            let pts = ts.sample_points(t, &vols[t]);
+            let pts = ts.sample_points(t, self.overrides.get(&t).unwrap_or(&vols[t]));
             let mut v = vols[p];
             if ts.grow(p, &mut v, &pts) {
                 stats.volumes_grown += 1;

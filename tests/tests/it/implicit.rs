@@ -116,6 +116,34 @@ fn same_as_tools(ts: &Tileset, tileset: &Path) {
     }
 }
 
+/// Vertices (of all contents) outside their tile's box by more than 1 mm.
+fn outside_count(ts: &Tileset) -> usize {
+    let lim = MeshLimits::default();
+    let mut n = 0;
+    for r in ts.contents() {
+        let Volume::Box(b) = ts.tiles[r.0].volume else {
+            continue;
+        };
+        let m = ts.to_tile_frame(r, &ts.load_content(r, None, &lim).unwrap());
+        let c = glam::DVec3::new(b[0], b[1], b[2]);
+        let axes: Vec<glam::DVec3> = (0..3)
+            .map(|i| glam::DVec3::new(b[3 + 3 * i], b[4 + 3 * i], b[5 + 3 * i]))
+            .collect();
+        for p in &m.primitives {
+            for v in &p.positions {
+                let q = glam::DVec3::from_array(m.origin)
+                    + glam::DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64)
+                    - c;
+                let out = axes
+                    .iter()
+                    .any(|a| q.dot(*a).abs() > a.length_squared() + 1e-3 * a.length());
+                n += usize::from(out);
+            }
+        }
+    }
+    n
+}
+
 fn render(mesh: &Path, out: &Path, grid: &[&str]) {
     run_ok(
         stage("bev-render")
@@ -300,15 +328,26 @@ fn implicit_tilesets_read_render_and_write_like_explicit_ones() {
         let subs = |dir: &Path| -> Vec<(String, Vec<u8>)> { files(&dir.join("subtrees")) };
         let (si, so) = (subs(&dir), subs(&out));
         assert!(!si.is_empty());
-        assert!(
-            si == so,
-            "{name}: subtree files differ after a write of the same tiles"
-        );
+        if scheme == Scheme::Quadtree {
+            assert!(
+                si == so,
+                "{name}: subtree files differ after a write of the same tiles"
+            );
+            assert!(tout.get("schema").is_none(), "{name}");
+        }
         let back = Tileset::open(&out).unwrap();
         assert_eq!(back.tiles.len(), 21);
         for (a, b) in ts.tiles.iter().zip(&back.tiles) {
             assert_eq!(a.implicit, b.implicit);
             assert_eq!(a.contents.len(), b.contents.len());
+        }
+        same_as_tools(&back, &out.join("tileset.json"));
+        if let Volume::Box(_) = back.tiles[0].volume {
+            assert_eq!(
+                outside_count(&back),
+                0,
+                "{name}: content outside its tile's volume"
+            );
         }
         // The leaves' cells are the port's grid cells, so on the quadtrees every content
         // lies inside the volume its subdivision gives it (the generated root box spans
@@ -316,8 +355,19 @@ fn implicit_tilesets_read_render_and_write_like_explicit_ones() {
         // occluders reach above it: counted and reported, since such a volume cannot grow.
         if scheme == Scheme::Quadtree {
             assert_eq!(stats.implicit_outside, 0, "{name}: {stats:?}");
+            assert_eq!(stats.implicit_volumes, 0, "{name}: {stats:?}");
         } else {
+            // Their grown volumes go into tile metadata (TILE_BOUNDING_BOX), with the
+            // ancestors that must enclose them.
             assert!(stats.implicit_outside > 0, "{name}: {stats:?}");
+            assert!(
+                stats.implicit_volumes > stats.implicit_outside,
+                "{name}: {stats:?}"
+            );
+            assert_eq!(
+                tout["schema"]["classes"]["deocclude_tile_box"]["properties"]["boundingBox"]["semantic"],
+                "TILE_BOUNDING_BOX"
+            );
         }
         render(
             &out.join("tileset.json"),
@@ -366,6 +416,9 @@ fn implicit_tileset_round_trips_through_the_pipeline() {
     eprintln!("remesh wrote {}", rep["written"]);
     assert_eq!(rep["written"]["subtrees"], 5, "{}", rep["written"]);
     assert_eq!(rep["written"]["implicit_tiles"], 5, "{}", rep["written"]);
+    // Cleaned content that crossed a cell border grew its tile's volume (in metadata).
+    let grown = rep["written"]["implicit_volumes"].as_u64().unwrap();
+    assert!(grown >= rep["written"]["implicit_outside"].as_u64().unwrap());
     for out in ["remeshed-tiles", "baked-tiles"] {
         let t = json(&d.join(out).join("tileset.json"));
         assert_eq!(
@@ -386,6 +439,11 @@ fn implicit_tileset_round_trips_through_the_pipeline() {
         assert_eq!(ts.tiles.len(), 5, "{out}");
         assert_eq!(ts.contents().len(), 5, "{out}");
         same_as_tools(&ts, &d.join(out).join("tileset.json"));
+        assert_eq!(
+            outside_count(&ts),
+            0,
+            "{out}: content outside its tile's volume"
+        );
         // Every written content passes the Khronos glTF Validator.
         for r in ts.contents() {
             let p = &ts.tiles[r.0].contents[r.1].path;
