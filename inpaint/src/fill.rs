@@ -71,6 +71,11 @@ pub struct Options<'a> {
     pub do_height: bool,
     /// Advanced once per component and pass; its length is set here.
     pub progress: Option<indicatif::ProgressBar>,
+    /// Global pixel (0, 0) of the mosaic on a lattice anchored at the scene frame's origin
+    /// (`round(x0/gsd)`, `round(−y0/gsd)`): components are seeded from their position on
+    /// it, so one region of a sharded run fills a component exactly as the whole run does
+    /// (`deocclude::regions`).
+    pub lattice_origin: (i64, i64),
 }
 
 impl Default for Options<'_> {
@@ -88,6 +93,7 @@ impl Default for Options<'_> {
             do_color: true,
             do_height: true,
             progress: None,
+            lattice_origin: (0, 0),
         }
     }
 }
@@ -549,7 +555,13 @@ fn complete_in(
         }
     }
     let mut params = opts.patchmatch;
-    params.seed ^= (c.pixels[0] as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    let (gx, gy) = c.first(cr.gw);
+    let (ax, ay) = (
+        gx as i64 + opts.lattice_origin.0,
+        gy as i64 + opts.lattice_origin.1,
+    );
+    params.seed ^=
+        (((ay as u64) << 32) ^ (ax as u64 & 0xffff_ffff)).wrapping_mul(0x9e37_79b9_7f4a_7c15);
     patchmatch::complete_labelled(
         cw,
         ch,

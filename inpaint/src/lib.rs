@@ -131,6 +131,11 @@ pub struct Args {
     /// 0 turns the rule off.
     #[arg(long, default_value_t = step::MIN_STEP_M, value_name = "M")]
     pub step_split: f64,
+    /// The shadow relighting's prior (the scene's dominant per-channel log ratio of shadowed
+    /// to lit ground, `relight_prior` in the manifest's summary) instead of estimating it
+    /// from this scene: the regions of a sharded run share one (docs/scale.md).
+    #[arg(long, value_name = "R,G,B", allow_hyphen_values = true)]
+    pub relight_prior: Option<String>,
     /// What a height without surface (NaN) next to a masked region means. Real meshes
     /// have holes and ragged edges, so the default fills from the surface that is there.
     #[arg(long, value_enum, default_value_t = NanBorderArg::Ignore)]
@@ -389,7 +394,8 @@ fn run_with(args: &Args) -> Result<Outcome> {
     let with_instances = masks.all_have(keys::INSTANCES);
     // Shadows first: read (and check) every shadow layer, relight the colour-only pixels.
     let t_relight = std::time::Instant::now();
-    let relit = shadows::relight_scene(&ordered, &masks, &relight::Params::default())?;
+    let prior = args.relight_prior.as_deref().map(parse_prior).transpose()?;
+    let relit = shadows::relight_scene(&ordered, &masks, &relight::Params::default(), prior)?;
     let relight_s = t_relight.elapsed().as_secs_f64();
     let (mut mos, regions) = if args.whole_mosaic {
         let (mut m, r) = build_mosaic(&ordered, &masks, args.run.quiet)?;
@@ -433,6 +439,10 @@ fn run_with(args: &Args) -> Result<Outcome> {
         do_color: true,
         do_height: true,
         progress: Some(deocclude::progress::bar(0, "filling", args.run.quiet)),
+        lattice_origin: (
+            (grid.x0 / grid.gsd).round() as i64,
+            (-grid.y0 / grid.gsd).round() as i64,
+        ),
     };
     let (gw, gh) = grid.global_size();
     let locate_err = |e: fill::FillError| {
@@ -634,6 +644,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
         "colour_only_pixels": relit.colour_only,
         "relit_pixels": relit.len(),
         "relight_fallback_pixels": relit.fallback,
+        "relight_prior": relit.prior,
         "mean": summary,
     });
     fsx::write_json_atomic(&staging.file(manifest::MANIFEST_FILE)?, &man)?;
@@ -783,4 +794,17 @@ fn print_table(pm: &[metrics::PatchMetrics], mean: &serde_json::Value) {
         );
     }
     eprintln!("{line}");
+}
+
+/// Parses `--relight-prior R,G,B`: three finite log ratios.
+fn parse_prior(s: &str) -> Result<[f32; 3]> {
+    let v: Vec<f32> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f32>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--relight-prior {s:?}: expected three numbers R,G,B"))?;
+    match v[..] {
+        [r, g, b] if v.iter().all(|x| x.is_finite()) => Ok([r, g, b]),
+        _ => bail!("--relight-prior {s:?}: expected three finite numbers R,G,B"),
+    }
 }

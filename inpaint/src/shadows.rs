@@ -28,6 +28,8 @@ pub struct Relit {
     pub fallback: usize,
     /// Per patch and surface: gain, penumbra width, pixels (for the log and manifest).
     pub gains: Vec<([f32; 3], f32, usize)>,
+    /// The scene's dominant pair log ratio every patch started from (given or estimated).
+    pub prior: Option<[f32; 3]>,
 }
 
 impl Relit {
@@ -85,8 +87,15 @@ fn origin(grid: &Grid, i: usize) -> (u64, u64) {
 }
 
 /// Reads every patch's layers and relights its colour-only pixels. `scene`'s patches must
-/// be in grid row-major order (as `mosaic::locate` indexes them).
-pub fn relight_scene(scene: &Scene, masks: &StageDir, params: &relight::Params) -> Result<Relit> {
+/// be in grid row-major order (as `mosaic::locate` indexes them). `prior` replaces the
+/// scene's estimate ([`relight::scene_prior`]): one value per map, so that the regions of a
+/// sharded run relight as the whole run does (`docs/scale.md`).
+pub fn relight_scene(
+    scene: &Scene,
+    masks: &StageDir,
+    params: &relight::Params,
+    prior: Option<[f32; 3]>,
+) -> Result<Relit> {
     let grid = scene.manifest.grid;
     let n = grid.patch_size;
     let (gw, _) = grid.global_size();
@@ -107,7 +116,7 @@ pub fn relight_scene(scene: &Scene, masks: &StageDir, params: &relight::Params) 
     };
     // Pass 1: the scene's dominant pair ratio, the prior of every patch's estimate.
     let mut samples = vec![];
-    for chunk in entries.chunks(batch) {
+    for chunk in entries.chunks(batch).filter(|_| prior.is_none()) {
         let got = chunk
             .par_iter()
             .map(|p| -> Result<Vec<[f32; 3]>> {
@@ -129,7 +138,8 @@ pub fn relight_scene(scene: &Scene, masks: &StageDir, params: &relight::Params) 
             .collect::<Result<Vec<_>>>()?;
         samples.extend(got.into_iter().flatten());
     }
-    let prior = relight::scene_prior(&samples, params);
+    let prior = prior.or_else(|| relight::scene_prior(&samples, params));
+    out.prior = prior;
     // Pass 2: relight each patch.
     for (b, chunk) in entries.chunks(batch).enumerate() {
         let got = chunk
