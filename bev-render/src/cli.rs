@@ -107,6 +107,25 @@ pub struct Cli {
         conflicts_with_all = ["gsd", "patch_size", "overlap", "bounds"]
     )]
     pub like: Option<PathBuf>,
+    /// Render one region of a sharded run: the scene-frame rectangle this scene's results
+    /// are for, inside --bounds (the rest is halo); recorded as `core` in the manifest, and
+    /// remesh/texture-bake then change nothing outside it (docs/scale.md).
+    #[arg(
+        long,
+        value_name = "MINX,MINY,MAXX,MAXY",
+        allow_hyphen_values = true,
+        conflicts_with = "dsm"
+    )]
+    pub core: Option<String>,
+    /// Plan a sharded run instead of rendering: cut the grid these flags give into
+    /// ROWSxCOLS regions with their halos and write OUT/regions.json (docs/scale.md).
+    #[arg(long, value_name = "ROWSxCOLS", conflicts_with_all = ["dsm", "core", "like"])]
+    pub regions: Option<String>,
+    /// With --regions: the extent of the largest connected masked area (an occluder with
+    /// its shadow and the masks touching it) along x and y, or one value for both, metres;
+    /// sets the halo.
+    #[arg(long, value_name = "M|X,Y", default_value = "60", requires = "regions")]
+    pub largest_component: String,
     #[command(flatten)]
     pub mesh_input: deocclude::cli::MeshInput,
     /// Tileset input: triangles of read tiles kept in memory, beyond those the patches
@@ -141,6 +160,12 @@ fn format_of(path: &Path) -> String {
 pub fn run_with(cli: Cli) -> Result<()> {
     let t0 = Instant::now();
     let bounds = cli.bounds.as_deref().map(Bounds::parse).transpose()?;
+    let core = cli.core.as_deref().map(Bounds::parse).transpose()?;
+    let layout = cli
+        .regions
+        .as_deref()
+        .map(deocclude::regions::parse_layout)
+        .transpose()?;
     if cli.patch_size == 0 {
         anyhow::bail!("--patch-size must be at least 1 pixel");
     }
@@ -203,7 +228,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
         opts.overlap = m.grid.overlap();
         opts.bounds = Some(m.bounds);
     }
-    let plan = match &mut input {
+    let mut plan = match &mut input {
         Input::Whole(m) => {
             scene::plan(m, &opts).with_context(|| mesh_path.display().to_string())?
         }
@@ -211,7 +236,54 @@ pub fn run_with(cli: Cli) -> Result<()> {
             .install(|| t.plan(&opts))
             .with_context(|| mesh_path.display().to_string())?,
     };
+    plan.core = core;
     let g = plan.grid;
+    if let Some(c) = core {
+        // The outermost cores run to the whole lattice's edge, past the bounds asked for.
+        let (w, h) = g.global_size();
+        let (e, s) = (g.x0 + w as f64 * g.gsd, g.y0 - h as f64 * g.gsd);
+        let tol = 1e-6 * g.gsd;
+        let inside = c.min_x >= g.x0 - tol
+            && c.max_y <= g.y0 + tol
+            && c.max_x <= e + tol
+            && c.min_y >= s - tol;
+        anyhow::ensure!(
+            inside,
+            "--core {} lies outside the rendered grid {},{},{},{}",
+            c.to_arg(),
+            g.x0,
+            s,
+            e,
+            g.y0
+        );
+    }
+    if let Some((rows, cols)) = layout {
+        let rule = deocclude::regions::HaloRule {
+            largest_component_m: deocclude::regions::HaloRule::parse_largest(
+                &cli.largest_component,
+            )?,
+            ..Default::default()
+        };
+        let p = deocclude::regions::plan(&g, rows, cols, rule)?;
+        let file = cli.out.join("regions.json");
+        std::fs::create_dir_all(&cli.out)
+            .with_context(|| format!("{}: cannot create the folder", cli.out.display()))?;
+        deocclude::fsx::write_json_atomic(&file, &p)?;
+        if !cli.run.quiet {
+            eprintln!(
+                "bev-render: {rows}x{cols} regions of a {}x{} patch grid, halo {:.1} × {:.1} m \
+                 = {} × {} patches → {}",
+                g.cols,
+                g.rows,
+                p.halo_m[0],
+                p.halo_m[1],
+                p.halo_patches[0],
+                p.halo_patches[1],
+                file.display()
+            );
+        }
+        return Ok(());
+    }
     if let Some((like, m)) = &like {
         let want = m.grid;
         anyhow::ensure!(

@@ -503,6 +503,7 @@ pub fn render_dsm(opts: &DsmOptions, out: &Path) -> Result<(SceneManifest, DsmSt
         georef: Some(src.gref.clone()),
         bounds,
         grid,
+        core: None,
         height_min: zmin,
         height_max: zmax,
         eye_z,

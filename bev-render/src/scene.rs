@@ -67,6 +67,8 @@ pub struct Plan {
     pub eye_z: f64,
     pub near: f64,
     pub far: f64,
+    /// The core of a region (`bev-render --core`), recorded in the manifest.
+    pub core: Option<Bounds>,
 }
 
 /// Rounds to two significant digits (0.457 → 0.46, 0.1249 → 0.12).
@@ -284,6 +286,7 @@ pub fn plan_extent(
         eye_z,
         near: 0.0,
         far: eye_z - zmin + margin,
+        core: None,
     })
 }
 
@@ -369,6 +372,7 @@ pub fn manifest_with(
         georef: None,
         bounds: plan.bounds,
         grid: *g,
+        core: plan.core,
         height_min: plan.height_min,
         height_max: plan.height_max,
         eye_z: plan.eye_z,

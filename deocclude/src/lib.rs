@@ -24,6 +24,7 @@ pub mod mosaic;
 pub mod onnx;
 pub mod progress;
 pub mod raster;
+pub mod regions;
 pub mod store;
 pub mod testkit;
 pub mod tiles;

@@ -121,6 +121,11 @@ pub struct SceneManifest {
     /// Scene-frame rectangle the user asked for (or the mesh's extent).
     pub bounds: Bounds,
     pub grid: Grid,
+    /// Set for one region of a sharded run (`deocclude::regions`, `bev-render --core`): the
+    /// scene-frame rectangle whose results this scene is for; the rest of `bounds` is halo,
+    /// context for the stages only. `remesh`/`texture-bake` change nothing outside it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub core: Option<Bounds>,
     /// Range of the 16-bit height encoding: `h = height_min + v/65535·(height_max −
     /// height_min)` (scene-frame Z, metres).
     pub height_min: f64,

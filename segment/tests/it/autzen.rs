@@ -94,6 +94,7 @@ fn write_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, patch: u32) ->
         georef: None,
         bounds,
         grid,
+        core: None,
         height_min: 0.0,
         height_max: 200.0,
         eye_z: 300.0,

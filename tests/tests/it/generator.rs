@@ -517,6 +517,7 @@ fn fake_scene(dir: &std::path::Path, origin: [f64; 3], b: Bounds, gsd: f64, size
         georef: None,
         bounds: b,
         grid,
+        core: None,
         height_min: 0.0,
         height_max: 30.0,
         eye_z: 100.0,

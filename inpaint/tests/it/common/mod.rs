@@ -107,6 +107,7 @@ impl Synthetic<'_> {
                 max_y: self.height as f64 * 0.1,
             },
             grid,
+            core: None,
             height_min: -50.0,
             height_max: 50.0,
             eye_z: 100.0,

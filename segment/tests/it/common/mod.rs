@@ -191,6 +191,7 @@ impl Synth {
             georef: None,
             bounds,
             grid,
+            core: None,
             height_min: hmin,
             height_max: hmax,
             eye_z: eye,
