@@ -6,6 +6,8 @@
 #   make test                      the test suite (installs what it needs under this folder)
 #   make bench                     benchmarks, side by side with the peers where installed
 #   make bench-decode              glTF decode time and memory against gltf-transform
+#   make sharded MESH=map.glb REGIONS=2x2   the map cut into regions, run by Snakemake
+#   make test-slurm                the sharded run through a one-node Slurm on localhost
 #
 # Every stage's target is the manifest it writes, so a second `make` does nothing and
 # touching the masks re-runs only inpaint and later stages. Swap a stage for any tool that
@@ -94,7 +96,7 @@ REPORT ?= $(BIN)/report
         bench-deps bench-pipeline bench-decode lint fmt clean-demo
 
 help:
-	@sed -n '2,13p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '2,15p' Makefile | sed 's/^# \{0,1\}//'
 
 # Cargo decides what is stale; as an order-only prerequisite this never makes a stage
 # output out of date by itself.
@@ -257,6 +259,39 @@ lint:
 
 fmt:
 	$(CARGO) fmt --all
+
+# ---------------------------------------------------------------------------------------
+# Sharded (docs/scale.md): the map cut into regions with halos (bev-render --regions), each
+# region's stages independent jobs run by Snakemake (workflow/Snakefile) with the same stage
+# commands and flag variables as above. SM_PROFILE=local|slurm|kubernetes
+# (workflow/profiles/). `make all` stays the one-machine entry point.
+SHARDED_OUT ?= out/sharded
+REGIONS     ?= 2x2
+SM_PROFILE  ?= local
+SNAKEMAKE   ?= $(VENV)/bin/snakemake
+LARGEST_COMPONENT ?=
+SUN         ?=
+SM_VARS = BEV_RENDER SEGMENT INPAINT REMESH TEXTURE_BAKE GSD PATCH_SIZE OVERLAP UP BACKEND \
+          MODEL DILATE MIN_HEIGHT COLOR_METHOD HEIGHT_METHOD MERGE_DISTANCE GUTTER FEATHER QUIET \
+          BEV_FLAGS SEGMENT_FLAGS INPAINT_FLAGS REMESH_FLAGS BAKE_FLAGS LARGEST_COMPONENT SUN
+SM_CONFIG = $(foreach v,$(SM_VARS),$(if $(strip $($(v))),'$(v)=$(strip $($(v)))'))
+sharded: venv build
+	@test -n "$(MESH)" || { echo "usage: make sharded MESH=path/to/map.glb [REGIONS=2x2 SHARDED_OUT=dir SM_PROFILE=local]" >&2; exit 2; }
+	$(SNAKEMAKE) -s workflow/Snakefile --profile workflow/profiles/$(SM_PROFILE) \
+	    --config MESH=$(MESH) OUT=$(SHARDED_OUT) REGIONS=$(REGIONS) $(SM_CONFIG)
+
+# A one-node Slurm cluster on localhost (as root; installs slurm-wlm and munge), the sharded
+# workflow through workflow/profiles/slurm on the generated 60 × 40 test port in 2 × 2
+# regions, its result compared with a local run byte for byte, the cluster stopped
+# (docs/scale.md). A scheduler test: the halo is smaller than the port's largest masked
+# area (that is the equality test's subject, tests/tests/it/regions.rs).
+SLURM_OUT ?= out/test-slurm
+test-slurm: venv build
+	rm -rf $(SLURM_OUT)
+	$(GEN_SCENE) --preset test --out $(SLURM_OUT)/input --quiet
+	SNAKEMAKE=$(SNAKEMAKE) workflow/slurm-localhost.sh $(SLURM_OUT)/input/port.glb $(SLURM_OUT) \
+	    REGIONS=2x2 GSD=0.1 PATCH_SIZE=256 LARGEST_COMPONENT=10 'BIN=$(BIN)'
+.PHONY: sharded test-slurm
 
 # ---------------------------------------------------------------------------------------
 # Benchmarks (release). Peers run with $(DEOCCLUDE_PYTHON) when `make bench-deps` installed them.
