@@ -14,6 +14,7 @@ mod make;
 mod pipeline;
 mod ply_colors;
 mod quality;
+mod regions;
 mod samples_walk;
 mod shadows;
 mod tiles;
