@@ -15,6 +15,7 @@ mod make;
 mod pipeline;
 mod ply_colors;
 mod quality;
+mod regions;
 mod samples_walk;
 mod shadows;
 mod tiles;
