@@ -40,13 +40,13 @@ fn pipeline_removes_occluders_from_the_port() {
         p_inp > p_before + 3.0,
         "PSNR {p_inp} dB not clearly above before ({p_before} dB)"
     );
-    // Seed-dependent: 0.753 with PatchMatch seeded by the component's index in the mosaic,
-    // 0.695 with the scene-anchored seeds sharded runs need (2026-12-22); the bound is for
-    // losing the texture, not for a seed.
+    // Issue 16's range. Seed-dependent: measured 0.77 with the scene-anchored PatchMatch
+    // seeds sharded runs need, the per-object segmenter and relighting's lit reference
+    // (0.695 with those seeds alone, 0.753 with the old index seeds).
     let tex = num(&s, "regions.occluders.results.ours.texture_ratio");
     assert!(
-        (0.65..=1.4).contains(&tex),
-        "texture ratio {tex} outside 0.65-1.4"
+        (0.7..=1.4).contains(&tex),
+        "texture ratio {tex} outside 0.7-1.4"
     );
     // Shadows: on the shadow-only pixels (in the true shadow, outside every footprint) the
     // result is no worse than the darkened input. The report used to score occluders ∪
