@@ -389,6 +389,7 @@ fn dsm_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, cell: f64) {
         georef: None,
         bounds,
         grid,
+        core: None,
         height_min: 0.0,
         height_max: 200.0,
         eye_z: 300.0,
