@@ -27,8 +27,9 @@
 //! all, and where a pixel's signal is gone (every channel at or below [`Params::clip`] in
 //! sRGB, where the ratio amplifies only noise), are colour-only pixels not relit: they stay
 //! in the fill mask and are inpainted like an occluder's footprint (their heights are still
-//! kept). Within the penumbra's reach a pixel already about as bright as its lit partner
-//! (the layer reached past the shadow's edge) is left as it is.
+//! kept). Within the penumbra's reach a pixel already about as bright as the lit ground
+//! around its partner (the layer reached past the shadow's edge) is left as it is; a
+//! partner that itself lies in a shadow the layer missed is no reference (`alpha_at`).
 //!
 //! Each patch is relit from its own pixels; a scene pixel takes its owner patch's value.
 //! With the default 50 % overlap a patch sees at least half a patch around each pixel it
@@ -522,8 +523,9 @@ pub fn relight(
 /// about as bright as it (the layer reached past the shadow's edge, e.g. segment's
 /// dilation ring), it is not brightened; as dark as the umbra (own α
 /// `log(l / l_ref) / log(g)` ≥ [`UMBRA_OWN`]) where a step profile (penumbra at most
-/// [`STEP_PENUMBRA`]) says mostly lit, it takes its own α. The profile alone leaves such a pixel dark wherever most of the region's
-/// first bands are lit ring but this stretch of the edge is not.
+/// [`STEP_PENUMBRA`]) says mostly lit, it takes its own α. The profile alone leaves such a
+/// pixel dark wherever most of the region's first bands are lit ring but this stretch of
+/// the edge is not.
 ///
 /// The reference is the median luminance of the lit same-surface pixels within
 /// [`REF_RADIUS`] of the partner: one partner pixel may be a white line beside dark asphalt,
@@ -945,6 +947,69 @@ mod tests {
         let after = psnr(&out, &clean, &sel);
         eprintln!("borrowed {} px, PSNR {after:.1} dB", st.borrowed);
         assert!(after > 30.0, "PSNR {after}");
+    }
+
+    /// A shadow whose right end the layer missed (unmasked, still dark): the layer's pixels
+    /// beside it have dark partners, and must not pass for lit.
+    #[test]
+    fn pixels_beside_a_missed_shadow_are_still_relit() {
+        let n = 160usize;
+        let gain = [0.2f32, 0.24, 0.32];
+        let (x0, x1, y0, y1) = (40usize, 120usize, 50usize, 110usize);
+        let missed = 100usize;
+        let mut clean = vec![[0u8; 3]; n * n];
+        let mut shaded = vec![[0u8; 3]; n * n];
+        let mut mask = GrayImage::new(n as u32, n as u32);
+        let mut sh = GrayImage::new(n as u32, n as u32);
+        for y in 0..n {
+            for x in 0..n {
+                let hsh = ((x * 73856093) ^ (y * 19349663)) % 97;
+                let t = 0.5
+                    + 0.15 * ((x as f32) * 0.7).sin()
+                    + 0.1 * ((y as f32) * 0.45).cos()
+                    + 0.1 * (hsh as f32 / 97.0 - 0.5);
+                let c: [u8; 3] = [0.55 * t, 0.5 * t, 0.42 * t].map(linear_to_srgb);
+                clean[y * n + x] = c;
+                let inside = (x0..x1).contains(&x) && (y0..y1).contains(&y);
+                let lin = c.map(srgb_to_linear);
+                shaded[y * n + x] = if inside {
+                    std::array::from_fn(|k| linear_to_srgb(lin[k] * gain[k]))
+                } else {
+                    c
+                };
+                // The layer: the shadow and 1 px, the mask 2 px more; neither reaches the
+                // missed part.
+                let near =
+                    |r: usize| x + r >= x0 && x < x1 + r && y + r >= y0 && y < y1 + r && x < missed;
+                if near(1) {
+                    sh.put_pixel(x as u32, y as u32, Luma([255]));
+                }
+                if near(3) {
+                    mask.put_pixel(x as u32, y as u32, Luma([255]));
+                }
+            }
+        }
+        let l = MaskLayers::new(&mask, Some((&sh, std::path::Path::new("s.png")))).unwrap();
+        let h = vec![0.0f32; n * n];
+        let (relit, _) = relight(n, n, &shaded, &h, &l, None, &Params::default());
+        let mut out = shaded.clone();
+        for &(i, c) in &relit {
+            out[i as usize] = c;
+        }
+        // Layer pixels 4 to 10 px from the missed part, inside the true shadow: all within
+        // the profile's reach, where a dark partner made them pass for lit (input level,
+        // 11.7 dB). The 3 px nearest the missed part still follow the profile, whose first
+        // bands are the lit ring of the other edges, and stay dark: a known limit.
+        let sel: Vec<bool> = (0..n * n)
+            .map(|i| {
+                let (x, y) = (i % n, i / n);
+                (missed - 10..missed - 3).contains(&x) && (y0 + 12..y1 - 12).contains(&y)
+            })
+            .collect();
+        let before = psnr(&shaded, &clean, &sel);
+        let after = psnr(&out, &clean, &sel);
+        eprintln!("beside the missed shadow: PSNR {before:.1} → {after:.1} dB");
+        assert!(after > 30.0, "PSNR {after} dB (input {before} dB)");
     }
 
     #[test]
