@@ -35,8 +35,8 @@ const TEXTURE_RATIO_RANGE: (f64, f64) = (0.4, 1.5);
 // in the input): fraction whose height changed in inpainted/, measured 0.002 (0.006 before
 // segment's per-object decisions kept the loading dock, 0.037 before the pixels where the
 // input shows the occluder's own wall triangles past its footprint polygon were left out of
-// the region, 0.21 before the keep-surface rule). What is left is the pier, which segment
-// still removes with the boat. Target 0: bit-identical.
+// the region, 0.21 before the keep-surface rule). What is left lies mostly beside the boat
+// at the pier, which segment still removes with it. Target 0: bit-identical.
 const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.005;
 // The same in the final mesh, counting moves of more than 1 mm (a kept vertex never moves,
 // but a triangle with a moved corner re-interpolates a kept pixel): measured 0.009 (0.116
