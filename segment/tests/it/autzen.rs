@@ -4,12 +4,10 @@
 
 use crate::common;
 
-use common::args;
+use common::{args, read_tiff};
 use deocclude::fsx;
 use deocclude::grid::{Bounds, Grid};
-use deocclude::manifest::{
-    MANIFEST_FILE, PatchEntry, PatchFiles, SceneManifest, SourceInfo, ToolInfo, patch_id,
-};
+use deocclude::manifest::{PatchEntry, PatchFiles, SceneManifest, patch_id};
 use deocclude::raster::{self, HeightMap};
 use image::{GrayImage, Luma, Rgb, RgbImage};
 use std::path::{Path, PathBuf};
@@ -20,13 +18,6 @@ const CELL: f64 = 1.5 * FT;
 fn data_dir() -> Option<PathBuf> {
     let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/autzen-lot-north");
     d.is_dir().then_some(d)
-}
-
-fn read_tiff(path: &Path) -> (u32, u32, tiff::decoder::DecodingResult) {
-    let f = std::fs::File::open(path).unwrap();
-    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(f)).unwrap();
-    let (w, h) = dec.dimensions().unwrap();
-    (w, h, dec.read_image().unwrap())
 }
 
 /// Writes the DSM (metres) and its colour as a scene of `patch`² patches, 50 % overlap.
@@ -80,30 +71,7 @@ fn write_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, patch: u32) ->
             });
         }
     }
-    let m = SceneManifest {
-        version: deocclude::CONTRACT_VERSION,
-        tool: ToolInfo::new("autzen-test", "0"),
-        source: SourceInfo {
-            path: "dsm.tif".into(),
-            sha256: "0".repeat(64),
-            format: "geotiff".into(),
-            up_axis: "z".into(),
-        },
-        origin: [0.0; 3],
-        crs: None,
-        georef: None,
-        bounds,
-        grid,
-        core: None,
-        height_min: 0.0,
-        height_max: 200.0,
-        eye_z: 300.0,
-        near: 0.0,
-        far: 400.0,
-        patches,
-    };
-    fsx::write_json_atomic(&dir.join(MANIFEST_FILE), &m).unwrap();
-    m
+    common::write_dsm_manifest(dir, bounds, grid, patches)
 }
 
 #[test]

@@ -16,12 +16,10 @@
 use crate::common;
 
 use bev_render::RenderOptions;
-use common::args;
+use common::{args, read_tiff};
 use deocclude::fsx;
 use deocclude::grid::{Bounds, Grid};
-use deocclude::manifest::{
-    MANIFEST_FILE, PatchEntry, PatchFiles, Scene, SceneManifest, SourceInfo, ToolInfo, patch_id,
-};
+use deocclude::manifest::{PatchEntry, PatchFiles, Scene, SourceInfo, patch_id};
 use deocclude::mesh::{self, MeshLimits};
 use deocclude::raster::{self, HeightMap};
 use image::{GrayImage, Luma, Rgb, RgbImage};
@@ -320,13 +318,6 @@ fn autzen_lot_north_against_hand_labels() {
     );
 }
 
-fn read_tiff(path: &Path) -> (u32, u32, tiff::decoder::DecodingResult) {
-    let f = std::fs::File::open(path).unwrap();
-    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(f)).unwrap();
-    let (w, h) = dec.dimensions().unwrap();
-    (w, h, dec.read_image().unwrap())
-}
-
 fn f32_tiff(path: &Path) -> (u32, u32, Vec<f32>) {
     let (w, h, d) = read_tiff(path);
     let tiff::decoder::DecodingResult::F32(v) = d else {
@@ -375,27 +366,11 @@ fn dsm_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, cell: f64) {
     .unwrap();
     raster::write_png(&dir.join(files.coverage.as_deref().unwrap()), &cov).unwrap();
     let (x0, y0) = grid.patch_nw(0, 0);
-    let m = SceneManifest {
-        version: deocclude::CONTRACT_VERSION,
-        tool: ToolInfo::new("autzen-test", "0"),
-        source: SourceInfo {
-            path: "dsm.tif".into(),
-            sha256: "0".repeat(64),
-            format: "geotiff".into(),
-            up_axis: "z".into(),
-        },
-        origin: [0.0; 3],
-        crs: None,
-        georef: None,
+    common::write_dsm_manifest(
+        dir,
         bounds,
         grid,
-        core: None,
-        height_min: 0.0,
-        height_max: 200.0,
-        eye_z: 300.0,
-        near: 0.0,
-        far: 400.0,
-        patches: vec![PatchEntry {
+        vec![PatchEntry {
             id,
             row: 0,
             col: 0,
@@ -407,8 +382,7 @@ fn dsm_scene(dir: &Path, z: &[f32], rgb: &[u8], w: u32, h: u32, cell: f64) {
             projection: grid.projection_matrix(0.0, 400.0).to_cols_array(),
             files,
         }],
-    };
-    fsx::write_json_atomic(&dir.join(MANIFEST_FILE), &m).unwrap();
+    );
 }
 
 #[test]

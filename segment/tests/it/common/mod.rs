@@ -359,3 +359,45 @@ impl std::fmt::Display for ShadowFigures {
         )
     }
 }
+
+/// Reads a whole TIFF (the Autzen GeoTIFFs): width, height and samples.
+pub fn read_tiff(path: &Path) -> (u32, u32, tiff::decoder::DecodingResult) {
+    let f = std::fs::File::open(path).unwrap();
+    let mut dec = tiff::decoder::Decoder::new(std::io::BufReader::new(f)).unwrap();
+    let (w, h) = dec.dimensions().unwrap();
+    (w, h, dec.read_image().unwrap())
+}
+
+/// The manifest of a scene made from a lidar DSM GeoTIFF (heights 0–200 m, the camera
+/// 300 m up), written into `dir`.
+pub fn write_dsm_manifest(
+    dir: &Path,
+    bounds: Bounds,
+    grid: Grid,
+    patches: Vec<PatchEntry>,
+) -> SceneManifest {
+    let m = SceneManifest {
+        version: deocclude::CONTRACT_VERSION,
+        tool: ToolInfo::new("autzen-test", "0"),
+        source: SourceInfo {
+            path: "dsm.tif".into(),
+            sha256: "0".repeat(64),
+            format: "geotiff".into(),
+            up_axis: "z".into(),
+        },
+        origin: [0.0; 3],
+        crs: None,
+        georef: None,
+        bounds,
+        grid,
+        core: None,
+        height_min: 0.0,
+        height_max: 200.0,
+        eye_z: 300.0,
+        near: 0.0,
+        far: 400.0,
+        patches,
+    };
+    fsx::write_json_atomic(&dir.join(MANIFEST_FILE), &m).unwrap();
+    m
+}
