@@ -281,27 +281,32 @@ impl Ctx<'_> {
         }))
     }
 
+    /// The pixels of the `(2r + 1)²` window around `i` that lie inside the raster.
+    fn window(&self, i: usize, r: i64) -> impl Iterator<Item = usize> + '_ {
+        let (x, y) = ((i % self.w) as i64, (i / self.w) as i64);
+        let (w, h) = (self.w as i64, self.h as i64);
+        (y - r..=y + r)
+            .filter(move |&ny| ny >= 0 && ny < h)
+            .flat_map(move |ny| {
+                (x - r..=x + r)
+                    .filter(move |&nx| nx >= 0 && nx < w)
+                    .map(move |nx| (ny * w + nx) as usize)
+            })
+    }
+
     /// Mean linear colour of the 3×3 neighbours of `i` that share its role: one pixel's
     /// ratio is noise, a 3×3 ratio is the illumination.
     fn local(&self, i: usize) -> [f32; 3] {
-        let (x, y) = ((i % self.w) as i64, (i / self.w) as i64);
         let mut acc = [0.0f32; 3];
         let mut n = 0.0f32;
-        for dy in -1..=1i64 {
-            for dx in -1..=1i64 {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= self.w as i64 || ny >= self.h as i64 {
-                    continue;
-                }
-                let j = ny as usize * self.w + nx as usize;
-                if self.roles[j] != self.roles[i] {
-                    continue;
-                }
-                for (a, v) in acc.iter_mut().zip(self.lin[j]) {
-                    *a += v;
-                }
-                n += 1.0;
+        for j in self
+            .window(i, 1)
+            .filter(|&j| self.roles[j] == self.roles[i])
+        {
+            for (a, v) in acc.iter_mut().zip(self.lin[j]) {
+                *a += v;
             }
+            n += 1.0;
         }
         acc.map(|v| v / n.max(1.0))
     }
@@ -309,20 +314,11 @@ impl Ctx<'_> {
     /// Median luminance of the lit pixels within [`REF_RADIUS`] of lit pixel `q` on its
     /// surface (heights within `tol`).
     fn lit_reference(&self, q: usize, tol: f32) -> Option<f32> {
-        let (x, y) = ((q % self.w) as i64, (q / self.w) as i64);
-        let mut v = Vec::with_capacity(((2 * REF_RADIUS + 1) * (2 * REF_RADIUS + 1)) as usize);
-        for dy in -REF_RADIUS..=REF_RADIUS {
-            for dx in -REF_RADIUS..=REF_RADIUS {
-                let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= self.w as i64 || ny >= self.h as i64 {
-                    continue;
-                }
-                let j = ny as usize * self.w + nx as usize;
-                if self.roles[j] == 0 && (self.height[j] - self.height[q]).abs() <= tol {
-                    v.push(luminance(self.lin[j]));
-                }
-            }
-        }
+        let mut v: Vec<f32> = self
+            .window(q, REF_RADIUS)
+            .filter(|&j| self.roles[j] == 0 && (self.height[j] - self.height[q]).abs() <= tol)
+            .map(|j| luminance(self.lin[j]))
+            .collect();
         (!v.is_empty()).then(|| median(&mut v).max(1e-6))
     }
 
