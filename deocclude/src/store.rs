@@ -160,6 +160,9 @@ impl BlockSet {
 /// Mask rows of one block: bit `x` of word `y` is pixel `(x, y)` of the block.
 type Bits = [u64; BLOCK as usize];
 
+/// The masked blocks one patch contributes to a store: block index and its bits.
+type Pieces = Vec<(usize, Box<Bits>)>;
+
 /// The global mask (owner rule, value ≥ 128 = masked), one bit per pixel of the blocks
 /// that hold a masked pixel.
 #[derive(Debug, Clone)]
@@ -180,17 +183,35 @@ impl MaskStore {
     where
         F: Fn(usize) -> Result<GrayImage> + Sync,
     {
+        let [store] = Self::build_layers(grid, |i| Ok([read(i)?]))?;
+        Ok(store)
+    }
+
+    /// `N` stores from one read of each patch, `read(i)` returning patch `i`'s `N` masks:
+    /// for layers derived from the same files (a mask and its geometry part), so no patch
+    /// is decoded twice.
+    pub fn build_layers<const N: usize, F>(grid: &Grid, read: F) -> Result<[Self; N]>
+    where
+        F: Fn(usize) -> Result<[GrayImage; N]> + Sync,
+    {
         let blocks = Blocks::of(grid);
-        let pieces: Vec<Vec<(usize, Box<Bits>)>> = (0..grid.patch_count())
+        let pieces: Vec<[Pieces; N]> = (0..grid.patch_count())
             .into_par_iter()
             .map(|i| -> Result<_> {
-                let m = read(i)?;
-                Ok(owned_pieces(grid, &blocks, i, &|x, y| {
-                    m.get_pixel_checked(x, y).is_some_and(|p| p.0[0] >= 128)
+                Ok(read(i)?.map(|m| {
+                    owned_pieces(grid, &blocks, i, &|x, y| {
+                        m.get_pixel_checked(x, y).is_some_and(|p| p.0[0] >= 128)
+                    })
                 }))
             })
             .collect::<Result<_>>()?;
-        Ok(Self::assemble(grid, blocks, pieces.into_iter().flatten()))
+        let mut layers: [Pieces; N] = std::array::from_fn(|_| vec![]);
+        for patch in pieces {
+            for (layer, p) in layers.iter_mut().zip(patch) {
+                layer.extend(p);
+            }
+        }
+        Ok(layers.map(|l| Self::assemble(grid, blocks, l.into_iter())))
     }
 
     /// The store of in-memory patch masks (row-major, as the scene lists patches).
@@ -348,7 +369,7 @@ fn owned_pieces(
     blocks: &Blocks,
     i: usize,
     is_set: &dyn Fn(u32, u32) -> bool,
-) -> Vec<(usize, Box<Bits>)> {
+) -> Pieces {
     let (row, col) = (i as u32 / grid.cols, i as u32 % grid.cols);
     let (ox, oy) = grid.patch_origin_px(row, col);
     let (c0, c1, r0, r1) = mosaic::owned_rect(grid, row, col);

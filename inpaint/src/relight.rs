@@ -17,9 +17,10 @@
 //!
 //! **Penumbra.** α is not 1 everywhere: near the lit boundary the shadow fades in. Its
 //! profile is measured, not assumed: the median over each 1-px band of distance from the
-//! nearest lit pixel of `log(luminance / lit luminance) / log(g)`, made monotone from the
-//! boundary inwards; α of a pixel is its band's value (1 past the last band). The
-//! penumbra width (bands with 0.1 < α < 0.9) is reported.
+//! nearest lit pixel of `(1 − luminance / lit luminance) / (1 − g)` (the α the relighting
+//! below undoes, in linear light), made monotone from the boundary inwards; α of a pixel is
+//! its band's value (1 past the last band). The penumbra width (bands with 0.1 < α < 0.9)
+//! is reported.
 //!
 //! **Borrowing and fallback.** A surface with fewer than [`Params::min_partners`] lit
 //! partners borrows the best-supported estimate of its region, else of its patch (the
@@ -27,9 +28,11 @@
 //! all, and where a pixel's signal is gone (every channel at or below [`Params::clip`] in
 //! sRGB, where the ratio amplifies only noise), are colour-only pixels not relit: they stay
 //! in the fill mask and are inpainted like an occluder's footprint (their heights are still
-//! kept). Within the penumbra's reach a pixel already about as bright as the lit ground
-//! around its partner (the layer reached past the shadow's edge) is left as it is; a
-//! partner that itself lies in a shadow the layer missed is no reference (`alpha_at`).
+//! kept). The layer's lit ring (it reached past the shadow's edge) is left as it is: the
+//! pixels reached from the lit side without a step of a shadow's depth ([`lit_ring`]); a
+//! white line inside the shadow, as bright as the lit asphalt, is not reached and is
+//! relit. A partner that itself lies in a shadow the layer missed is no reference
+//! (`alpha_at`).
 //!
 //! Each patch is relit from its own pixels; a scene pixel takes its owner patch's value.
 //! With the default 50 % overlap a patch sees at least half a patch around each pixel it
@@ -267,6 +270,9 @@ struct Ctx<'a> {
     roles: &'a [u8],
     d_lit: Vec<f32>,
     near_lit: Vec<u32>,
+    /// Per pixel the distance from (and region of) the nearest colour-only pixel.
+    d_colour: Vec<f32>,
+    near_region: Vec<u32>,
     /// The patch's dominant log pair ratio (see [`dominant_log_ratio`]), if any.
     mode: Option<[f32; 3]>,
 }
@@ -312,11 +318,21 @@ impl Ctx<'_> {
     }
 
     /// Median luminance of the lit pixels within [`REF_RADIUS`] of lit pixel `q` on its
-    /// surface (heights within `tol`).
+    /// surface (heights within `tol`), at least [`REF_GAP`] px from the colour-only pixels
+    /// where there are such: the layer's edge may lie inside the shadow's penumbra, and a
+    /// half-shadowed reference makes a half-shadowed pixel look lit.
     fn lit_reference(&self, q: usize, tol: f32) -> Option<f32> {
-        let mut v: Vec<f32> = self
+        let lit: Vec<usize> = self
             .window(q, REF_RADIUS)
             .filter(|&j| self.roles[j] == 0 && (self.height[j] - self.height[q]).abs() <= tol)
+            .collect();
+        let far: Vec<usize> = lit
+            .iter()
+            .copied()
+            .filter(|&j| self.d_colour[j] >= REF_GAP)
+            .collect();
+        let mut v: Vec<f32> = if far.is_empty() { lit } else { far }
+            .into_iter()
             .map(|j| luminance(self.lin[j]))
             .collect();
         (!v.is_empty()).then(|| median(&mut v).max(1e-6))
@@ -354,6 +370,7 @@ fn context<'a>(
     // Distance of every pixel from the nearest lit one (through anything), with that lit
     // pixel's index.
     let (d_lit, near_lit) = chamfer(w, h, |i| lit(i).then_some(i as u32), |_| true);
+    let (d_colour, near_region) = chamfer(w, h, |i| colour[i].then_some(clab[i]), |_| true);
     let ctx = Ctx {
         w,
         h,
@@ -362,6 +379,8 @@ fn context<'a>(
         roles,
         d_lit,
         near_lit,
+        d_colour,
+        near_region,
         mode: None,
     };
     Some((ctx, colour, clab, comps))
@@ -416,17 +435,17 @@ pub fn relight(
 ) -> (Vec<(u32, [u8; 3])>, Stats) {
     let roles = layers.raw();
     let mut stats = Stats::default();
-    let Some((mut ctx, colour, clab, comps)) = context(w, h, rgb, height, layers) else {
+    let Some((mut ctx, _, _, comps)) = context(w, h, rgb, height, layers) else {
         return (vec![], stats);
     };
     ctx.mode = prior.or_else(|| dominant_log_ratio(&ctx, &comps, p));
     let lit = |i: usize| roles[i] == 0 && height[i].is_finite();
-    let (d_reg, reg) = chamfer(w, h, |i| colour[i].then_some(clab[i]), |_| true);
     // Lit partners per region.
     let mut partners: Vec<Vec<u32>> = vec![vec![]; comps.len()];
     for i in 0..w * h {
-        if lit(i) && d_reg[i] <= p.band && reg[i] != u32::MAX {
-            partners[reg[i] as usize].push(i as u32);
+        let reg = ctx.near_region[i];
+        if lit(i) && ctx.d_colour[i] <= p.band && reg != u32::MAX {
+            partners[reg as usize].push(i as u32);
         }
     }
     // Every region's surfaces with their own estimate, where they have one.
@@ -471,9 +490,13 @@ pub fn relight(
             // No lit reference: every partner counts.
             lit_lum: 0.0,
         }));
-    let mut out = vec![];
-    for region in &work {
-        let region_donor = best(&mut region.iter().filter_map(|(_, e)| e.as_ref()));
+    // Each colour-only pixel's estimate and its surface's first shadowed band.
+    let region_donors: Vec<Option<Estimate>> = work
+        .iter()
+        .map(|region| best(&mut region.iter().filter_map(|(_, e)| e.as_ref())))
+        .collect();
+    let mut assigned: Vec<(usize, &Estimate, f32)> = vec![];
+    for (region, region_donor) in work.iter().zip(&region_donors) {
         for (shadow, own) in region {
             let Some(e) = own
                 .as_ref()
@@ -500,36 +523,41 @@ pub fn relight(
                     stats.fallback += 1;
                     continue;
                 }
-                let a = alpha_at(&ctx, i, e, base, p);
-                let c = ctx.lin[i];
-                let v = std::array::from_fn(|ch| {
-                    linear_to_srgb(c[ch] / (1.0 - a * (1.0 - e.gain[ch])))
-                });
-                out.push((i as u32, v));
-                stats.relit += 1;
+                assigned.push((i, e, base));
             }
         }
+    }
+    let ring = lit_ring(&ctx, &assigned, p);
+    let mut out = Vec::with_capacity(assigned.len());
+    for &(i, e, base) in &assigned {
+        let a = if ring[i] {
+            0.0
+        } else {
+            alpha_at(&ctx, i, e, base, p)
+        };
+        let c = ctx.lin[i];
+        let v = std::array::from_fn(|ch| linear_to_srgb(c[ch] / (1.0 - a * (1.0 - e.gain[ch]))));
+        out.push((i as u32, v));
+        stats.relit += 1;
     }
     out.sort_unstable_by_key(|e| e.0);
     (out, stats)
 }
 
-/// α of shadowed pixel `i`: the surface's profile, except within the profile's reach of
-/// the lit side, where each pixel is judged against the lit ground around its partner:
-/// about as bright as it (the layer reached past the shadow's edge, e.g. segment's
-/// dilation ring), it is not brightened; as dark as the umbra (own α
-/// `log(l / l_ref) / log(g)` ≥ [`UMBRA_OWN`]) where a step profile (penumbra at most
-/// [`STEP_PENUMBRA`]) says mostly lit, it takes its own α. The profile alone leaves such a
-/// pixel dark wherever most of the region's first bands are lit ring but this stretch of
-/// the edge is not.
+/// α of shadowed pixel `i` (not in the lit ring): the surface's profile, except within the
+/// profile's reach of a hard edge, where a pixel as dark against the lit ground around its
+/// partner as [`PARTIAL_OWN`] takes its own α where the profile says "mostly lit": where
+/// most of a region's first bands are lit ring, the profile alone leaves a stretch of edge
+/// that is shadow dark (a layer's edge inside the penumbra).
 ///
 /// The reference is the median luminance of the lit same-surface pixels within
-/// [`REF_RADIUS`] of the partner: one partner pixel may be a white line beside dark asphalt,
-/// which would make lit asphalt look shadowed. A reference as dark against its surface's
-/// lit pixels as a shadow is dark is no reference (it lies in a shadow the layer missed):
-/// then the profile. (A per-pixel α everywhere was tried: on textured ground a partner a few
-/// pixels off is another spot of the texture, and the noise cost 12 dB on the unit scene;
-/// the decision lit / shadowed is more robust than the value.)
+/// [`REF_RADIUS`] of the partner, [`REF_GAP`] px off the layer where it can: one partner
+/// pixel may be a white line beside dark asphalt, which would make lit asphalt look
+/// shadowed. A reference as dark against its surface's lit pixels as a shadow is dark is
+/// no reference (it lies in a shadow the layer missed): then the profile. (A per-pixel α
+/// everywhere was tried: on textured ground a partner a few pixels off is another spot of
+/// the texture, and the noise cost 12 dB on the unit scene; the decision lit / shadowed is
+/// more robust than the value.)
 fn alpha_at(ctx: &Ctx<'_>, i: usize, e: &Estimate, base: f32, p: &Params) -> f32 {
     let a = e.alpha(ctx.d_lit[i], base);
     if ctx.d_lit[i] - base >= e.prof.len() as f32 {
@@ -549,22 +577,109 @@ fn alpha_at(ctx: &Ctx<'_>, i: usize, e: &Estimate, base: f32, p: &Params) -> f32
     if e.lit_lum > 0.0 && dark(lr, e.lit_lum) {
         return a;
     }
-    let l = luminance(ctx.lin[i]).max(1e-6);
-    if !dark(l, lr) {
-        return 0.0;
-    }
-    // Only a pixel as dark as the umbra where a step profile says "mostly lit" takes its
-    // own α: in a soft penumbra the profile is the better (noise-free) value.
-    let own = ((l / lr).ln() / lg).clamp(0.0, 1.0);
-    if e.pen <= STEP_PENUMBRA && a < 0.5 && own >= UMBRA_OWN {
+    // A pixel of a hard edge (a step profile) that the profile calls mostly lit but that is
+    // partly shadowed (the layer's edge cuts the penumbra) takes its own α.
+    let own = linear_alpha(luminance(ctx.lin[i]), lr, e.gain);
+    if e.pen <= STEP_PENUMBRA && a < 0.5 && own >= PARTIAL_OWN {
         own
     } else {
         a
     }
 }
 
-/// Own α from which a pixel the profile calls mostly lit counts as umbra.
-const UMBRA_OWN: f32 = 0.75;
+/// The colour-only pixels that are lit: those reached from the lit side through pixels as
+/// bright as their neighbour on the way and as the lit ground around their partner (no
+/// step of a shadow's depth on the way), within the profile's reach. The layer reaches
+/// past a shadow's edge (segment's dilation), and that ring must not be brightened; a
+/// bright material inside the shadow (a white line in a car's shadow, as bright as the lit
+/// asphalt beside it) is not reached, because where it enters the shadow it drops by the
+/// shadow's depth.
+fn lit_ring(ctx: &Ctx<'_>, assigned: &[(usize, &Estimate, f32)], p: &Params) -> Vec<bool> {
+    let n = ctx.w * ctx.h;
+    let mut ring = vec![false; n];
+    // Per candidate pixel: the least ratio to its neighbour and to its lit reference.
+    let mut floor = vec![f32::NAN; n];
+    for &(i, e, base) in assigned {
+        let g = luminance(e.gain);
+        if g > 0.95 || ctx.d_lit[i] - base >= e.prof.len() as f32 {
+            continue;
+        }
+        let Some(q) = ctx.partner(i, p.surface_tol) else {
+            continue;
+        };
+        let Some(lr) = ctx.lit_reference(q, p.surface_tol) else {
+            continue;
+        };
+        let min_ratio = g.powf(RING_DEPTH);
+        if e.lit_lum > 0.0 && lr < e.lit_lum * min_ratio {
+            // The reference lies in a shadow the layer missed.
+            continue;
+        }
+        if luminance(ctx.lin[i]) >= min_ratio * lr {
+            floor[i] = min_ratio;
+        }
+    }
+    // Seeds: the lit pixels beside candidates, and the candidates of each surface's first
+    // band (the layer's outermost pixels, which a geometry ring may part from the lit
+    // ones: the mask's dilation around the shadow). The walk goes at most RING_STEPS
+    // from a seed: shadowed white paint is as bright as lit asphalt, and a line entering
+    // the shadow beside the ring would otherwise carry the ring along its whole length.
+    let mut steps = vec![u8::MAX; n];
+    let mut queue: std::collections::VecDeque<usize> = (0..n)
+        .filter(|&j| ctx.roles[j] == 0 && ctx.height[j].is_finite())
+        .filter(|&j| ctx.window(j, 1).any(|i| !floor[i].is_nan()))
+        .collect();
+    for &j in &queue {
+        steps[j] = 0;
+    }
+    for &(i, _, base) in assigned {
+        if !floor[i].is_nan() && ctx.d_lit[i] - base < 1.0 {
+            ring[i] = true;
+            steps[i] = 1;
+            queue.push_back(i);
+        }
+    }
+    while let Some(j) = queue.pop_front() {
+        if steps[j] >= RING_STEPS {
+            continue;
+        }
+        let lj = luminance(ctx.lin[j]);
+        for i in ctx.window(j, 1) {
+            if ring[i] || floor[i].is_nan() {
+                continue;
+            }
+            if luminance(ctx.lin[i]) >= floor[i] * lj {
+                ring[i] = true;
+                steps[i] = steps[j] + 1;
+                queue.push_back(i);
+            }
+        }
+    }
+    ring
+}
+
+/// Widest lit ring (px) a layer may have past a shadow's edge: segment's layer reaches one
+/// pixel past the shadow it found, and its shadow may reach a pixel or two past the true one.
+const RING_STEPS: u8 = 3;
+
+/// A lit-ring pixel is at least `gain^RING_DEPTH` as bright as its neighbour towards the
+/// lit side and as its lit reference: a quarter of the shadow's depth (in log), which
+/// lit texture stays within and a pixel more than about 40 % in shadow does not.
+const RING_DEPTH: f32 = 0.25;
+
+/// Own α (linear) from which a pixel beside a hard edge that the profile calls mostly lit
+/// counts as partly shadowed. Lower, dark spots of lit texture in the layer's ring pass for
+/// shadow and are brightened: 0.4 cost the unit scene's hard edge 7.5 dB (42.8 → 35.3) and
+/// the quality port's vehicles 1.7 dB, whose fills copy the relit ring.
+const PARTIAL_OWN: f32 = 0.8;
+
+/// α of a pixel of luminance `l` whose lit reference is `reference`, under `gain`: the
+/// share of the shadow the relighting `c / (1 − α(1 − g))` undoes, solved for α on the
+/// luminance (linear light).
+fn linear_alpha(l: f32, reference: f32, gain: [f32; 3]) -> f32 {
+    let g = luminance(gain).min(0.999);
+    ((1.0 - l / reference.max(1e-6)) / (1.0 - g)).clamp(0.0, 1.0)
+}
 
 /// Widest measured penumbra (px) whose profile is a step (lit ring, then umbra), where a
 /// pixel may take its own α: a soft penumbra's profile is the better value.
@@ -572,6 +687,10 @@ const STEP_PENUMBRA: f32 = 2.0;
 
 /// Radius (px) of the lit neighbourhood whose median is a pixel's lit reference.
 const REF_RADIUS: i64 = 3;
+
+/// Distance (px) from the colour-only pixels of the lit pixels a reference prefers: past
+/// the penumbra a layer's edge can cut through.
+const REF_GAP: f32 = 2.0;
 
 /// Pair log ratios farther than this (Euclidean, natural log per channel) from the
 /// patch's dominant one are pairs of two materials.
@@ -772,7 +891,7 @@ fn estimate(shadow: &[u32], lits: &[u32], ctx: &Ctx<'_>, p: &Params) -> Option<E
                 .partner(i, p.surface_tol)
                 .map(|q| luminance(ctx.local(q)).max(1e-6))
                 .unwrap_or(lit_lum);
-            bands[b].push(((l / ref_l).ln() / lg).clamp(0.0, 1.0));
+            bands[b].push(linear_alpha(l, ref_l, g0));
         }
     }
     let mut prof = vec![1.0f32; nb];
@@ -892,6 +1011,68 @@ mod tests {
                 assert!(pw >= 2.0, "penumbra {pw} px for {pen}");
             }
         }
+    }
+
+    #[test]
+    fn a_white_line_inside_a_narrow_shadow_is_relit() {
+        // A white line (3 px) across a hard shadow (as a car's across a bay marking): in
+        // the shadow it is about as bright as the lit asphalt beside it, which once passed
+        // for the layer's lit ring and was left dark. The ring may reach RING_STEPS px
+        // along the line from the shadow's edges; past them the line is relit.
+        let gain = [0.2f32, 0.22, 0.3];
+        let n = 120usize;
+        let (x0, x1, y0, y1) = (30usize, 90, 45, 75);
+        let mut clean = vec![[0u8; 3]; n * n];
+        let mut shaded = clean.clone();
+        let mut mask = GrayImage::new(n as u32, n as u32);
+        let mut sh = GrayImage::new(n as u32, n as u32);
+        for y in 0..n {
+            for x in 0..n {
+                let hsh = ((x * 73856093) ^ (y * 19349663)) % 97;
+                let t = 0.16 + 0.04 * (hsh as f32 / 97.0 - 0.5);
+                let base = if (58..61).contains(&x) {
+                    [0.8f32, 0.8, 0.78]
+                } else {
+                    [t, t, 0.95 * t]
+                };
+                let c: [u8; 3] = base.map(linear_to_srgb);
+                clean[y * n + x] = c;
+                let inside = (x0..x1).contains(&x) && (y0..y1).contains(&y);
+                let lin = c.map(srgb_to_linear);
+                shaded[y * n + x] = std::array::from_fn(|k| {
+                    linear_to_srgb(lin[k] * if inside { gain[k] } else { 1.0 })
+                });
+                // The layer 1 px past the shadow, and a 2 px geometry ring (the dilation).
+                let near = |a: usize, lo: usize, hi: usize, m: usize| a + m >= lo && a < hi + m;
+                if near(x, x0, x1, 1) && near(y, y0, y1, 1) {
+                    sh.put_pixel(x as u32, y as u32, Luma([255]));
+                }
+                if near(x, x0, x1, 3) && near(y, y0, y1, 3) {
+                    mask.put_pixel(x as u32, y as u32, Luma([255]));
+                }
+            }
+        }
+        let l = MaskLayers::new(&mask, Some((&sh, std::path::Path::new("s.png")))).unwrap();
+        let h = vec![0.0f32; n * n];
+        let (relit, _) = relight(n, n, &shaded, &h, &l, None, &Params::default());
+        let mut out = shaded.clone();
+        for &(i, c) in &relit {
+            out[i as usize] = c;
+        }
+        let reach = RING_STEPS as usize;
+        let line: Vec<bool> = (0..n * n)
+            .map(|i| (58..61).contains(&(i % n)) && (y0 + reach..y1 - reach).contains(&(i / n)))
+            .collect();
+        let (before, after) = (psnr(&shaded, &clean, &line), psnr(&out, &clean, &line));
+        eprintln!("white line in the shadow: PSNR {before:.1} → {after:.1} dB");
+        assert!(after > 30.0, "the line in the shadow: {after:.1} dB");
+        // The lit ring stays as it was.
+        let ring: Vec<bool> = (0..n * n)
+            .map(|i| l.raw()[i] == 1 && shaded[i] == clean[i])
+            .collect();
+        assert!(ring.iter().any(|&b| b));
+        let ring_after = psnr(&out, &clean, &ring);
+        assert!(ring_after > 40.0, "the lit ring: {ring_after:.1} dB");
     }
 
     #[test]

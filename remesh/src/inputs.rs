@@ -175,19 +175,20 @@ impl Inputs {
         inpainted.check_present(&id_refs, &[keys::HEIGHT, keys::COLOR])?;
         let grid = scene.manifest.grid;
         // The mask and its geometry part, through the one reader of the two layers (it
-        // refuses a shadow layer of another size or outside the mask).
-        let mask = MaskStore::build(&grid, |i| Ok(masks.read_mask_layers(&ids[i])?.mask_image()))?;
-        // Vertices move only where the height changed: a geometry pixel that inpaint
-        // left at its measured height (keep-surface rule) is recoloured, not moved.
+        // refuses a shadow layer of another size or outside the mask), from one read of
+        // each patch. Vertices move only where the height changed: a geometry pixel that
+        // inpaint left at its measured height (keep-surface rule) is recoloured, not moved.
         let entries = scene.entries()?;
-        let geometry = MaskStore::build(&grid, |i| {
+        let [mask, geometry] = MaskStore::build_layers(&grid, |i| {
             let layers = masks.read_mask_layers(&ids[i])?;
-            if !layers.has_geometry() {
-                return Ok(layers.geometry_image());
-            }
-            let before = scene.read_height(entries[i])?;
-            let after = inpainted.read_height(&ids[i], keys::HEIGHT)?;
-            Ok(layers.moved_geometry_image(&before, &after))
+            let moved = if layers.has_geometry() {
+                let before = scene.read_height(entries[i])?;
+                let after = inpainted.read_height(&ids[i], keys::HEIGHT)?;
+                layers.moved_geometry_image(&before, &after)
+            } else {
+                layers.geometry_image()
+            };
+            Ok([layers.mask_image(), moved])
         })?;
         let heights = HeightLayer::new(&grid, {
             let (inp, ids) = (inpainted.clone(), ids.clone());
