@@ -163,8 +163,17 @@ impl HeightBackend {
                     }
                 }
             }
+            for x in &mut pieces {
+                if x.2 == Class::Vessel && stands_on_a_step(&x.0, x.1.height_m, p) {
+                    x.2 = Class::Building;
+                }
+            }
             absorb_flat_slices(&mut pieces, p);
+            crate::footprint::fit_vehicles(&mut pieces, p);
             for (region, f, class) in pieces {
+                if region.is_empty() {
+                    continue;
+                }
                 let remove = self.remove.contains(&class) && f.area_m2 <= self.max_area;
                 out.push(Found {
                     det: Detection {
@@ -180,6 +189,34 @@ impl HeightBackend {
         out
     }
 }
+
+/// Whether the ground beside an object steps by more than half the object's height (the
+/// spread between the 10th and 90th percentiles of the ground estimate within
+/// [`STEP_RING_M`] of its footprint). A vessel lies in water, beside at most a quay lower
+/// than half its height (the generated ports: a 2.5 m quay, decks 4-9 m above the water);
+/// a flat roof wing stands on its building's lower roof, which a terrain filter keeps as
+/// ground: autzen-lot-north's 25 × 5.5 m wing, 6 m high, has a roof 4.5 m above the lot
+/// on its west side and was removed as a vessel (3 % of the building area masked).
+fn stands_on_a_step(r: &Region, height_m: f64, p: &PatchInput<'_>) -> bool {
+    let (w, h) = (p.height.width, p.height.height);
+    let ring_px = (STEP_RING_M / p.gsd).ceil().max(1.0) as u32;
+    let ring = r.dilate_square(ring_px, w, h);
+    let mut g: Vec<f32> = ring
+        .pixels()
+        .filter(|&(x, y)| !r.contains(x, y))
+        .map(|(x, y)| p.ground.data[y as usize * w as usize + x as usize])
+        .filter(|v| v.is_finite())
+        .collect();
+    if g.len() < 10 {
+        return false;
+    }
+    g.sort_by(|a, b| a.total_cmp(b));
+    let q = |f: usize| g[(g.len() - 1) * f / 100];
+    (q(90) - q(10)) as f64 > 0.5 * height_m
+}
+
+/// How far beside an object [`stands_on_a_step`] looks at the ground, metres.
+const STEP_RING_M: f64 = 2.0;
 
 /// Largest flat slice that joins a removed neighbour, square metres: a vessel's
 /// superstructure block split off at the 2.6 m step (13.7 m² on the demo port, kept as a

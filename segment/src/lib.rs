@@ -8,6 +8,7 @@
 
 pub mod backend;
 pub mod external;
+pub mod footprint;
 pub mod ground;
 pub mod height;
 pub mod merge;

@@ -26,6 +26,12 @@ use std::collections::VecDeque;
 
 /// Height above the ground that makes a pixel part of a tall core, metres.
 pub const TALL_M: f32 = 2.6;
+/// Smallest footprint (at half height) of a vehicle, square metres. At 0.46 m cells the
+/// cars of autzen-lot-north read 3.5 m² or more (10th percentile of those matched to the
+/// labels), while kerb pieces, fence posts and hedge stubs that matched no car read
+/// 1.7 m² (median 2.3 m²): 1.2 m² removed 67 such objects, 2.5 m² removes 31 and keeps
+/// every labelled car that was found. The generated ports' cars are 7 m² and more.
+pub const VEHICLE_MIN_M2: f64 = 2.5;
 /// Smallest piece a neck split may produce, square metres.
 pub const MIN_PIECE_M2: f64 = 1.2;
 
@@ -508,7 +514,7 @@ pub fn classify(f: &Features) -> Class {
     }
     let vehicle_shape = (1.8..=14.0).contains(&f.length_m)
         && (0.8..=3.6).contains(&f.width_m)
-        && (1.2..=45.0).contains(&f.area_m2)
+        && (VEHICLE_MIN_M2..=45.0).contains(&f.area_m2)
         && f.rectangularity >= 0.38;
     // Cars and vans; above 2.5 m only a flat, boxy and long one (a truck, a bus).
     if vehicle_shape
