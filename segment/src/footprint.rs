@@ -119,8 +119,8 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
             }
         }
     }
-    for i in 0..pieces.len() {
-        if pieces[i].2 != Class::Vehicle {
+    for (i, piece) in pieces.iter_mut().enumerate() {
+        if piece.2 != Class::Vehicle {
             continue;
         }
         let me = i as u32;
@@ -132,7 +132,7 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
             continue;
         }
         let (l, _, ang, cx, cy) = objects::min_area_rect(&ramp);
-        let (hl, hs) = (0.5 * l, 0.5 * pieces[i].1.width_m / p.gsd);
+        let (hl, hs) = (0.5 * l, 0.5 * piece.1.width_m / p.gsd);
         let a = ang.to_radians();
         // The long side's direction in image axes (y down: counter-clockwise is −y).
         let (ux, uy) = (a.cos(), -a.sin());
@@ -157,7 +157,7 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
         if rect.is_empty() {
             continue;
         }
-        pieces[i].1 = objects::features(&rect, p);
-        pieces[i].0 = rect;
+        piece.1 = objects::features(&rect, p);
+        piece.0 = rect;
     }
 }

@@ -7,8 +7,9 @@
 //! 8-connected components; each is split into objects at height steps and narrow necks
 //! ([`crate::objects::split`]), each object cut at half its local height (the middle of
 //! the drape ramp, where the true edge lies), measured and classified
-//! ([`crate::objects::classify`]). Vehicles, containers and vessels are removed by
-//! default; buildings, trees and terrain are kept (see docs/segment.md).
+//! ([`crate::objects::classify`]); a vehicle's footprint is then refitted down its drape
+//! ramp ([`crate::footprint::fit_vehicles`]). Vehicles, containers and vessels are
+//! removed by default; buildings, trees and terrain are kept (see docs/segment.md).
 
 use crate::backend::{Backend, Detection, Found, PatchInput};
 use crate::morph::run_components;
