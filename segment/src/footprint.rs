@@ -30,6 +30,10 @@ pub const RAMP_CUT: f32 = 0.25;
 /// bonnet or boot below the cut (about two 0.91 m mesh cells).
 pub const REACH_M: f64 = 2.0;
 
+/// How much longer than its half-height footprint a vehicle's ramp must be before the
+/// footprint is refitted, metres: about a bonnet's or a boot's length missed.
+pub const MIN_GAIN_M: f64 = 0.5;
+
 /// A flood front pixel: its normalised height, index in the box, steps from its seed.
 #[derive(PartialEq)]
 struct Front {
@@ -132,6 +136,13 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
             continue;
         }
         let (l, _, ang, cx, cy) = objects::min_area_rect(&ramp);
+        // Only where the cut missed a part of the car: a well-resolved car's ramp is a
+        // cell or two longer than its half-height footprint, and its own outline is the
+        // better footprint (the quality port at 10 cm: vehicle edge F1 0.47 with it,
+        // 0.38 with every car refitted).
+        if (l * p.gsd - piece.1.length_m) < MIN_GAIN_M {
+            continue;
+        }
         let (hl, hs) = (0.5 * l, 0.5 * piece.1.width_m / p.gsd);
         let a = ang.to_radians();
         // The long side's direction in image axes (y down: counter-clockwise is −y).
@@ -159,5 +170,58 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
         }
         piece.1 = objects::features(&rect, p);
         piece.0 = rect;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deocclude::raster::HeightMap;
+    use image::RgbImage;
+
+    /// A car at 0.46 m cells whose bonnet and boot (0.6 m) lie below half its cabin
+    /// (1.5 m): the half-height cut keeps the cabin, 5 of its 11 rows; the fit gives the
+    /// whole car back, as wide as the cabin, and stops at the car beside it.
+    #[test]
+    fn a_car_gets_its_bonnet_and_boot_back() {
+        let (w, h, gsd) = (40u32, 30u32, 0.46);
+        let mut hm = HeightMap::new(w, h, 0.0);
+        for y in 10..21 {
+            for x in 10..14 {
+                hm.set(x, y, if (13..18).contains(&y) { 1.5 } else { 0.6 });
+            }
+            // A neighbour one pixel away, all cabin.
+            for x in 15..19 {
+                hm.set(x, y, 1.5);
+            }
+        }
+        let ground = HeightMap::new(w, h, 0.0);
+        let color = RgbImage::new(w, h);
+        let p = PatchInput {
+            id: "t",
+            index: 0,
+            gsd,
+            color: &color,
+            height: &hm,
+            ground: &ground,
+        };
+        let cabin = Region::from_fn(10, 13, 4, 5, |_, _| true);
+        let other = Region::from_fn(15, 10, 4, 11, |_, _| true);
+        let mut pieces: Vec<(Region, Features, Class)> = [cabin, other]
+            .into_iter()
+            .map(|r| {
+                let f = objects::features(&r, &p);
+                (r, f, Class::Vehicle)
+            })
+            .collect();
+        assert!((pieces[0].1.length_m - 5.0 * gsd).abs() < 1e-9);
+        fit_vehicles(&mut pieces, &p);
+        let (r, f, _) = &pieces[0];
+        assert_eq!(r.bbox(), Some([10, 10, 14, 21]), "{r:?}");
+        assert_eq!(r.area(), 44);
+        assert!((f.length_m - 11.0 * gsd).abs() < 1e-9, "{}", f.length_m);
+        assert!((f.width_m - 4.0 * gsd).abs() < 1e-9, "{}", f.width_m);
+        // The neighbour was whole already (its ramp is no longer): left as it was.
+        assert_eq!(pieces[1].0.area(), 44);
     }
 }

@@ -306,3 +306,43 @@ impl Backend for HeightBackend {
         Ok(self.objects(p))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deocclude::raster::HeightMap;
+    use image::RgbImage;
+
+    /// A 6 m high block, 24 × 8 px at 0.5 m, with ground `left` on its west side and
+    /// `right` elsewhere.
+    fn step_beside_block(left: f32, right: f32) -> bool {
+        let (w, h) = (60u32, 30u32);
+        let mut ground = HeightMap::new(w, h, right);
+        for y in 0..h {
+            for x in 0..20 {
+                ground.set(x, y, left);
+            }
+        }
+        let hm = ground.clone();
+        let color = RgbImage::new(w, h);
+        let p = PatchInput {
+            id: "t",
+            index: 0,
+            gsd: 0.5,
+            color: &color,
+            height: &hm,
+            ground: &ground,
+        };
+        let block = Region::from_fn(20, 11, 24, 8, |_, _| true);
+        stands_on_a_step(&block, 6.0, &p)
+    }
+
+    #[test]
+    fn a_roof_wing_stands_on_a_step_a_vessel_beside_a_quay_does_not() {
+        // autzen-lot-north's wing: a lower roof 4.5 m above the lot on its west side.
+        assert!(step_beside_block(6.0, 1.5));
+        // A hull in the water (0 m) along a 2.5 m quay.
+        assert!(!step_beside_block(2.5, 0.0));
+        assert!(!step_beside_block(0.0, 0.0));
+    }
+}
