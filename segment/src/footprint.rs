@@ -6,9 +6,9 @@
 //! widths alike). The cut is taken against the local top, the cabin, so the lower bonnet
 //! and boot fall below it; a lower cut over the whole component lets neighbours join. So
 //! every object of a raised component floods its own ramp at once, highest pixels first
-//! (a watershed from the objects' half-height footprints: neighbours split where their
-//! floods meet), down to [`RAMP_CUT`] of its own height and at most [`REACH_M`] past its
-//! footprint. A vehicle's footprint becomes the rectangle as long as its ramp (its
+//! and only downhill (a watershed from the objects' half-height footprints: neighbours
+//! split where their floods meet), down to [`RAMP_CUT`] of its own height and at most
+//! [`REACH_M`] past its footprint. A vehicle's footprint becomes the rectangle as long as its ramp (its
 //! minimum-area rectangle's length, direction and centre) and as wide as its half-height
 //! footprint (the ramp adds a cell on either side across a car, where the half-height
 //! width already matched the labels), less what another object owns.
@@ -29,6 +29,11 @@ pub const RAMP_CUT: f32 = 0.25;
 /// How far past its half-height footprint an object's ramp may reach, metres: a car's
 /// bonnet or boot below the cut (about two 0.91 m mesh cells).
 pub const REACH_M: f64 = 2.0;
+
+/// How much a flood step may rise, metres (render and lidar noise): a ramp runs
+/// downhill, and a flood that may climb crosses the dip between two cars into the
+/// neighbour's unclaimed ramp (autzen-lot-north: recall 0.431 downhill-only, 0.414 not).
+pub const RISE_M: f32 = 0.05;
 
 /// How much longer than its half-height footprint a vehicle's ramp must be before the
 /// footprint is refitted, metres: about a bonnet's or a boot's length missed.
@@ -101,7 +106,7 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
         .iter()
         .map(|x| RAMP_CUT * x.1.height_m as f32)
         .collect();
-    while let Some(Front { k, d, .. }) = heap.pop() {
+    while let Some(Front { z, k, d }) = heap.pop() {
         if d as i32 >= reach {
             continue;
         }
@@ -113,7 +118,7 @@ pub fn fit_vehicles(pieces: &mut [(Region, Features, Class)], p: &PatchInput<'_>
                 continue;
             }
             let j = ny as usize * bw + nx as usize;
-            if lab[j] == u32::MAX && nd[j] > cut[o as usize] {
+            if lab[j] == u32::MAX && nd[j] > cut[o as usize] && nd[j] <= z + RISE_M {
                 lab[j] = o;
                 heap.push(Front {
                     z: nd[j],

@@ -29,9 +29,9 @@ pub const TALL_M: f32 = 2.6;
 /// Smallest footprint (at half height) of a vehicle, square metres. At 0.46 m cells the
 /// cars of autzen-lot-north read 3.5 m² or more (10th percentile of those matched to the
 /// labels), while kerb pieces, fence posts and hedge stubs that matched no car read
-/// 1.7 m² (25th percentile, median 2.3 m²): 1.2 m² removed 67 such objects, 2.5 m² 31, with
-/// recall as it was (0.414) and precision 0.30 → 0.42 (docs/segment.md). The generated
-/// ports' cars are 7 m² and more.
+/// 1.7 m² (25th percentile, median 2.3 m²): a 1.2 m² floor removed 67 such objects,
+/// 2.5 m² leaves 30; with the same footprint fit, recall 0.431 → 0.414 and precision
+/// 0.312 → 0.417 (docs/segment.md). The generated ports' cars are 7 m² and more.
 pub const VEHICLE_MIN_M2: f64 = 2.5;
 /// Smallest piece a neck split may produce, square metres.
 pub const MIN_PIECE_M2: f64 = 1.2;

@@ -309,14 +309,14 @@ fn autzen_lot_north_against_hand_labels() {
     );
     // The targets where this version meets them (≤ 0.5 % of the building, no
     // building pixel lowered by more than 0.2 m, ≤ 5 % of the trees, bare ground ≤ 2× the
-    // cars); floors just under what it measures for the cars (recall 0.414, precision
-    // 0.417; docs/segment.md), whose targets are recall ≥ 0.95 and precision ≥ 0.9.
+    // cars); floors just under what it measures for the cars (recall 0.431, precision
+    // 0.435; docs/segment.md), whose targets are recall ≥ 0.95 and precision ≥ 0.9.
     assert!(tree_masked <= 0.05 * tree_area, "trees masked");
     assert!(bare_masked <= 2.0 * car_area, "bare ground masked");
     assert!(bld_masked <= 0.005 * bld_area, "building masked");
     assert!(lowered <= 0.2, "building lowered by {lowered} m");
     assert!(
-        recall >= 0.4 && precision >= 0.4,
+        recall >= 0.42 && precision >= 0.42,
         "cars: {recall} {precision}"
     );
 }
