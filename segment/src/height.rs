@@ -7,8 +7,9 @@
 //! 8-connected components; each is split into objects at height steps and narrow necks
 //! ([`crate::objects::split`]), each object cut at half its local height (the middle of
 //! the drape ramp, where the true edge lies), measured and classified
-//! ([`crate::objects::classify`]). Vehicles, containers and vessels are removed by
-//! default; buildings, trees and terrain are kept (see docs/segment.md).
+//! ([`crate::objects::classify`]); a vehicle's footprint is then refitted down its drape
+//! ramp ([`crate::footprint::fit_vehicles`]). Vehicles, containers and vessels are
+//! removed by default; buildings, trees and terrain are kept (see docs/segment.md).
 
 use crate::backend::{Backend, Detection, Found, PatchInput};
 use crate::morph::run_components;
@@ -163,8 +164,17 @@ impl HeightBackend {
                     }
                 }
             }
+            for x in &mut pieces {
+                if x.2 == Class::Vessel && stands_on_a_step(&x.0, x.1.height_m, p) {
+                    x.2 = Class::Building;
+                }
+            }
             absorb_flat_slices(&mut pieces, p);
+            crate::footprint::fit_vehicles(&mut pieces, p);
             for (region, f, class) in pieces {
+                if region.is_empty() {
+                    continue;
+                }
                 let remove = self.remove.contains(&class) && f.area_m2 <= self.max_area;
                 out.push(Found {
                     det: Detection {
@@ -180,6 +190,34 @@ impl HeightBackend {
         out
     }
 }
+
+/// Whether the ground beside an object steps by more than half the object's height (the
+/// spread between the 10th and 90th percentiles of the ground estimate within
+/// [`STEP_RING_M`] of its footprint). A vessel lies in water, beside at most a quay lower
+/// than half its height (the generated ports: a 2.5 m quay, decks 4-9 m above the water);
+/// a flat roof wing stands on its building's lower roof, which a terrain filter keeps as
+/// ground: autzen-lot-north's 25 × 5.5 m wing, 6 m high, has a roof 4.5 m above the lot
+/// on its west side and was removed as a vessel (3 % of the building area masked).
+fn stands_on_a_step(r: &Region, height_m: f64, p: &PatchInput<'_>) -> bool {
+    let (w, h) = (p.height.width, p.height.height);
+    let ring_px = (STEP_RING_M / p.gsd).ceil().max(1.0) as u32;
+    let ring = r.dilate_square(ring_px, w, h);
+    let mut g: Vec<f32> = ring
+        .pixels()
+        .filter(|&(x, y)| !r.contains(x, y))
+        .map(|(x, y)| p.ground.data[y as usize * w as usize + x as usize])
+        .filter(|v| v.is_finite())
+        .collect();
+    if g.len() < 10 {
+        return false;
+    }
+    g.sort_by(|a, b| a.total_cmp(b));
+    let q = |f: usize| g[(g.len() - 1) * f / 100];
+    (q(90) - q(10)) as f64 > 0.5 * height_m
+}
+
+/// How far beside an object [`stands_on_a_step`] looks at the ground, metres.
+const STEP_RING_M: f64 = 2.0;
 
 /// Largest flat slice that joins a removed neighbour, square metres: a vessel's
 /// superstructure block split off at the 2.6 m step (13.7 m² on the demo port, kept as a
@@ -266,5 +304,45 @@ impl Backend for HeightBackend {
 
     fn find(&self, p: &PatchInput<'_>) -> Result<Vec<Found>> {
         Ok(self.objects(p))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use deocclude::raster::HeightMap;
+    use image::RgbImage;
+
+    /// A 6 m high block, 24 × 8 px at 0.5 m, with ground `left` on its west side and
+    /// `right` elsewhere.
+    fn step_beside_block(left: f32, right: f32) -> bool {
+        let (w, h) = (60u32, 30u32);
+        let mut ground = HeightMap::new(w, h, right);
+        for y in 0..h {
+            for x in 0..20 {
+                ground.set(x, y, left);
+            }
+        }
+        let hm = ground.clone();
+        let color = RgbImage::new(w, h);
+        let p = PatchInput {
+            id: "t",
+            index: 0,
+            gsd: 0.5,
+            color: &color,
+            height: &hm,
+            ground: &ground,
+        };
+        let block = Region::from_fn(20, 11, 24, 8, |_, _| true);
+        stands_on_a_step(&block, 6.0, &p)
+    }
+
+    #[test]
+    fn a_roof_wing_stands_on_a_step_a_vessel_beside_a_quay_does_not() {
+        // autzen-lot-north's wing: a lower roof 4.5 m above the lot on its west side.
+        assert!(step_beside_block(6.0, 1.5));
+        // A hull in the water (0 m) along a 2.5 m quay.
+        assert!(!step_beside_block(2.5, 0.0));
+        assert!(!step_beside_block(0.0, 0.0));
     }
 }
