@@ -42,9 +42,13 @@ const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.005;
 // but a triangle with a moved corner re-interpolates a kept pixel): measured 0.009 (0.116
 // before remesh moved vertices only where the inpainted height changed).
 const SHADOW_HEIGHTS_MOVED_FINAL_MAX: f64 = 0.015;
-// Shadow-only colour PSNR, measured 21.3 dB (19.0 before the lit reference of the
-// penumbra test and segment's sun from its shadows). Target ≥ 22 dB.
-const SHADOW_PSNR_MIN_DB: f64 = 20.8;
+// Shadow-only colour PSNR, measured 25.2 dB (21.3 before relighting walked the layer's
+// lit ring instead of leaving every pixel as bright as the lit ground alone, which left
+// white lines inside shadows dark; 19.0 before the lit reference and segment's sun from
+// its shadows). Target ≥ 22 dB.
+const SHADOW_PSNR_MIN_DB: f64 = 24.0;
+// Shadow-only texture ratio, measured 0.87 (0.71 before the lit ring). Target 0.8-1.25.
+const SHADOW_TEXTURE_RATIO_RANGE: (f64, f64) = (0.8, 1.25);
 // Vessels: hull pixels of the wrong surface, measured 0.014. Target ≤ 0.02.
 const VESSEL_WRONG_SURFACE_MAX: f64 = 0.02;
 // Vessels: mean distance of the hidden quay edge from the truth, measured 6.05 px: the
@@ -177,6 +181,9 @@ fn every_class_is_scored_on_the_hard_port_with_default_flags() {
         "shadow PSNR {}",
         s.color_psnr_db
     );
+    let (lo, hi) = SHADOW_TEXTURE_RATIO_RANGE;
+    let tr = s.texture_ratio.expect("shadow texture ratio");
+    assert!((lo..=hi).contains(&tr), "shadow texture ratio {tr}");
     // The input itself leaves every shadow height as it is.
     assert_eq!(fig(&q, "shadows", "before").heights_changed_frac, Some(0.0));
     let m = q.masks.as_ref().expect("mask scores");
