@@ -60,6 +60,9 @@ pub struct GeometryStats {
     pub points_colour_only: usize,
     /// Points whose elevation was replaced (and so may merge).
     pub points_changed: usize,
+    /// In a region (scene manifest `core`): points in the geometry mask left as they were
+    /// because their merge component does not reach the core.
+    pub points_outside_core: usize,
     /// Changed points whose elevation actually differs.
     pub points_moved: usize,
     pub vertices_changed: usize,
@@ -351,6 +354,41 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
         }
     }
     drop(looked);
+    let tris0 = w.triangles(mesh);
+
+    // 1b. A region's core (`docs/scale.md`): only the merge components of changed points
+    // that reach a triangle the core owns keep their new heights. A component is what one
+    // merge can chain through, so a kept one is the whole run's there; one that does not
+    // reach the core belongs to another region (or lies in this one's halo, where the
+    // rasters are not the whole run's). A collapse moves a point by at most two merge
+    // distances (to a member of a cluster of that radius), so a triangle the core owns in
+    // the output owned it within that margin in the input.
+    if s.core.is_some() {
+        let grow = 2.0 * params.merge_distance;
+        let mut seed = vec![false; np];
+        for tri in &tris0 {
+            if s.owns(tri.map(|p| w.points[p as usize]), grow) {
+                for &p in tri {
+                    seed[p as usize] = true;
+                }
+            }
+        }
+        let active: Vec<u32> = (0..np as u32).filter(|&p| changed_pt[p as usize]).collect();
+        let keep = merge::reaching(&pos, &active, params.merge_distance, |p| seed[p as usize])
+            .map_err(|e| Error::invalid(e.to_string()))?;
+        for (&p, k) in active.iter().zip(keep) {
+            let p = p as usize;
+            if !k {
+                changed_pt[p] = false;
+                stats.points_changed -= 1;
+                if pos[p][2].to_bits() != w.points[p][2].to_bits() {
+                    stats.points_moved -= 1;
+                }
+                pos[p][2] = w.points[p][2];
+                stats.points_outside_core += 1;
+            }
+        }
+    }
 
     // 2. Clusters among the changed points.
     let active: Vec<u32> = (0..np as u32).filter(|&p| changed_pt[p as usize]).collect();
@@ -360,7 +398,6 @@ pub fn process(mesh: &Mesh, s: &Sampler<'_>, params: &GeometryParams) -> Result<
     stats.merge_clusters = clusters.clusters.len();
 
     // 3. Collapse with the topology guard.
-    let tris0 = w.triangles(mesh);
     let inc = Incidence::new(np, &tris0);
     let counts = edge_counts(&tris0);
     stats.boundary_edges_before = counts.values().filter(|&&c| c == 1).count();

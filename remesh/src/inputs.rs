@@ -11,7 +11,7 @@
 //! for recolored vertices, [`Sampler::ensure_rgb_rects`] for the atlas crops). Each patch
 //! is read one at a time per thread and dropped once its owned pixels are copied.
 
-use deocclude::grid::Grid;
+use deocclude::grid::{Bounds, Grid};
 use deocclude::inputs::StageDir;
 use deocclude::manifest::{Scene, keys};
 use deocclude::raster::HeightMap;
@@ -76,6 +76,7 @@ impl Rasters {
             geometry: &self.geometry,
             heights: &self.heights,
             colors: &self.colors,
+            core: None,
         }
     }
 
@@ -214,8 +215,12 @@ impl Inputs {
     /// The sampler for a mesh whose scene frame has `mesh_origin`.
     pub fn sampler(&self, mesh_origin: [f64; 3]) -> Sampler<'_> {
         let o = self.scene.manifest.origin;
-        self.rasters
-            .sampler([mesh_origin[0] - o[0], mesh_origin[1] - o[1]])
+        Sampler {
+            core: self.scene.manifest.core,
+            ..self
+                .rasters
+                .sampler([mesh_origin[0] - o[0], mesh_origin[1] - o[1]])
+        }
     }
 }
 
@@ -231,6 +236,9 @@ pub struct Sampler<'a> {
     pub geometry: &'a MaskStore,
     pub heights: &'a HeightLayer,
     pub colors: &'a ColorLayer,
+    /// A region's core (scene manifest `core`, manifest scene frame): only the triangles
+    /// it owns, and the merge components reaching them, change (`docs/scale.md`).
+    pub core: Option<Bounds>,
 }
 
 impl Sampler<'_> {
@@ -292,6 +300,22 @@ impl Sampler<'_> {
     pub fn lattice_center(&self, gc: f64, gr: f64) -> (f64, f64) {
         let (x, y) = self.grid.pixel_center(gc, gr);
         (x - self.offset[0], y - self.offset[1])
+    }
+    /// Does the core own the mesh-frame triangle `t` (its BEV centroid, [`Bounds::owns`],
+    /// with the core grown by `grow` metres on every side)? Always without a core.
+    #[inline]
+    pub fn owns(&self, t: [[f32; 3]; 3], grow: f64) -> bool {
+        let Some(c) = &self.core else { return true };
+        let cx = t.iter().map(|p| p[0] as f64).sum::<f64>() / 3.0;
+        let cy = t.iter().map(|p| p[1] as f64).sum::<f64>() / 3.0;
+        let (x, y) = self.xy(cx, cy);
+        Bounds {
+            min_x: c.min_x - grow,
+            min_y: c.min_y - grow,
+            max_x: c.max_x + grow,
+            max_y: c.max_y + grow,
+        }
+        .owns(x, y)
     }
     /// Is global pixel `(gc, gr)` masked (owner rule)?
     #[inline]

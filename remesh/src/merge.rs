@@ -229,49 +229,9 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
     let b = Buckets::new(points, active, distance)?;
     let ncells = b.cell_count();
 
-    // 2. Pairs closer than the distance, in slot indices: each cell with itself and with
-    //    its 4 forward neighbours (+x; −x+y, y, +x+y), so every pair is seen once. They are
-    //    counted and joined by union-find as they are found, not stored: step 4 finds a
-    //    seed's neighbours again in the 3 × 3 cells around it, which are the same points
-    //    (the pair list and its adjacency took 16 B per pair, 27.6 M pairs on a 0.05 m
-    //    mesh).
+    // 2. Pairs closer than the distance, in slot indices ([`join_pairs`]).
     let d2 = distance * distance;
-    let mut uf = UnionFind::new(n);
-    let mut paired = vec![false; n];
-    let mut npairs = 0usize;
-    let mut found = |s: usize, t: usize, uf: &mut UnionFind| {
-        npairs += 1;
-        uf.union(s as u32, t as u32);
-        paired[s] = true;
-        paired[t] = true;
-    };
-    for c in 0..ncells {
-        let ra = b.range(c);
-        if ra.is_empty() {
-            continue;
-        }
-        let pos = &b.pos;
-        for s in ra.clone() {
-            for t in s + 1..ra.end {
-                if dist2(pos[s], pos[t]) < d2 {
-                    found(s, t, &mut uf);
-                }
-            }
-        }
-        let k = b.key(c);
-        for o in [[1, 0], [-1, 1], [0, 1], [1, 1]] {
-            if let Some(nc) = b.cell([k[0] + o[0], k[1] + o[1]]) {
-                let rb = b.range(nc);
-                for s in ra.clone() {
-                    for t in rb.clone() {
-                        if dist2(pos[s], pos[t]) < d2 {
-                            found(s, t, &mut uf);
-                        }
-                    }
-                }
-            }
-        }
-    }
+    let (mut uf, paired, npairs) = join_pairs(&b, d2);
     if npairs == 0 {
         return Ok(Clusters::default());
     }
@@ -367,6 +327,84 @@ pub fn cluster(points: &[[f32; 3]], active: &[u32], distance: f64) -> Result<Clu
         pairs: npairs,
         components,
     })
+}
+
+/// Step 2 of [`cluster`]: every pair of slots closer than `sqrt(d2)`, each cell with itself
+/// and with its 4 forward neighbours (+x; −x+y, y, +x+y), so every pair is seen once. Pairs
+/// are counted and joined by union-find as they are found, not stored: [`cluster`] finds
+/// a seed's neighbours again in the 3 × 3 cells around it, which are the same points (the
+/// pair list and its adjacency took 16 B per pair, 27.6 M pairs on a 0.05 m mesh).
+/// Returns the union-find over slots, which slots have a pair, and the pair count.
+fn join_pairs(b: &Buckets, d2: f64) -> (UnionFind, Vec<bool>, usize) {
+    let n = b.pos.len();
+    let mut uf = UnionFind::new(n);
+    let mut paired = vec![false; n];
+    let mut npairs = 0usize;
+    let mut found = |s: usize, t: usize, uf: &mut UnionFind| {
+        npairs += 1;
+        uf.union(s as u32, t as u32);
+        paired[s] = true;
+        paired[t] = true;
+    };
+    let pos = &b.pos;
+    for c in 0..b.cell_count() {
+        let ra = b.range(c);
+        if ra.is_empty() {
+            continue;
+        }
+        for s in ra.clone() {
+            for t in s + 1..ra.end {
+                if dist2(pos[s], pos[t]) < d2 {
+                    found(s, t, &mut uf);
+                }
+            }
+        }
+        let k = b.key(c);
+        for o in [[1, 0], [-1, 1], [0, 1], [1, 1]] {
+            if let Some(nc) = b.cell([k[0] + o[0], k[1] + o[1]]) {
+                let rb = b.range(nc);
+                for s in ra.clone() {
+                    for t in rb.clone() {
+                        if dist2(pos[s], pos[t]) < d2 {
+                            found(s, t, &mut uf);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (uf, paired, npairs)
+}
+
+/// Which of the points `active` lie in a connected component of the pair graph (points
+/// closer than `distance`, as [`cluster`] joins them) that holds at least one point
+/// `seed` accepts; one flag per entry of `active`, in its order. A region's `remesh`
+/// keeps exactly the components that reach its core (`docs/scale.md`): [`cluster`]
+/// claims points component by component, so the clusters of a kept component are the
+/// ones a run over every point finds there.
+pub fn reaching(
+    points: &[[f32; 3]],
+    active: &[u32],
+    distance: f64,
+    seed: impl Fn(u32) -> bool,
+) -> Result<Vec<bool>, MergeError> {
+    if !(distance.is_finite() && distance > 0.0) {
+        return Err(MergeError::BadDistance(distance));
+    }
+    if active.is_empty() {
+        return Ok(vec![]);
+    }
+    let b = Buckets::new(points, active, distance)?;
+    let (mut uf, _, _) = join_pairs(&b, distance * distance);
+    let n = active.len();
+    let mut root_reaches = vec![false; n];
+    let roots: Vec<u32> = (0..n).map(|j| uf.find(b.slot_of[j])).collect();
+    for (j, &p) in active.iter().enumerate() {
+        if seed(p) {
+            root_reaches[roots[j] as usize] = true;
+        }
+    }
+    Ok(roots.iter().map(|&r| root_reaches[r as usize]).collect())
 }
 
 /// Clusters all points (what Open3D's `merge_close_vertices` does).

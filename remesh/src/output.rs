@@ -173,6 +173,10 @@ pub fn touching(mesh: &Mesh, g: &GeometryOutput, s: &Sampler<'_>) -> Vec<Vec<boo
                     if !g.alive[pi][t] {
                         return false;
                     }
+                    // A region colours only the triangles its core owns.
+                    if !s.owns(tri.map(|v| g.positions[pi][v as usize]), 0.0) {
+                        return false;
+                    }
                     if tri.iter().any(|&v| g.in_mask[pi][v as usize]) {
                         return true;
                     }

@@ -28,6 +28,10 @@ Examples:
   texture-bake --mesh port.glb --scene scene --masks masks --inpainted inpainted \\
       --out baked.glb --gutter 8 --feather 4 --jobs 4
 
+  # Assemble a sharded run's regions (each DIR holds scene/ and baked.glb):
+  texture-bake --mesh port.glb --assemble out/regions/r0c0 out/regions/r1c0 \\
+      --out out/assembled.glb
+
 The report (texels and triangles baked, cross-chart triangles, time) goes to stderr and
 to texture-bake.json beside the output GLB."
 )]
@@ -50,14 +54,39 @@ pub struct Cli {
     #[arg(long, value_name = "FILE", conflicts_with = "mesh")]
     pub ortho: Option<PathBuf>,
     /// Scene folder written by bev-render (manifest.json).
-    #[arg(long, value_name = "DIR")]
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "assemble",
+        default_value = "-",
+        hide_default_value = true
+    )]
     pub scene: PathBuf,
     /// Masks folder (stage manifest of kind "masks", key "mask").
-    #[arg(long, value_name = "DIR")]
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "assemble",
+        default_value = "-",
+        hide_default_value = true
+    )]
     pub masks: PathBuf,
     /// Inpainted folder (stage manifest of kind "inpainted", key "color").
-    #[arg(long, value_name = "DIR")]
+    #[arg(
+        long,
+        value_name = "DIR",
+        required_unless_present = "assemble",
+        default_value = "-",
+        hide_default_value = true
+    )]
     pub inpainted: PathBuf,
+    /// Instead of baking: assembles the regions of a sharded run (docs/scale.md) into one
+    /// GLB at --out, every triangle from the region whose core owns its centroid. Each DIR
+    /// is a region's folder: DIR/scene (its scene, with the region's core) and
+    /// DIR/baked.glb (its texture-bake output); --mesh is the input mesh they were
+    /// rendered from. assemble.json beside --out gets the figures.
+    #[arg(long, value_name = "DIR", num_args = 1.., conflicts_with = "ortho")]
+    pub assemble: Vec<PathBuf>,
     /// Output GLB.
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,

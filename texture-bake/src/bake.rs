@@ -24,7 +24,7 @@ use crate::fold;
 use crate::maskfield::MaskField;
 use crate::uvraster::{Setup, TexTri, wrap};
 use deocclude::error::{Error, Result};
-use deocclude::grid::Grid;
+use deocclude::grid::{Bounds, Grid};
 use deocclude::mesh::{Mesh, Wrap};
 use deocclude::store::ColorLayer;
 use image::RgbImage;
@@ -40,6 +40,9 @@ pub struct Bev {
     /// Inpainted color, held for the blocks within one pixel of the mask
     /// ([`deocclude::store::MaskStore::reach`]): every color the bake reads.
     pub colors: ColorLayer,
+    /// A region's core (scene manifest `core`, this frame): only the triangles whose BEV
+    /// centroid it owns are baked (`docs/scale.md`); `None` bakes every triangle.
+    pub core: Option<Bounds>,
 }
 
 impl Bev {
@@ -51,11 +54,23 @@ impl Bev {
             origin,
             mask,
             colors,
+            core: None,
         })
     }
 
     pub fn grid(&self) -> &Grid {
         self.mask.grid()
+    }
+
+    /// Does the core own the triangle with BEV corners `xy` (its centroid,
+    /// [`Bounds::owns`])? Always without a core.
+    pub fn owns(&self, xy: [[f64; 2]; 3]) -> bool {
+        self.core.is_none_or(|c| {
+            c.owns(
+                (xy[0][0] + xy[1][0] + xy[2][0]) / 3.0,
+                (xy[0][1] + xy[1][1] + xy[2][1]) / 3.0,
+            )
+        })
     }
 
     /// Bytes held: mask bits, kept weights and color blocks.
@@ -299,7 +314,7 @@ pub fn bake_owned(mesh: Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats
                         let q = world(p.positions[i as usize]);
                         [q[0], q[1]]
                     });
-                    bev.mask.touches(xy)
+                    bev.owns(xy) && bev.mask.touches(xy)
                 })
                 .collect()
         })
@@ -324,11 +339,29 @@ pub fn bake_owned(mesh: Mesh, bev: &Bev, params: &Params) -> Result<(Mesh, Stats
         if vertex_colored(&out, pi) {
             stats.vertex_color_primitives += 1;
             let p = &mut out.primitives[pi];
+            // In a region, the vertices of the triangles its core owns.
+            let mut owned = vec![bev.core.is_none(); p.positions.len()];
+            if bev.core.is_some() {
+                for t in &p.indices {
+                    if bev.owns(t.map(|i| {
+                        let q = world(p.positions[i as usize]);
+                        [q[0], q[1]]
+                    })) {
+                        for &i in t {
+                            owned[i as usize] = true;
+                        }
+                    }
+                }
+            }
             let cs = p.colors.as_mut().expect("vertex-colored primitive");
             stats.vertices_recolored += cs
                 .par_iter_mut()
                 .zip(&p.positions)
-                .map(|(c, &pos)| {
+                .zip(&owned)
+                .map(|((c, &pos), &owned)| {
+                    if !owned {
+                        return 0;
+                    }
                     let q = world(pos);
                     let w = bev.mask.weight(q[0], q[1]);
                     if w <= 0.0 {

@@ -51,6 +51,9 @@ pub fn run_with(cli: Cli) -> Result<()> {
     if !(cli.feather.is_finite() && cli.feather >= 0.0) {
         bail!("--feather must be a number ≥ 0, got {}", cli.feather);
     }
+    if !cli.assemble.is_empty() {
+        return cli.run.pool()?.install(|| crate::assemble::run(&cli));
+    }
     if let Some(ortho) = &cli.ortho {
         let pool = cli.run.pool()?;
         return pool.install(|| {
@@ -214,7 +217,7 @@ pub fn report_path(out: &Path) -> PathBuf {
 
 /// A library error as one message: its `Display` already names the file and the cause,
 /// so the source chain `{:#}` would print would repeat the cause.
-fn flat(e: deocclude::Error) -> anyhow::Error {
+pub(crate) fn flat(e: deocclude::Error) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 

@@ -54,6 +54,7 @@ pub fn open(scene: &Path, masks: &Path, inpainted: &Path, feather: f64) -> Resul
             origin: sc.manifest.origin,
             mask: field,
             colors,
+            core: sc.manifest.core,
         },
         scene_sha256: sc.manifest_sha256.clone(),
         masks_sha256: mm.sha256,

@@ -8,9 +8,11 @@
 //! - [`charts`]: triangles whose UVs a vertex merge pulled across atlas charts.
 //! - [`uvraster`]: top-left-rule rasterization in texture space.
 //! - [`bake`]: the bake itself and the gutters.
+//! - [`assemble`]: a sharded run's regions into one GLB (`docs/scale.md`).
 //! - [`cli`]: the command line. Design notes: `docs/texture-bake.md`.
 
 pub mod args;
+pub mod assemble;
 pub mod bake;
 pub mod charts;
 pub mod cli;

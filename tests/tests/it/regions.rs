@@ -1,10 +1,12 @@
 //! Sharded equals whole (issue 17): a generated port cut into 4 regions with the halo of
-//! `docs/scale.md`, each region run through bev-render, segment and inpaint on its own, gives
-//! in its core the heights, masks and colours of one run over the whole map.
+//! `docs/scale.md`, each region run through the five stages on its own, gives in its core
+//! the heights, masks and colours of one run over the whole map, and the regions' meshes
+//! assembled (`texture-bake --assemble`) give the whole run's mesh.
 
 use crate::common::*;
 use deocclude::grid::Grid;
 use deocclude::manifest::{Scene, StageManifest};
+use deocclude::mesh::{Mesh, MeshLimits};
 use deocclude::mosaic;
 use deocclude::regions::Plan;
 use std::path::Path;
@@ -128,6 +130,47 @@ fn segment_inpaint(d: &Path, mapwide: Option<(&str, &str)>) {
     inpaint_in(inp, d);
 }
 
+/// remesh and texture-bake on `d`'s rasters: `d/remeshed.glb`, `d/baked.glb`.
+fn remesh_bake(d: &Path, mesh: &Path) {
+    mesh_stage("remesh", d, mesh, &d.join("remeshed.glb"));
+    mesh_stage(
+        "texture-bake",
+        d,
+        &d.join("remeshed.glb"),
+        &d.join("baked.glb"),
+    );
+}
+
+fn load_glb(p: &Path) -> Mesh {
+    deocclude::mesh::load(p, None, &MeshLimits::default()).unwrap()
+}
+
+/// A mesh's triangles keyed by their corners' XY bits (rotated to start at the smallest,
+/// so the winding is kept), each with its corners' heights: the merge moves vertices onto
+/// other vertices and elevation replacement changes only heights, so XY identifies a
+/// triangle of the whole run's output in the assembled one.
+fn triangles_by_xy(m: &Mesh) -> std::collections::HashMap<[u32; 6], Vec<[f32; 3]>> {
+    let mut out: std::collections::HashMap<[u32; 6], Vec<[f32; 3]>> = Default::default();
+    for p in &m.primitives {
+        for t in &p.indices {
+            let c = t.map(|v| p.positions[v as usize]);
+            let xy = c.map(|q| (q[0].to_bits(), q[1].to_bits()));
+            let k = (0..3).min_by_key(|&k| xy[k]).unwrap();
+            let r = [k, (k + 1) % 3, (k + 2) % 3];
+            let key = [
+                xy[r[0]].0, xy[r[0]].1, xy[r[1]].0, xy[r[1]].1, xy[r[2]].0, xy[r[2]].1,
+            ];
+            out.entry(key)
+                .or_default()
+                .push([c[r[0]][2], c[r[1]][2], c[r[2]][2]]);
+        }
+    }
+    for v in out.values_mut() {
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    }
+    out
+}
+
 #[test]
 fn sharded_regions_equal_the_whole_run() {
     let tmp = tempfile::tempdir().unwrap();
@@ -155,6 +198,7 @@ fn sharded_regions_equal_the_whole_run() {
     // the whole run) and given to every region, as workflow/Snakefile does with its probe
     // region's.
     segment_inpaint(&whole, None);
+    remesh_bake(&whole, &mesh);
     let summary = |f: &str| -> serde_json::Value {
         serde_json::from_slice(&std::fs::read(whole.join(f)).unwrap()).unwrap()
     };
@@ -209,6 +253,7 @@ fn sharded_regions_equal_the_whole_run() {
                 .args(["--bounds", &r.bounds.to_arg(), "--core", &r.core.to_arg()]),
         );
         segment_inpaint(&d, Some((&sun, &prior)));
+        remesh_bake(&d, &mesh);
         let m = load(&d);
         let sc = Scene::open(&d.join("scene")).unwrap();
         assert_eq!(
@@ -256,6 +301,60 @@ fn sharded_regions_equal_the_whole_run() {
          {max_dh} m, inpainted colour {rgb_diff} px of {masked_core} masked; {crossing} masked \
          px on core edges"
     );
+
+    // The regions' meshes assembled against the whole run's.
+    let assembled = t.join("assembled.glb");
+    run_ok(
+        stage("texture-bake")
+            .arg("--mesh")
+            .arg(&mesh)
+            .arg("--out")
+            .arg(&assembled)
+            .arg("--assemble")
+            .args(plan.regions.iter().map(|r| t.join(&r.id))),
+    );
+    let (a, wm, input) = (
+        load_glb(&assembled),
+        load_glb(&whole.join("baked.glb")),
+        load_glb(&mesh),
+    );
+    let (ta, tw) = (triangles_by_xy(&a), triangles_by_xy(&wm));
+    let (mut tri_missing, mut max_dz) = (0usize, 0f32);
+    for (k, zw) in &tw {
+        match ta.get(k) {
+            Some(za) if za.len() == zw.len() => {
+                for (p, q) in za.iter().zip(zw) {
+                    for c in 0..3 {
+                        max_dz = max_dz.max((p[c] - q[c]).abs());
+                    }
+                }
+            }
+            Some(za) => tri_missing += za.len().abs_diff(zw.len()),
+            None => tri_missing += zw.len(),
+        }
+    }
+    assert_eq!(a.images.len(), wm.images.len());
+    let (mut texel_diff, mut texel_changed) = (0usize, 0usize);
+    for ((ia, iw), ii) in a.images.iter().zip(&wm.images).zip(&input.images) {
+        for ((pa, pw), pi) in ia
+            .image
+            .pixels()
+            .zip(iw.image.pixels())
+            .zip(ii.image.pixels())
+        {
+            texel_diff += (pa != pw) as usize;
+            texel_changed += (pw != pi) as usize;
+        }
+    }
+    let report: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(t.join("assemble.json")).unwrap()).unwrap();
+    eprintln!(
+        "assembled vs whole: {} vs {} triangles, {tri_missing} whole-run triangles missing,          heights {max_dz} m, {texel_diff} texels differ of {texel_changed} the whole run          changed ({} seam texels counted by the assembly)",
+        a.triangle_count(),
+        wm.triangle_count(),
+        report["seam_texels"]
+    );
+
     // Three of the four regions leave part of the map out (their halo is cut; the third
     // region's halo reaches both ends), so the test checks that the halo is enough, not
     // only that identical inputs give identical outputs.
@@ -277,5 +376,25 @@ fn sharded_regions_equal_the_whole_run() {
     assert_eq!(
         rgb_diff, 0,
         "inpainted colours identical: {rgb_diff} seam pixels"
+    );
+    assert!(
+        texel_changed > 10_000,
+        "the bake changed {texel_changed} texels"
+    );
+    assert_eq!(a.triangle_count(), wm.triangle_count(), "triangle count");
+    assert_eq!(
+        tri_missing, 0,
+        "every whole-run triangle in the assembled mesh"
+    );
+    assert!(max_dz <= 0.001, "assembled heights within 1 mm: {max_dz} m");
+    // Seam texels: a texture chart that spans a core edge is baked by two regions, each
+    // with only its own triangles, so the texels along the edge and the gutters there can
+    // differ; the assembly counts the texels two regions changed differently, and those
+    // bound what differs from the whole run (2,723 of 1.32 M, 0.2 %, on 2026-12-22).
+    let seams = report["seam_texels"].as_u64().unwrap() as usize;
+    assert!(
+        texel_diff <= seams && texel_diff * 200 <= texel_changed,
+        "assembled texels: {texel_diff} differ from the whole run's, {seams} seam texels \
+         counted, {texel_changed} changed"
     );
 }

@@ -7,7 +7,9 @@
 //! lattice: a region's patch `(r, c)` is the whole grid's patch `(r0 + r, c0 + c)` pixel for
 //! pixel, so every stage sees in the halo exactly what a whole run sees there. The halo
 //! must hold everything a core pixel's result depends on ([`HaloRule`]); the assembling
-//! step then takes each region's core.
+//! step then takes each region's core ([`assemble`]).
+
+pub mod assemble;
 
 use crate::error::{Error, Result};
 use crate::grid::{Bounds, Grid};
