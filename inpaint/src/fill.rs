@@ -76,6 +76,26 @@ pub struct Options<'a> {
     /// it, so one region of a sharded run fills a component exactly as the whole run does
     /// (`deocclude::regions`).
     pub lattice_origin: (i64, i64),
+    /// A region's core grown by [`CORE_REACH_M`], in global pixels `[x0, y0, x1, y1)` of
+    /// the mosaic: only the components with a pixel in it are filled, the others keep the
+    /// input (`docs/scale.md`). `None` fills every component.
+    pub fill_rect: Option<[usize; 4]>,
+}
+
+/// How far outside a region's core (metres) the mesh stages read the inpainted rasters:
+/// a triangle the core owns reaches past it by its own extent, a merge moves a vertex by
+/// up to two merge distances, and the bake's feather and bilinear taps add a pixel or two.
+/// Components within this of the core are filled; the rest are another region's.
+pub const CORE_REACH_M: f64 = 5.0;
+
+/// Does a component with these pixels (global indices `y·w + x`) reach `rect`?
+pub(crate) fn reaches(rect: Option<[usize; 4]>, w: usize, pixels: &[usize]) -> bool {
+    rect.is_none_or(|[x0, y0, x1, y1]| {
+        pixels.iter().any(|&p| {
+            let (x, y) = (p % w, p / w);
+            x >= x0 && x < x1 && y >= y0 && y < y1
+        })
+    })
 }
 
 impl Default for Options<'_> {
@@ -94,6 +114,7 @@ impl Default for Options<'_> {
             do_height: true,
             progress: None,
             lattice_origin: (0, 0),
+            fill_rect: None,
         }
     }
 }
@@ -132,16 +153,22 @@ const LABEL_GUIDE: f32 = 100.0;
 /// Counts of what [`inpaint_mosaic`] did.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct FillStats {
+    /// Components filled, and those left as they were because they do not reach a
+    /// region's core ([`Options::fill_rect`]).
     pub components: usize,
+    pub components_outside_core: usize,
     pub pixels: usize,
     pub solver_iterations_max: usize,
 }
 
 /// Fills every masked pixel of `m` in place (see the module doc).
 pub fn inpaint_mosaic(m: &mut Mosaic, opts: &Options) -> Result<FillStats, FillError> {
-    let comps = components_by(m.w, m.h, &m.mask, opts.regions);
+    let mut comps = components_by(m.w, m.h, &m.mask, opts.regions);
+    let all = comps.len();
+    comps.retain(|c| reaches(opts.fill_rect, m.w, &c.pixels));
     let mut stats = FillStats {
         components: comps.len(),
+        components_outside_core: all - comps.len(),
         pixels: comps.iter().map(|c| c.pixels.len()).sum(),
         ..Default::default()
     };

@@ -108,6 +108,10 @@ pub struct Args {
     /// ONNX model for --height-method onnx.
     #[arg(long, value_name = "FILE")]
     pub height_model: Option<PathBuf>,
+    /// Where the ONNX models run: ONNX Runtime's CPU or CUDA execution provider (cuda
+    /// needs the onnxruntime-gpu wheel and a GPU; without them it is an error).
+    #[arg(long, value_enum, default_value_t = deocclude::onnx::Device::Cpu)]
+    pub device: deocclude::onnx::Device,
     /// Guide PatchMatch by the inpainted height, so water fills from water, quay from quay.
     #[arg(long)]
     pub guide_height: bool,
@@ -358,7 +362,10 @@ fn run_with(args: &Args) -> Result<Outcome> {
                        needed: bool|
      -> Result<Option<Mutex<onnx_fill::OnnxFiller>>> {
         match (m, needed) {
-            (Some(p), true) => Ok(Some(Mutex::new(onnx_fill::OnnxFiller::open(p)?))),
+            (Some(p), true) => Ok(Some(Mutex::new(onnx_fill::OnnxFiller::open(
+                p,
+                args.device,
+            )?))),
             (None, true) => bail!("{flag} is required by the onnx method"),
             (Some(_), false) => bail!("{flag} given but the method is not onnx"),
             (None, false) => Ok(None),
@@ -443,6 +450,17 @@ fn run_with(args: &Args) -> Result<Outcome> {
             (grid.x0 / grid.gsd).round() as i64,
             (-grid.y0 / grid.gsd).round() as i64,
         ),
+        fill_rect: scene.manifest.core.map(|c| {
+            let (gw, gh) = grid.global_size();
+            let m = fill::CORE_REACH_M;
+            let px = |v: f64, n: u64| (v / grid.gsd).round().clamp(0.0, n as f64) as usize;
+            [
+                px(c.min_x - m - grid.x0, gw),
+                px(grid.y0 - c.max_y - m, gh),
+                px(c.max_x + m - grid.x0, gw),
+                px(grid.y0 - c.min_y + m, gh),
+            ]
+        }),
     };
     let (gw, gh) = grid.global_size();
     let locate_err = |e: fill::FillError| {
@@ -640,6 +658,7 @@ fn run_with(args: &Args) -> Result<Outcome> {
     man.patches = entries;
     man.summary = serde_json::json!({
         "components": stats.components,
+        "components_outside_core": stats.components_outside_core,
         "filled_pixels": stats.pixels,
         "colour_only_pixels": relit.colour_only,
         "relit_pixels": relit.len(),

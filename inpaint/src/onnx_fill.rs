@@ -15,7 +15,7 @@
 
 use crate::holes::{Component, Mosaic, Window};
 use anyhow::{Context, Result, bail};
-use deocclude::onnx::{Model, SessionOptions, TensorInfo};
+use deocclude::onnx::{Device, Model, SessionOptions, TensorInfo};
 use std::path::Path;
 use std::sync::Mutex;
 
@@ -98,8 +98,14 @@ pub fn recognise(inputs: &[TensorInfo]) -> std::result::Result<Layout, String> {
 }
 
 impl OnnxFiller {
-    pub fn open(path: &Path) -> Result<Self> {
-        let model = Model::open(path, SessionOptions::default())?;
+    pub fn open(path: &Path, device: Device) -> Result<Self> {
+        let model = Model::open(
+            path,
+            SessionOptions {
+                device,
+                ..Default::default()
+            },
+        )?;
         let layout =
             recognise(&model.inputs()).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         Ok(OnnxFiller { model, layout })

@@ -172,7 +172,10 @@ impl Filled {
         if let Some(r) = self.runs.find(x as u32, y) {
             let k = self.comps.run_comp[r] as usize;
             let o = self.comps.run_off[r] as usize + x - self.runs.runs[r].x0 as usize;
-            return (self.rgb[k][o], self.height[k][o]);
+            // An unfilled component (outside a region's core) is among `foreign`.
+            if !self.rgb[k].is_empty() {
+                return (self.rgb[k][o], self.height[k][o]);
+            }
         }
         let g = (y * self.gw + x) as u64;
         match self.foreign.binary_search_by_key(&g, |f| f.0) {
@@ -308,7 +311,10 @@ impl<S: Source + ?Sized> Driver<'_, S> {
                 let (x0, x1) = ((run.x0 as usize).max(u.x0), (run.x1 as usize).min(u.x1));
                 let at = (gy - u.y0) * w;
                 m.mask[at + x0 - u.x0..at + x1 - u.x0].fill(true);
-                if let Some(hs) = heights {
+                // An unfilled component (outside a region's core) keeps its input height.
+                if let Some(hs) = heights
+                    && !hs[self.comps.run_comp[r] as usize].is_empty()
+                {
                     let k = self.comps.run_comp[r] as usize;
                     let o = self.comps.run_off[r] as usize + x0 - run.x0 as usize;
                     m.height[at + x0 - u.x0..at + x1 - u.x0]
@@ -393,9 +399,27 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
     let claims = Runs::new(claims, gh, true);
     let comps = run_components(&runs, gw, gh, regions);
     let nc = comps.len();
+    // A region fills only the components that reach its core (`Options::fill_rect`); the
+    // others keep their input, read below like the pixels only a neighbour masks.
+    let mut reach = vec![opts.fill_rect.is_none(); nc];
+    if let Some([x0, y0, x1, y1]) = opts.fill_rect {
+        for (r, run) in runs.runs.iter().enumerate() {
+            let (y, a, b) = (run.y as usize, run.x0 as usize, run.x1 as usize);
+            if y >= y0 && y < y1 && a < x1 && b > x0 {
+                reach[comps.run_comp[r] as usize] = true;
+            }
+        }
+    }
     let mut stats = FillStats {
-        components: nc,
-        pixels: runs.runs.iter().map(|r| (r.x1 - r.x0) as usize).sum(),
+        components: reach.iter().filter(|&&k| k).count(),
+        components_outside_core: reach.iter().filter(|&&k| !k).count(),
+        pixels: runs
+            .runs
+            .iter()
+            .zip(&comps.run_comp)
+            .filter(|(_, k)| reach[**k as usize])
+            .map(|(r, _)| (r.x1 - r.x0) as usize)
+            .sum(),
         ..Default::default()
     };
     let mut d = Driver {
@@ -426,6 +450,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
     if nc > 0 {
         // Heights.
         let items: Vec<(u32, Window)> = (0..nc)
+            .filter(|&k| reach[k])
             .map(|k| {
                 let c = holes::component(&d.comps, k, &d.runs, gw);
                 (k as u32, fill::height_window(&c, opts, gw, gh))
@@ -474,6 +499,7 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
         }
         // Colours: a context that widened past its crop is done again on a wider one.
         let mut todo: Vec<(u32, usize, Window)> = (0..nc)
+            .filter(|&k| reach[k])
             .map(|k| {
                 let c = holes::component(&d.comps, k, &d.runs, gw);
                 let margin = fill::color_margin(&c, opts.patchmatch.patch);
@@ -531,8 +557,16 @@ pub fn inpaint_streamed<S: Source + ?Sized>(
             return Err(StreamError::Fill(e));
         }
     }
-    // Pixels a patch masks but their owner does not keep the owner's input.
-    let mut want: Vec<Span> = vec![];
+    // Pixels a patch masks but their owner does not keep the owner's input, and so do the
+    // components left unfilled.
+    let mut want: Vec<Span> = d
+        .runs
+        .runs
+        .iter()
+        .zip(&d.comps.run_comp)
+        .filter(|(_, k)| !reach[**k as usize])
+        .map(|(r, _)| (r.y as usize, r.x0 as usize, r.x1 as usize))
+        .collect();
     for y in 0..gh {
         for r in claims.row(y) {
             let mut x = r.x0;
