@@ -349,7 +349,9 @@ fn sharded_regions_equal_the_whole_run() {
     let report: serde_json::Value =
         serde_json::from_slice(&std::fs::read(t.join("assemble.json")).unwrap()).unwrap();
     eprintln!(
-        "assembled vs whole: {} vs {} triangles, {tri_missing} whole-run triangles missing,          heights {max_dz} m, {texel_diff} texels differ of {texel_changed} the whole run          changed ({} seam texels counted by the assembly)",
+        "assembled vs whole: {} vs {} triangles, {tri_missing} whole-run triangles missing, \
+         heights {max_dz} m, {texel_diff} texels differ of {texel_changed} the whole run \
+         changed ({} seam texels counted by the assembly)",
         a.triangle_count(),
         wm.triangle_count(),
         report["seam_texels"]
