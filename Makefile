@@ -6,7 +6,7 @@
 #   make test                      the test suite (installs what it needs under this folder)
 #   make bench                     benchmarks, side by side with the peers where installed
 #   make bench-decode              glTF decode time and memory against gltf-transform
-#   make sharded MESH=map.glb REGIONS=2x2   the map cut into regions, run by Snakemake
+#   make sharded MESH=map.glb REGIONS=2x2   the map cut into regions, run by Snakemake, assembled
 #   make test-slurm                the sharded run through a one-node Slurm on localhost
 #
 # Every stage's target is the manifest it writes, so a second `make` does nothing and

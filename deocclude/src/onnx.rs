@@ -105,6 +105,11 @@ pub fn environment() -> Result<ort::environment::Environment> {
     Ok(env)
 }
 
+/// The first line of an ONNX Runtime message (some span several, with a stack).
+fn one_line(s: &str) -> &str {
+    s.lines().next().unwrap_or("").trim()
+}
+
 /// Whether the runtime can be loaded here (tests skip themselves when it cannot).
 pub fn available() -> bool {
     environment().is_ok()
@@ -151,11 +156,25 @@ pub struct OutputF32 {
     pub data: Vec<f32>,
 }
 
+/// Where a session runs (`--device`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum Device {
+    /// ONNX Runtime's default CPU execution provider.
+    #[default]
+    Cpu,
+    /// ONNX Runtime's CUDA execution provider (the `onnxruntime-gpu` wheel and a CUDA
+    /// runtime); a session that cannot register it is an error, not a silent CPU run.
+    Cuda,
+}
+
 /// How a session is built.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SessionOptions {
     /// Threads inside one operator; 0 lets ONNX Runtime decide (all cores).
     pub intra_threads: usize,
+    pub device: Device,
 }
 
 /// A loaded model: an ONNX Runtime session plus the path it came from, for messages.
@@ -195,6 +214,17 @@ impl Model {
             builder = builder
                 .with_intra_threads(opts.intra_threads)
                 .map_err(|e| rt(&e))?;
+        }
+        if opts.device == Device::Cuda {
+            let cuda = ort::ep::CUDA::default().build().error_on_failure();
+            builder = builder.with_execution_providers([cuda]).map_err(|e| {
+                Error::invalid(format!(
+                    "--device cuda: ONNX Runtime's CUDA execution provider is not available \
+                     ({}); it needs the onnxruntime-gpu wheel (ORT_DYLIB_PATH) and a CUDA \
+                     runtime with a GPU, or use --device cpu",
+                    one_line(&e.to_string())
+                ))
+            })?;
         }
         let session = builder.commit_from_file(path).map_err(|e| {
             Error::format(
@@ -507,7 +537,7 @@ mod model_tests {
 
     /// Builds a one-node model with Python's `onnx`; `None` (the test skipped) when Python
     /// or the package is missing.
-    fn identity_model(dir: &Path) -> Option<PathBuf> {
+    pub(super) fn identity_model(dir: &Path) -> Option<PathBuf> {
         let out = dir.join("id.onnx");
         let script = r#"
 import sys, onnx
@@ -544,7 +574,14 @@ onnx.save(m, sys.argv[1])
         let Some(path) = identity_model(dir.path()) else {
             return;
         };
-        let mut m = Model::open(&path, SessionOptions { intra_threads: 1 }).unwrap();
+        let mut m = Model::open(
+            &path,
+            SessionOptions {
+                intra_threads: 1,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let ins = m.inputs();
         assert_eq!(ins.len(), 1);
         assert_eq!(ins[0].shape, vec![1, 3, -1, -1]);
@@ -559,5 +596,45 @@ onnx.save(m, sys.argv[1])
         assert_eq!(out[0].shape, vec![1, 3, 2, 4]);
         assert_eq!(out[0].data[5], -5.0);
         assert!(m.run_f32(&[("x", &[1, 3, 2, 4], &data[..5])]).is_err());
+    }
+}
+
+#[cfg(test)]
+mod device_tests {
+    use super::*;
+
+    /// `--device cuda` where ONNX Runtime has no usable CUDA execution provider (the CPU
+    /// wheel, or no GPU): one line that says so and what to do. On a machine with the GPU
+    /// wheel and a GPU the session opens and runs instead.
+    #[test]
+    fn cuda_without_its_runtime_is_a_one_line_error() {
+        if let Err(e) = environment() {
+            crate::testkit::skip_current(&format!("ONNX Runtime not available: {e}"));
+            return;
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let Some(path) = super::model_tests::identity_model(dir.path()) else {
+            return;
+        };
+        let opts = SessionOptions {
+            intra_threads: 1,
+            device: Device::Cuda,
+        };
+        match Model::open(&path, opts) {
+            Ok(mut m) => {
+                let out = m
+                    .run_f32(&[("x", &[1, 3, 1, 1], &[1.0, 2.0, 3.0])])
+                    .unwrap();
+                assert_eq!(out[0].data, vec![-1.0, -2.0, -3.0]);
+            }
+            Err(e) => {
+                let e = e.to_string();
+                assert!(!e.contains('\n'), "one line: {e}");
+                assert!(
+                    e.contains("--device cuda") && e.contains("onnxruntime-gpu"),
+                    "{e}"
+                );
+            }
+        }
     }
 }

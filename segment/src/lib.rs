@@ -75,6 +75,10 @@ pub struct Args {
     /// ONNX model file (backend onnx).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Where the ONNX model runs: ONNX Runtime's CPU or CUDA execution provider (cuda
+    /// needs the onnxruntime-gpu wheel and a GPU; without them it is an error).
+    #[arg(long, value_enum, default_value_t = deocclude::onnx::Device::Cpu)]
+    pub device: deocclude::onnx::Device,
     /// Folder of external masks (backend external): a masks stage folder or <id>.png files.
     #[arg(long)]
     pub masks_in: Option<PathBuf>,
@@ -626,6 +630,7 @@ pub fn make_backend(args: &Args, scene: &Scene) -> Result<Box<dyn Backend>> {
                 args.window,
                 args.window_overlap,
                 args.run.jobs.unwrap_or(0),
+                args.device,
             )?;
             b.min_height = args.min_height;
             Box::new(b)

@@ -21,7 +21,7 @@
 
 use crate::backend::{Backend, Detection, PatchInput};
 use crate::region::Region;
-use deocclude::onnx::{Model, SessionOptions, TensorInfo};
+use deocclude::onnx::{Device, Model, SessionOptions, TensorInfo};
 use deocclude::{Error, Result};
 use image::RgbImage;
 use std::collections::{BTreeMap, BTreeSet};
@@ -412,11 +412,13 @@ impl OnnxBackend {
         window: Option<u32>,
         overlap: f64,
         threads: usize,
+        device: Device,
     ) -> Result<Self> {
         let model = Model::open(
             path,
             SessionOptions {
                 intra_threads: threads,
+                device,
             },
         )?;
         let ins = model.inputs();

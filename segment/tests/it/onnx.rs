@@ -420,8 +420,17 @@ fn probe_windows(
     let model = build_model(PROBE_MODEL, dir, name, spec)?;
     // Nothing is dropped: every score passes, no two candidates suppress each other
     // (IoU never reaches 1.5), and central boxes are never cut by a window edge.
-    let b =
-        segment::yolo::OnnxBackend::open(&model, None, -1.0, 1.5, Some(window), 0.5, 1).unwrap();
+    let b = segment::yolo::OnnxBackend::open(
+        &model,
+        None,
+        -1.0,
+        1.5,
+        Some(window),
+        0.5,
+        1,
+        deocclude::onnx::Device::Cpu,
+    )
+    .unwrap();
     assert_eq!(b.size, 64);
     let mut per_window: std::collections::BTreeMap<usize, Vec<(usize, f32)>> = Default::default();
     for c in b.candidates(img).unwrap() {
