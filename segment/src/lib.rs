@@ -629,8 +629,10 @@ pub fn make_backend(args: &Args, scene: &Scene) -> Result<Box<dyn Backend>> {
                 args.iou,
                 args.window,
                 args.window_overlap,
-                args.run.jobs.unwrap_or(0),
-                args.device,
+                deocclude::onnx::SessionOptions {
+                    intra_threads: args.run.jobs.unwrap_or(0),
+                    device: args.device,
+                },
             )?;
             b.min_height = args.min_height;
             Box::new(b)

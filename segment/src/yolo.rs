@@ -21,7 +21,7 @@
 
 use crate::backend::{Backend, Detection, PatchInput};
 use crate::region::Region;
-use deocclude::onnx::{Device, Model, SessionOptions, TensorInfo};
+use deocclude::onnx::{Model, SessionOptions, TensorInfo};
 use deocclude::{Error, Result};
 use image::RgbImage;
 use std::collections::{BTreeMap, BTreeSet};
@@ -411,16 +411,9 @@ impl OnnxBackend {
         iou: f32,
         window: Option<u32>,
         overlap: f64,
-        threads: usize,
-        device: Device,
+        session: SessionOptions,
     ) -> Result<Self> {
-        let model = Model::open(
-            path,
-            SessionOptions {
-                intra_threads: threads,
-                device,
-            },
-        )?;
+        let model = Model::open(path, session)?;
         let ins = model.inputs();
         let outs = model.outputs();
         if ins.len() != 1 || !(outs.len() == 2 || (outs.len() == 1 && outs[0].shape.len() == 3)) {

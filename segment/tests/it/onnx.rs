@@ -427,8 +427,10 @@ fn probe_windows(
         1.5,
         Some(window),
         0.5,
-        1,
-        deocclude::onnx::Device::Cpu,
+        deocclude::onnx::SessionOptions {
+            intra_threads: 1,
+            ..Default::default()
+        },
     )
     .unwrap();
     assert_eq!(b.size, 64);
