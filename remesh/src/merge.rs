@@ -417,6 +417,27 @@ pub fn cluster_all(points: &[[f32; 3]], distance: f64) -> Result<Clusters, Merge
 mod tests {
     use super::*;
 
+    #[test]
+    fn reaching_keeps_whole_chains_that_touch_a_seed() {
+        // Two chains 0.3 m apart point to point (merge distance 0.4 m), 5 m from each
+        // other, and a lone point: only the chain holding the seed (its far end) is kept,
+        // every point of it, and the clusters of the kept points are the ones found over
+        // all points there.
+        let mut pts: Vec<[f32; 3]> = (0..10).map(|i| [i as f32 * 0.3, 0.0, 0.0]).collect();
+        pts.extend((0..10).map(|i| [i as f32 * 0.3, 5.0, 0.0]));
+        pts.push([20.0, 20.0, 0.0]);
+        let active: Vec<u32> = (0..pts.len() as u32).collect();
+        let keep = reaching(&pts, &active, 0.4, |p| p == 9).unwrap();
+        assert_eq!(keep.iter().filter(|&&k| k).count(), 10);
+        assert!(keep[..10].iter().all(|&k| k) && !keep[10..].iter().any(|&k| k));
+        let kept: Vec<u32> = (0..10).collect();
+        let all = cluster(&pts, &active, 0.4).unwrap();
+        let part = cluster(&pts, &kept, 0.4).unwrap();
+        let mine: Vec<Vec<u32>> = all.clusters.into_iter().filter(|c| c[0] < 10).collect();
+        assert_eq!(part.clusters, mine);
+        assert!(reaching(&pts, &active, 0.0, |_| true).is_err());
+    }
+
     /// Open3D's loop, written out naively: O(n²), for checking.
     fn brute(points: &[[f32; 3]], d: f64) -> Vec<Vec<u32>> {
         let mut claimed = vec![false; points.len()];

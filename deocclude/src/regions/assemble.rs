@@ -250,3 +250,92 @@ fn push_vertex(b: &mut Builder, p: &Primitive, v: usize) -> u32 {
     }
     idx
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::Texture;
+
+    /// A strip of 4 unit squares along x (8 triangles) with a 4 × 1 texture, one texel per
+    /// square.
+    fn strip() -> Mesh {
+        let mut p = Primitive {
+            material: Some(0),
+            ..Default::default()
+        };
+        let mut uv = vec![];
+        for i in 0..5 {
+            for y in [0.0f32, 1.0] {
+                p.positions.push([i as f32, y, 0.0]);
+                uv.push([i as f32 / 4.0, y]);
+            }
+        }
+        for i in 0..4u32 {
+            let (a, b, c, d) = (2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3);
+            p.indices.push([a, c, d]);
+            p.indices.push([a, d, b]);
+        }
+        p.uv0 = Some(uv);
+        Mesh {
+            primitives: vec![p],
+            materials: vec![Default::default()],
+            images: vec![Texture {
+                name: None,
+                image: image::RgbaImage::from_pixel(4, 1, image::Rgba([0, 0, 0, 255])),
+            }],
+            ..Default::default()
+        }
+    }
+
+    fn core(x0: f64, x1: f64) -> Bounds {
+        Bounds {
+            min_x: x0,
+            min_y: -1.0,
+            max_x: x1,
+            max_y: 2.0,
+        }
+    }
+
+    #[test]
+    fn triangles_come_from_the_core_that_owns_them_and_seams_are_counted() {
+        let base = strip();
+        // Region 0 owns x < 2 and lifts every vertex by 1 m; region 1 owns the rest and
+        // lifts by 2 m: the assembly must take each triangle from its owner.
+        let mut parts = [strip(), strip()];
+        for (k, part) in parts.iter_mut().enumerate() {
+            for q in &mut part.primitives[0].positions {
+                q[2] = k as f32 + 1.0;
+            }
+            // Both change texel 1 (a seam, differently) and their own texel.
+            let img = &mut part.images[0].image;
+            img.put_pixel(1, 0, image::Rgba([10 + k as u8, 0, 0, 255]));
+            img.put_pixel(3 * k as u32, 0, image::Rgba([50, 0, 0, 255]));
+        }
+        let mut a = Assembler::new(base, vec![core(-9.0, 2.0), core(2.0, 9.0)], [0.0; 3]).unwrap();
+        a.add(0, &parts[0]).unwrap();
+        a.add(1, &parts[1]).unwrap();
+        let (m, st) = a.finish();
+        assert_eq!(st.triangles_per_region, vec![4, 4]);
+        assert_eq!((st.triangles, st.triangles_unowned), (8, 0));
+        // Vertices at x = 2 are shared by both regions but differ in height: not welded.
+        assert_eq!(st.vertices, 12);
+        let p = &m.primitives[0];
+        for t in &p.indices {
+            let c = t.map(|v| p.positions[v as usize]);
+            let cx = (c[0][0] + c[1][0] + c[2][0]) / 3.0;
+            let want = if cx < 2.0 { 1.0 } else { 2.0 };
+            assert!(c.iter().all(|q| q[2] == want), "{c:?}");
+        }
+        assert_eq!((st.texels_changed, st.seam_texels), (3, 1));
+        let img = &m.images[0].image;
+        assert_eq!(
+            img.get_pixel(1, 0).0[0],
+            10,
+            "the first region's colour is kept"
+        );
+        assert_eq!(img.get_pixel(0, 0).0[0], 50);
+        assert_eq!(img.get_pixel(3, 0).0[0], 50);
+        // Overlapping cores are refused.
+        assert!(Assembler::new(strip(), vec![core(0.0, 3.0), core(2.0, 4.0)], [0.0; 3]).is_err());
+    }
+}
