@@ -98,13 +98,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         stats,
         seconds: t0.elapsed().as_secs_f64(),
     };
-    let report_path = report_path(&cli.out);
-    // Both files or neither: the GLB goes in last, after its report was written.
-    deocclude::fsx::write_json_atomic(&report_path, &report).map_err(flat)?;
-    if let Err(e) = deocclude::fsx::write_bytes_atomic(&cli.out, &bytes) {
-        let _ = std::fs::remove_file(&report_path);
-        return Err(flat(e));
-    }
+    crate::cli::write_with_report(&cli.out, &bytes, &report_path(&cli.out), &report)?;
     if !cli.run.quiet {
         let s = &report.stats;
         eprintln!(
@@ -129,8 +123,5 @@ pub fn run(cli: &Cli) -> Result<()> {
 
 /// `assemble.json` in the output GLB's folder.
 pub fn report_path(out: &Path) -> PathBuf {
-    out.parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."))
-        .join(REPORT_FILE)
+    crate::cli::beside(out, REPORT_FILE)
 }

@@ -170,13 +170,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
         bev_bytes_held,
         seconds,
     };
-    let report_path = report_path(&cli.out);
-    // Both files or neither: the GLB goes in last, after its report was written.
-    deocclude::fsx::write_json_atomic(&report_path, &report).map_err(flat)?;
-    if let Err(e) = deocclude::fsx::write_bytes_atomic(&cli.out, &bytes) {
-        let _ = std::fs::remove_file(&report_path);
-        return Err(flat(e));
-    }
+    write_with_report(&cli.out, &bytes, &report_path(&cli.out), &report)?;
     if !cli.run.quiet {
         eprintln!(
             "texture-bake: {} texels of {} triangles baked into {} texture(s), {} gutter texels, \
@@ -209,10 +203,31 @@ fn run_inner(cli: &Cli) -> Result<()> {
 
 /// `texture-bake.json` in the output GLB's folder.
 pub fn report_path(out: &Path) -> PathBuf {
+    beside(out, REPORT_FILE)
+}
+
+/// File `name` in the folder of `out`.
+pub(crate) fn beside(out: &Path, name: &str) -> PathBuf {
     out.parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."))
-        .join(REPORT_FILE)
+        .join(name)
+}
+
+/// Writes the GLB `bytes` to `out` and `report` to `report_path`: both files or neither,
+/// the GLB last, after its report was written.
+pub(crate) fn write_with_report(
+    out: &Path,
+    bytes: &[u8],
+    report_path: &Path,
+    report: &impl Serialize,
+) -> Result<()> {
+    deocclude::fsx::write_json_atomic(report_path, report).map_err(flat)?;
+    if let Err(e) = deocclude::fsx::write_bytes_atomic(out, bytes) {
+        let _ = std::fs::remove_file(report_path);
+        return Err(flat(e));
+    }
+    Ok(())
 }
 
 /// A library error as one message: its `Display` already names the file and the cause,
