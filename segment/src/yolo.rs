@@ -411,14 +411,9 @@ impl OnnxBackend {
         iou: f32,
         window: Option<u32>,
         overlap: f64,
-        threads: usize,
+        session: SessionOptions,
     ) -> Result<Self> {
-        let model = Model::open(
-            path,
-            SessionOptions {
-                intra_threads: threads,
-            },
-        )?;
+        let model = Model::open(path, session)?;
         let ins = model.inputs();
         let outs = model.outputs();
         if ins.len() != 1 || !(outs.len() == 2 || (outs.len() == 1 && outs[0].shape.len() == 3)) {

@@ -51,6 +51,9 @@ pub fn run_with(cli: Cli) -> Result<()> {
     if !(cli.feather.is_finite() && cli.feather >= 0.0) {
         bail!("--feather must be a number ≥ 0, got {}", cli.feather);
     }
+    if !cli.assemble.is_empty() {
+        return cli.run.pool()?.install(|| crate::assemble::run(&cli));
+    }
     if let Some(ortho) = &cli.ortho {
         let pool = cli.run.pool()?;
         return pool.install(|| {
@@ -167,13 +170,7 @@ fn run_inner(cli: &Cli) -> Result<()> {
         bev_bytes_held,
         seconds,
     };
-    let report_path = report_path(&cli.out);
-    // Both files or neither: the GLB goes in last, after its report was written.
-    deocclude::fsx::write_json_atomic(&report_path, &report).map_err(flat)?;
-    if let Err(e) = deocclude::fsx::write_bytes_atomic(&cli.out, &bytes) {
-        let _ = std::fs::remove_file(&report_path);
-        return Err(flat(e));
-    }
+    write_with_report(&cli.out, &bytes, &report_path(&cli.out), &report)?;
     if !cli.run.quiet {
         eprintln!(
             "texture-bake: {} texels of {} triangles baked into {} texture(s), {} gutter texels, \
@@ -206,15 +203,36 @@ fn run_inner(cli: &Cli) -> Result<()> {
 
 /// `texture-bake.json` in the output GLB's folder.
 pub fn report_path(out: &Path) -> PathBuf {
+    beside(out, REPORT_FILE)
+}
+
+/// File `name` in the folder of `out`.
+pub(crate) fn beside(out: &Path, name: &str) -> PathBuf {
     out.parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."))
-        .join(REPORT_FILE)
+        .join(name)
+}
+
+/// Writes the GLB `bytes` to `out` and `report` to `report_path`: both files or neither,
+/// the GLB last, after its report was written.
+pub(crate) fn write_with_report(
+    out: &Path,
+    bytes: &[u8],
+    report_path: &Path,
+    report: &impl Serialize,
+) -> Result<()> {
+    deocclude::fsx::write_json_atomic(report_path, report).map_err(flat)?;
+    if let Err(e) = deocclude::fsx::write_bytes_atomic(out, bytes) {
+        let _ = std::fs::remove_file(report_path);
+        return Err(flat(e));
+    }
+    Ok(())
 }
 
 /// A library error as one message: its `Display` already names the file and the cause,
 /// so the source chain `{:#}` would print would repeat the cause.
-fn flat(e: deocclude::Error) -> anyhow::Error {
+pub(crate) fn flat(e: deocclude::Error) -> anyhow::Error {
     anyhow::anyhow!("{e}")
 }
 
