@@ -1100,9 +1100,10 @@ impl<'a> Reader<'a> {
         Ok(roots)
     }
 
-    /// Every image, decoded, in file order. An image we cannot decode (KTX2, DDS) that no
-    /// base colour texture reads (it has a PNG/JPEG fallback, or serves another texture
-    /// slot) becomes a 1 × 1 placeholder, named so, keeping the glTF indices.
+    /// Every image, decoded, in file order. An image no base colour texture reads (it has
+    /// a PNG/JPEG fallback, or serves another texture slot) that we cannot decode (DDS) or
+    /// need not transcode (KTX2) becomes a 1 × 1 placeholder, named so, keeping the glTF
+    /// indices.
     fn images(&self, materials: &[Material]) -> Result<Vec<Texture>> {
         let json = self.doc.as_json();
         let raw_images = self.raw.get("images").and_then(|v| v.as_array());
@@ -1112,15 +1113,17 @@ impl<'a> Reader<'a> {
             let mime = raw_images
                 .and_then(|a| a.get(i))
                 .and_then(decode::image_mime);
+            let used = materials.iter().enumerate().find(|(_, mat)| {
+                mat.base_color_texture
+                    .as_ref()
+                    .is_some_and(|t| t.image == i)
+            });
+            let ktx2 = mime.as_deref() == Some(decode::KTX2_MIME);
             if let Some(m) = mime.as_deref()
                 && !decode::decodable(m)
+                && !(ktx2 && used.is_some())
             {
                 let ext = decode::image_extension(m);
-                let used = materials.iter().enumerate().find(|(_, mat)| {
-                    mat.base_color_texture
-                        .as_ref()
-                        .is_some_and(|t| t.image == i)
-                });
                 if let Some((mi, _)) = used {
                     return Err(self.err(format!(
                         "{what} is {m}{}, which deocclude does not decode, and the base color \
@@ -1165,20 +1168,27 @@ impl<'a> Reader<'a> {
             };
             if let Some(m) = &img.mime_type
                 && !decode::decodable(&m.0)
+                && !ktx2
             {
                 return Err(self.err(format!(
-                    "{what}: unsupported image type {:?} (PNG, JPEG and WebP are)",
+                    "{what}: unsupported image type {:?} (PNG, JPEG, WebP and KTX2 are)",
                     m.0
                 )));
             }
-            let decoded = crate::raster::decode_image(&bytes, &ctx)?;
+            let decoded = if ktx2 {
+                decode::ktx2::decode(&bytes).map_err(|e| {
+                    Error::format(&ctx, format!("{} image: {e}", decode::ktx2::NAME))
+                })?
+            } else {
+                crate::raster::decode_image(&bytes, &ctx)?.into_rgba8()
+            };
             // The encoded bytes are not needed next to the RGBA8 copy; an RGBA8 image
             // is moved, not copied.
             drop(bytes);
             drop(scratch);
             out.push(Texture {
                 name: img.name.clone(),
-                image: decoded.into_rgba8(),
+                image: decoded,
             });
         }
         Ok(out)

@@ -240,15 +240,41 @@ fn image_fallbacks_are_taken_and_webp_is_decoded() {
     assert_eq!(m.images[0].image.get_pixel(0, 0).0, [200, 10, 10, 255]);
     assert_eq!(m.images[1].image.dimensions(), (1, 1));
     assert!(m.images[1].name.as_ref().unwrap().contains("image/ktx2"));
-    // Required and without a fallback: refused, naming the extension.
+    // Required and without a fallback: the KTX2 image itself is decoded; damaged, it is
+    // refused naming the file, the image and the extension.
     let only = json!({"extensions": {"KHR_texture_basisu": {"source": 1}}});
     let e = err(&textured(
         &mut Doc::default(),
         images,
-        only,
+        only.clone(),
         &["KHR_texture_basisu"],
     ));
-    assert!(e.contains("t.gltf") && e.contains("KHR_texture_basisu") && e.contains("fallback"));
+    assert!(
+        e.contains("t.gltf (image 1)") && e.contains("KHR_texture_basisu") && e.contains("damaged"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1);
+    let src = image::RgbaImage::from_pixel(8, 4, image::Rgba([40, 120, 220, 255]));
+    let ktx =
+        deocclude::mesh::decode::ktx2::encode(&src, deocclude::mesh::decode::ktx2::Format::Uastc)
+            .unwrap();
+    let images = json!([{"uri": uri("image/png", &png_bytes([200, 10, 10]))},
+                        {"uri": uri("image/ktx2", &ktx)}]);
+    let m = load(&textured(
+        &mut Doc::default(),
+        images,
+        only,
+        &["KHR_texture_basisu"],
+    ))
+    .unwrap();
+    assert_eq!(m.materials[0].base_color_texture.as_ref().unwrap().image, 1);
+    let px = m.images[1].image.get_pixel(5, 2).0;
+    assert!(
+        px.iter()
+            .zip([40, 120, 220, 255])
+            .all(|(&a, b)| (a as i32 - b).abs() <= 2),
+        "{px:?}"
+    );
 
     // WebP (required, no fallback) is decoded.
     let img = image::RgbaImage::from_pixel(2, 2, image::Rgba([10, 200, 10, 255]));

@@ -8,10 +8,12 @@
 //! checked) and each texture's `source` set to the image we will decode. The bytes
 //! themselves are decoded by the submodules: [`meshopt`] (compressed bufferViews),
 //! [`draco`] (compressed primitives), [`quantize`] (which integer accessors
-//! `KHR_mesh_quantization` allows), [`instancing`] (`EXT_mesh_gpu_instancing`).
+//! `KHR_mesh_quantization` allows), [`instancing`] (`EXT_mesh_gpu_instancing`), [`ktx2`]
+//! (`KHR_texture_basisu` images).
 
 pub(crate) mod draco;
 pub(crate) mod instancing;
+pub mod ktx2;
 pub(crate) mod meshopt;
 pub(crate) mod quantize;
 
@@ -25,6 +27,7 @@ pub const READ: &[&str] = &[
     "KHR_mesh_quantization",
     "EXT_mesh_gpu_instancing",
     "EXT_texture_webp",
+    "KHR_texture_basisu",
     "KHR_texture_transform",
     "KHR_materials_emissive_strength",
     "KHR_node_visibility",
@@ -33,10 +36,10 @@ pub const READ: &[&str] = &[
 /// Image extensions we cannot decode, read through the texture's PNG/JPEG `source`
 /// fallback. Allowed even when required: a file whose base color texture has no fallback is
 /// refused at that texture, naming the extension.
-pub const FALLBACK_ONLY: &[(&str, &str)] = &[
-    ("KHR_texture_basisu", "image/ktx2"),
-    ("MSFT_texture_dds", "image/vnd-ms.dds"),
-];
+pub const FALLBACK_ONLY: &[(&str, &str)] = &[("MSFT_texture_dds", "image/vnd-ms.dds")];
+
+/// The MIME type of `KHR_texture_basisu` images.
+pub const KTX2_MIME: &str = "image/ktx2";
 
 /// Extensions that change neither geometry nor base colour: ignored when required too
 /// (materials, lights, metadata, physics; what a top-down colour and height render does not
@@ -149,7 +152,7 @@ pub(crate) fn image_mime(img: &Value) -> Option<String> {
             "png" => "image/png",
             "jpg" | "jpeg" => "image/jpeg",
             "webp" => "image/webp",
-            "ktx2" => "image/ktx2",
+            "ktx2" => KTX2_MIME,
             "dds" => "image/vnd-ms.dds",
             _ => return None,
         }
@@ -167,6 +170,9 @@ pub(crate) fn image_extension(mime: &str) -> Option<&'static str> {
     if mime == "image/webp" {
         return Some("EXT_texture_webp");
     }
+    if mime == KTX2_MIME {
+        return Some(ktx2::NAME);
+    }
     FALLBACK_ONLY
         .iter()
         .find(|(_, m)| *m == mime)
@@ -174,7 +180,8 @@ pub(crate) fn image_extension(mime: &str) -> Option<&'static str> {
 }
 
 /// The image a texture is read from: its `EXT_texture_webp` source (decoded), else its own
-/// `source` (the PNG/JPEG fallback of a KTX2/DDS texture), else the source of an image
+/// `source` (the PNG/JPEG fallback of a KTX2/DDS texture: the encoder's input, not
+/// re-quantized to GPU blocks), else its KTX2 source (decoded), else the source of an image
 /// extension we cannot decode (refused later, by name, if a base colour uses it).
 pub(crate) fn texture_source(tex: &Value) -> Option<u64> {
     let ext = |name: &str| {
@@ -185,6 +192,7 @@ pub(crate) fn texture_source(tex: &Value) -> Option<u64> {
     };
     ext("EXT_texture_webp")
         .or_else(|| tex.get("source").and_then(Value::as_u64))
+        .or_else(|| ext(ktx2::NAME))
         .or_else(|| FALLBACK_ONLY.iter().find_map(|(e, _)| ext(e)))
 }
 
