@@ -2,8 +2,9 @@
 //! converted by gltf-transform (`tools/node_modules`, `make setup`) into Draco, meshopt,
 //! quantized and WebP variants, each rendered by bev-render on the plain file's grid
 //! (`--like`) and compared with the plain file's render: heights within the quantization
-//! step, colour within what the codec loses (PSNR). A damaged compressed file is a one-line
-//! error.
+//! step, colour within what the codec loses (PSNR). The same for the port with its atlas
+//! as KTX2 (`KHR_texture_basisu`, encoded by the `basis-universal` crate). A damaged
+//! compressed file is a one-line error.
 //!
 //! Without gltf-transform the test records a skip (`deocclude::testkit::skip`, a failure
 //! under `DEOCCLUDE_REQUIRE_ALL=1`).
@@ -222,4 +223,155 @@ fn compressed_variants_render_like_the_plain_file() {
         eprintln!("{name} damaged: {}", err.trim());
         assert!(!d.join(format!("bad-{name}")).exists());
     }
+}
+
+/// The atlas of `plain` (a GLB with one image, in its binary chunk) as KTX2 in `format`,
+/// `KHR_texture_basisu` required and no PNG fallback: every texture reads the KTX2 image.
+/// Returns the GLB and the KTX2 file's size.
+fn with_ktx2_atlas(plain: &[u8], format: Ktx2Format) -> (Vec<u8>, usize) {
+    let (mut j, mut bin) = glb_split(plain);
+    let view = j["images"][0]["bufferView"].as_u64().unwrap() as usize;
+    let v = &j["bufferViews"][view];
+    let at = v["byteOffset"].as_u64().unwrap_or(0) as usize;
+    let png = &bin[at..at + v["byteLength"].as_u64().unwrap() as usize];
+    let atlas = image::load_from_memory(png).unwrap().to_rgba8();
+    let ktx = ktx2::encode(&atlas, format).unwrap();
+    while !bin.len().is_multiple_of(4) {
+        bin.push(0);
+    }
+    let views = j["bufferViews"].as_array_mut().unwrap();
+    views.push(serde_json::json!({"buffer": 0, "byteOffset": bin.len(), "byteLength": ktx.len()}));
+    let new_view = views.len() - 1;
+    bin.extend_from_slice(&ktx);
+    j["buffers"][0]["byteLength"] = bin.len().into();
+    j["images"][0] = serde_json::json!({"bufferView": new_view, "mimeType": "image/ktx2"});
+    for t in j["textures"].as_array_mut().unwrap() {
+        let o = t.as_object_mut().unwrap();
+        o.remove("source");
+        o.insert(
+            "extensions".into(),
+            serde_json::json!({"KHR_texture_basisu": {"source": 0}}),
+        );
+    }
+    for k in ["extensionsUsed", "extensionsRequired"] {
+        let list = j
+            .as_object_mut()
+            .unwrap()
+            .entry(k)
+            .or_insert(serde_json::json!([]));
+        list.as_array_mut()
+            .unwrap()
+            .push("KHR_texture_basisu".into());
+    }
+    (glb_join(&j, &bin), ktx.len())
+}
+
+fn rgb_psnr(a: &image::RgbaImage, b: &image::RgbaImage) -> f64 {
+    let se: f64 = a
+        .pixels()
+        .zip(b.pixels())
+        .map(|(p, q)| {
+            (0..3)
+                .map(|k| (p[k] as f64 - q[k] as f64).powi(2))
+                .sum::<f64>()
+        })
+        .sum();
+    let mse = se / (3.0 * a.pixels().len() as f64);
+    10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
+}
+
+use deocclude::mesh::decode::ktx2::{self, Format as Ktx2Format};
+
+#[test]
+fn ktx2_atlases_render_like_the_png_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    run_ok(
+        Command::new(bin("gen-scene"))
+            .args(["--preset", "test", "--out"])
+            .arg(d.join("in")),
+    );
+    let plain = d.join("in/port.glb");
+    run_ok(
+        Command::new(bin("bev-render"))
+            .arg("--mesh")
+            .arg(&plain)
+            .arg("--out")
+            .arg(d.join("plain"))
+            .arg("--quiet"),
+    );
+    let plain_bytes = std::fs::read(&plain).unwrap();
+    let limits = deocclude::mesh::MeshLimits::default();
+    let source = deocclude::mesh::load(&plain, None, &limits).unwrap().images[0]
+        .image
+        .clone();
+    // (format, floor of the atlas's PSNR against the PNG, floor of the render's colour
+    // PSNR against the plain render). ETC1S (basisu's default quality 128) is the lossy,
+    // small form: measured 33.6 dB on the atlas, 33.5 dB in the render; UASTC 51.3 /
+    // 51.2 dB, the same pixels with Zstandard (2026-12-22); the floors sit under those.
+    // A decoder that shuffled blocks, swapped channels or flipped rows gives < 20 dB.
+    let cases = [
+        (Ktx2Format::Etc1s, 32.0, 32.0),
+        (Ktx2Format::Uastc, 50.0, 50.0),
+        (Ktx2Format::UastcZstd, 50.0, 50.0),
+    ];
+    for (format, atlas_floor, render_floor) in cases {
+        let name = format!("{format:?}").to_lowercase();
+        let (glb, ktx_len) = with_ktx2_atlas(&plain_bytes, format);
+        let path = d.join(format!("port-{name}.glb"));
+        std::fs::write(&path, &glb).unwrap();
+        let m = deocclude::mesh::load(&path, None, &limits).unwrap();
+        let atlas = &m.images[0].image;
+        assert_eq!(atlas.dimensions(), source.dimensions());
+        let atlas_psnr = rgb_psnr(&source, atlas);
+        run_ok(
+            Command::new(bin("bev-render"))
+                .arg("--mesh")
+                .arg(&path)
+                .arg("--like")
+                .arg(d.join("plain"))
+                .arg("--out")
+                .arg(d.join(&name))
+                .arg("--quiet"),
+        );
+        let r = diff(&d.join("plain"), &d.join(&name), 0.05);
+        eprintln!(
+            "{name}: KTX2 {ktx_len} B, GLB {} B, atlas {atlas_psnr:.1} dB, render {r:?}",
+            glb.len()
+        );
+        assert!(
+            atlas_psnr >= atlas_floor,
+            "{name}: atlas {atlas_psnr:.1} dB"
+        );
+        // The geometry is the plain file's: the same heights, the same coverage.
+        assert!(r.compared > 100_000 && r.height_max == 0.0, "{name}: {r:?}");
+        assert_eq!(r.coverage_mismatch, 0, "{name}: {r:?}");
+        assert!(r.color_psnr >= render_floor, "{name}: colour {r:?}");
+    }
+
+    // A damaged KTX2 image: one line naming the file, the image and the extension; exit 1,
+    // nothing written.
+    let (glb, _) = with_ktx2_atlas(&plain_bytes, Ktx2Format::Etc1s);
+    let (mut j, chunk) = glb_split(&glb);
+    let view = j["images"][0]["bufferView"].as_u64().unwrap() as usize;
+    let len = j["bufferViews"][view]["byteLength"].as_u64().unwrap();
+    j["bufferViews"][view]["byteLength"] = (len / 2).into();
+    let bad = d.join("bad-ktx2.glb");
+    std::fs::write(&bad, glb_join(&j, &chunk)).unwrap();
+    let out = Command::new(bin("bev-render"))
+        .arg("--mesh")
+        .arg(&bad)
+        .arg("--out")
+        .arg(d.join("bad-ktx2"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("damaged: {}", err.trim());
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("bad-ktx2.glb (image 0)") && err.contains("KHR_texture_basisu"),
+        "{err}"
+    );
+    assert!(!d.join("bad-ktx2").exists());
 }

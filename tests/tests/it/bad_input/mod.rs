@@ -218,44 +218,6 @@ onnx.save(m, out)
 // ---------------------------------------------------------------------------------------
 // Byte surgery.
 
-fn glb_split(b: &[u8]) -> (Value, Vec<u8>) {
-    let u32_at = |i: usize| u32::from_le_bytes(b[i..i + 4].try_into().unwrap()) as usize;
-    let jlen = u32_at(12);
-    let json: Value = serde_json::from_slice(&b[20..20 + jlen]).unwrap();
-    let bstart = 20 + jlen;
-    let bin = if bstart + 8 <= b.len() {
-        let blen = u32_at(bstart);
-        b[bstart + 8..bstart + 8 + blen].to_vec()
-    } else {
-        vec![]
-    };
-    (json, bin)
-}
-
-fn glb_join(json: &Value, bin: &[u8]) -> Vec<u8> {
-    let mut j = json.to_string().into_bytes();
-    while !j.len().is_multiple_of(4) {
-        j.push(b' ');
-    }
-    let mut bin = bin.to_vec();
-    while !bin.len().is_multiple_of(4) {
-        bin.push(0);
-    }
-    let total = 12 + 8 + j.len() + if bin.is_empty() { 0 } else { 8 + bin.len() };
-    let mut out = b"glTF".to_vec();
-    out.extend(2u32.to_le_bytes());
-    out.extend((total as u32).to_le_bytes());
-    out.extend((j.len() as u32).to_le_bytes());
-    out.extend(b"JSON");
-    out.extend(j);
-    if !bin.is_empty() {
-        out.extend((bin.len() as u32).to_le_bytes());
-        out.extend(b"BIN\0");
-        out.extend(bin);
-    }
-    out
-}
-
 fn crc32(data: &[u8]) -> u32 {
     let mut c = 0xffff_ffffu32;
     for &b in data {
