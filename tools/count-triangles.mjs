@@ -9,7 +9,8 @@
 // uses it, times the instance count of EXT_mesh_gpu_instancing; TRIANGLES primitives
 // index count / 3, strips and fans their non-degenerate triangles; points and lines none.
 // A tileset's contents are walked through every tile (`content` and `contents`),
-// external tilesets included; b3dm is unwrapped to its GLB; pnts/i3dm/cmpt count 0.
+// external tilesets included, implicit tiling expanded by 3d-tiles-tools' traverser; b3dm
+// is unwrapped to its GLB; pnts/i3dm/cmpt count 0.
 //
 // Usage: node tools/count-triangles.mjs FILE.glb|FILE.gltf|tileset.json
 // Prints {"triangles": N, "files": {"path relative to the input's folder": N, ...}}.
@@ -88,9 +89,25 @@ async function content(p) {
   else if (p.endsWith('.json')) return tileset(p);
   files[path.relative(base, p)] = tris;
 }
+const implicit = (tile) =>
+  Boolean(tile.implicitTiling || tile.extensions?.['3DTILES_implicit_tiling']) || (tile.children ?? []).some(implicit);
 async function tileset(p) {
   const ts = JSON.parse(readFileSync(p, 'utf8'));
   const dir = path.dirname(p);
+  if (implicit(ts.root)) {
+    // Implicit tiling: the tiles the subtrees' availability makes, as CesiumGS's
+    // 3d-tiles-tools expands them (its own subtree reader), not ours. The tile holding
+    // implicitTiling comes first with its templated URIs, then again as level 0.
+    const t = require('3d-tiles-tools');
+    const tr = new t.TilesetTraverser(dir, t.ResourceResolvers.createFileResourceResolver(dir), { depthFirst: true });
+    const uris = [];
+    await tr.traverse(ts, async (tile) => {
+      for (const c of tile.getFinalContents()) if (!c.uri.includes('{')) uris.push(c.uri);
+      return true;
+    });
+    for (const u of uris) await content(path.join(dir, decodeURI(u)));
+    return;
+  }
   const walk = async (tile) => {
     for (const c of [tile.content, ...(tile.contents ?? [])].filter(Boolean)) {
       await content(path.join(dir, decodeURI(c.uri ?? c.url)));

@@ -7,11 +7,13 @@
 //!
 //! Walked: the test port plain and as gltf-transform writes it (Draco, meshopt, quantize,
 //! WebP) and gltfpack (meshopt + quantization, `-cc`); the port's mesh used by six nodes,
-//! and the same as gltf-transform `instance` writes it (`EXT_mesh_gpu_instancing`); the real Autzen lot mesh
-//! (`../shared/data`) plain, Draco and meshopt; the test tileset with GLB, b3dm and
-//! meshopt-compressed content. Without gltf-transform, gltfpack or the shared data the
-//! test records a skip (`deocclude::testkit::skip`, a failure under
-//! `DEOCCLUDE_REQUIRE_ALL=1`).
+//! and the same as gltf-transform `instance` writes it (`EXT_mesh_gpu_instancing`); the
+//! real Autzen lot mesh (`../shared/data`) plain, Draco and meshopt; the test tileset with
+//! GLB, b3dm and meshopt-compressed content; the same as implicit quadtree and octree
+//! tilesets (counted through 3d-tiles-tools' own implicit traversal). The CesiumGS
+//! 3d-tiles-samples tilesets are not walked: no package registry ships them
+//! (`docs/3d-tiles.md`). Without gltf-transform, gltfpack or the shared data the test
+//! records a skip (`deocclude::testkit::skip`, a failure under `DEOCCLUDE_REQUIRE_ALL=1`).
 
 use crate::common;
 use common::*;
@@ -220,6 +222,19 @@ fn every_variant_and_tileset_reads_every_triangle() {
         }
     }
     walk.push(d.join("tiles-meshopt/tileset.json"));
+    // Implicit tiling (3D Tiles 1.1): a quadtree with two levels per subtree (17 subtree
+    // files) and an octree in one subtree, 4 x 4 leaves; the reference expands them with
+    // 3d-tiles-tools' traverser, we with our own subtree reader.
+    for (name, scheme, levels) in [("quadtree", "quadtree", "2"), ("octree", "octree", "3")] {
+        let dir = d.join(format!("tiles-implicit-{name}"));
+        run_ok(
+            Command::new(bin("gen-scene"))
+                .args(["tileset", "--preset", "test", "--leaves", "4", "--implicit"])
+                .args([scheme, "--subtree-levels", levels, "--out"])
+                .arg(&dir),
+        );
+        walk.push(dir.join("tileset.json"));
+    }
 
     let mut total = 0;
     let mut report = vec![];
@@ -242,7 +257,7 @@ fn every_variant_and_tileset_reads_every_triangle() {
         total += got;
     }
     eprintln!("{}", report.join("\n"));
-    let expected_files = if lot.is_file() { 17 } else { 11 };
+    let expected_files = if lot.is_file() { 19 } else { 13 };
     assert_eq!(walk.len(), expected_files);
     assert!(total > 1_000_000, "{total} triangles walked");
 }
