@@ -40,13 +40,23 @@ const CHANNEL_ETC1S_AAA: u8 = 15;
 const CHANNEL_UASTC_RGB: u8 = 0;
 const CHANNEL_UASTC_RGBA: u8 = 3;
 
+/// ETC1S's codebooks and Huffman tables, as encoded (KTX2 global data, `.basis` body).
+#[derive(Default)]
+struct Codebooks<'a> {
+    endpoint_count: u16,
+    endpoints: &'a [u8],
+    selector_count: u16,
+    selectors: &'a [u8],
+    tables: &'a [u8],
+}
+
 /// The payload of level 0, as the `.basis` format describes it.
 struct Payload<'a> {
     etc1s: bool,
     width: u32,
     height: u32,
-    /// ETC1S: (endpoint count, endpoints, selector count, selectors, tables).
-    codebooks: Option<(u16, &'a [u8], u16, &'a [u8], &'a [u8])>,
+    /// ETC1S only.
+    codebooks: Option<Codebooks<'a>>,
     rgb: std::borrow::Cow<'a, [u8]>,
     alpha: Option<&'a [u8]>,
 }
@@ -173,7 +183,13 @@ fn payload<'a>(r: &'a ktx2::Reader<&'a [u8]>) -> Result<Payload<'a>, String> {
                 etc1s: true,
                 width,
                 height,
-                codebooks: Some((ne, &sgd[e0..s0], ns, &sgd[s0..t0], &sgd[t0..t1])),
+                codebooks: Some(Codebooks {
+                    endpoint_count: ne,
+                    endpoints: &sgd[e0..s0],
+                    selector_count: ns,
+                    selectors: &sgd[s0..t0],
+                    tables: &sgd[t0..t1],
+                }),
                 rgb: rgb.into(),
                 alpha,
             })
@@ -243,7 +259,9 @@ fn put(out: &mut Vec<u8>, n: u64, width: usize) {
 /// and tables (ETC1S), then the slices.
 fn to_basis(p: &Payload) -> Vec<u8> {
     let slices: Vec<&[u8]> = std::iter::once(&p.rgb[..]).chain(p.alpha).collect();
-    let (ne, ep, ns, sel, tables) = p.codebooks.unwrap_or((0, &[], 0, &[], &[]));
+    let none = Codebooks::default();
+    let cb = p.codebooks.as_ref().unwrap_or(&none);
+    let (ep, sel, tables) = (cb.endpoints, cb.selectors, cb.tables);
     let descs_at = HEADER_LEN;
     let ep_at = descs_at + SLICE_LEN * slices.len();
     let sel_at = ep_at + ep.len();
@@ -286,10 +304,10 @@ fn to_basis(p: &Payload) -> Vec<u8> {
     put(&mut tail, 0, 3); // us per frame
     put(&mut tail, 0, 4); // reserved
     put(&mut tail, 0, 8); // user data 0 and 1
-    put(&mut tail, ne as u64, 2);
+    put(&mut tail, cb.endpoint_count as u64, 2);
     put(&mut tail, ep_at as u64, 4);
     put(&mut tail, ep.len() as u64, 3);
-    put(&mut tail, ns as u64, 2);
+    put(&mut tail, cb.selector_count as u64, 2);
     put(&mut tail, sel_at as u64, 4);
     put(&mut tail, sel.len() as u64, 3);
     put(&mut tail, tables_at as u64, 4);
