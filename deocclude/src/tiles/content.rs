@@ -240,11 +240,15 @@ pub(super) fn placeholder_images(bytes: &[u8]) -> Option<(Vec<u8>, ImageSizes)> 
         let off = view.get("byteOffset").map_or(Some(0), |o| o.as_u64())? as usize;
         let len = view.get("byteLength")?.as_u64()? as usize;
         let data = bin.get(off..off.checked_add(len)?)?;
-        let dims = image::ImageReader::new(std::io::Cursor::new(data))
-            .with_guessed_format()
-            .ok()?
-            .into_dimensions()
-            .ok()?;
+        // A KTX2 image is sized from its header: a geometry pass never transcodes it.
+        let dims = match crate::mesh::decode::ktx2::dimensions(data) {
+            Some(d) => d,
+            None => image::ImageReader::new(std::io::Cursor::new(data))
+                .with_guessed_format()
+                .ok()?
+                .into_dimensions()
+                .ok()?,
+        };
         sizes.push(dims);
         let mut p = json!({ "uri": PLACEHOLDER_PNG });
         if let Some(n) = img.get("name") {

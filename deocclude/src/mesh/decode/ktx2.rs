@@ -73,6 +73,16 @@ fn blocks(side: u32) -> u32 {
     side.div_ceil(4)
 }
 
+/// The (width, height) of a KTX2 file from its header, without transcoding; `None` when
+/// the bytes are not a KTX2 file the container parser accepts.
+pub(crate) fn dimensions(bytes: &[u8]) -> Option<(u32, u32)> {
+    let r = std::panic::catch_unwind(|| ktx2::Reader::new(bytes))
+        .ok()?
+        .ok()?;
+    let h = r.header();
+    Some((h.pixel_width, h.pixel_height.max(1)))
+}
+
 /// Decodes a KTX2 Basis Universal image to RGBA8; the message says why one is refused.
 pub(crate) fn decode(bytes: &[u8]) -> Result<image::RgbaImage, String> {
     let reader = std::panic::catch_unwind(|| ktx2::Reader::new(bytes))
@@ -556,8 +566,9 @@ mod tests {
                 (Format::UastcZstd, 45.0),
             ] {
                 let basis = encode_basis(&src, format).unwrap();
-                let out =
-                    decode(&from_basis(&basis, format == Format::UastcZstd).unwrap()).unwrap();
+                let ktx = from_basis(&basis, format == Format::UastcZstd).unwrap();
+                assert_eq!(dimensions(&ktx), Some(src.dimensions()));
+                let out = decode(&ktx).unwrap();
                 assert_eq!(out.dimensions(), src.dimensions());
                 // Through KTX2 and our repackaging, the pixels basisu gives for the file its
                 // encoder wrote, bit for bit.
