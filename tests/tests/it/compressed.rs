@@ -349,6 +349,30 @@ fn ktx2_atlases_render_like_the_png_one() {
         assert!(r.color_psnr >= render_floor, "{name}: colour {r:?}");
     }
 
+    // A tileset whose contents' atlases are KTX2: read in full, each atlas transcoded; read
+    // for geometry only (remesh's pass), each sized from its KTX2 header, the same size.
+    run_ok(
+        Command::new(bin("gen-scene"))
+            .args(["tileset", "--preset", "test", "--out"])
+            .arg(d.join("tiles")),
+    );
+    for e in std::fs::read_dir(d.join("tiles/content")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|e| e == "glb") {
+            let (glb, _) = with_ktx2_atlas(&std::fs::read(&p).unwrap(), Ktx2Format::Etc1s);
+            std::fs::write(&p, glb).unwrap();
+        }
+    }
+    let ts = deocclude::tiles::Tileset::open(&d.join("tiles/tileset.json")).unwrap();
+    assert_eq!(ts.contents().len(), 5);
+    for c in ts.contents() {
+        let full = ts.load_content(c, None, &limits).unwrap();
+        let (geometry, sizes) = ts.load_content_geometry(c, None, &limits).unwrap();
+        assert_eq!(sizes, vec![full.images[0].image.dimensions()]);
+        assert!(full.images[0].image.width() > 16);
+        assert_eq!(geometry.triangle_count(), full.triangle_count());
+    }
+
     // A damaged KTX2 image: one line naming the file, the image and the extension; exit 1,
     // nothing written.
     let (glb, _) = with_ktx2_atlas(&plain_bytes, Ktx2Format::Etc1s);
