@@ -11,6 +11,7 @@
 
 use crate::common;
 use common::*;
+use deocclude::mesh::decode::ktx2::{self, Format as Ktx2Format};
 use deocclude::raster;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -112,13 +113,8 @@ fn diff(plain: &Path, dir: &Path, wall: f64) -> Diff {
     d
 }
 
-#[test]
-fn compressed_variants_render_like_the_plain_file() {
-    let Some(gt) = gltf_transform() else {
-        return;
-    };
-    let tmp = tempfile::tempdir().unwrap();
-    let d = tmp.path();
+/// The test port in `d/in/port.glb`, rendered by bev-render into `d/plain`.
+fn plain_port(d: &Path) -> PathBuf {
     run_ok(
         Command::new(bin("gen-scene"))
             .args(["--preset", "test", "--out"])
@@ -133,6 +129,31 @@ fn compressed_variants_render_like_the_plain_file() {
             .arg(d.join("plain"))
             .arg("--quiet"),
     );
+    plain
+}
+
+/// `mesh` rendered by bev-render on the grid of `d/plain`, into `d/name`.
+fn render_like_plain(d: &Path, mesh: &Path, name: &str) {
+    run_ok(
+        Command::new(bin("bev-render"))
+            .arg("--mesh")
+            .arg(mesh)
+            .arg("--like")
+            .arg(d.join("plain"))
+            .arg("--out")
+            .arg(d.join(name))
+            .arg("--quiet"),
+    );
+}
+
+#[test]
+fn compressed_variants_render_like_the_plain_file() {
+    let Some(gt) = gltf_transform() else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let plain = plain_port(d);
     // (variant, gltf-transform arguments, height max, height RMSE, colour PSNR floor).
     // gltf-transform quantizes positions to 14 bits of the mesh's extent by default (Draco,
     // meshopt, quantize): a 60 m port gives a step of 60 / 16383 = 3.7 mm, so a height is
@@ -173,16 +194,7 @@ fn compressed_variants_render_like_the_plain_file() {
                     .args(&args[1..]),
             );
         }
-        run_ok(
-            Command::new(bin("bev-render"))
-                .arg("--mesh")
-                .arg(&glb)
-                .arg("--like")
-                .arg(d.join("plain"))
-                .arg("--out")
-                .arg(d.join(name))
-                .arg("--quiet"),
-        );
+        render_like_plain(d, &glb, name);
         let r = diff(&d.join("plain"), &d.join(name), 0.05);
         eprintln!("{name}: {r:?}");
         assert!(r.compared > 100_000, "{name}: {r:?}");
@@ -280,26 +292,11 @@ fn rgb_psnr(a: &image::RgbaImage, b: &image::RgbaImage) -> f64 {
     10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
 }
 
-use deocclude::mesh::decode::ktx2::{self, Format as Ktx2Format};
-
 #[test]
 fn ktx2_atlases_render_like_the_png_one() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    run_ok(
-        Command::new(bin("gen-scene"))
-            .args(["--preset", "test", "--out"])
-            .arg(d.join("in")),
-    );
-    let plain = d.join("in/port.glb");
-    run_ok(
-        Command::new(bin("bev-render"))
-            .arg("--mesh")
-            .arg(&plain)
-            .arg("--out")
-            .arg(d.join("plain"))
-            .arg("--quiet"),
-    );
+    let plain = plain_port(d);
     let plain_bytes = std::fs::read(&plain).unwrap();
     let limits = deocclude::mesh::MeshLimits::default();
     let source = deocclude::mesh::load(&plain, None, &limits).unwrap().images[0]
@@ -324,16 +321,7 @@ fn ktx2_atlases_render_like_the_png_one() {
         let atlas = &m.images[0].image;
         assert_eq!(atlas.dimensions(), source.dimensions());
         let atlas_psnr = rgb_psnr(&source, atlas);
-        run_ok(
-            Command::new(bin("bev-render"))
-                .arg("--mesh")
-                .arg(&path)
-                .arg("--like")
-                .arg(d.join("plain"))
-                .arg("--out")
-                .arg(d.join(&name))
-                .arg("--quiet"),
-        );
+        render_like_plain(d, &path, &name);
         let r = diff(&d.join("plain"), &d.join(&name), 0.05);
         eprintln!(
             "{name}: KTX2 {ktx_len} B, GLB {} B, atlas {atlas_psnr:.1} dB, render {r:?}",
