@@ -306,7 +306,7 @@ fn ktx2_atlases_render_like_the_png_one() {
     // PSNR against the plain render). ETC1S (basisu's default quality 128) is the lossy,
     // small form: measured 33.6 dB on the atlas, 33.5 dB in the render; UASTC 51.3 /
     // 51.2 dB, the same pixels with Zstandard (2026-12-22); the floors sit under those.
-    // A decoder that shuffled blocks, swapped channels or flipped rows gives < 20 dB.
+    // The floors catch a wrong decode (shuffled blocks, swapped channels, flipped rows).
     let cases = [
         (Ktx2Format::Etc1s, 32.0, 32.0),
         (Ktx2Format::Uastc, 50.0, 50.0),
