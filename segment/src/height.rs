@@ -135,6 +135,8 @@ impl HeightBackend {
         let px_area = p.gsd * p.gsd;
         let edge = self.edge_px(p.gsd);
         let mut out = vec![];
+        // Vessels kept as roof wings by `stands_on_a_step`.
+        let mut on_step: Vec<Region> = vec![];
         for comp in run_components(&rows) {
             if (comp.area as f64) * px_area < self.min_area {
                 continue;
@@ -167,6 +169,7 @@ impl HeightBackend {
             for x in &mut pieces {
                 if x.2 == Class::Vessel && stands_on_a_step(&x.0, x.1.height_m, p) {
                     x.2 = Class::Building;
+                    on_step.push(x.0.clone());
                 }
             }
             absorb_flat_slices(&mut pieces, p);
@@ -187,7 +190,103 @@ impl HeightBackend {
                 });
             }
         }
+        vessel_pieces_stay_vessels(&mut out, &on_step, p, self);
+        join_touching_vessels(&mut out, p);
         out
+    }
+}
+
+/// A "roof wing" that touches a removed vessel is part of that vessel: a deck strip along
+/// the quay, its own raised component with the quay beside it (the demo port's, 2.2 m
+/// above a ground estimate that climbs onto the quay), passes the roof-wing test alone,
+/// and kept it cut the hull's hole in two: the hull's height fill then ran the quay's
+/// level out over the water (the demo's vessel height RMSE 0.34 → 1.25 m).
+fn vessel_pieces_stay_vessels(
+    out: &mut [Found],
+    on_step: &[Region],
+    p: &PatchInput<'_>,
+    b: &HeightBackend,
+) {
+    if on_step.is_empty() {
+        return;
+    }
+    let (w, h) = (p.height.width, p.height.height);
+    let vessels: Vec<Region> = out
+        .iter()
+        .filter(|f| f.remove && f.det.class == Class::Vessel.name())
+        .map(|f| f.det.region.dilate_square(1, w, h))
+        .collect();
+    for f in out.iter_mut() {
+        if f.det.class == Class::Building.name()
+            && on_step.contains(&f.det.region)
+            && vessels.iter().any(|v| v.intersection(&f.det.region) > 0)
+        {
+            f.det.class = Class::Vessel.name().into();
+            f.remove = b.remove.contains(&Class::Vessel)
+                && f.features.as_ref().is_some_and(|x| x.area_m2 <= b.max_area);
+        }
+    }
+}
+
+/// Removed vessels that touch are one vessel: its pieces (hull, deck strip,
+/// superstructure) split at height steps and ramps become one object, so the fill sees
+/// one hole with the quay and the water round it, not a strip filled from the quay alone.
+fn join_touching_vessels(out: &mut Vec<Found>, p: &PatchInput<'_>) {
+    let (w, h) = (p.height.width, p.height.height);
+    let is_vessel = |f: &Found| f.remove && f.det.class == Class::Vessel.name();
+    let idx: Vec<usize> = (0..out.len()).filter(|&i| is_vessel(&out[i])).collect();
+    if idx.len() < 2 {
+        return;
+    }
+    // Union-find over the vessels, by 8-neighbour contact.
+    let mut parent: Vec<usize> = (0..idx.len()).collect();
+    fn root(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    let grown: Vec<Region> = idx
+        .iter()
+        .map(|&i| out[i].det.region.dilate_square(1, w, h))
+        .collect();
+    for (a, ga) in grown.iter().enumerate() {
+        for b in a + 1..idx.len() {
+            if ga.intersection(&out[idx[b]].det.region) > 0 {
+                let (ra, rb) = (root(&mut parent, a), root(&mut parent, b));
+                parent[ra] = rb;
+            }
+        }
+    }
+    let mut gone = vec![];
+    for a in 0..idx.len() {
+        let r = root(&mut parent, a);
+        // Join into the group's largest member, kept in place.
+        let group: Vec<usize> = (0..idx.len())
+            .filter(|&k| root(&mut parent, k) == r)
+            .collect();
+        let host = *group
+            .iter()
+            .max_by_key(|&&k| out[idx[k]].det.region.area())
+            .expect("non-empty");
+        if host == a {
+            continue;
+        }
+        let joined = out[idx[host]].det.region.union(&out[idx[a]].det.region);
+        out[idx[host]].det.region = joined;
+        gone.push(idx[a]);
+    }
+    if gone.is_empty() {
+        return;
+    }
+    gone.sort_unstable();
+    gone.dedup();
+    for i in gone.into_iter().rev() {
+        out.remove(i);
+    }
+    for f in out.iter_mut().filter(|f| is_vessel(f)) {
+        f.features = Some(objects::features(&f.det.region, p));
     }
 }
 
