@@ -139,21 +139,83 @@ impl HeightBackend {
             if (comp.area as f64) * px_area < self.min_area {
                 continue;
             }
+            let comp = comp.region();
+            let decide = |f: &objects::Features| {
+                let class = objects::classify(f);
+                match self.max_green {
+                    Some(mg) if f.exg > mg && class.removed_by_default() => Class::Tree,
+                    _ => class,
+                }
+            };
+            let measure = |piece: &Region| {
+                let region = half_height_footprint(piece, p, edge);
+                let mut f = objects::features(&region, p);
+                f.flush_m = objects::flush_m(piece, &comp, p);
+                let class = decide(&f);
+                (region, f, class)
+            };
+            let big = |r: &Region| (r.area() as f64) * px_area >= self.min_area;
             let mut pieces = vec![];
-            for piece in objects::split(&comp.region(), p, edge) {
-                if (piece.area() as f64) * px_area < self.min_area {
+            for piece in objects::split(&comp, p, edge) {
+                if !big(&piece) {
                     continue;
                 }
-                let region = half_height_footprint(&piece, p, edge);
-                let f = objects::features(&region, p);
-                let mut class = objects::classify(&f);
-                if let Some(mg) = self.max_green
-                    && f.exg > mg
-                    && class.removed_by_default()
+                let (region, f, class) = measure(&piece);
+                if class != Class::Terrain
+                    || !objects::is_flush_plateau(&f, objects::classify_shape(&f))
                 {
-                    class = Class::Tree;
+                    pieces.push((region, f, class));
+                    continue;
                 }
-                pieces.push((region, f, class));
+                // A plateau of the terrain (a pier): keep the plateau, and measure what
+                // stands on it or lies beside it with a step as objects of their own, one
+                // per connected part. Not split again at the 2.6 m step: the boat moored
+                // at the generated pier is a 1.2 m deck round a 2.6 m cabin, and split
+                // there the deck's ends, green and too thin for a vehicle's rectangle,
+                // were kept as terrain beside the removed cabin.
+                let plat = objects::plateau(&region, &piece, &comp, p);
+                let all = piece.union(&region);
+                let rest = Region::from_fn(all.x0, all.y0, all.w, all.h, |x, y| {
+                    all.contains(x, y) && !plat.contains(x, y)
+                });
+                // Opened by 3 × 3 px: the plateau's side wall leaves a one-pixel strip
+                // at its foot (the generated pier's east side, 0.5 m high along its whole
+                // length), which joined the boat into a 10 × 5.6 m shape kept as a tree.
+                let core = Region::from_fn(rest.x0, rest.y0, rest.w, rest.h, |x, y| {
+                    (-1..=1).all(|dy| (-1..=1).all(|dx| rest.contains(x + dx, y + dy)))
+                });
+                let (pw, ph) = (p.height.width, p.height.height);
+                let opened = core.dilate_square(1, pw, ph);
+                let rest = Region::from_fn(rest.x0, rest.y0, rest.w, rest.h, |x, y| {
+                    rest.contains(x, y) && opened.contains(x, y)
+                })
+                .trimmed();
+                if !rest.is_empty() {
+                    // Each part's footprint also floods its own flat top past the raised
+                    // pixels (never onto the plateau, at most 3 m): near the quay the
+                    // ground estimate, interpolated between the quay and the water, rises
+                    // to the boat's deck, and its stern (2 m of deck) read as ground.
+                    let pad = (3.0 / p.gsd).ceil() as i32;
+                    for sub in objects::components(&rest, &rest.bits) {
+                        if !big(&sub) {
+                            continue;
+                        }
+                        let (region, _, _) = measure(&sub);
+                        let [x0, y0, x1, y1] = region.bbox().unwrap_or([0, 0, -1, -1]);
+                        let top = objects::flood_flat(region.pixels().collect(), p, |x, y| {
+                            !plat.contains(x, y)
+                                && (x0 - pad..=x1 + pad).contains(&x)
+                                && (y0 - pad..=y1 + pad).contains(&y)
+                        });
+                        let mut f = objects::features(&top, p);
+                        f.flush_m = objects::flush_m(&sub, &comp, p);
+                        let class = decide(&f);
+                        pieces.push((top, f, class));
+                    }
+                }
+                let mut fp = objects::features(&plat, p);
+                fp.flush_m = f.flush_m;
+                pieces.push((plat, fp, Class::Terrain));
             }
             // A flat block that is part of a raised complex with a building is a wing of
             // it, not a vessel or a container (those stand apart: water, aisles).
@@ -245,6 +307,7 @@ fn absorb_flat_slices(pieces: &mut Vec<(Region, objects::Features, Class)>, p: &
         let block = f.height_m >= 0.8 && (f.edge_slope >= 0.45 || c == Class::Tree);
         let sliver = f.width_m <= ramp_m || f.rectangularity < 0.3;
         matches!(c, Class::Tree | Class::Terrain)
+            && f.flush_m < objects::FLUSH_MIN_M
             && f.roughness_m < 0.05
             && f.exg <= 0.08
             && (block || sliver)

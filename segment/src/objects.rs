@@ -107,7 +107,17 @@ pub struct Features {
     pub texture: f64,
     /// Touches a pixel without surface: the data ends there and the shape may be cut.
     pub cut: bool,
+    /// Length of the outline, metres, along which the ground just outside continues the
+    /// object's top ([`flush_m`]): a pier off its quay, not a vehicle or a vessel.
+    #[serde(default)]
+    pub flush_m: f64,
 }
+
+/// How far below an object's local top the surface outside may lie and still continue
+/// it, metres: well under a car's or a container's height above its ground (1 m and more).
+pub const FLUSH_TOL_M: f32 = 0.25;
+/// Outline length flush with the surface outside that makes a plateau terrain, metres.
+pub const FLUSH_MIN_M: f64 = 1.0;
 
 /// One object of a patch: its footprint, its features and its class.
 #[derive(Debug, Clone)]
@@ -136,7 +146,7 @@ const N8: [(i32, i32); 8] = [
 ];
 
 /// Components of `bits` (8-connected) inside region `r`'s box, as regions.
-fn components(r: &Region, bits: &[bool]) -> Vec<Region> {
+pub(crate) fn components(r: &Region, bits: &[bool]) -> Vec<Region> {
     let (w, h) = (r.w as usize, r.h as usize);
     let (lab, n) = label_components(bits, w, h);
     let mut out: Vec<Region> = (0..n).map(|_| Region::new(r.x0, r.y0, r.w, r.h)).collect();
@@ -496,14 +506,171 @@ pub fn features(r: &Region, p: &PatchInput<'_>) -> Features {
         exg: exg / nf,
         texture: (lum2 / nf - mean_l * mean_l).max(0.0).sqrt(),
         cut,
+        flush_m: 0.0,
     }
+}
+
+/// Length of a split piece's outline, metres, where a 4-neighbour on the ground (outside
+/// the raised component `comp`) is no lower than the piece's local top less
+/// [`FLUSH_TOL_M`] (its highest pixel within 0.6 m: the outline lies on the foot of the
+/// drape ramp). Another object's body is never a neighbour here, so a car against a
+/// building wall keeps its step. A vehicle, container or vessel steps down to its ground
+/// all round; a plateau narrower than the ground filter's window that continues a ground
+/// surface at its height, or hangs from a higher one (the generated port's pier, 0.6 m
+/// below its quay), does not: the ground estimate under it, interpolated between the quay
+/// and the water, meets its top near the quay, so its raised part ends on pixels of its
+/// own height that read as ground.
+pub fn flush_m(own: &Region, comp: &Region, p: &PatchInput<'_>) -> f64 {
+    flush_outline(own, comp, p).len() as f64 * p.gsd
+}
+
+/// The outline pixels of `own` that [`flush_m`] counts. Where the ground estimate is
+/// itself interpolated (under anything the ground filter flagged) it may meet an object's
+/// top: near the quay it rose to the moored boat's deck, so the deck's stern end read as
+/// flush. So the surface outside must also lead, never stepping down by more than
+/// [`FLUSH_TOL_M`], over at least the piece's own area of non-raised pixels: the pier's
+/// end leads up onto the quay, the boat's stern only over its own deck to the water.
+fn flush_outline(own: &Region, comp: &Region, p: &PatchInput<'_>) -> Vec<(i32, i32)> {
+    let (w, h) = (p.height.width as i32, p.height.height as i32);
+    let z = |x: i32, y: i32| p.height.data[y as usize * w as usize + x as usize];
+    let reach = ((0.6 / p.gsd).round() as i32).max(2);
+    let (rx1, ry1) = (own.x0 + own.w as i32 - 1, own.y0 + own.h as i32 - 1);
+    let local_top = |x: i32, y: i32| {
+        let mut t = f32::NEG_INFINITY;
+        for yy in (y - reach).max(own.y0)..=(y + reach).min(ry1) {
+            for xx in (x - reach).max(own.x0)..=(x + reach).min(rx1) {
+                if own.contains(xx, yy) {
+                    t = t.max(z(xx, yy));
+                }
+            }
+        }
+        t
+    };
+    let need = own.area();
+    // Per outside pixel: the flood it belongs to (0: none yet), and whether that flood
+    // reached `need` pixels.
+    let mut flood_of: std::collections::HashMap<(i32, i32), usize> = Default::default();
+    let mut reached: Vec<bool> = vec![];
+    let mut leads = |sx: i32, sy: i32| -> bool {
+        if let Some(&id) = flood_of.get(&(sx, sy)) {
+            return reached[id];
+        }
+        let id = reached.len();
+        flood_of.insert((sx, sy), id);
+        let mut q = VecDeque::from([(sx, sy)]);
+        let mut n = 1usize;
+        while let Some((x, y)) = q.pop_front() {
+            if n >= need {
+                break;
+            }
+            let zc = z(x, y);
+            for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w || ny >= h || comp.contains(nx, ny) {
+                    continue;
+                }
+                if flood_of.contains_key(&(nx, ny)) {
+                    continue;
+                }
+                let zn = z(nx, ny);
+                if zn.is_finite() && zn >= zc - FLUSH_TOL_M {
+                    flood_of.insert((nx, ny), id);
+                    n += 1;
+                    q.push_back((nx, ny));
+                }
+            }
+        }
+        reached.push(n >= need);
+        n >= need
+    };
+    let mut out = vec![];
+    for (x, y) in own.pixels() {
+        let mut top = None;
+        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= w || ny >= h || comp.contains(nx, ny) {
+                continue;
+            }
+            let zn = z(nx, ny);
+            if !zn.is_finite() {
+                continue;
+            }
+            let t = *top.get_or_insert_with(|| local_top(x, y));
+            if zn >= t - FLUSH_TOL_M && leads(nx, ny) {
+                out.push((x, y));
+                break;
+            }
+        }
+    }
+    out
+}
+
+/// The plateau of a flush object: the pixels of its footprint `r` or its piece `own`
+/// reached from the piece's flush outline ([`flush_outline`]) by steps of at most
+/// `0.05 m + 0.3 · gsd` between 4-neighbours (a flat deck, or terrain up to the ground
+/// filter's slope). What stands on it or lies beside it with a step (a boat moored at a
+/// pier: its deck 0.7 m below the pier's, its cabin 0.7 m above) is left out, to be
+/// measured and classified as objects of their own.
+pub fn plateau(r: &Region, own: &Region, comp: &Region, p: &PatchInput<'_>) -> Region {
+    let area = r.union(own);
+    flood_flat(flush_outline(own, comp, p), p, |x, y| area.contains(x, y))
+}
+
+/// The pixels reached from `seeds` by steps of at most `0.05 m + 0.3 · gsd` between
+/// 4-neighbours, only over pixels `allowed` says may be reached.
+pub fn flood_flat(
+    seeds: Vec<(i32, i32)>,
+    p: &PatchInput<'_>,
+    allowed: impl Fn(i32, i32) -> bool,
+) -> Region {
+    let (w, h) = (p.height.width as i32, p.height.height as i32);
+    let z = |x: i32, y: i32| p.height.data[y as usize * w as usize + x as usize];
+    let tol = (0.05 + 0.3 * p.gsd) as f32;
+    let mut out = Region::new(0, 0, w as u32, h as u32);
+    for &(x, y) in &seeds {
+        out.set(x, y, true);
+    }
+    let mut q: VecDeque<(i32, i32)> = seeds.into();
+    while let Some((x, y)) = q.pop_front() {
+        let zc = z(x, y);
+        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= w || ny >= h || out.contains(nx, ny) || !allowed(nx, ny) {
+                continue;
+            }
+            let zn = z(nx, ny);
+            if zn.is_finite() && (zn - zc).abs() <= tol {
+                out.set(nx, ny, true);
+                q.push_back((nx, ny));
+            }
+        }
+    }
+    out.trimmed()
 }
 
 /// Decides what an object is from its features. The thresholds were read off the
 /// feature distributions of the hand-labelled objects of autzen-lot-north (cars: height
 /// 1.0-1.7 m, width 1.4-2.5 m, roughness ≤ 0.23 m; crowns: height 2.6-7.8 m, roughness up
 /// to 0.8 m; docs/segment.md) and the generated port's cars, containers and vessels.
+///
+/// A vehicle, container or vessel stands on its ground with a step down to it all round;
+/// an object that the shape rules take for one but whose top continues the surface
+/// outside along [`FLUSH_MIN_M`] of its outline ([`flush_m`]) is a plateau of the terrain.
 pub fn classify(f: &Features) -> Class {
+    let c = classify_shape(f);
+    if is_flush_plateau(f, c) {
+        return Class::Terrain;
+    }
+    c
+}
+
+/// Whether an object of shape class `c` is a plateau of the terrain ([`classify`]).
+pub fn is_flush_plateau(f: &Features, c: Class) -> bool {
+    c.removed_by_default() && f.flush_m >= FLUSH_MIN_M
+}
+
+/// The classes by shape alone, before the flush rule.
+pub fn classify_shape(f: &Features) -> Class {
     // Low, or low with gentle sides: a kerb, an island, a hedge foot, a berm's shoulder.
     if f.height_m < 0.8 || (f.edge_slope < 0.45 && f.height_m < 2.0) {
         return Class::Terrain;
