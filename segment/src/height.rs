@@ -156,27 +156,31 @@ impl HeightBackend {
             };
             let big = |r: &Region| (r.area() as f64) * px_area >= self.min_area;
             let mut pieces = vec![];
-            for piece in objects::split(&comp, p, edge) {
-                if !big(&piece) {
-                    continue;
+            // A plateau of the terrain (a pier) first: the component's pixels reached
+            // over flat steps from where it is flush with the ground it leads onto. Found
+            // per piece, it was lost wherever the split cut the pier across (at a level of
+            // the normalised height, which climbs along a pier as the interpolated ground
+            // under it falls towards the water).
+            let flush = objects::flush_m(&comp, &comp, p);
+            let plat = if flush >= objects::FLUSH_MIN_M {
+                objects::plateau(&comp, &comp, &comp, p)
+            } else {
+                Region::empty()
+            };
+            if !big(&plat) {
+                for piece in objects::split(&comp, p, edge) {
+                    if big(&piece) {
+                        pieces.push(measure(&piece));
+                    }
                 }
-                let (region, f, class) = measure(&piece);
-                if class != Class::Terrain
-                    || !objects::is_flush_plateau(&f, objects::classify_shape(&f))
-                {
-                    pieces.push((region, f, class));
-                    continue;
-                }
-                // A plateau of the terrain (a pier): keep the plateau, and measure what
-                // stands on it or lies beside it with a step as objects of their own, one
-                // per connected part. Not split again at the 2.6 m step: the boat moored
-                // at the generated pier is a 1.2 m deck round a 2.6 m cabin, and split
-                // there the deck's ends, green and too thin for a vehicle's rectangle,
-                // were kept as terrain beside the removed cabin.
-                let plat = objects::plateau(&region, &piece, &comp, p);
-                let all = piece.union(&region);
-                let rest = Region::from_fn(all.x0, all.y0, all.w, all.h, |x, y| {
-                    all.contains(x, y) && !plat.contains(x, y)
+            } else {
+                // What stands on the plateau or lies beside it with a step is measured
+                // as objects of their own, one per connected part. Not split again at the
+                // 2.6 m step: the boat moored at the generated pier is a 1.2 m deck round
+                // a 2.6 m cabin, and split there the deck's ends, green and too thin for
+                // a vehicle's rectangle, were kept as terrain beside the removed cabin.
+                let rest = Region::from_fn(comp.x0, comp.y0, comp.w, comp.h, |x, y| {
+                    comp.contains(x, y) && !plat.contains(x, y)
                 });
                 // Opened by 3 × 3 px: the plateau's side wall leaves a one-pixel strip
                 // at its foot (the generated pier's east side, 0.5 m high along its whole
@@ -190,31 +194,29 @@ impl HeightBackend {
                     rest.contains(x, y) && opened.contains(x, y)
                 })
                 .trimmed();
-                if !rest.is_empty() {
-                    // Each part's footprint also floods its own flat top past the raised
-                    // pixels (never onto the plateau, at most 3 m): near the quay the
-                    // ground estimate, interpolated between the quay and the water, rises
-                    // to the boat's deck, and its stern (2 m of deck) read as ground.
-                    let pad = (3.0 / p.gsd).ceil() as i32;
-                    for sub in objects::components(&rest, &rest.bits) {
-                        if !big(&sub) {
-                            continue;
-                        }
-                        let (region, _, _) = measure(&sub);
-                        let [x0, y0, x1, y1] = region.bbox().unwrap_or([0, 0, -1, -1]);
-                        let top = objects::flood_flat(region.pixels().collect(), p, |x, y| {
-                            !plat.contains(x, y)
-                                && (x0 - pad..=x1 + pad).contains(&x)
-                                && (y0 - pad..=y1 + pad).contains(&y)
-                        });
-                        let mut f = objects::features(&top, p);
-                        f.flush_m = objects::flush_m(&sub, &comp, p);
-                        let class = decide(&f);
-                        pieces.push((top, f, class));
+                // Each part's footprint also floods its own flat top past the raised
+                // pixels (never onto the plateau, at most 3 m): near the quay the ground
+                // estimate, interpolated between the quay and the water, rises to the
+                // boat's deck, and its stern (2 m of deck) read as ground.
+                let pad = (3.0 / p.gsd).ceil() as i32;
+                for sub in objects::components(&rest, &rest.bits) {
+                    if !big(&sub) {
+                        continue;
                     }
+                    let (region, _, _) = measure(&sub);
+                    let [x0, y0, x1, y1] = region.bbox().unwrap_or([0, 0, -1, -1]);
+                    let top = objects::flood_flat(region.pixels().collect(), p, |x, y| {
+                        !plat.contains(x, y)
+                            && (x0 - pad..=x1 + pad).contains(&x)
+                            && (y0 - pad..=y1 + pad).contains(&y)
+                    });
+                    let mut f = objects::features(&top, p);
+                    f.flush_m = objects::flush_m(&sub, &comp, p);
+                    let class = decide(&f);
+                    pieces.push((top, f, class));
                 }
                 let mut fp = objects::features(&plat, p);
-                fp.flush_m = f.flush_m;
+                fp.flush_m = flush;
                 pieces.push((plat, fp, Class::Terrain));
             }
             // A flat block that is part of a raised complex with a building is a wing of
@@ -407,5 +409,98 @@ mod tests {
         // A hull in the water (0 m) along a 2.5 m quay.
         assert!(!step_beside_block(2.5, 0.0));
         assert!(!step_beside_block(0.0, 0.0));
+    }
+}
+
+#[cfg(test)]
+mod pier_tests {
+    use super::*;
+    use crate::ground::{PmfParams, pmf_ground};
+    use deocclude::raster::HeightMap;
+    use image::RgbImage;
+
+    /// 10 cm pixels, 300 × 240 px: a quay (2.5 m) across the north, water (0 m) south of
+    /// it; a 3.5 × 12 m pier at 1.9 m off the quay (the generated port's); a boat moored
+    /// along it (deck 1.2 m, cabin 2.6 m); a 4.5 × 1.8 m car (1.5 m) on the quay. The
+    /// pier is kept as terrain, the boat and the car are removed.
+    #[test]
+    fn a_pier_off_its_quay_is_kept_the_boat_at_it_and_a_car_are_removed() {
+        let (w, h) = (300u32, 240u32);
+        let mut hm = HeightMap::new(w, h, 0.0);
+        for y in 0..h as i32 {
+            for x in 0..w as i32 {
+                let quay = y < 60;
+                let pier = (100..135).contains(&x) && (60..180).contains(&y);
+                let boat = (135..161).contains(&x) && (80..155).contains(&y);
+                let cabin = (138..158).contains(&x) && (100..124).contains(&y);
+                let car = (40..85).contains(&x) && (20..38).contains(&y);
+                let z = if car {
+                    4.0
+                } else if quay {
+                    2.5
+                } else if cabin {
+                    2.6
+                } else if pier {
+                    1.9
+                } else if boat {
+                    1.2
+                } else {
+                    0.0
+                };
+                hm.set(x as u32, y as u32, z);
+            }
+        }
+        let (ground, _) = pmf_ground(&hm, 0.1, &PmfParams::default());
+        let color = RgbImage::from_pixel(w, h, image::Rgb([120, 110, 100]));
+        let p = PatchInput {
+            id: "t",
+            index: 0,
+            gsd: 0.1,
+            color: &color,
+            height: &hm,
+            ground: &ground,
+        };
+        let b = HeightBackend {
+            min_height: 0.5,
+            min_area: 1.0,
+            max_area: 3000.0,
+            max_green: None,
+            remove: Class::ALL
+                .into_iter()
+                .filter(|c| c.removed_by_default())
+                .collect(),
+        };
+        let found = b.objects(&p);
+        let at = |x: i32, y: i32| {
+            found
+                .iter()
+                .find(|f| f.det.region.contains(x, y))
+                .map(|f| (f.det.class.clone(), f.remove))
+        };
+        // The pier's far end and middle: kept terrain.
+        for (x, y) in [(117, 170), (117, 100)] {
+            assert_eq!(
+                at(x, y),
+                Some(("terrain".into(), false)),
+                "pier at ({x}, {y})"
+            );
+        }
+        // The boat's cabin, its bow and its stern (near the quay): removed.
+        for (x, y) in [(148, 112), (148, 145), (148, 85)] {
+            assert!(
+                matches!(at(x, y), Some((_, true))),
+                "boat at ({x}, {y}): {:?}",
+                at(x, y)
+            );
+        }
+        assert_eq!(at(62, 29), Some(("vehicle".into(), true)));
+        let pier = found
+            .iter()
+            .find(|f| f.det.region.contains(117, 170))
+            .unwrap();
+        let fp = pier.features.unwrap();
+        assert!(fp.flush_m >= objects::FLUSH_MIN_M, "{fp:?}");
+        // The pier's plateau stops at the boat: none of the boat's deck is kept.
+        assert!(!pier.det.region.contains(150, 90) && !pier.det.region.contains(150, 150));
     }
 }
