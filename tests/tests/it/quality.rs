@@ -15,13 +15,13 @@ use std::process::Command;
 
 // The ground sampling distance the figures are measured at.
 const GSD_M: f64 = 0.1;
-// Measured at 10 cm with the default flags (docs/quality.md, "Session 7"): vehicle
-// 0.016 m, container 0.001 m, vessel 0.182 m (the boat at the pier: segment masks the pier
-// with it, and the pier is filled as water; the flush hull alone 0.10 m).
-// Target of issue 16: ≤ 0.05 m for every class.
+// Measured at 10 cm with the default flags (docs/quality.md, "Session 7" and "The pier
+// kept"): vehicle 0.016 m, container 0.005 m, vessel 0.106 m (0.162-0.182 m while segment
+// masked the pier with the boat at it and the pier was filled as water; the flush hull
+// alone 0.10 m). Target of issue 16: ≤ 0.05 m for every class.
 const VEHICLE_HEIGHT_RMSE_MAX_M: f64 = 0.04;
 const CONTAINER_HEIGHT_RMSE_MAX_M: f64 = 0.05;
-const VESSEL_HEIGHT_RMSE_MAX_M: f64 = 0.3;
+const VESSEL_HEIGHT_RMSE_MAX_M: f64 = 0.13;
 // Colour PSNR inside the footprints: at least this many dB above the input (measured 9.5
 // or more for every class).
 const PSNR_GAIN_MIN_DB: f64 = 8.0;
@@ -35,8 +35,9 @@ const TEXTURE_RATIO_RANGE: (f64, f64) = (0.4, 1.5);
 // in the input): fraction whose height changed in inpainted/, measured 0.002 (0.006 before
 // segment's per-object decisions kept the loading dock, 0.037 before the pixels where the
 // input shows the occluder's own wall triangles past its footprint polygon were left out of
-// the region, 0.21 before the keep-surface rule). What is left lies mostly beside the boat
-// at the pier, which segment still removes with it. Target 0: bit-identical.
+// the region, 0.21 before the keep-surface rule); 0.0 % in the report since segment keeps
+// the pier (what was left lay beside the boat at it, removed with the pier). Target 0:
+// bit-identical.
 const SHADOW_HEIGHTS_CHANGED_MAX: f64 = 0.005;
 // The same in the final mesh, counting moves of more than 1 mm (a kept vertex never moves,
 // but a triangle with a moved corner re-interpolates a kept pixel): measured 0.009 (0.116
@@ -47,17 +48,17 @@ const SHADOW_HEIGHTS_MOVED_FINAL_MAX: f64 = 0.015;
 const SHADOW_PSNR_MIN_DB: f64 = 20.8;
 // Vessels: hull pixels of the wrong surface, measured 0.014. Target ≤ 0.02.
 const VESSEL_WRONG_SURFACE_MAX: f64 = 0.02;
-// Vessels: mean distance of the hidden quay edge from the truth, measured 6.05 px: the
-// flush hull's 248 edge pixels lie on the truth, the pier's 51 under the small boat are
-// gone with the pier. Target ≤ 1 px.
-const QUAY_EDGE_MEAN_MAX_PX: f64 = 8.0;
+// Vessels: mean distance of the hidden quay edge from the truth, measured 0.00 px since
+// segment keeps the pier (4.0-6.05 px while the pier's 51 edge pixels under the small boat
+// went with it). Target ≤ 1 px.
+const QUAY_EDGE_MEAN_MAX_PX: f64 = 0.5;
 // Edge F1 inside the footprints eroded 3 px: measured 0.11 (container), 0.49 (vehicle),
 // 0.98 (vessel). Target ≥ 0.5.
 const EDGE_F1_MIN: f64 = 0.08;
 // The occluder mask (less its shadow extension) against the true footprints: measured
-// 0.80 (0.55 before segment's per-object decisions kept the warehouse and the dock; the
-// pier still goes with the boat).
-const OCCLUDER_IOU_MIN: f64 = 0.72;
+// 0.825 (0.80 while the pier went with the boat, 0.55 before segment's per-object
+// decisions kept the warehouse and the dock).
+const OCCLUDER_IOU_MIN: f64 = 0.78;
 
 fn fig(q: &Quality, region: &str, method: &str) -> quality::Figures {
     q.get(region, method)
