@@ -163,7 +163,7 @@ impl HeightBackend {
             // under it falls towards the water).
             let flush = objects::flush_m(&comp, &comp, p);
             let plat = if flush >= objects::FLUSH_MIN_M {
-                objects::plateau(&comp, &comp, &comp, p)
+                objects::plateau(&comp, p)
             } else {
                 Region::empty()
             };

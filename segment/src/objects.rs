@@ -605,15 +605,13 @@ fn flush_outline(own: &Region, comp: &Region, p: &PatchInput<'_>) -> Vec<(i32, i
     out
 }
 
-/// The plateau of a flush object: the pixels of its footprint `r` or its piece `own`
-/// reached from the piece's flush outline ([`flush_outline`]) by steps of at most
-/// `0.05 m + 0.3 · gsd` between 4-neighbours (a flat deck, or terrain up to the ground
-/// filter's slope). What stands on it or lies beside it with a step (a boat moored at a
-/// pier: its deck 0.7 m below the pier's, its cabin 0.7 m above) is left out, to be
-/// measured and classified as objects of their own.
-pub fn plateau(r: &Region, own: &Region, comp: &Region, p: &PatchInput<'_>) -> Region {
-    let area = r.union(own);
-    flood_flat(flush_outline(own, comp, p), p, |x, y| area.contains(x, y))
+/// The plateau of a raised component `comp`: its pixels reached from its flush outline
+/// ([`flush_outline`]) by steps of at most `0.05 m + 0.3 · gsd` between 4-neighbours (a
+/// flat deck, or terrain up to the ground filter's slope). What stands on it or lies
+/// beside it with a step (a boat moored at a pier: its deck 0.7 m below the pier's, its
+/// cabin 0.7 m above) is left out, to be measured and classified as objects of their own.
+pub fn plateau(comp: &Region, p: &PatchInput<'_>) -> Region {
+    flood_flat(flush_outline(comp, comp, p), p, |x, y| comp.contains(x, y))
 }
 
 /// The pixels reached from `seeds` by steps of at most `0.05 m + 0.3 · gsd` between
