@@ -141,21 +141,85 @@ impl HeightBackend {
             if (comp.area as f64) * px_area < self.min_area {
                 continue;
             }
+            let comp = comp.region();
+            let decide = |f: &objects::Features| {
+                let class = objects::classify(f);
+                match self.max_green {
+                    Some(mg) if f.exg > mg && class.removed_by_default() => Class::Tree,
+                    _ => class,
+                }
+            };
+            let measure = |piece: &Region| {
+                let region = half_height_footprint(piece, p, edge);
+                let mut f = objects::features(&region, p);
+                f.flush_m = objects::flush_m(piece, &comp, p);
+                let class = decide(&f);
+                (region, f, class)
+            };
+            let big = |r: &Region| (r.area() as f64) * px_area >= self.min_area;
             let mut pieces = vec![];
-            for piece in objects::split(&comp.region(), p, edge) {
-                if (piece.area() as f64) * px_area < self.min_area {
-                    continue;
+            // A plateau of the terrain (a pier) first: the component's pixels reached
+            // over flat steps from where it is flush with the ground it leads onto. Found
+            // per piece, it was lost wherever the split cut the pier across (at a level of
+            // the normalised height, which climbs along a pier as the interpolated ground
+            // under it falls towards the water).
+            let flush = objects::flush_m(&comp, &comp, p);
+            let plat = if flush >= objects::FLUSH_MIN_M {
+                objects::plateau(&comp, p)
+            } else {
+                Region::empty()
+            };
+            if !big(&plat) {
+                for piece in objects::split(&comp, p, edge) {
+                    if big(&piece) {
+                        pieces.push(measure(&piece));
+                    }
                 }
-                let region = half_height_footprint(&piece, p, edge);
-                let f = objects::features(&region, p);
-                let mut class = objects::classify(&f);
-                if let Some(mg) = self.max_green
-                    && f.exg > mg
-                    && class.removed_by_default()
-                {
-                    class = Class::Tree;
+            } else {
+                // What stands on the plateau or lies beside it with a step is measured
+                // as objects of their own, one per connected part. Not split again at the
+                // 2.6 m step: the boat moored at the generated pier is a 1.2 m deck round
+                // a 2.6 m cabin, and split there the deck's ends, green and too thin for
+                // a vehicle's rectangle, were kept as terrain beside the removed cabin.
+                let rest = Region::from_fn(comp.x0, comp.y0, comp.w, comp.h, |x, y| {
+                    comp.contains(x, y) && !plat.contains(x, y)
+                });
+                // Opened by 3 × 3 px: the plateau's side wall leaves a one-pixel strip
+                // at its foot (the generated pier's east side, 0.5 m high along its whole
+                // length), which joined the boat into a 10 × 5.6 m shape kept as a tree.
+                let core = Region::from_fn(rest.x0, rest.y0, rest.w, rest.h, |x, y| {
+                    (-1..=1).all(|dy| (-1..=1).all(|dx| rest.contains(x + dx, y + dy)))
+                });
+                let (pw, ph) = (p.height.width, p.height.height);
+                let opened = core.dilate_square(1, pw, ph);
+                let rest = Region::from_fn(rest.x0, rest.y0, rest.w, rest.h, |x, y| {
+                    rest.contains(x, y) && opened.contains(x, y)
+                })
+                .trimmed();
+                // Each part's footprint also floods its own flat top past the raised
+                // pixels (never onto the plateau, at most 3 m): near the quay the ground
+                // estimate, interpolated between the quay and the water, rises to the
+                // boat's deck, and its stern (2 m of deck) read as ground.
+                let pad = (3.0 / p.gsd).ceil() as i32;
+                for sub in objects::components(&rest, &rest.bits) {
+                    if !big(&sub) {
+                        continue;
+                    }
+                    let (region, _, _) = measure(&sub);
+                    let [x0, y0, x1, y1] = region.bbox().unwrap_or([0, 0, -1, -1]);
+                    let top = objects::flood_flat(region.pixels().collect(), p, |x, y| {
+                        !plat.contains(x, y)
+                            && (x0 - pad..=x1 + pad).contains(&x)
+                            && (y0 - pad..=y1 + pad).contains(&y)
+                    });
+                    let mut f = objects::features(&top, p);
+                    f.flush_m = objects::flush_m(&sub, &comp, p);
+                    let class = decide(&f);
+                    pieces.push((top, f, class));
                 }
-                pieces.push((region, f, class));
+                let mut fp = objects::features(&plat, p);
+                fp.flush_m = flush;
+                pieces.push((plat, fp, Class::Terrain));
             }
             // A flat block that is part of a raised complex with a building is a wing of
             // it, not a vessel or a container (those stand apart: water, aisles).
@@ -344,6 +408,7 @@ fn absorb_flat_slices(pieces: &mut Vec<(Region, objects::Features, Class)>, p: &
         let block = f.height_m >= 0.8 && (f.edge_slope >= 0.45 || c == Class::Tree);
         let sliver = f.width_m <= ramp_m || f.rectangularity < 0.3;
         matches!(c, Class::Tree | Class::Terrain)
+            && f.flush_m < objects::FLUSH_MIN_M
             && f.roughness_m < 0.05
             && f.exg <= 0.08
             && (block || sliver)
@@ -443,5 +508,98 @@ mod tests {
         // A hull in the water (0 m) along a 2.5 m quay.
         assert!(!step_beside_block(2.5, 0.0));
         assert!(!step_beside_block(0.0, 0.0));
+    }
+}
+
+#[cfg(test)]
+mod pier_tests {
+    use super::*;
+    use crate::ground::{PmfParams, pmf_ground};
+    use deocclude::raster::HeightMap;
+    use image::RgbImage;
+
+    /// 10 cm pixels, 300 × 240 px: a quay (2.5 m) across the north, water (0 m) south of
+    /// it; a 3.5 × 12 m pier at 1.9 m off the quay (the generated port's); a boat moored
+    /// along it (deck 1.2 m, cabin 2.6 m); a 4.5 × 1.8 m car (1.5 m) on the quay. The
+    /// pier is kept as terrain, the boat and the car are removed.
+    #[test]
+    fn a_pier_off_its_quay_is_kept_the_boat_at_it_and_a_car_are_removed() {
+        let (w, h) = (300u32, 240u32);
+        let mut hm = HeightMap::new(w, h, 0.0);
+        for y in 0..h as i32 {
+            for x in 0..w as i32 {
+                let quay = y < 60;
+                let pier = (100..135).contains(&x) && (60..180).contains(&y);
+                let boat = (135..161).contains(&x) && (80..155).contains(&y);
+                let cabin = (138..158).contains(&x) && (100..124).contains(&y);
+                let car = (40..85).contains(&x) && (20..38).contains(&y);
+                let z = if car {
+                    4.0
+                } else if quay {
+                    2.5
+                } else if cabin {
+                    2.6
+                } else if pier {
+                    1.9
+                } else if boat {
+                    1.2
+                } else {
+                    0.0
+                };
+                hm.set(x as u32, y as u32, z);
+            }
+        }
+        let (ground, _) = pmf_ground(&hm, 0.1, &PmfParams::default());
+        let color = RgbImage::from_pixel(w, h, image::Rgb([120, 110, 100]));
+        let p = PatchInput {
+            id: "t",
+            index: 0,
+            gsd: 0.1,
+            color: &color,
+            height: &hm,
+            ground: &ground,
+        };
+        let b = HeightBackend {
+            min_height: 0.5,
+            min_area: 1.0,
+            max_area: 3000.0,
+            max_green: None,
+            remove: Class::ALL
+                .into_iter()
+                .filter(|c| c.removed_by_default())
+                .collect(),
+        };
+        let found = b.objects(&p);
+        let at = |x: i32, y: i32| {
+            found
+                .iter()
+                .find(|f| f.det.region.contains(x, y))
+                .map(|f| (f.det.class.clone(), f.remove))
+        };
+        // The pier's far end and middle: kept terrain.
+        for (x, y) in [(117, 170), (117, 100)] {
+            assert_eq!(
+                at(x, y),
+                Some(("terrain".into(), false)),
+                "pier at ({x}, {y})"
+            );
+        }
+        // The boat's cabin, its bow and its stern (near the quay): removed.
+        for (x, y) in [(148, 112), (148, 145), (148, 85)] {
+            assert!(
+                matches!(at(x, y), Some((_, true))),
+                "boat at ({x}, {y}): {:?}",
+                at(x, y)
+            );
+        }
+        assert_eq!(at(62, 29), Some(("vehicle".into(), true)));
+        let pier = found
+            .iter()
+            .find(|f| f.det.region.contains(117, 170))
+            .unwrap();
+        let fp = pier.features.unwrap();
+        assert!(fp.flush_m >= objects::FLUSH_MIN_M, "{fp:?}");
+        // The pier's plateau stops at the boat: none of the boat's deck is kept.
+        assert!(!pier.det.region.contains(150, 90) && !pier.det.region.contains(150, 150));
     }
 }
