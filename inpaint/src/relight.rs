@@ -976,6 +976,23 @@ mod tests {
         (n, clean, shaded, l)
     }
 
+    /// `shaded` (an `n × n` flat surface) relit through the layers of `mask` and `sh`.
+    fn relit_flat(
+        n: usize,
+        shaded: &[[u8; 3]],
+        mask: &GrayImage,
+        sh: &GrayImage,
+    ) -> (MaskLayers, Vec<[u8; 3]>) {
+        let l = MaskLayers::new(mask, Some((sh, std::path::Path::new("s.png")))).unwrap();
+        let h = vec![0.0f32; n * n];
+        let (relit, _) = relight(n, n, shaded, &h, &l, None, &Params::default());
+        let mut out = shaded.to_vec();
+        for &(i, c) in &relit {
+            out[i as usize] = c;
+        }
+        (l, out)
+    }
+
     fn psnr(a: &[[u8; 3]], b: &[[u8; 3]], sel: &[bool]) -> f64 {
         crate::metrics::psnr_in(a, b, sel)
     }
@@ -1052,13 +1069,7 @@ mod tests {
                 }
             }
         }
-        let l = MaskLayers::new(&mask, Some((&sh, std::path::Path::new("s.png")))).unwrap();
-        let h = vec![0.0f32; n * n];
-        let (relit, _) = relight(n, n, &shaded, &h, &l, None, &Params::default());
-        let mut out = shaded.clone();
-        for &(i, c) in &relit {
-            out[i as usize] = c;
-        }
+        let (l, out) = relit_flat(n, &shaded, &mask, &sh);
         let reach = RING_STEPS as usize;
         let line: Vec<bool> = (0..n * n)
             .map(|i| (58..61).contains(&(i % n)) && (y0 + reach..y1 - reach).contains(&(i / n)))
@@ -1166,13 +1177,7 @@ mod tests {
                 }
             }
         }
-        let l = MaskLayers::new(&mask, Some((&sh, std::path::Path::new("s.png")))).unwrap();
-        let h = vec![0.0f32; n * n];
-        let (relit, _) = relight(n, n, &shaded, &h, &l, None, &Params::default());
-        let mut out = shaded.clone();
-        for &(i, c) in &relit {
-            out[i as usize] = c;
-        }
+        let (_, out) = relit_flat(n, &shaded, &mask, &sh);
         // Layer pixels 4 to 10 px from the missed part, inside the true shadow: all within
         // the profile's reach, where a dark partner made them pass for lit (input level,
         // 11.7 dB). The 3 px nearest the missed part still follow the profile, whose first
