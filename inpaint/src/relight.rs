@@ -930,6 +930,17 @@ mod tests {
     use super::*;
     use image::{GrayImage, Luma};
 
+    /// The unit scenes' lit ground at pixel `(x, y)`: deterministic texture, two sine
+    /// waves and a hash.
+    fn ground(x: usize, y: usize) -> [u8; 3] {
+        let hsh = ((x * 73856093) ^ (y * 19349663)) % 97;
+        let t = 0.5
+            + 0.15 * ((x as f32) * 0.7).sin()
+            + 0.1 * ((y as f32) * 0.45).cos()
+            + 0.1 * (hsh as f32 / 97.0 - 0.5);
+        [0.55 * t, 0.5 * t, 0.42 * t].map(linear_to_srgb)
+    }
+
     /// Textured ground, a shadow rectangle with a known per-channel gain (applied in
     /// linear light) and a penumbra ramp of `pen` px on its edges, the shadow layer a
     /// little larger than the shadow as a segmenter would give it, a 2 px geometry ring
@@ -943,14 +954,7 @@ mod tests {
         let mut sh = GrayImage::new(n as u32, n as u32);
         for y in 0..n {
             for x in 0..n {
-                // Deterministic texture: two sine waves and a hash.
-                let hsh = ((x * 73856093) ^ (y * 19349663)) % 97;
-                let t = 0.5
-                    + 0.15 * ((x as f32) * 0.7).sin()
-                    + 0.1 * ((y as f32) * 0.45).cos()
-                    + 0.1 * (hsh as f32 / 97.0 - 0.5);
-                let base = [0.55 * t, 0.5 * t, 0.42 * t];
-                let c: [u8; 3] = base.map(linear_to_srgb);
+                let c = ground(x, y);
                 clean[y * n + x] = c;
                 // Distance inside the shadow rectangle (negative outside).
                 let (fx, fy) = (x as f32 + 0.5, y as f32 + 0.5);
@@ -1151,12 +1155,7 @@ mod tests {
         let mut sh = GrayImage::new(n as u32, n as u32);
         for y in 0..n {
             for x in 0..n {
-                let hsh = ((x * 73856093) ^ (y * 19349663)) % 97;
-                let t = 0.5
-                    + 0.15 * ((x as f32) * 0.7).sin()
-                    + 0.1 * ((y as f32) * 0.45).cos()
-                    + 0.1 * (hsh as f32 / 97.0 - 0.5);
-                let c: [u8; 3] = [0.55 * t, 0.5 * t, 0.42 * t].map(linear_to_srgb);
+                let c = ground(x, y);
                 clean[y * n + x] = c;
                 let inside = (x0..x1).contains(&x) && (y0..y1).contains(&y);
                 let lin = c.map(srgb_to_linear);

@@ -35,13 +35,7 @@ struct Report {
 /// Runs `--assemble`.
 pub fn run(cli: &Cli) -> Result<()> {
     let t0 = Instant::now();
-    let ext_ok = cli
-        .out
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
-    if !ext_ok {
-        bail!("{}: the output must be a .glb file", cli.out.display());
-    }
+    crate::cli::check_glb_out(&cli.out)?;
     let mesh_sha = deocclude::fsx::sha256_file(&cli.mesh).map_err(flat)?;
     let mut cores = vec![];
     let mut origin = None;

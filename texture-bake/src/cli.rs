@@ -78,13 +78,7 @@ pub fn run_with(cli: Cli) -> Result<()> {
             .pool()?
             .install(|| crate::tiles::run(&cli).map(|_| ()));
     }
-    let ext_ok = cli
-        .out
-        .extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("glb"));
-    if !ext_ok {
-        bail!("{}: the output must be a .glb file", cli.out.display());
-    }
+    crate::cli::check_glb_out(&cli.out)?;
     cli.run.pool()?.install(|| run_inner(&cli))
 }
 
@@ -202,6 +196,17 @@ fn run_inner(cli: &Cli) -> Result<()> {
 }
 
 /// `texture-bake.json` in the output GLB's folder.
+/// Refuses an output path that is not a `.glb` file (the one form a single mesh goes out in).
+pub fn check_glb_out(out: &Path) -> Result<()> {
+    if !out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("glb"))
+    {
+        bail!("{}: the output must be a .glb file", out.display());
+    }
+    Ok(())
+}
+
 pub fn report_path(out: &Path) -> PathBuf {
     beside(out, REPORT_FILE)
 }
