@@ -323,7 +323,7 @@ fn join_touching_vessels(out: &mut Vec<Found>, p: &PatchInput<'_>) {
             }
         }
     }
-    let mut gone = vec![];
+    let (mut gone, mut hosts) = (vec![], vec![]);
     for a in 0..idx.len() {
         let r = root(&mut parent, a);
         // Join into the group's largest member, kept in place.
@@ -339,18 +339,18 @@ fn join_touching_vessels(out: &mut Vec<Found>, p: &PatchInput<'_>) {
         }
         let joined = out[idx[host]].det.region.union(&out[idx[a]].det.region);
         out[idx[host]].det.region = joined;
+        hosts.push(idx[host]);
         gone.push(idx[a]);
     }
-    if gone.is_empty() {
-        return;
+    // Only a vessel that took in another is measured again.
+    hosts.sort_unstable();
+    hosts.dedup();
+    for &i in &hosts {
+        out[i].features = Some(objects::features(&out[i].det.region, p));
     }
     gone.sort_unstable();
-    gone.dedup();
     for i in gone.into_iter().rev() {
         out.remove(i);
-    }
-    for f in out.iter_mut().filter(|f| is_vessel(f)) {
-        f.features = Some(objects::features(&f.det.region, p));
     }
 }
 
